@@ -1,0 +1,1 @@
+"""Hardware drivers: the servo amplifier and encoder on CAN, through python-can."""

@@ -1,0 +1,262 @@
+"""The servo driver on CAN: the same lines run against the rig (socketcan) and the simulated
+rig device (python-can's virtual bus).
+
+Each `read` sends SYNC and waits, against a deadline, for the encoder feedback and amplifier
+status whose counter matches it. Anything else that arrives is sorted and counted: stale
+counters, wrong lengths and bad checksums, unknown ids, error frames. Nothing that arrives can
+raise out of the driver. Frames are built once and refilled in place.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+import can
+
+from rtctl.errors import HardwareError
+from rtctl.hal import FrameSink, LinkCounters, Measurement, Status
+from rtctl.protocol import NODE_OPERATIONAL, NODE_STOPPED, TestbedProtocol
+
+_WRAP = 1 << 24
+_HALF = 1 << 23
+HEARTBEAT_PERIOD_S = 0.1
+
+
+class CanServoDriver:
+    def __init__(
+        self,
+        bus: can.BusABC,
+        protocol: TestbedProtocol,
+        *,
+        counts_per_rev: int,
+        velocity_source: str,
+        period_s: float,
+        feedback_timeout_s: float,
+        now: Callable[[], float],
+        frame_sink: FrameSink | None = None,
+        pump: Callable[[], None] | None = None,
+    ) -> None:
+        """`pump`, if given, is called after SYNC is sent and before the driver listens: an
+        in-process device answers synchronously there (lockstep), so the driver then only polls
+        what is already queued instead of waiting out a wall-clock deadline."""
+        self.bus = bus
+        self.protocol = protocol
+        self.rad_per_count = 2.0 * math.pi / counts_per_rev
+        self.use_position_velocity = velocity_source == "position"
+        self.period_s = period_s
+        self.feedback_timeout_s = feedback_timeout_s
+        self.now = now
+        self.frame_sink = frame_sink
+        self.pump = pump
+        self.measurement = Measurement()
+        self.counters = LinkCounters()
+        self._configured = False
+        self._active = False
+        self._closed = False
+        self._sync_counter = 0
+        self._command_counter = 0
+        self._heartbeat_counter = 0
+        self._next_heartbeat = 0.0
+        self._raw_counts: int | None = None
+        self._counts = 0
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    @property
+    def active(self) -> bool:
+        return self._active
+
+    def configure(self) -> None:
+        if self._closed:
+            raise HardwareError("the driver was shut down")
+        p = self.protocol
+
+        def frame(layout_id: int, length: int) -> can.Message:
+            return can.Message(arbitration_id=layout_id, is_extended_id=False,
+                               data=bytearray(length))
+
+        self._sync = frame(p.sync.frame_id, p.sync.length)
+        self._command = frame(p.command.frame_id, p.command.length)
+        self._heartbeat = frame(p.controller_heartbeat.frame_id, p.controller_heartbeat.length)
+        self._feedback_id = p.feedback.frame_id
+        self._status_id = p.status.frame_id
+        self._servo_heartbeat_id = p.servo_heartbeat.frame_id
+        self._configured = True
+
+    def activate(self) -> None:
+        if not self._configured:
+            raise HardwareError("activate before configure")
+        self._active = True
+
+    def deactivate(self) -> None:
+        """Disable the amplifier output: a zero command with Enable cleared."""
+        if self._configured and not self._closed:
+            self._send_command(0.0, enable=False)
+        self._active = False
+
+    def shutdown(self) -> None:
+        if self._closed:
+            return
+        try:
+            self.deactivate()
+            if self._configured:
+                self._send_heartbeat(NODE_STOPPED)
+        finally:
+            self._closed = True
+            self._configured = False
+
+    def __enter__(self) -> CanServoDriver:
+        self.configure()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.shutdown()
+
+    # -- cycle -------------------------------------------------------------------------------
+    def read(self) -> Status:
+        if not self._configured:
+            return Status.INACTIVE
+        self._sync_counter = counter = (self._sync_counter + 1) & 0xFF
+        self._sync.data[0] = counter
+        if not self._send(self._sync):
+            return Status.BUS_ERROR
+        self.counters.syncs += 1
+        t_sync = time.monotonic()
+        if self.pump is not None:
+            self.pump()
+        deadline = t_sync + self.feedback_timeout_s
+        got_feedback = got_status = False
+        bus_recv = self.bus.recv
+        polled = self.pump is not None
+        while not (got_feedback and got_status):
+            timeout = 0.0 if polled else deadline - time.monotonic()
+            if timeout < 0.0:
+                break
+            try:
+                msg = bus_recv(timeout)
+            except can.CanError:
+                self.counters.error_frames += 1
+                continue
+            if msg is None:
+                break
+            kind = self._accept(msg, counter)
+            if kind == 1:
+                got_feedback = True
+                self.measurement.sync_to_feedback_s = time.monotonic() - t_sync
+            elif kind == 2:
+                got_status = True
+        if not got_feedback:
+            self.counters.lost_feedback += 1
+            return Status.NO_FEEDBACK
+        self.counters.feedback += 1
+        return Status.OK
+
+    def write(self, command: float) -> Status:
+        if not self._active:
+            self.counters.refused_commands += 1
+            return Status.INACTIVE
+        if not math.isfinite(command):
+            command = 0.0
+        ok = self._send_command(command, enable=True)
+        t = self.now()
+        if t >= self._next_heartbeat:
+            self._next_heartbeat = t + HEARTBEAT_PERIOD_S
+            self._send_heartbeat(NODE_OPERATIONAL)
+        return Status.OK if ok else Status.BUS_ERROR
+
+    # -- frames ------------------------------------------------------------------------------
+    def _accept(self, msg: can.Message, counter: int) -> int:
+        """Sort one received frame; 1 matched feedback, 2 matched status, 0 anything else."""
+        if self.frame_sink is not None:
+            self._log(msg, 1.0)
+        if msg.is_error_frame:
+            self.counters.error_frames += 1
+            return 0
+        fid = msg.arbitration_id
+        if msg.is_remote_frame or msg.is_extended_id:
+            self.counters.unknown_frames += 1
+            return 0
+        p = self.protocol
+        if fid == self._feedback_id:
+            values = p.feedback.unpack(msg.data)
+            if values is None:
+                self.counters.malformed_frames += 1
+                return 0
+            if values[0] != counter:
+                self.counters.stale_frames += 1
+                return 0
+            self._take_feedback(values[1], values[2])
+            return 1
+        if fid == self._status_id:
+            status = p.status.unpack(msg.data)
+            if status is None:
+                self.counters.malformed_frames += 1
+                return 0
+            if status[0] != counter:
+                self.counters.stale_frames += 1
+                return 0
+            m = self.measurement
+            m.amplifier_state = status[1]
+            m.applied = status[3]
+            m.saturated = bool(status[4])
+            return 2
+        if fid == self._servo_heartbeat_id:
+            if p.servo_heartbeat.unpack(msg.data) is None:
+                self.counters.malformed_frames += 1
+            else:
+                self.counters.heartbeats += 1
+            return 0
+        self.counters.unknown_frames += 1
+        return 0
+
+    def _take_feedback(self, raw_counts: int, device_velocity: float) -> None:
+        m = self.measurement
+        if self._raw_counts is None:
+            delta = 0
+            self._counts = raw_counts
+        else:
+            delta = (raw_counts - self._raw_counts + _HALF) % _WRAP - _HALF
+            self._counts += delta
+        self._raw_counts = raw_counts
+        m.position = self._counts * self.rad_per_count
+        if self.use_position_velocity:
+            m.velocity = delta * self.rad_per_count / self.period_s
+        else:
+            m.velocity = device_velocity
+        m.counter = self._sync_counter
+
+    def _send_command(self, command: float, enable: bool) -> bool:
+        self._command_counter = (self._command_counter + 1) & 0xFF
+        self._command.data[:] = self.protocol.command.pack(
+            self._command_counter, 1 if enable else 0, 0, command
+        )
+        ok = self._send(self._command)
+        if ok:
+            self.counters.commands += 1
+        return ok
+
+    def _send_heartbeat(self, state: int) -> None:
+        self._heartbeat_counter = (self._heartbeat_counter + 1) & 0xFF
+        self._heartbeat.data[:] = self.protocol.controller_heartbeat.pack(
+            state, self._heartbeat_counter
+        )
+        self._send(self._heartbeat)
+
+    def _send(self, msg: can.Message) -> bool:
+        try:
+            self.bus.send(msg)
+        except can.CanError:
+            self.counters.send_errors += 1
+            return False
+        if self.frame_sink is not None:
+            self._log(msg, 0.0)
+        return True
+
+    def _log(self, msg: can.Message, direction: float) -> None:
+        data = bytes(msg.data).ljust(8, b"\0")
+        assert self.frame_sink is not None
+        self.frame_sink.push(
+            self.now(), msg.arbitration_id, msg.dlc,
+            int.from_bytes(data[:4], "little"), int.from_bytes(data[4:8], "little"), direction,
+        )

@@ -1,0 +1,79 @@
+"""The `rtctl` command: run, paper."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from rtctl.config import RunConfig, load_config
+from rtctl.errors import ConfigError, ConfigFileError, RtctlError
+
+
+def _config_from_args(args: argparse.Namespace) -> RunConfig:
+    overrides = list(args.set or [])
+    if getattr(args, "duration", None) is not None:
+        overrides.append(f"duration_s={args.duration}")
+    return load_config(args.config, overrides)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from rtctl.run import default_out_path, execute
+
+    config = _config_from_args(args)
+    out = Path(args.out) if args.out else (
+        Path(config.log.out) if config.log.out else default_out_path())
+    result = execute(config, out)
+    print(f"wrote {out}")
+    print(result.summary())
+    if result.interrupted:
+        return 0
+    return 0 if result.stats.stop_reason == "completed" else 1
+
+
+def cmd_paper(args: argparse.Namespace) -> int:
+    from rtctl.paper import run_paper
+
+    return run_paper(seeds=args.seeds, duration_s=args.duration, out_dir=Path(args.out),
+                     jobs=args.jobs, first_seed=args.first_seed)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rtctl", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="run the loop (the simulated rig by default)")
+    run.add_argument("--config", help="YAML config (default: the embedded sim scenario)")
+    run.add_argument("--set", action="append", metavar="KEY=VALUE",
+                     help="override a config key, e.g. --set observer.kind=gms")
+    run.add_argument("--duration", type=float, help="seconds to run (sets duration_s)")
+    run.add_argument("--out", help="MCAP file to write (default runs/rtctl-<time>.mcap)")
+    run.set_defaults(func=cmd_run)
+
+    paper = sub.add_parser("paper", help="reproduce the paper's Table II over several seeds")
+    paper.add_argument("--seeds", type=int, default=4)
+    paper.add_argument("--first-seed", type=int, default=1)
+    paper.add_argument("--duration", type=float, default=300.0)
+    paper.add_argument("--out", default="runs/paper")
+    paper.add_argument("--jobs", type=int, default=0, help="worker processes (0: one per core)")
+    paper.set_defaults(func=cmd_paper)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        code: int = args.func(args)
+    except (ConfigError, ConfigFileError) as exc:
+        print(f"rtctl: {exc}", file=sys.stderr)
+        return 2
+    except RtctlError as exc:
+        print(f"rtctl: {exc}", file=sys.stderr)
+        return 1
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,235 @@
+"""The run's settings as frozen dataclasses; the defaults are the paper scenario (config/sim.yaml).
+
+YAML is read with the safe loader, merged with `--set KEY=VALUE` overrides, and validated once,
+before anything moves. Units: SI, velocities in rad/s at the load, commands in the plant's input
+unit (N·m for the `paper` plant, volts for `srv02`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+
+from rtctl.errors import ConfigError, ConfigFileError
+from rtctl.schema import from_mapping, set_dotted, setting, to_plain
+
+FrictionKind = Literal["none", "stribeck", "lugre", "gms"]
+ObserverKind = Literal["none", "lugre", "gms"]
+
+
+@dataclass(frozen=True)
+class GmsParams:
+    """Generalised Maxwell-slip elements: N equal elements unless `fractions` says otherwise."""
+
+    elements: int = setting(4, ge=1, le=64)
+    stiffness: float = setting(25.0, gt=0.0, unit="N·m/rad")  # k_i of every element
+    damping: float = setting(0.0015, ge=0.0, unit="N·m·s/rad")  # σ1i of every element
+    attraction: float = setting(0.025, gt=0.0, unit="rad/s")  # C
+    fractions: tuple[float, ...] | None = None  # α_i; default 1/N each
+
+    def alphas(self) -> tuple[float, ...]:
+        if self.fractions is None:
+            return (1.0 / self.elements,) * self.elements
+        return self.fractions
+
+    def check(self, path: str) -> None:
+        if self.fractions is None:
+            return
+        key = f"{path}.fractions"
+        if len(self.fractions) != self.elements:
+            raise ConfigError(key, f"{self.elements} fractions (one per element)",
+                              len(self.fractions))
+        if any(a <= 0.0 for a in self.fractions) or abs(sum(self.fractions) - 1.0) > 1e-9:
+            raise ConfigError(key, "positive fractions summing to 1", list(self.fractions))
+
+
+@dataclass(frozen=True)
+class FrictionParams:
+    """The parameters LuGre, GMS and the static model share (the paper's values by default)."""
+
+    fs: float = setting(0.33, gt=0.0, unit="N·m")  # static (breakaway) friction
+    fc: float = setting(0.28, ge=0.0, unit="N·m")  # Coulomb friction
+    vs: float = setting(0.01, gt=0.0, unit="rad/s")  # Stribeck velocity
+    sigma0: float = setting(1000.0, gt=0.0, unit="N·m/rad")  # LuGre bristle stiffness
+    sigma1: float = setting(20.0, ge=0.0, unit="N·m·s/rad")  # LuGre bristle damping
+    sigma2: float = setting(0.0176, ge=0.0, unit="N·m·s/rad")  # viscous friction
+    gms: GmsParams = setting(GmsParams())
+
+    def check(self, path: str) -> None:
+        if self.fc > self.fs:
+            raise ConfigError(f"{path}.fc" if path else "fc", f"at most fs = {self.fs:g}",
+                              self.fc)
+
+
+@dataclass(frozen=True)
+class FrictionConfig(FrictionParams):
+    kind: FrictionKind = "lugre"
+
+
+@dataclass(frozen=True)
+class Srv02Params:
+    """The paper's Table I test-bed."""
+
+    km: float = setting(0.00767, gt=0.0, unit="N·m/A")
+    kb: float = setting(0.00767, gt=0.0, unit="V·s/rad")
+    gear: float = setting(70.0, gt=0.0)
+    j_load: float = setting(2.6583e-5, gt=0.0, unit="kg·m²")
+    j_motor: float = setting(3.87e-7, ge=0.0, unit="kg·m²")
+    ra: float = setting(2.6, gt=0.0, unit="Ω")
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    kind: Literal["paper", "srv02"] = "paper"
+    inertia: float = setting(0.63, gt=0.0, unit="kg·m²")  # J of the `paper` plant
+    srv02: Srv02Params = setting(Srv02Params())
+
+
+@dataclass(frozen=True)
+class AmplifierConfig:
+    limit: float = setting(10.0, gt=0.0)  # saturation, in command units (N·m or V)
+
+
+@dataclass(frozen=True)
+class SimEncoderConfig:
+    # "ideal": the device reports the true velocity (to the protocol's resolution);
+    # "difference": counts differenced over the period, as a simple drive would.
+    velocity: Literal["ideal", "difference"] = "ideal"
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    plant: PlantConfig = setting(PlantConfig())
+    friction: FrictionConfig = setting(FrictionConfig())
+    amplifier: AmplifierConfig = setting(AmplifierConfig())
+    encoder: SimEncoderConfig = setting(SimEncoderConfig())
+    substeps: int = setting(10, ge=1, le=1000)  # plant integration steps per control period
+
+
+@dataclass(frozen=True)
+class CanConfig:
+    interface: str = "virtual"
+    channel: str = "rtctl-sim"
+    bitrate: int = setting(1_000_000, ge=10_000, le=1_000_000, unit="bit/s")
+    # How long the driver waits, after SYNC, for matching feedback before it calls it lost.
+    feedback_timeout_s: float = setting(0.0005, gt=0.0, le=1.0, unit="s")
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    counts_per_rev: int = setting(1 << 20, ge=4, le=1 << 22)
+    # "device": the velocity the drive reports; "position": counts differenced by the driver.
+    velocity_source: Literal["device", "position"] = "device"
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    kp: float = setting(4.0, ge=0.0)
+    ki: float = setting(16.0, ge=0.0)
+    output_limit: float = setting(10.0, gt=0.0)  # on the total command, in command units
+
+
+@dataclass(frozen=True)
+class ObserverConfig:
+    kind: ObserverKind = "lugre"
+    gain: float = setting(0.0, ge=0.0)  # k, injection of the velocity error
+    model: FrictionParams = setting(FrictionParams())
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    kind: Literal["filtered-noise", "constant", "sine", "steps"] = "filtered-noise"
+    seed: int = setting(1, ge=0)
+    value: float = setting(0.0, unit="rad/s")  # constant level; offset of sine and steps
+    amplitude: float = setting(0.05, ge=0.0, unit="rad/s")  # sine and steps
+    frequency_hz: float = setting(0.1, gt=0.0, unit="Hz")  # sine
+    period_s: float = setting(10.0, gt=0.0, unit="s")  # steps: time between level changes
+    warmup_s: float = setting(200.0, ge=0.0, unit="s")  # filtered-noise: discarded start
+
+
+@dataclass(frozen=True)
+class LogConfig:
+    out: str | None = None  # MCAP path; None: runs/rtctl-<time>.mcap under the working folder
+    can_frames: bool = True
+    ring_seconds: float = setting(4.0, gt=0.0, le=600.0, unit="s")  # recorder buffer depth
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    duration_s: float = setting(60.0, gt=0.0, unit="s")
+    rate_hz: float = setting(1000.0, ge=10.0, le=10000.0, unit="Hz")
+    clock: Literal["lockstep", "realtime"] = "lockstep"
+    backend: Literal["sim", "can"] = "sim"
+    reference: ReferenceConfig = setting(ReferenceConfig())
+    controller: ControllerConfig = setting(ControllerConfig())
+    observer: ObserverConfig = setting(ObserverConfig())
+    can: CanConfig = setting(CanConfig())
+    encoder: EncoderConfig = setting(EncoderConfig())
+    sim: SimConfig = setting(SimConfig())
+    log: LogConfig = setting(LogConfig())
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+    @property
+    def cycles(self) -> int:
+        return max(1, round(self.duration_s * self.rate_hz))
+
+    def check(self, path: str) -> None:
+        from rtctl.busload import bus_load  # late: busload needs nothing of config
+
+        load = bus_load(self.rate_hz, self.can.bitrate)
+        if load.worst_case > 1.0:
+            raise ConfigError(
+                "rate_hz",
+                f"a rate the bus carries at {self.can.bitrate} bit/s "
+                f"(at most {math.floor(load.max_rate_hz)} Hz)",
+                self.rate_hz,
+            )
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """`a.b=VALUE` into the key and the YAML value (so 0.5 is a number and true a bool)."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError("--set", "KEY=VALUE", text)
+    try:
+        parsed = yaml.safe_load(value) if value.strip() else ""
+    except yaml.YAMLError:
+        parsed = value
+    return key.strip(), parsed
+
+
+def load_config(
+    path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()
+) -> RunConfig:
+    """Read `path` (or the defaults), apply `KEY=VALUE` overrides, and validate everything."""
+    raw: Any = {}
+    if path is not None:
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ConfigFileError(f"config: cannot read {path}: {exc.strerror}") from None
+        try:
+            raw = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            where = f" at line {mark.line + 1}" if mark is not None else ""
+            raise ConfigFileError(f"config: {path} is not valid YAML{where}") from None
+        if raw is None:
+            raw = {}
+        if not isinstance(raw, dict):
+            raise ConfigError("(top level)", "a mapping of keys to values", raw)
+    for item in overrides:
+        key, value = parse_override(item)
+        set_dotted(raw, key, value)
+    return from_mapping(RunConfig, raw)
+
+
+def config_to_yaml(config: RunConfig) -> str:
+    return yaml.safe_dump(to_plain(config), sort_keys=False)

@@ -1,0 +1,46 @@
+"""One tree of errors, so callers can catch rtctl's own failures without catching everything."""
+
+
+class RtctlError(Exception):
+    """Base of every error rtctl raises on purpose."""
+
+
+class ConfigError(RtctlError, ValueError):
+    """A configuration value is missing, of the wrong type or out of range.
+
+    The message is one line: the dotted key, what was expected and what was found.
+    """
+
+    def __init__(self, key: str, expected: str, found: object) -> None:
+        self.key = key
+        self.expected = expected
+        self.found = found
+        super().__init__(f"config: {key}: expected {expected}, found {found!r}")
+
+
+class UnknownKeyError(ConfigError):
+    """A key the schema does not have, usually a typo."""
+
+    def __init__(self, key: str, known: list[str], suggestion: str | None) -> None:
+        self.key = key
+        self.expected = "one of " + ", ".join(known)
+        self.found = key.rsplit(".", 1)[-1]
+        hint = f" (did you mean {suggestion}?)" if suggestion else ""
+        ValueError.__init__(self, f"config: {key}: unknown key{hint}; known keys: "
+                            + ", ".join(known))
+
+
+class ConfigFileError(RtctlError, ValueError):
+    """A configuration file cannot be read or is not valid YAML."""
+
+
+class ProtocolError(RtctlError):
+    """The DBC does not describe the messages and signals the protocol needs."""
+
+
+class HardwareError(RtctlError):
+    """Hardware could not be configured or was used outside its lifecycle."""
+
+
+class RecorderError(RtctlError):
+    """The recorder cannot write where it was told to."""

@@ -1,0 +1,178 @@
+"""Friction models with explicit state, integrated by stable exact updates over a step.
+
+Each model advances its state over a step h with the velocity v held and returns the friction
+force for that step. The bristle states are stiff next to a small inertia, so no model uses
+explicit Euler on them: over a step with v held, every bristle law here is the linear ODE
+ż = a − b·z, whose exact solution is stable at any h (`relax`).
+
+Plants also pass `stop_force`, the friction that would bring the velocity to exactly zero at the
+end of the step; only the static model, which has no state to hold it still, uses it (Karnopp's
+stick band).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+from rtctl.config import FrictionConfig, FrictionParams
+
+
+def stribeck(v: float, fs: float, fc: float, vs: float) -> float:
+    """g(v) = Fc + (Fs − Fc)·exp(−(v/vs)²)."""
+    r = v / vs
+    return fc + (fs - fc) * math.exp(-r * r)
+
+
+def relax(z: float, a: float, b: float, h: float) -> float:
+    """Exact solution after h of ż = a − b·z (b ≥ 0) with a and b held."""
+    bh = b * h
+    if bh < 1e-12:
+        return z + a * h
+    z_inf = a / b
+    return z_inf + (z - z_inf) * math.exp(-bh)
+
+
+def _sign(v: float) -> float:
+    return 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
+
+
+class FrictionModel(Protocol):
+    # ∂F/∂v that a plant may treat implicitly (the stiff damping in the bristle law).
+    implicit_damping: float
+
+    def reset(self, velocity: float) -> None:
+        """Put the state where a long run at this constant velocity would leave it."""
+
+    def step(self, v: float, h: float, stop_force: float, injection: float = 0.0) -> float:
+        """Advance over h with v held; return the friction force over the step.
+
+        `injection` is added to every bristle rate: an observer's correction term (0 in a
+        plant)."""
+
+
+class NoFriction:
+    implicit_damping = 0.0
+
+    def reset(self, velocity: float) -> None:
+        pass
+
+    def step(self, v: float, h: float, stop_force: float, injection: float = 0.0) -> float:
+        return 0.0
+
+
+class StaticFriction:
+    """Coulomb + viscous + Stribeck, F = sgn(v)·g(v) + σ2·v, with Karnopp stiction.
+
+    At rest (or about to cross zero within the step) the contact holds any force up to Fs;
+    beyond that it breaks away.
+    """
+
+    implicit_damping = 0.0
+
+    def __init__(self, p: FrictionParams) -> None:
+        self.fs, self.fc, self.vs, self.sigma2 = p.fs, p.fc, p.vs, p.sigma2
+        self.stuck = False
+
+    def reset(self, velocity: float) -> None:
+        self.stuck = velocity == 0.0
+
+    def step(self, v: float, h: float, stop_force: float, injection: float = 0.0) -> float:
+        sliding = _sign(v) * stribeck(v, self.fs, self.fc, self.vs) + self.sigma2 * v
+        # Sticking when at rest, or when the sliding force would carry v through zero.
+        crossing = v == 0.0 or (stop_force - sliding) * v < 0.0
+        if crossing and abs(stop_force) <= self.fs:
+            self.stuck = True
+            return stop_force
+        self.stuck = False
+        if v == 0.0:
+            return math.copysign(self.fs, stop_force)  # breakaway
+        return sliding
+
+
+class LuGreFriction:
+    """LuGre: ż = v − σ0·|v|/g(v)·z, F = σ0·z + σ1·ż + σ2·v (ż averaged over the step)."""
+
+    def __init__(self, p: FrictionParams) -> None:
+        self.fs, self.fc, self.vs = p.fs, p.fc, p.vs
+        self.sigma0, self.sigma1, self.sigma2 = p.sigma0, p.sigma1, p.sigma2
+        self.implicit_damping = p.sigma1 + p.sigma2
+        self.z = 0.0
+
+    def steady_z(self, v: float) -> float:
+        return _sign(v) * stribeck(v, self.fs, self.fc, self.vs) / self.sigma0
+
+    def reset(self, velocity: float) -> None:
+        self.z = self.steady_z(velocity)
+
+    def step(self, v: float, h: float, stop_force: float, injection: float = 0.0) -> float:
+        z0 = self.z
+        b = self.sigma0 * abs(v) / stribeck(v, self.fs, self.fc, self.vs)
+        z1 = relax(z0, v + injection, b, h)
+        self.z = z1
+        return self.sigma0 * z1 + self.sigma1 * (z1 - z0) / h + self.sigma2 * v
+
+
+class GmsFriction:
+    """Generalised Maxwell-slip: N elements, each stuck (ż = v) or slipping toward α·g(v)/k.
+
+    An element slips once its spring force reaches α_i·g(v) and sticks again only when the
+    velocity reverses; the flag is tracked rather than read off |z| (which chatters), and z is
+    clamped at the limit where the element starts to slip.
+    """
+
+    def __init__(self, p: FrictionParams) -> None:
+        self.fs, self.fc, self.vs, self.sigma2 = p.fs, p.fc, p.vs, p.sigma2
+        g = p.gms
+        n = g.elements
+        self.alphas = list(g.alphas())
+        self.k = g.stiffness
+        self.sigma1 = g.damping
+        self.c = g.attraction
+        self.implicit_damping = n * g.damping + p.sigma2
+        self.z = [0.0] * n
+        self.slipping = [False] * n
+        self.direction = [0.0] * n  # sign of v when the element started to slip
+
+    def reset(self, velocity: float) -> None:
+        s = _sign(velocity)
+        g = stribeck(velocity, self.fs, self.fc, self.vs)
+        for i, alpha in enumerate(self.alphas):
+            self.z[i] = s * alpha * g / self.k
+            self.slipping[i] = s != 0.0
+            self.direction[i] = s
+
+    def step(self, v: float, h: float, stop_force: float, injection: float = 0.0) -> float:
+        g = stribeck(v, self.fs, self.fc, self.vs)
+        s = _sign(v)
+        k, c = self.k, self.c
+        z, slipping, direction = self.z, self.slipping, self.direction
+        spring = 0.0
+        rate = 0.0
+        for i, alpha in enumerate(self.alphas):
+            z0 = z[i]
+            limit = alpha * g / k
+            if slipping[i] and direction[i] * v <= 0.0:
+                slipping[i] = False  # velocity reversed (or stopped): the element sticks
+            if slipping[i]:
+                z1 = relax(z0, s * c + injection, c * k / (alpha * g), h)
+            else:
+                z1 = z0 + (v + injection) * h
+                if z1 * s >= limit:
+                    z1 = s * limit
+                    slipping[i] = True
+                    direction[i] = s
+            z[i] = z1
+            spring += z1
+            rate += z1 - z0
+        return k * spring + self.sigma1 * rate / h + self.sigma2 * v
+
+
+def make_friction(cfg: FrictionConfig) -> FrictionModel:
+    if cfg.kind == "none":
+        return NoFriction()
+    if cfg.kind == "stribeck":
+        return StaticFriction(cfg)
+    if cfg.kind == "lugre":
+        return LuGreFriction(cfg)
+    return GmsFriction(cfg)

@@ -1,0 +1,123 @@
+"""The hardware abstraction the loop drives, and the registry of backends that provide it.
+
+Lifecycle as in ros2_control: configure → activate → (read / write)* → deactivate → shutdown.
+Inactive hardware can be read but refuses commands. read and write return a Status rather than
+raising, so a lost frame sends the loop to its safe path instead of unwinding the hot path.
+Backends are named here and imported on demand, so rtctl never imports drivers or sim itself.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import TYPE_CHECKING, Protocol
+
+from rtctl.errors import HardwareError
+
+if TYPE_CHECKING:
+    from rtctl.config import RunConfig
+
+
+class Status(IntEnum):
+    OK = 0
+    NO_FEEDBACK = 1  # no valid feedback matched this cycle's SYNC before the deadline
+    INACTIVE = 2  # a command was refused because the hardware is not active
+    BUS_ERROR = 3  # the bus refused a frame
+
+
+@dataclass(slots=True)
+class Measurement:
+    """Filled in place by `read` each cycle (no allocation per cycle)."""
+
+    position: float = 0.0  # rad at the load, unwrapped
+    velocity: float = 0.0  # rad/s at the load
+    amplifier_state: int = 0
+    applied: float = 0.0  # the command the amplifier reports it applies
+    saturated: bool = False
+    counter: int = 0  # SYNC counter this feedback answers
+    sync_to_feedback_s: float = 0.0  # on the monotonic clock, SYNC sent to feedback matched
+
+
+@dataclass(slots=True)
+class LinkCounters:
+    syncs: int = 0
+    feedback: int = 0
+    lost_feedback: int = 0
+    stale_frames: int = 0  # a counter from an earlier cycle
+    malformed_frames: int = 0  # wrong length or checksum
+    unknown_frames: int = 0
+    error_frames: int = 0
+    commands: int = 0
+    refused_commands: int = 0
+    send_errors: int = 0
+    heartbeats: int = 0
+
+
+class ServoHardware(Protocol):
+    measurement: Measurement
+    counters: LinkCounters
+
+    @property
+    def active(self) -> bool: ...
+
+    def configure(self) -> None: ...
+
+    def activate(self) -> None: ...
+
+    def read(self) -> Status: ...
+
+    def write(self, command: float) -> Status: ...
+
+    def deactivate(self) -> None: ...
+
+    def shutdown(self) -> None: ...
+
+
+class FrameSink(Protocol):
+    """Where the driver reports each frame: t, id, dlc, data (two little-endian 32-bit words)
+    and direction (1.0 received, 0.0 sent)."""
+
+    def push(self, *values: float) -> None: ...
+
+
+class RowSink(Protocol):
+    def push(self, *values: float) -> None: ...
+
+
+@dataclass
+class Backend:
+    """What a backend factory returns: the hardware and what else it started (sim device)."""
+
+    hardware: ServoHardware
+    close: Callable[[], None] = lambda: None
+    extras: dict[str, object] = field(default_factory=dict)
+
+
+class BackendFactory(Protocol):
+    def __call__(
+        self,
+        config: RunConfig,
+        now: Callable[[], float],
+        frame_sink: FrameSink | None,
+        plant_sink: RowSink | None,
+        initial_velocity: float,
+    ) -> Backend: ...
+
+
+# name -> "module:function", imported on demand (python-can's interface registry does this).
+BACKENDS = {
+    "sim": "sim.backend:open_sim_backend",
+    "can": "drivers.backend:open_can_backend",
+}
+
+
+def backend_factory(name: str) -> BackendFactory:
+    try:
+        target = BACKENDS[name]
+    except KeyError:
+        raise HardwareError(f"no backend named {name!r}; known: {', '.join(BACKENDS)}") from None
+    module_name, _, attr = target.partition(":")
+    factory: BackendFactory = getattr(importlib.import_module(module_name), attr)
+    return factory

@@ -1,0 +1,182 @@
+"""The rig protocol: config/testbed.dbc compiled once into pure encode/decode functions.
+
+cantools reads the DBC (the contract lives in data); the hot path does not call cantools per
+frame, because its encode/decode costs tens of microseconds. Instead each message's signal
+layout (start bit, length, sign, scale, offset) is taken from cantools once and packed with
+integer shifts. Tests check these codecs against cantools itself. The driver and the simulated
+rig device both import this module, so the two ends of the bus cannot drift apart.
+
+Frames that carry a `Checksum` signal protect bytes 0..6 and the frame id with CRC-8/SAE-J1850;
+`Counter` signals roll over at 256.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from rtctl.crc import TABLE
+from rtctl.errors import ProtocolError
+
+
+def config_dir() -> Path:
+    """The folder of shipped configs: inside the installed package, else the source tree."""
+    packaged = Path(str(resources.files("rtctl"))) / "_config"
+    if packaged.is_dir():
+        return packaged
+    return Path(__file__).resolve().parent.parent / "config"
+
+
+def default_dbc_path() -> Path:
+    return config_dir() / "testbed.dbc"
+
+
+@dataclass(frozen=True)
+class SignalLayout:
+    name: str
+    start: int
+    length: int
+    signed: bool
+    scale: float
+    offset: float
+    integer: bool  # scale 1 and offset 0: decoded as int, not float
+
+    @property
+    def raw_min(self) -> int:
+        return -(1 << (self.length - 1)) if self.signed else 0
+
+    @property
+    def raw_max(self) -> int:
+        return (1 << (self.length - 1)) - 1 if self.signed else (1 << self.length) - 1
+
+
+class FrameLayout:
+    """One DBC message as a pure codec. `pack` saturates values to each signal's raw range."""
+
+    def __init__(self, name: str, frame_id: int, length: int, signals: list[SignalLayout]):
+        self.name = name
+        self.frame_id = frame_id
+        self.length = length
+        self.signals = tuple(s for s in signals if s.name != "Checksum")
+        self.names = tuple(s.name for s in self.signals)
+        checksum = [s for s in signals if s.name == "Checksum"]
+        self.has_checksum = bool(checksum)
+        if checksum:
+            c = checksum[0]
+            if c.length != 8 or c.start != 8 * (length - 1) or c.signed:
+                raise ProtocolError(f"{name}: Checksum must be the unsigned last byte")
+        # CRC of the frame id, computed once: the per-frame CRC continues from it.
+        crc = 0xFF
+        for b in (frame_id & 0xFF, (frame_id >> 8) & 0xFF):
+            crc = TABLE[crc ^ b]
+        self._id_crc = crc
+        self._plan = tuple(
+            (s.start, (1 << s.length) - 1, s.signed, 1 << (s.length - 1), 1 << s.length,
+             s.scale, s.offset, s.integer, s.raw_min, s.raw_max)
+            for s in self.signals
+        )
+
+    def index(self, name: str) -> int:
+        return self.names.index(name)
+
+    def checksum(self, data: bytes | bytearray) -> int:
+        crc = self._id_crc
+        for b in data[: self.length - 1]:
+            crc = TABLE[crc ^ b]
+        return crc ^ 0xFF
+
+    def pack(self, *values: float) -> bytes:
+        word = 0
+        for value, (start, mask, _s, _h, _f, scale, offset, _i, lo, hi) in zip(
+            values, self._plan, strict=True
+        ):
+            raw = round((value - offset) / scale)
+            raw = lo if raw < lo else (hi if raw > hi else raw)
+            word |= (raw & mask) << start
+        data = word.to_bytes(self.length, "little")
+        if self.has_checksum:
+            return data[:-1] + bytes((self.checksum(data),))
+        return data
+
+    def unpack(self, data: bytes | bytearray) -> tuple[Any, ...] | None:
+        """Signal values in DBC order, or None if the length or the checksum is wrong."""
+        if len(data) != self.length:
+            return None
+        if self.has_checksum and data[-1] != self.checksum(data):
+            return None
+        word = int.from_bytes(data, "little")
+        out = []
+        for start, mask, signed, half, full, scale, offset, integer, _lo, _hi in self._plan:
+            raw = (word >> start) & mask
+            if signed and raw >= half:
+                raw -= full
+            out.append(raw if integer else raw * scale + offset)
+        return tuple(out)
+
+
+REQUIRED = {
+    "Sync": ("Counter",),
+    "EncoderFeedback": ("Counter", "Position", "Velocity"),
+    "AmplifierStatus": ("Counter", "State", "FaultCode", "Applied", "Saturated",
+                        "WatchdogTripped"),
+    "AmplifierCommand": ("Counter", "Enable", "FaultReset", "Command"),
+    "ControllerHeartbeat": ("State", "Counter"),
+    "ServoHeartbeat": ("State", "Counter"),
+}
+
+# Amplifier states as the DBC's VAL_ table names them.
+AMP_DISABLED, AMP_ENABLED, AMP_FAULT = 0, 1, 2
+# Heartbeat states.
+NODE_BOOT, NODE_OPERATIONAL, NODE_STOPPED = 0, 1, 2
+
+
+class TestbedProtocol:
+    """All frames of the test-bed, by role. Signals are in the order REQUIRED lists them."""
+
+    def __init__(self, frames: dict[str, FrameLayout]):
+        self.frames = frames
+        self.sync = frames["Sync"]
+        self.feedback = frames["EncoderFeedback"]
+        self.status = frames["AmplifierStatus"]
+        self.command = frames["AmplifierCommand"]
+        self.controller_heartbeat = frames["ControllerHeartbeat"]
+        self.servo_heartbeat = frames["ServoHeartbeat"]
+        self.by_id = {f.frame_id: f for f in frames.values()}
+
+
+def _layout_from_cantools(msg: Any) -> FrameLayout:
+    signals = []
+    for s in msg.signals:
+        if s.byte_order != "little_endian":
+            raise ProtocolError(f"{msg.name}.{s.name}: only little-endian signals are supported")
+        scale, offset = float(s.scale), float(s.offset)
+        signals.append(SignalLayout(s.name, s.start, s.length, s.is_signed, scale, offset,
+                                    scale == 1.0 and offset == 0.0))
+    return FrameLayout(msg.name, msg.frame_id, msg.length, signals)
+
+
+@functools.lru_cache(maxsize=8)
+def load_protocol(path: str | None = None) -> TestbedProtocol:
+    """Load and check the DBC (the packaged one by default); raise ProtocolError if it lacks
+    a message or signal the protocol needs, or orders the signals differently."""
+    import cantools  # late: only loading needs it
+
+    dbc = Path(path) if path else default_dbc_path()
+    try:
+        db = cantools.database.load_file(str(dbc))
+    except (OSError, cantools.database.UnsupportedDatabaseFormatError) as exc:
+        raise ProtocolError(f"cannot load {dbc}: {exc}") from None
+    frames = {}
+    for name, wanted in REQUIRED.items():
+        try:
+            msg = db.get_message_by_name(name)
+        except KeyError:
+            raise ProtocolError(f"{dbc}: no message {name}") from None
+        layout = _layout_from_cantools(msg)
+        if layout.names != wanted:
+            raise ProtocolError(f"{dbc}: {name} signals are {layout.names}, expected {wanted}")
+        frames[name] = layout
+    return TestbedProtocol(frames)

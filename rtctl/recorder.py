@@ -1,0 +1,204 @@
+"""The recorder: a separate process that drains the rings into an MCAP file.
+
+The loop never waits on it: rows go through shared-memory rings (see ring.py) and the rare
+events through a pipe. MCAP encoding, JSON and zstd compression all happen here, on the other
+core, away from the loop's GIL.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import time
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+import orjson
+
+from rtctl import topics
+from rtctl.errors import RecorderError
+from rtctl.ring import RingSpec, ShmRing
+
+BATCH_ROWS = 512  # rows taken from one ring before looking at the others
+IDLE_SLEEP_S = 0.002
+
+
+@dataclass
+class RecorderStats:
+    path: str
+    messages: dict[str, int] = field(default_factory=dict)
+    dropped: dict[str, int] = field(default_factory=dict)
+    bytes: int = 0
+
+
+def check_writable(path: Path) -> None:
+    """Fail before the run starts if the MCAP cannot be created where asked."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "wb"):
+            pass
+    except OSError as exc:
+        raise RecorderError(f"cannot write {path}: {exc.strerror}") from None
+
+
+class Recorder:
+    """Owns the rings and the recorder process (parent side)."""
+
+    def __init__(self, path: Path, metadata: dict[str, str], *, cycle_capacity: int,
+                 can_capacity: int, with_plant: bool, with_can: bool,
+                 time_base_ns: int) -> None:
+        check_writable(path)
+        self.path = path
+        self.cycle = ShmRing.create(len(topics.CYCLE_FIELDS), cycle_capacity)
+        self.plant = ShmRing.create(len(topics.PLANT_FIELDS), cycle_capacity) \
+            if with_plant else None
+        self.can = ShmRing.create(len(topics.CAN_FIELDS), can_capacity) if with_can else None
+        ctx = mp.get_context("spawn")
+        self._conn, child_conn = ctx.Pipe()
+        specs = {
+            "cycle": self.cycle.spec,
+            "plant": self.plant.spec if self.plant else None,
+            "can": self.can.spec if self.can else None,
+        }
+        self._process = ctx.Process(
+            target=_recorder_main, name="rtctl-recorder", daemon=True,
+            args=(str(path), metadata, specs, time_base_ns, child_conn),
+        )
+        self._closed = False
+
+    def start(self) -> None:
+        self._process.start()
+        # Wait until the file is open, so an error surfaces before the loop starts.
+        if not self._conn.poll(30.0):
+            raise RecorderError("the recorder process did not start")
+        reply = orjson.loads(self._conn.recv_bytes())
+        if reply.get("error"):
+            raise RecorderError(reply["error"])
+
+    def event(self, t: float, level: str, kind: str, message: str) -> None:
+        if not self._closed:
+            self._conn.send_bytes(orjson.dumps(
+                {"op": "event", "t": t, "level": level, "kind": kind, "message": message}))
+
+    def close(self) -> RecorderStats:
+        """Drain everything, finish the file, and stop the process."""
+        stats = RecorderStats(str(self.path))
+        if self._closed:
+            return stats
+        self._closed = True
+        try:
+            if self._process.is_alive():
+                self._conn.send_bytes(orjson.dumps({"op": "stop"}))
+                if self._conn.poll(120.0):
+                    reply = orjson.loads(self._conn.recv_bytes())
+                    stats.messages = reply["messages"]
+                    stats.bytes = reply["bytes"]
+            self._process.join(timeout=10.0)
+            if self._process.is_alive():
+                self._process.kill()
+        finally:
+            stats.dropped = {"cycle": self.cycle.dropped}
+            rings = [("cycle", self.cycle), ("plant", self.plant), ("can", self.can)]
+            for name, ring in rings:
+                if ring is not None:
+                    stats.dropped[name] = ring.dropped
+                    ring.close()
+            self._conn.close()
+        return stats
+
+
+# -- the recorder process ------------------------------------------------------------------------
+
+class _McapSink:
+    def __init__(self, path: str, metadata: dict[str, str], time_base_ns: int) -> None:
+        from mcap.writer import CompressionType, Writer
+
+        self._file = open(path, "wb")  # noqa: SIM115 (closed in finish)
+        self.writer = Writer(self._file, compression=CompressionType.ZSTD)
+        self.writer.start(profile="", library="rtctl")
+        self.channels: dict[str, int] = {}
+        self.counts: dict[str, int] = {}
+        for topic, (name, schema) in topics.SCHEMAS.items():
+            sid = self.writer.register_schema(name=name, encoding="jsonschema", data=schema)
+            self.channels[topic] = self.writer.register_channel(
+                topic=topic, message_encoding="json", schema_id=sid)
+            self.counts[topic] = 0
+        self.writer.add_metadata("rtctl", metadata)
+        self.time_base_ns = time_base_ns
+
+    def write(self, topic: str, t: float, payload: bytes) -> None:
+        seq = self.counts[topic]
+        self.counts[topic] = seq + 1
+        stamp = self.time_base_ns + round(t * 1e9)
+        self.writer.add_message(self.channels[topic], stamp, payload, stamp, seq)
+
+    def finish(self) -> int:
+        self.writer.finish()
+        self._file.close()
+        return os.path.getsize(self._file.name)
+
+
+def _write_cycles(sink: _McapSink, block: Any) -> None:
+    dumps = orjson.dumps
+    write = sink.write
+    for r in block.tolist():
+        t = r[0]
+        write(topics.CONTROL, t, dumps({
+            "t": t, "cycle": int(r[1]), "reference": r[2], "velocity": r[3], "error": r[4],
+            "u": r[5], "u_pi": r[6], "u_comp": r[7], "position": r[8], "status": int(r[9])}))
+        write(topics.TIMING, t, dumps({
+            "t": t, "cycle": int(r[1]), "wake_latency_us": r[10], "sync_to_feedback_us": r[11],
+            "compute_us": r[12], "command_sent_us": r[13], "overrun": r[14] != 0.0}))
+
+
+def _write_plant(sink: _McapSink, block: Any) -> None:
+    dumps = orjson.dumps
+    for r in block.tolist():
+        sink.write(topics.PLANT, r[0], dumps({
+            "t": r[0], "velocity": r[1], "friction": r[2], "command": r[3], "position": r[4]}))
+
+
+def _write_can(sink: _McapSink, block: Any) -> None:
+    dumps = orjson.dumps
+    for t, fid, dlc, lo, hi, rx in block.tolist():
+        data = (int(lo) | int(hi) << 32).to_bytes(8, "little")[: int(dlc)]
+        sink.write(topics.CAN, t, dumps({
+            "t": t, "id": int(fid), "data": data.hex(), "dir": "rx" if rx else "tx"}))
+
+
+def _recorder_main(path: str, metadata: dict[str, str], specs: dict[str, RingSpec | None],
+                   time_base_ns: int, conn: Connection) -> None:
+    try:
+        sink = _McapSink(path, metadata, time_base_ns)
+        rings = [(ShmRing.attach(spec), writer) for key, writer in
+                 (("cycle", _write_cycles), ("plant", _write_plant), ("can", _write_can))
+                 if (spec := specs[key]) is not None]
+    except Exception as exc:  # report, don't die silently: the parent is waiting
+        conn.send_bytes(orjson.dumps({"error": f"recorder: {exc}"}))
+        return
+    conn.send_bytes(orjson.dumps({"ok": True}))
+    stopping = False
+    while True:
+        moved = 0
+        for ring, writer in rings:
+            block = ring.take(BATCH_ROWS)
+            if len(block):
+                writer(sink, block)
+                moved += len(block)
+        while conn.poll():
+            msg = orjson.loads(conn.recv_bytes())
+            if msg["op"] == "stop":
+                stopping = True
+            else:
+                sink.write(topics.EVENTS, msg["t"], orjson.dumps(
+                    {k: msg[k] for k in ("t", "level", "kind", "message")}))
+        if not moved:
+            if stopping:
+                break
+            time.sleep(IDLE_SLEEP_S)
+    size = sink.finish()
+    for ring, _ in rings:
+        ring.close()
+    conn.send_bytes(orjson.dumps({"messages": sink.counts, "bytes": size}))

@@ -1,0 +1,1 @@
+"""The simulated rig: plants with friction, and a device that answers on the CAN bus."""

@@ -1,0 +1,74 @@
+"""Rigid-body plants with friction: J·ω̇ = b·u − B·ω − F(ω, state).
+
+`paper` is the paper's normalised servo (u a torque, b = 1, B = 0); `srv02` the Table I
+DC servo seen at the load (u the armature voltage, b = A·Km/Ra, B = A²·Km·Kb/Ra, J = J_l +
+A²·J_m), armature inductance neglected as in the paper's eq. 1.
+
+Each sub-step treats the linear damping (back-EMF plus the friction model's stiff bristle
+damping) implicitly and the rest explicitly, so the step stays stable for the srv02's 17 ms
+time constant and for LuGre's σ1 at any sub-step the user picks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rtctl.config import PlantConfig
+from rtctl.friction import FrictionModel
+
+
+@dataclass(frozen=True)
+class PlantParameters:
+    inertia: float  # J, kg·m² at the load
+    input_gain: float  # b: torque per unit command
+    damping: float  # B: linear damping not counted as friction (back-EMF)
+
+
+def plant_parameters(cfg: PlantConfig) -> PlantParameters:
+    if cfg.kind == "paper":
+        return PlantParameters(cfg.inertia, 1.0, 0.0)
+    p = cfg.srv02
+    return PlantParameters(
+        inertia=p.j_load + p.gear**2 * p.j_motor,
+        input_gain=p.gear * p.km / p.ra,
+        damping=p.gear**2 * p.km * p.kb / p.ra,
+    )
+
+
+class Plant:
+    def __init__(self, params: PlantParameters, friction: FrictionModel) -> None:
+        self.params = params
+        self.friction = friction
+        self.position = 0.0
+        self.velocity = 0.0
+        self.friction_force = 0.0  # over the last sub-step
+
+    def reset(self, velocity: float = 0.0, position: float = 0.0) -> None:
+        self.position = position
+        self.velocity = velocity
+        self.friction.reset(velocity)
+        self.friction_force = 0.0
+
+    def advance(self, command: float, duration: float, substeps: int) -> None:
+        """Hold `command` for `duration` seconds, integrated in `substeps` equal steps."""
+        if duration <= 0.0:
+            return
+        h = duration / substeps
+        j = self.params.inertia
+        torque = self.params.input_gain * command
+        b = self.params.damping
+        model = self.friction
+        c = model.implicit_damping
+        w = self.velocity
+        x = self.position
+        f = self.friction_force
+        for _ in range(substeps):
+            # The friction that would stop the load exactly at the end of this sub-step.
+            stop = torque + (j / h + c) * w
+            f = model.step(w, h, stop)
+            w_next = (j * w + h * (torque - f + c * w)) / (j + h * (c + b))
+            x += 0.5 * h * (w + w_next)
+            w = w_next
+        self.velocity = w
+        self.position = x
+        self.friction_force = f
