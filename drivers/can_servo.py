@@ -4,7 +4,12 @@ rig device (python-can's virtual bus).
 Each `read` sends SYNC and waits, against a deadline, for the encoder feedback and amplifier
 status whose counter matches it. Anything else that arrives is sorted and counted: stale
 counters, wrong lengths and bad checksums, unknown ids, error frames. Nothing that arrives can
-raise out of the driver. Frames are built once and refilled in place.
+raise out of the driver. Frames are built once and reused.
+
+Payloads are assigned as immutable `bytes` rather than written into the frame's bytearray:
+python-can's virtual bus deep-copies each frame it delivers, and deepcopy takes bytes by
+reference but copies a bytearray through the generic reduce machinery (about 4 µs a frame, a
+third of the lockstep cycle). python-can's other interfaces read `data` as any bytes-like.
 """
 
 from __future__ import annotations
@@ -77,6 +82,7 @@ class CanServoDriver:
                                data=bytearray(length))
 
         self._sync = frame(p.sync.frame_id, p.sync.length)
+        self._sync_payloads = [p.sync.pack(c) for c in range(256)]
         self._command = frame(p.command.frame_id, p.command.length)
         self._heartbeat = frame(p.controller_heartbeat.frame_id, p.controller_heartbeat.length)
         self._feedback_id = p.feedback.frame_id
@@ -118,7 +124,7 @@ class CanServoDriver:
         if not self._configured:
             return Status.INACTIVE
         self._sync_counter = counter = (self._sync_counter + 1) & 0xFF
-        self._sync.data[0] = counter
+        self._sync.data = self._sync_payloads[counter]
         if not self._send(self._sync):
             return Status.BUS_ERROR
         self.counters.syncs += 1
@@ -169,7 +175,7 @@ class CanServoDriver:
     def _accept(self, msg: can.Message, counter: int) -> int:
         """Sort one received frame; 1 matched feedback, 2 matched status, 0 anything else."""
         if self.frame_sink is not None:
-            self._log(msg, 1.0)
+            self._log(msg, 1)
         if msg.is_error_frame:
             self.counters.error_frames += 1
             return 0
@@ -228,7 +234,7 @@ class CanServoDriver:
 
     def _send_command(self, command: float, enable: bool) -> bool:
         self._command_counter = (self._command_counter + 1) & 0xFF
-        self._command.data[:] = self.protocol.command.pack(
+        self._command.data = self.protocol.command.pack(
             self._command_counter, 1 if enable else 0, 0, command
         )
         ok = self._send(self._command)
@@ -238,7 +244,7 @@ class CanServoDriver:
 
     def _send_heartbeat(self, state: int) -> None:
         self._heartbeat_counter = (self._heartbeat_counter + 1) & 0xFF
-        self._heartbeat.data[:] = self.protocol.controller_heartbeat.pack(
+        self._heartbeat.data = self.protocol.controller_heartbeat.pack(
             state, self._heartbeat_counter
         )
         self._send(self._heartbeat)
@@ -250,13 +256,10 @@ class CanServoDriver:
             self.counters.send_errors += 1
             return False
         if self.frame_sink is not None:
-            self._log(msg, 0.0)
+            self._log(msg, 0)
         return True
 
-    def _log(self, msg: can.Message, direction: float) -> None:
-        data = bytes(msg.data).ljust(8, b"\0")
+    def _log(self, msg: can.Message, direction: int) -> None:
         assert self.frame_sink is not None
-        self.frame_sink.push(
-            self.now(), msg.arbitration_id, msg.dlc,
-            int.from_bytes(data[:4], "little"), int.from_bytes(data[4:8], "little"), direction,
-        )
+        self.frame_sink.push(self.now(), msg.arbitration_id, msg.dlc, direction,
+                             bytes(msg.data))

@@ -76,8 +76,7 @@ class ServoHardware(Protocol):
 
 
 class FrameSink(Protocol):
-    """Where the driver reports each frame: t, id, dlc, data (two little-endian 32-bit words)
-    and direction (1.0 received, 0.0 sent)."""
+    """Where the driver reports each frame: t, id, dlc, direction (1 received, 0 sent), data."""
 
     def push(self, *values: float) -> None: ...
 

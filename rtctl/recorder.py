@@ -51,10 +51,9 @@ class Recorder:
                  time_base_ns: int) -> None:
         check_writable(path)
         self.path = path
-        self.cycle = ShmRing.create(len(topics.CYCLE_FIELDS), cycle_capacity)
-        self.plant = ShmRing.create(len(topics.PLANT_FIELDS), cycle_capacity) \
-            if with_plant else None
-        self.can = ShmRing.create(len(topics.CAN_FIELDS), can_capacity) if with_can else None
+        self.cycle = ShmRing.create(topics.CYCLE_LAYOUT, cycle_capacity)
+        self.plant = ShmRing.create(topics.PLANT_LAYOUT, cycle_capacity) if with_plant else None
+        self.can = ShmRing.create(topics.CAN_LAYOUT, can_capacity) if with_can else None
         ctx = mp.get_context("spawn")
         self._conn, child_conn = ctx.Pipe()
         specs = {
@@ -69,12 +68,21 @@ class Recorder:
         self._closed = False
 
     def start(self) -> None:
-        self._process.start()
-        # Wait until the file is open, so an error surfaces before the loop starts.
-        if not self._conn.poll(30.0):
-            raise RecorderError("the recorder process did not start")
-        reply = orjson.loads(self._conn.recv_bytes())
+        """Start the process and wait until its file is open, so that an error surfaces
+        before the loop starts; on failure everything is released."""
+        try:
+            self._process.start()
+            if not self._conn.poll(30.0):
+                raise RecorderError("the recorder process did not start in 30 s")
+            reply = orjson.loads(self._conn.recv_bytes())
+        except (EOFError, OSError) as exc:
+            self.close()
+            raise RecorderError(f"the recorder process died at start: {exc!r}") from None
+        except RecorderError:
+            self.close()
+            raise
         if reply.get("error"):
+            self.close()
             raise RecorderError(reply["error"])
 
     def event(self, t: float, level: str, kind: str, message: str) -> None:
@@ -90,14 +98,18 @@ class Recorder:
         self._closed = True
         try:
             if self._process.is_alive():
-                self._conn.send_bytes(orjson.dumps({"op": "stop"}))
-                if self._conn.poll(120.0):
-                    reply = orjson.loads(self._conn.recv_bytes())
-                    stats.messages = reply["messages"]
-                    stats.bytes = reply["bytes"]
-            self._process.join(timeout=10.0)
-            if self._process.is_alive():
-                self._process.kill()
+                try:
+                    self._conn.send_bytes(orjson.dumps({"op": "stop"}))
+                    if self._conn.poll(120.0):
+                        reply = orjson.loads(self._conn.recv_bytes())
+                        stats.messages = reply["messages"]
+                        stats.bytes = reply["bytes"]
+                except (EOFError, OSError):
+                    pass  # the process is gone; what it flushed is on disk
+            if self._process.pid is not None:
+                self._process.join(timeout=10.0)
+                if self._process.is_alive():
+                    self._process.kill()
         finally:
             stats.dropped = {"cycle": self.cycle.dropped}
             rings = [("cycle", self.cycle), ("plant", self.plant), ("can", self.can)]
@@ -162,10 +174,11 @@ def _write_plant(sink: _McapSink, block: Any) -> None:
 
 def _write_can(sink: _McapSink, block: Any) -> None:
     dumps = orjson.dumps
-    for t, fid, dlc, lo, hi, rx in block.tolist():
-        data = (int(lo) | int(hi) << 32).to_bytes(8, "little")[: int(dlc)]
+    for t, fid, dlc, rx, _pad, data in block.tolist():
+        # numpy's S8 drops trailing zero bytes; the DLC says how many there were.
+        payload = data.ljust(dlc, b"\0")[:dlc]
         sink.write(topics.CAN, t, dumps({
-            "t": t, "id": int(fid), "data": data.hex(), "dir": "rx" if rx else "tx"}))
+            "t": t, "id": fid, "data": payload.hex(), "dir": "rx" if rx else "tx"}))
 
 
 def _recorder_main(path: str, metadata: dict[str, str], specs: dict[str, RingSpec | None],

@@ -1,13 +1,13 @@
-"""A single-producer, single-consumer ring of fixed-width float64 rows in shared memory.
+"""A single-producer, single-consumer ring of fixed-size records in shared memory.
 
-The loop pushes a row per cycle with one `struct.pack_into` and a counter store: no lock, no
-allocation beyond the argument tuple, never a wait. When the ring is full the row is dropped
+The producer pushes a record with one `struct.pack_into` and a counter store: no lock, no
+allocation beyond the argument tuple, never a wait. When the ring is full the record is dropped
 and counted; the consumer (the recorder process) reads whole blocks as numpy arrays.
 
-Layout: a 64-byte header of uint64 counters (written, read, dropped), then capacity × width
-doubles. The producer writes the row before it publishes the new write count, and the consumer
-reads rows before it publishes the new read count; aligned 8-byte stores are atomic on the
-platforms this runs on, so neither side ever sees a half-published counter.
+Layout: a 64-byte header of uint64 counters (written, read, dropped), then capacity records.
+The producer writes the record before it publishes the new write count, and the consumer
+copies records out before it publishes the new read count; aligned 8-byte stores are atomic on
+the platforms this runs on, so neither side ever sees a half-published counter.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 from multiprocessing import shared_memory
+from typing import Any
 
 import numpy as np
 
@@ -23,34 +24,50 @@ WRITTEN, READ, DROPPED = 0, 1, 2
 
 
 @dataclass(frozen=True)
+class RecordLayout:
+    """A record as `struct` packs it and as numpy reads it; the two must have one size."""
+
+    fmt: str
+    dtype: Any  # anything np.dtype() accepts
+
+    def __post_init__(self) -> None:
+        if struct.calcsize(self.fmt) != np.dtype(self.dtype).itemsize:
+            raise ValueError(f"struct {self.fmt!r} and dtype {self.dtype!r} differ in size")
+
+    @classmethod
+    def floats(cls, width: int) -> RecordLayout:
+        return cls(f"<{width}d", ("<f8", (width,)))
+
+
+@dataclass(frozen=True)
 class RingSpec:
     """What a second process needs to attach to a ring."""
 
     shm_name: str
-    width: int
+    layout: RecordLayout
     capacity: int
 
 
 class ShmRing:
-    def __init__(self, shm: shared_memory.SharedMemory, width: int, capacity: int,
+    def __init__(self, shm: shared_memory.SharedMemory, layout: RecordLayout, capacity: int,
                  owner: bool) -> None:
         self._shm = shm
-        self.width = width
+        self.layout = layout
         self.capacity = capacity
         self.owner = owner
-        self._header = shm.buf[:HEADER_BYTES].cast("Q")
-        self._row = struct.Struct(f"<{width}d")
-        self._row_bytes = 8 * width
         self._buf = shm.buf
-        self._rows = np.ndarray((capacity, width), dtype="<f8", buffer=shm.buf,
-                                offset=HEADER_BYTES)
+        self._header = shm.buf[:HEADER_BYTES].cast("Q")
+        self._pack_into = struct.Struct(layout.fmt).pack_into
+        self._size = struct.calcsize(layout.fmt)
+        self._records = np.ndarray((capacity,), dtype=np.dtype(layout.dtype), buffer=shm.buf,
+                                   offset=HEADER_BYTES)
 
     @classmethod
-    def create(cls, width: int, capacity: int) -> ShmRing:
-        size = HEADER_BYTES + 8 * width * capacity
+    def create(cls, layout: RecordLayout, capacity: int) -> ShmRing:
+        size = HEADER_BYTES + struct.calcsize(layout.fmt) * capacity
         shm = shared_memory.SharedMemory(create=True, size=size)
         shm.buf[:HEADER_BYTES] = bytes(HEADER_BYTES)
-        return cls(shm, width, capacity, owner=True)
+        return cls(shm, layout, capacity, owner=True)
 
     @classmethod
     def attach(cls, spec: RingSpec) -> ShmRing:
@@ -62,21 +79,21 @@ class ShmRing:
             shm = shared_memory.SharedMemory(name=spec.shm_name, track=False)  # type: ignore[call-arg]
         except TypeError:
             shm = shared_memory.SharedMemory(name=spec.shm_name)
-        return cls(shm, spec.width, spec.capacity, owner=False)
+        return cls(shm, spec.layout, spec.capacity, owner=False)
 
     @property
     def spec(self) -> RingSpec:
-        return RingSpec(self._shm.name, self.width, self.capacity)
+        return RingSpec(self._shm.name, self.layout, self.capacity)
 
     # -- producer ----------------------------------------------------------------------------
-    def push(self, *values: float) -> bool:
+    def push(self, *values: Any) -> bool:
         header = self._header
         written = header[WRITTEN]
         if written - header[READ] >= self.capacity:
             header[DROPPED] += 1
             return False
-        self._row.pack_into(self._buf, HEADER_BYTES + (written % self.capacity)
-                            * self._row_bytes, *values)
+        self._pack_into(self._buf, HEADER_BYTES + (written % self.capacity) * self._size,
+                        *values)
         header[WRITTEN] = written + 1
         return True
 
@@ -85,20 +102,19 @@ class ShmRing:
         return int(self._header[WRITTEN] - self._header[READ])
 
     def take(self, limit: int | None = None) -> np.ndarray:
-        """Copy out up to `limit` waiting rows, oldest first, and release them."""
+        """Copy out up to `limit` waiting records, oldest first, and release them."""
         header = self._header
         read = header[READ]
         count = header[WRITTEN] - read
         if limit is not None:
             count = min(count, limit)
-        if count == 0:
-            return np.empty((0, self.width))
         start = read % self.capacity
         end = start + count
         if end <= self.capacity:
-            block = self._rows[start:end].copy()
+            block = self._records[start:end].copy()
         else:
-            block = np.concatenate((self._rows[start:], self._rows[: end - self.capacity]))
+            block = np.concatenate((self._records[start:],
+                                    self._records[: end - self.capacity]))
         header[READ] = read + count
         return block
 
@@ -113,7 +129,7 @@ class ShmRing:
     def close(self) -> None:
         # Views into the buffer must go before the segment can close.
         self._header.release()
-        del self._rows, self._buf
+        del self._records, self._buf, self._pack_into
         self._shm.close()
         if self.owner:
             self._shm.unlink()

@@ -7,6 +7,8 @@ from typing import Any
 
 import orjson
 
+from rtctl.ring import RecordLayout
+
 # Row layouts in the shared-memory rings (all float64).
 CYCLE_FIELDS = (
     "t", "cycle", "reference", "velocity", "error", "u", "u_pi", "u_comp", "position",
@@ -14,7 +16,13 @@ CYCLE_FIELDS = (
     "overrun",
 )
 PLANT_FIELDS = ("t", "velocity", "friction", "command", "position")
-CAN_FIELDS = ("t", "id", "dlc", "lo", "hi", "rx")
+CAN_FIELDS = ("t", "id", "dlc", "rx", "data")
+
+CYCLE_LAYOUT = RecordLayout.floats(len(CYCLE_FIELDS))
+PLANT_LAYOUT = RecordLayout.floats(len(PLANT_FIELDS))
+# A frame as it came: no conversion on the loop's side beyond the struct packing.
+CAN_LAYOUT = RecordLayout("<dIBB2x8s", [("t", "<f8"), ("id", "<u4"), ("dlc", "u1"),
+                                        ("rx", "u1"), ("pad", "V2"), ("data", "S8")])
 
 CONTROL_FIELDS = ("t", "cycle", "reference", "velocity", "error", "u", "u_pi", "u_comp",
                   "position", "status")

@@ -164,9 +164,9 @@ class SimRigDevice:
         self._last_counts = counts
         wrapped = (counts + _HALF) % _WRAP - _HALF
         p = self.protocol
-        self._feedback.data[:] = p.feedback.pack(counter, wrapped, velocity)
-        self.bus.send(self._feedback)
-        self._status.data[:] = p.status.pack(
+        self._feedback.data = p.feedback.pack(counter, wrapped, velocity)
+        self.bus.send(self._feedback)  # bytes payloads: see drivers/can_servo.py
+        self._status.data = p.status.pack(
             counter, self.state, 0, self.applied, self.saturated, False
         )
         self.bus.send(self._status)
@@ -176,6 +176,6 @@ class SimRigDevice:
         if t >= self._next_heartbeat:
             self._next_heartbeat = t + HEARTBEAT_PERIOD_S
             self._heartbeat_counter = (self._heartbeat_counter + 1) & 0xFF
-            self._heartbeat.data[:] = p.servo_heartbeat.pack(NODE_OPERATIONAL,
+            self._heartbeat.data = p.servo_heartbeat.pack(NODE_OPERATIONAL,
                                                               self._heartbeat_counter)
             self.bus.send(self._heartbeat)
