@@ -22,12 +22,14 @@ def open_can_backend(
     del plant_sink, initial_velocity  # a real rig has no plant to log or to start
     bus = open_bus(config.can)
     driver = CanServoDriver(
-        bus, load_protocol(),
+        bus,
+        load_protocol(),
         counts_per_rev=config.encoder.counts_per_rev,
         velocity_source=config.encoder.velocity_source,
         period_s=config.period_s,
         feedback_timeout_s=config.can.feedback_timeout_s,
-        now=now, frame_sink=frame_sink,
+        now=now,
+        frame_sink=frame_sink,
     )
 
     def close() -> None:

@@ -18,8 +18,12 @@ _NO_BITRATE = {"socketcan", "virtual"}
 
 
 def bus_arguments(cfg: CanConfig) -> dict[str, Any]:
-    args: dict[str, Any] = {"interface": cfg.interface, "channel": cfg.channel,
-                            "ignore_config": True, "receive_own_messages": False}
+    args: dict[str, Any] = {
+        "interface": cfg.interface,
+        "channel": cfg.channel,
+        "ignore_config": True,
+        "receive_own_messages": False,
+    }
     if cfg.interface not in _NO_BITRATE:
         args["bitrate"] = cfg.bitrate
     return args
@@ -29,6 +33,4 @@ def open_bus(cfg: CanConfig) -> can.BusABC:
     try:
         return can.Bus(**bus_arguments(cfg))
     except (can.CanError, OSError, ValueError, ImportError) as exc:
-        raise HardwareError(
-            f"cannot open CAN bus {cfg.interface}:{cfg.channel}: {exc}"
-        ) from None
+        raise HardwareError(f"cannot open CAN bus {cfg.interface}:{cfg.channel}: {exc}") from None

@@ -4,12 +4,8 @@ rig device (python-can's virtual bus).
 Each `read` sends SYNC and waits, against a deadline, for the encoder feedback and amplifier
 status whose counter matches it. Anything else that arrives is sorted and counted: stale
 counters, wrong lengths and bad checksums, unknown ids, error frames. Nothing that arrives can
-raise out of the driver. Frames are built once and reused.
-
-Payloads are assigned as immutable `bytes` rather than written into the frame's bytearray:
-python-can's virtual bus deep-copies each frame it delivers, and deepcopy takes bytes by
-reference but copies a bytearray through the generic reduce machinery (about 4 µs a frame, a
-third of the lockstep cycle). python-can's other interfaces read `data` as any bytes-like.
+raise out of the driver. Frames are built once and reused. Payloads are immutable bytes
+(see `rtctl.protocol.set_payload`).
 """
 
 from __future__ import annotations
@@ -22,7 +18,7 @@ import can
 
 from rtctl.errors import HardwareError
 from rtctl.hal import FrameSink, LinkCounters, Measurement, Status
-from rtctl.protocol import NODE_OPERATIONAL, NODE_STOPPED, TestbedProtocol
+from rtctl.protocol import NODE_OPERATIONAL, NODE_STOPPED, TestbedProtocol, set_payload
 
 _WRAP = 1 << 24
 _HALF = 1 << 23
@@ -78,8 +74,9 @@ class CanServoDriver:
         p = self.protocol
 
         def frame(layout_id: int, length: int) -> can.Message:
-            return can.Message(arbitration_id=layout_id, is_extended_id=False,
-                               data=bytearray(length))
+            return can.Message(
+                arbitration_id=layout_id, is_extended_id=False, data=bytearray(length)
+            )
 
         self._sync = frame(p.sync.frame_id, p.sync.length)
         self._sync_payloads = [p.sync.pack(c) for c in range(256)]
@@ -124,7 +121,7 @@ class CanServoDriver:
         if not self._configured:
             return Status.INACTIVE
         self._sync_counter = counter = (self._sync_counter + 1) & 0xFF
-        self._sync.data = self._sync_payloads[counter]
+        set_payload(self._sync, self._sync_payloads[counter])
         if not self._send(self._sync):
             return Status.BUS_ERROR
         self.counters.syncs += 1
@@ -234,8 +231,9 @@ class CanServoDriver:
 
     def _send_command(self, command: float, enable: bool) -> bool:
         self._command_counter = (self._command_counter + 1) & 0xFF
-        self._command.data = self.protocol.command.pack(
-            self._command_counter, 1 if enable else 0, 0, command
+        set_payload(
+            self._command,
+            self.protocol.command.pack(self._command_counter, 1 if enable else 0, 0, command),
         )
         ok = self._send(self._command)
         if ok:
@@ -244,8 +242,8 @@ class CanServoDriver:
 
     def _send_heartbeat(self, state: int) -> None:
         self._heartbeat_counter = (self._heartbeat_counter + 1) & 0xFF
-        self._heartbeat.data = self.protocol.controller_heartbeat.pack(
-            state, self._heartbeat_counter
+        set_payload(
+            self._heartbeat, self.protocol.controller_heartbeat.pack(state, self._heartbeat_counter)
         )
         self._send(self._heartbeat)
 
@@ -261,5 +259,4 @@ class CanServoDriver:
 
     def _log(self, msg: can.Message, direction: int) -> None:
         assert self.frame_sink is not None
-        self.frame_sink.push(self.now(), msg.arbitration_id, msg.dlc, direction,
-                             bytes(msg.data))
+        self.frame_sink.push(self.now(), msg.arbitration_id, msg.dlc, direction, bytes(msg.data))

@@ -22,8 +22,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     from rtctl.run import default_out_path, execute
 
     config = _config_from_args(args)
-    out = Path(args.out) if args.out else (
-        Path(config.log.out) if config.log.out else default_out_path())
+    out = (
+        Path(args.out)
+        if args.out
+        else (Path(config.log.out) if config.log.out else default_out_path())
+    )
     result = execute(config, out)
     print(f"wrote {out}")
     print(result.summary())
@@ -35,8 +38,13 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_paper(args: argparse.Namespace) -> int:
     from rtctl.paper import run_paper
 
-    return run_paper(seeds=args.seeds, duration_s=args.duration, out_dir=Path(args.out),
-                     jobs=args.jobs, first_seed=args.first_seed)
+    return run_paper(
+        seeds=args.seeds,
+        duration_s=args.duration,
+        out_dir=Path(args.out),
+        jobs=args.jobs,
+        first_seed=args.first_seed,
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -45,8 +53,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="run the loop (the simulated rig by default)")
     run.add_argument("--config", help="YAML config (default: the embedded sim scenario)")
-    run.add_argument("--set", action="append", metavar="KEY=VALUE",
-                     help="override a config key, e.g. --set observer.kind=gms")
+    run.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a config key, e.g. --set observer.kind=gms",
+    )
     run.add_argument("--duration", type=float, help="seconds to run (sets duration_s)")
     run.add_argument("--out", help="MCAP file to write (default runs/rtctl-<time>.mcap)")
     run.set_defaults(func=cmd_run)

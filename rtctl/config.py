@@ -41,8 +41,9 @@ class GmsParams:
             return
         key = f"{path}.fractions"
         if len(self.fractions) != self.elements:
-            raise ConfigError(key, f"{self.elements} fractions (one per element)",
-                              len(self.fractions))
+            raise ConfigError(
+                key, f"{self.elements} fractions (one per element)", len(self.fractions)
+            )
         if any(a <= 0.0 for a in self.fractions) or abs(sum(self.fractions) - 1.0) > 1e-9:
             raise ConfigError(key, "positive fractions summing to 1", list(self.fractions))
 
@@ -61,8 +62,7 @@ class FrictionParams:
 
     def check(self, path: str) -> None:
         if self.fc > self.fs:
-            raise ConfigError(f"{path}.fc" if path else "fc", f"at most fs = {self.fs:g}",
-                              self.fc)
+            raise ConfigError(f"{path}.fc" if path else "fc", f"at most fs = {self.fs:g}", self.fc)
 
 
 @dataclass(frozen=True)
@@ -136,7 +136,7 @@ class ControllerConfig:
 @dataclass(frozen=True)
 class ObserverConfig:
     kind: ObserverKind = "lugre"
-    gain: float = setting(0.0, ge=0.0)  # k, injection of the velocity error
+    gain: float = setting(0.25, ge=0.0)  # k, injection of the velocity error
     model: FrictionParams = setting(FrictionParams())
 
 

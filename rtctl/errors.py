@@ -26,8 +26,9 @@ class UnknownKeyError(ConfigError):
         self.expected = "one of " + ", ".join(known)
         self.found = key.rsplit(".", 1)[-1]
         hint = f" (did you mean {suggestion}?)" if suggestion else ""
-        ValueError.__init__(self, f"config: {key}: unknown key{hint}; known keys: "
-                            + ", ".join(known))
+        ValueError.__init__(
+            self, f"config: {key}: unknown key{hint}; known keys: " + ", ".join(known)
+        )
 
 
 class ConfigFileError(RtctlError, ValueError):

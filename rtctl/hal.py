@@ -12,7 +12,7 @@ import importlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from rtctl.errors import HardwareError
 
@@ -78,11 +78,11 @@ class ServoHardware(Protocol):
 class FrameSink(Protocol):
     """Where the driver reports each frame: t, id, dlc, direction (1 received, 0 sent), data."""
 
-    def push(self, *values: float) -> None: ...
+    def push(self, *values: Any) -> object: ...
 
 
 class RowSink(Protocol):
-    def push(self, *values: float) -> None: ...
+    def push(self, *values: Any) -> object: ...
 
 
 @dataclass

@@ -107,8 +107,10 @@ class ControlLoop:
                 u_comp = observer.estimate
                 self._warn(woke, "lost_feedback", f"no valid feedback ({status.name})")
                 if lost_in_row > self.max_lost_feedback:
-                    stats.stop_reason = (f"no valid feedback for {lost_in_row} cycles "
-                                         f"(limit {self.max_lost_feedback})")
+                    stats.stop_reason = (
+                        f"no valid feedback for {lost_in_row} cycles "
+                        f"(limit {self.max_lost_feedback})"
+                    )
                     break
             hw.write(u)
             t_sent = perf()
@@ -120,10 +122,23 @@ class ControlLoop:
             if abs(error) > stats.max_abs_error:
                 stats.max_abs_error = abs(error)
             if sink is not None:
-                sink(woke, k, reference, velocity, error, u, pi.u_pi, u_comp,
-                     measurement.position, status, wake_latency * 1e6,
-                     measurement.sync_to_feedback_s * 1e6, (t_sent - t_feedback) * 1e6,
-                     wake_latency * 1e6 + (t_sent - t_wake) * 1e6, 1.0 if overrun else 0.0)
+                sink(
+                    woke,
+                    k,
+                    reference,
+                    velocity,
+                    error,
+                    u,
+                    pi.u_pi,
+                    u_comp,
+                    measurement.position,
+                    status,
+                    wake_latency * 1e6,
+                    measurement.sync_to_feedback_s * 1e6,
+                    (t_sent - t_feedback) * 1e6,
+                    wake_latency * 1e6 + (t_sent - t_wake) * 1e6,
+                    1.0 if overrun else 0.0,
+                )
             k += 1
             if overrun:
                 stats.overruns += 1

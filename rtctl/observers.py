@@ -44,15 +44,14 @@ class ModelObserver:
         self.estimate = 0.0
 
     def step(self, velocity: float, reference: float, dt: float) -> float:
-        self.estimate = self.model.step(
-            velocity, dt, 0.0, -self.gain * (velocity - reference)
-        )
+        self.estimate = self.model.step(velocity, dt, 0.0, -self.gain * (velocity - reference))
         return self.estimate
 
 
 def make_observer(cfg: ObserverConfig) -> FrictionObserver:
     if cfg.kind == "none":
         return NoObserver()
-    model: FrictionModel = LuGreFriction(cfg.model) if cfg.kind == "lugre" \
-        else GmsFriction(cfg.model)
+    model: FrictionModel = (
+        LuGreFriction(cfg.model) if cfg.kind == "lugre" else GmsFriction(cfg.model)
+    )
     return ModelObserver(model, cfg.gain)

@@ -16,10 +16,13 @@ import functools
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rtctl.crc import TABLE
 from rtctl.errors import ProtocolError
+
+if TYPE_CHECKING:
+    import can
 
 
 def config_dir() -> Path:
@@ -74,8 +77,18 @@ class FrameLayout:
             crc = TABLE[crc ^ b]
         self._id_crc = crc
         self._plan = tuple(
-            (s.start, (1 << s.length) - 1, s.signed, 1 << (s.length - 1), 1 << s.length,
-             s.scale, s.offset, s.integer, s.raw_min, s.raw_max)
+            (
+                s.start,
+                (1 << s.length) - 1,
+                s.signed,
+                1 << (s.length - 1),
+                1 << s.length,
+                s.scale,
+                s.offset,
+                s.integer,
+                s.raw_min,
+                s.raw_max,
+            )
             for s in self.signals
         )
 
@@ -117,11 +130,18 @@ class FrameLayout:
         return tuple(out)
 
 
+def set_payload(frame: can.Message, payload: bytes) -> None:
+    """Give a frame an immutable payload. python-can's virtual bus deep-copies each frame it
+    delivers; deepcopy takes bytes by reference but copies a bytearray through the generic
+    reduce machinery (about 4 µs a frame, a third of a lockstep cycle). python-can's
+    interfaces read `data` as any bytes-like, though it is annotated as bytearray."""
+    frame.data = payload  # type: ignore[assignment]
+
+
 REQUIRED = {
     "Sync": ("Counter",),
     "EncoderFeedback": ("Counter", "Position", "Velocity"),
-    "AmplifierStatus": ("Counter", "State", "FaultCode", "Applied", "Saturated",
-                        "WatchdogTripped"),
+    "AmplifierStatus": ("Counter", "State", "FaultCode", "Applied", "Saturated", "WatchdogTripped"),
     "AmplifierCommand": ("Counter", "Enable", "FaultReset", "Command"),
     "ControllerHeartbeat": ("State", "Counter"),
     "ServoHeartbeat": ("State", "Counter"),
@@ -153,8 +173,17 @@ def _layout_from_cantools(msg: Any) -> FrameLayout:
         if s.byte_order != "little_endian":
             raise ProtocolError(f"{msg.name}.{s.name}: only little-endian signals are supported")
         scale, offset = float(s.scale), float(s.offset)
-        signals.append(SignalLayout(s.name, s.start, s.length, s.is_signed, scale, offset,
-                                    scale == 1.0 and offset == 0.0))
+        signals.append(
+            SignalLayout(
+                s.name,
+                s.start,
+                s.length,
+                s.is_signed,
+                scale,
+                offset,
+                scale == 1.0 and offset == 0.0,
+            )
+        )
     return FrameLayout(msg.name, msg.frame_id, msg.length, signals)
 
 
@@ -167,8 +196,10 @@ def load_protocol(path: str | None = None) -> TestbedProtocol:
     dbc = Path(path) if path else default_dbc_path()
     try:
         db = cantools.database.load_file(str(dbc))
-    except (OSError, cantools.database.UnsupportedDatabaseFormatError) as exc:
+    except Exception as exc:  # cantools raises a different error per parse failure
         raise ProtocolError(f"cannot load {dbc}: {exc}") from None
+    if not isinstance(db, cantools.database.can.Database):
+        raise ProtocolError(f"{dbc} is not a CAN database")
     frames = {}
     for name, wanted in REQUIRED.items():
         try:

@@ -46,9 +46,17 @@ def check_writable(path: Path) -> None:
 class Recorder:
     """Owns the rings and the recorder process (parent side)."""
 
-    def __init__(self, path: Path, metadata: dict[str, str], *, cycle_capacity: int,
-                 can_capacity: int, with_plant: bool, with_can: bool,
-                 time_base_ns: int) -> None:
+    def __init__(
+        self,
+        path: Path,
+        metadata: dict[str, str],
+        *,
+        cycle_capacity: int,
+        can_capacity: int,
+        with_plant: bool,
+        with_can: bool,
+        time_base_ns: int,
+    ) -> None:
         check_writable(path)
         self.path = path
         self.cycle = ShmRing.create(topics.CYCLE_LAYOUT, cycle_capacity)
@@ -62,7 +70,9 @@ class Recorder:
             "can": self.can.spec if self.can else None,
         }
         self._process = ctx.Process(
-            target=_recorder_main, name="rtctl-recorder", daemon=True,
+            target=_recorder_main,
+            name="rtctl-recorder",
+            daemon=True,
             args=(str(path), metadata, specs, time_base_ns, child_conn),
         )
         self._closed = False
@@ -87,8 +97,11 @@ class Recorder:
 
     def event(self, t: float, level: str, kind: str, message: str) -> None:
         if not self._closed:
-            self._conn.send_bytes(orjson.dumps(
-                {"op": "event", "t": t, "level": level, "kind": kind, "message": message}))
+            self._conn.send_bytes(
+                orjson.dumps(
+                    {"op": "event", "t": t, "level": level, "kind": kind, "message": message}
+                )
+            )
 
     def close(self) -> RecorderStats:
         """Drain everything, finish the file, and stop the process."""
@@ -123,6 +136,7 @@ class Recorder:
 
 # -- the recorder process ------------------------------------------------------------------------
 
+
 class _McapSink:
     def __init__(self, path: str, metadata: dict[str, str], time_base_ns: int) -> None:
         from mcap.writer import CompressionType, Writer
@@ -135,7 +149,8 @@ class _McapSink:
         for topic, (name, schema) in topics.SCHEMAS.items():
             sid = self.writer.register_schema(name=name, encoding="jsonschema", data=schema)
             self.channels[topic] = self.writer.register_channel(
-                topic=topic, message_encoding="json", schema_id=sid)
+                topic=topic, message_encoding="json", schema_id=sid
+            )
             self.counts[topic] = 0
         self.writer.add_metadata("rtctl", metadata)
         self.time_base_ns = time_base_ns
@@ -147,7 +162,7 @@ class _McapSink:
         self.writer.add_message(self.channels[topic], stamp, payload, stamp, seq)
 
     def finish(self) -> int:
-        self.writer.finish()
+        self.writer.finish()  # type: ignore[no-untyped-call]
         self._file.close()
         return os.path.getsize(self._file.name)
 
@@ -157,19 +172,51 @@ def _write_cycles(sink: _McapSink, block: Any) -> None:
     write = sink.write
     for r in block.tolist():
         t = r[0]
-        write(topics.CONTROL, t, dumps({
-            "t": t, "cycle": int(r[1]), "reference": r[2], "velocity": r[3], "error": r[4],
-            "u": r[5], "u_pi": r[6], "u_comp": r[7], "position": r[8], "status": int(r[9])}))
-        write(topics.TIMING, t, dumps({
-            "t": t, "cycle": int(r[1]), "wake_latency_us": r[10], "sync_to_feedback_us": r[11],
-            "compute_us": r[12], "command_sent_us": r[13], "overrun": r[14] != 0.0}))
+        write(
+            topics.CONTROL,
+            t,
+            dumps(
+                {
+                    "t": t,
+                    "cycle": int(r[1]),
+                    "reference": r[2],
+                    "velocity": r[3],
+                    "error": r[4],
+                    "u": r[5],
+                    "u_pi": r[6],
+                    "u_comp": r[7],
+                    "position": r[8],
+                    "status": int(r[9]),
+                }
+            ),
+        )
+        write(
+            topics.TIMING,
+            t,
+            dumps(
+                {
+                    "t": t,
+                    "cycle": int(r[1]),
+                    "wake_latency_us": r[10],
+                    "sync_to_feedback_us": r[11],
+                    "compute_us": r[12],
+                    "command_sent_us": r[13],
+                    "overrun": r[14] != 0.0,
+                }
+            ),
+        )
 
 
 def _write_plant(sink: _McapSink, block: Any) -> None:
     dumps = orjson.dumps
     for r in block.tolist():
-        sink.write(topics.PLANT, r[0], dumps({
-            "t": r[0], "velocity": r[1], "friction": r[2], "command": r[3], "position": r[4]}))
+        sink.write(
+            topics.PLANT,
+            r[0],
+            dumps(
+                {"t": r[0], "velocity": r[1], "friction": r[2], "command": r[3], "position": r[4]}
+            ),
+        )
 
 
 def _write_can(sink: _McapSink, block: Any) -> None:
@@ -177,17 +224,31 @@ def _write_can(sink: _McapSink, block: Any) -> None:
     for t, fid, dlc, rx, _pad, data in block.tolist():
         # numpy's S8 drops trailing zero bytes; the DLC says how many there were.
         payload = data.ljust(dlc, b"\0")[:dlc]
-        sink.write(topics.CAN, t, dumps({
-            "t": t, "id": fid, "data": payload.hex(), "dir": "rx" if rx else "tx"}))
+        sink.write(
+            topics.CAN,
+            t,
+            dumps({"t": t, "id": fid, "data": payload.hex(), "dir": "rx" if rx else "tx"}),
+        )
 
 
-def _recorder_main(path: str, metadata: dict[str, str], specs: dict[str, RingSpec | None],
-                   time_base_ns: int, conn: Connection) -> None:
+def _recorder_main(
+    path: str,
+    metadata: dict[str, str],
+    specs: dict[str, RingSpec | None],
+    time_base_ns: int,
+    conn: Connection,
+) -> None:
     try:
         sink = _McapSink(path, metadata, time_base_ns)
-        rings = [(ShmRing.attach(spec), writer) for key, writer in
-                 (("cycle", _write_cycles), ("plant", _write_plant), ("can", _write_can))
-                 if (spec := specs[key]) is not None]
+        rings = [
+            (ShmRing.attach(spec), writer)
+            for key, writer in (
+                ("cycle", _write_cycles),
+                ("plant", _write_plant),
+                ("can", _write_can),
+            )
+            if (spec := specs[key]) is not None
+        ]
     except Exception as exc:  # report, don't die silently: the parent is waiting
         conn.send_bytes(orjson.dumps({"error": f"recorder: {exc}"}))
         return
@@ -205,8 +266,11 @@ def _recorder_main(path: str, metadata: dict[str, str], specs: dict[str, RingSpe
             if msg["op"] == "stop":
                 stopping = True
             else:
-                sink.write(topics.EVENTS, msg["t"], orjson.dumps(
-                    {k: msg[k] for k in ("t", "level", "kind", "message")}))
+                sink.write(
+                    topics.EVENTS,
+                    msg["t"],
+                    orjson.dumps({k: msg[k] for k in ("t", "level", "kind", "message")}),
+                )
         if not moved:
             if stopping:
                 break

@@ -49,23 +49,28 @@ class RingSpec:
 
 
 class ShmRing:
-    def __init__(self, shm: shared_memory.SharedMemory, layout: RecordLayout, capacity: int,
-                 owner: bool) -> None:
+    def __init__(
+        self, shm: shared_memory.SharedMemory, layout: RecordLayout, capacity: int, owner: bool
+    ) -> None:
         self._shm = shm
         self.layout = layout
         self.capacity = capacity
         self.owner = owner
-        self._buf = shm.buf
-        self._header = shm.buf[:HEADER_BYTES].cast("Q")
+        buf = shm.buf
+        assert buf is not None  # an open segment always has a buffer
+        self._buf = buf
+        self._header = buf[:HEADER_BYTES].cast("Q")
         self._pack_into = struct.Struct(layout.fmt).pack_into
         self._size = struct.calcsize(layout.fmt)
-        self._records = np.ndarray((capacity,), dtype=np.dtype(layout.dtype), buffer=shm.buf,
-                                   offset=HEADER_BYTES)
+        self._records = np.ndarray(
+            (capacity,), dtype=np.dtype(layout.dtype), buffer=buf, offset=HEADER_BYTES
+        )
 
     @classmethod
     def create(cls, layout: RecordLayout, capacity: int) -> ShmRing:
         size = HEADER_BYTES + struct.calcsize(layout.fmt) * capacity
         shm = shared_memory.SharedMemory(create=True, size=size)
+        assert shm.buf is not None
         shm.buf[:HEADER_BYTES] = bytes(HEADER_BYTES)
         return cls(shm, layout, capacity, owner=True)
 
@@ -92,8 +97,7 @@ class ShmRing:
         if written - header[READ] >= self.capacity:
             header[DROPPED] += 1
             return False
-        self._pack_into(self._buf, HEADER_BYTES + (written % self.capacity) * self._size,
-                        *values)
+        self._pack_into(self._buf, HEADER_BYTES + (written % self.capacity) * self._size, *values)
         header[WRITTEN] = written + 1
         return True
 
@@ -113,8 +117,7 @@ class ShmRing:
         if end <= self.capacity:
             block = self._records[start:end].copy()
         else:
-            block = np.concatenate((self._records[start:],
-                                    self._records[: end - self.capacity]))
+            block = np.concatenate((self._records[start:], self._records[: end - self.capacity]))
         header[READ] = read + count
         return block
 

@@ -38,10 +38,12 @@ class RunResult:
         s = self.stats
         speed = self.simulated_s / self.wall_s if self.wall_s > 0 else float("nan")
         drops = sum(self.recorder.dropped.values()) if self.recorder else 0
-        return (f"mse {s.mse:.4g}  max|error| {s.max_abs_error:.4g}  cycles {s.cycles}  "
-                f"overruns {s.overruns}  lost feedback {s.lost_feedback}  "
-                f"log drops {drops}  ({self.config.clock}, {self.wall_s:.2f} s wall, "
-                f"{speed:.1f}x real time)")
+        return (
+            f"mse {s.mse:.4g}  max|error| {s.max_abs_error:.4g}  cycles {s.cycles}  "
+            f"overruns {s.overruns}  lost feedback {s.lost_feedback}  "
+            f"log drops {drops}  ({self.config.clock}, {self.wall_s:.2f} s wall, "
+            f"{speed:.1f}x real time)"
+        )
 
 
 def default_out_path() -> Path:
@@ -64,9 +66,12 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
         assert out is not None
         capacity = _recorder_capacity(config)
         recorder = Recorder(
-            out, {"config": config_to_yaml(config), "version": __version__},
-            cycle_capacity=capacity, can_capacity=8 * capacity,
-            with_plant=config.backend == "sim", with_can=config.log.can_frames,
+            out,
+            {"config": config_to_yaml(config), "version": __version__},
+            cycle_capacity=capacity,
+            can_capacity=8 * capacity,
+            with_plant=config.backend == "sim",
+            with_can=config.log.can_frames,
             time_base_ns=0 if lockstep else time.time_ns(),
         )
         recorder.start()
@@ -77,7 +82,8 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
     try:
         factory = backend_factory(config.backend)
         backend = factory(
-            config, clock.now,
+            config,
+            clock.now,
             recorder.can if recorder else None,
             recorder.plant if recorder else None,
             reference.initial(),
@@ -87,16 +93,24 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
         hw.activate()
         loop = ControlLoop(
             hw,
-            PIController(config.controller.kp, config.controller.ki,
-                         config.controller.output_limit),
-            make_observer(config.observer), reference, clock, dt,
+            PIController(
+                config.controller.kp, config.controller.ki, config.controller.output_limit
+            ),
+            make_observer(config.observer),
+            reference,
+            clock,
+            dt,
             cycle_sink=recorder.cycle if recorder else None,
             events=recorder.event if recorder else None,
         )
         if recorder:
-            recorder.event(0.0, "info", "start",
-                           f"rtctl {__version__}: {config.backend} backend, {config.clock} "
-                           f"clock, {config.rate_hz:g} Hz, {config.duration_s:g} s")
+            recorder.event(
+                0.0,
+                "info",
+                "start",
+                f"rtctl {__version__}: {config.backend} backend, {config.clock} "
+                f"clock, {config.rate_hz:g} Hz, {config.duration_s:g} s",
+            )
         try:
             loop.run(config.cycles)
         except KeyboardInterrupt:

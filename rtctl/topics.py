@@ -11,8 +11,20 @@ from rtctl.ring import RecordLayout
 
 # Row layouts in the shared-memory rings (all float64).
 CYCLE_FIELDS = (
-    "t", "cycle", "reference", "velocity", "error", "u", "u_pi", "u_comp", "position",
-    "status", "wake_latency_us", "sync_to_feedback_us", "compute_us", "command_sent_us",
+    "t",
+    "cycle",
+    "reference",
+    "velocity",
+    "error",
+    "u",
+    "u_pi",
+    "u_comp",
+    "position",
+    "status",
+    "wake_latency_us",
+    "sync_to_feedback_us",
+    "compute_us",
+    "command_sent_us",
     "overrun",
 )
 PLANT_FIELDS = ("t", "velocity", "friction", "command", "position")
@@ -21,13 +33,32 @@ CAN_FIELDS = ("t", "id", "dlc", "rx", "data")
 CYCLE_LAYOUT = RecordLayout.floats(len(CYCLE_FIELDS))
 PLANT_LAYOUT = RecordLayout.floats(len(PLANT_FIELDS))
 # A frame as it came: no conversion on the loop's side beyond the struct packing.
-CAN_LAYOUT = RecordLayout("<dIBB2x8s", [("t", "<f8"), ("id", "<u4"), ("dlc", "u1"),
-                                        ("rx", "u1"), ("pad", "V2"), ("data", "S8")])
+CAN_LAYOUT = RecordLayout(
+    "<dIBB2x8s",
+    [("t", "<f8"), ("id", "<u4"), ("dlc", "u1"), ("rx", "u1"), ("pad", "V2"), ("data", "S8")],
+)
 
-CONTROL_FIELDS = ("t", "cycle", "reference", "velocity", "error", "u", "u_pi", "u_comp",
-                  "position", "status")
-TIMING_FIELDS = ("t", "cycle", "wake_latency_us", "sync_to_feedback_us", "compute_us",
-                 "command_sent_us", "overrun")
+CONTROL_FIELDS = (
+    "t",
+    "cycle",
+    "reference",
+    "velocity",
+    "error",
+    "u",
+    "u_pi",
+    "u_comp",
+    "position",
+    "status",
+)
+TIMING_FIELDS = (
+    "t",
+    "cycle",
+    "wake_latency_us",
+    "sync_to_feedback_us",
+    "compute_us",
+    "command_sent_us",
+    "overrun",
+)
 
 CONTROL = "/control"
 TIMING = "/timing"
@@ -61,8 +92,13 @@ def _object(title: str, props: dict[str, Any]) -> bytes:
     for name, prop in props.items():
         if name in _DESCRIPTIONS:
             prop.setdefault("description", _DESCRIPTIONS[name])
-    schema = {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title,
-              "type": "object", "properties": props, "required": list(props)}
+    schema = {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": title,
+        "type": "object",
+        "properties": props,
+        "required": list(props),
+    }
     return orjson.dumps(schema)
 
 
@@ -71,16 +107,40 @@ def _numbers(fields: tuple[str, ...], ints: tuple[str, ...] = ()) -> dict[str, A
 
 
 SCHEMAS: dict[str, tuple[str, bytes]] = {
-    CONTROL: ("rtctl.Control", _object("rtctl.Control",
-                                       _numbers(CONTROL_FIELDS, ("cycle", "status")))),
-    TIMING: ("rtctl.Timing", _object("rtctl.Timing", {
-        **_numbers(TIMING_FIELDS[:-1], ("cycle",)), "overrun": {"type": "boolean"}})),
+    CONTROL: (
+        "rtctl.Control",
+        _object("rtctl.Control", _numbers(CONTROL_FIELDS, ("cycle", "status"))),
+    ),
+    TIMING: (
+        "rtctl.Timing",
+        _object(
+            "rtctl.Timing",
+            {**_numbers(TIMING_FIELDS[:-1], ("cycle",)), "overrun": {"type": "boolean"}},
+        ),
+    ),
     PLANT: ("rtctl.SimPlant", _object("rtctl.SimPlant", _numbers(PLANT_FIELDS))),
-    CAN: ("rtctl.CanFrame", _object("rtctl.CanFrame", {
-        "t": dict(_NUMBER), "id": dict(_INT), "data": {"type": "string",
-                                                        "description": "payload, hex"},
-        "dir": {"type": "string", "enum": ["rx", "tx"]}})),
-    EVENTS: ("rtctl.Event", _object("rtctl.Event", {
-        "t": dict(_NUMBER), "level": {"type": "string", "enum": ["info", "warning", "error"]},
-        "kind": {"type": "string"}, "message": {"type": "string"}})),
+    CAN: (
+        "rtctl.CanFrame",
+        _object(
+            "rtctl.CanFrame",
+            {
+                "t": dict(_NUMBER),
+                "id": dict(_INT),
+                "data": {"type": "string", "description": "payload, hex"},
+                "dir": {"type": "string", "enum": ["rx", "tx"]},
+            },
+        ),
+    ),
+    EVENTS: (
+        "rtctl.Event",
+        _object(
+            "rtctl.Event",
+            {
+                "t": dict(_NUMBER),
+                "level": {"type": "string", "enum": ["info", "warning", "error"]},
+                "kind": {"type": "string"},
+                "message": {"type": "string"},
+            },
+        ),
+    ),
 }

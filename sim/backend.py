@@ -49,19 +49,22 @@ def open_sim_backend(
     )
     device = SimRigDevice(device_bus, protocol, plant, settings, now, plant_sink)
     driver = CanServoDriver(
-        driver_bus, protocol,
+        driver_bus,
+        protocol,
         counts_per_rev=config.encoder.counts_per_rev,
         velocity_source=config.encoder.velocity_source,
         period_s=config.period_s,
         feedback_timeout_s=config.can.feedback_timeout_s,
-        now=now, frame_sink=frame_sink,
+        now=now,
+        frame_sink=frame_sink,
         pump=device.service if lockstep else None,
     )
     stop = threading.Event()
     thread: threading.Thread | None = None
     if not lockstep:
-        thread = threading.Thread(target=device.serve_forever, args=(stop,),
-                                  name="sim-rig-device", daemon=True)
+        thread = threading.Thread(
+            target=device.serve_forever, args=(stop,), name="sim-rig-device", daemon=True
+        )
         thread.start()
 
     def close() -> None:

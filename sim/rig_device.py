@@ -12,7 +12,7 @@ import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import can
 
@@ -21,6 +21,7 @@ from rtctl.protocol import (
     AMP_ENABLED,
     NODE_OPERATIONAL,
     TestbedProtocol,
+    set_payload,
 )
 from sim.plant import Plant
 
@@ -30,7 +31,7 @@ _HALF = 1 << 23
 
 
 class RowSink(Protocol):
-    def push(self, *values: float) -> None: ...
+    def push(self, *values: Any) -> object: ...
 
 
 @dataclass
@@ -80,13 +81,19 @@ class SimRigDevice:
         self._heartbeat_counter = 0
         self._counts_per_rad = settings.counts_per_rev / (2.0 * math.pi)
         p = protocol
-        self._feedback = can.Message(arbitration_id=p.feedback.frame_id, is_extended_id=False,
-                                     data=bytearray(p.feedback.length))
-        self._status = can.Message(arbitration_id=p.status.frame_id, is_extended_id=False,
-                                   data=bytearray(p.status.length))
-        self._heartbeat = can.Message(arbitration_id=p.servo_heartbeat.frame_id,
-                                      is_extended_id=False,
-                                      data=bytearray(p.servo_heartbeat.length))
+        self._feedback = can.Message(
+            arbitration_id=p.feedback.frame_id,
+            is_extended_id=False,
+            data=bytearray(p.feedback.length),
+        )
+        self._status = can.Message(
+            arbitration_id=p.status.frame_id, is_extended_id=False, data=bytearray(p.status.length)
+        )
+        self._heartbeat = can.Message(
+            arbitration_id=p.servo_heartbeat.frame_id,
+            is_extended_id=False,
+            data=bytearray(p.servo_heartbeat.length),
+        )
         self._sync_id = p.sync.frame_id
         self._command_id = p.command.frame_id
         self._controller_heartbeat_id = p.controller_heartbeat.frame_id
@@ -164,18 +171,20 @@ class SimRigDevice:
         self._last_counts = counts
         wrapped = (counts + _HALF) % _WRAP - _HALF
         p = self.protocol
-        self._feedback.data = p.feedback.pack(counter, wrapped, velocity)
-        self.bus.send(self._feedback)  # bytes payloads: see drivers/can_servo.py
-        self._status.data = p.status.pack(
-            counter, self.state, 0, self.applied, self.saturated, False
+        set_payload(self._feedback, p.feedback.pack(counter, wrapped, velocity))
+        self.bus.send(self._feedback)
+        set_payload(
+            self._status, p.status.pack(counter, self.state, 0, self.applied, self.saturated, False)
         )
         self.bus.send(self._status)
         if self.plant_sink is not None:
-            self.plant_sink.push(t, plant.velocity, plant.friction_force, self.applied,
-                                 plant.position)
+            self.plant_sink.push(
+                t, plant.velocity, plant.friction_force, self.applied, plant.position
+            )
         if t >= self._next_heartbeat:
             self._next_heartbeat = t + HEARTBEAT_PERIOD_S
             self._heartbeat_counter = (self._heartbeat_counter + 1) & 0xFF
-            self._heartbeat.data = p.servo_heartbeat.pack(NODE_OPERATIONAL,
-                                                              self._heartbeat_counter)
+            set_payload(
+                self._heartbeat, p.servo_heartbeat.pack(NODE_OPERATIONAL, self._heartbeat_counter)
+            )
             self.bus.send(self._heartbeat)

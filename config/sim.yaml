@@ -1,0 +1,69 @@
+# The embedded default: what `rtctl run` does with no arguments. The paper scenario on the
+# simulated rig: the normalised `paper` plant with LuGre friction (the paper's values), PI plus
+# a LuGre observer, the paper's filtered-noise reference, lockstep at 1 kHz.
+# Units: SI; velocities in rad/s at the load; commands in N·m (paper plant) or V (srv02).
+duration_s: 60.0
+rate_hz: 1000.0
+clock: lockstep            # lockstep (virtual time, as fast as the CPU allows) | realtime
+backend: sim               # sim (simulated rig on the bus) | can (the real rig)
+
+reference:
+  kind: filtered-noise     # filtered-noise | constant | sine | steps
+  seed: 1
+  value: 0.0               # constant level; offset of sine and steps
+  amplitude: 0.05          # sine and steps
+  frequency_hz: 0.1        # sine
+  period_s: 10.0           # steps: time between level changes
+  warmup_s: 200.0          # filtered-noise: filter run-in discarded before t = 0
+
+controller:
+  kp: 4.0
+  ki: 16.0
+  output_limit: 10.0       # on the total command
+
+observer:
+  kind: lugre              # none | lugre | gms
+  gain: 0.25               # k: velocity-error injection into the bristle rates
+  model:                   # the observer's friction model (the paper's values)
+    fs: 0.33
+    fc: 0.28
+    vs: 0.01
+    sigma0: 1000.0
+    sigma1: 20.0
+    sigma2: 0.0176
+    gms: {elements: 4, stiffness: 25.0, damping: 0.0015, attraction: 0.025, fractions: null}
+
+can:
+  interface: virtual       # python-can interface: virtual (in-process) | socketcan | ...
+  channel: rtctl-sim
+  bitrate: 1000000
+  feedback_timeout_s: 0.0005
+
+encoder:
+  counts_per_rev: 1048576  # 2^20: fine enough to be ideal for the paper scenario
+  velocity_source: device  # device (the drive's velocity) | position (counts differenced)
+
+sim:
+  plant:
+    kind: paper            # paper (J·ω̇ = u − F) | srv02 (Table I DC servo, volts in)
+    inertia: 0.63          # J of the paper plant
+    srv02: {km: 0.00767, kb: 0.00767, gear: 70.0, j_load: 2.6583e-5, j_motor: 3.87e-7, ra: 2.6}
+  friction:                # the plant's true friction (the paper's values)
+    kind: lugre            # none | stribeck | lugre | gms
+    fs: 0.33
+    fc: 0.28
+    vs: 0.01
+    sigma0: 1000.0
+    sigma1: 20.0
+    sigma2: 0.0176
+    gms: {elements: 4, stiffness: 25.0, damping: 0.0015, attraction: 0.025, fractions: null}
+  amplifier:
+    limit: 10.0            # saturation (ideal for the paper scenario: never reached)
+  encoder:
+    velocity: ideal        # ideal (true velocity) | difference (counts over the period)
+  substeps: 10             # plant integration steps per control period
+
+log:
+  out: null                # MCAP path; null: runs/rtctl-<time>.mcap
+  can_frames: true
+  ring_seconds: 4.0
