@@ -14,7 +14,6 @@ reference:
   amplitude: 0.05          # sine and steps
   frequency_hz: 0.1        # sine
   period_s: 10.0           # steps: time between level changes
-  warmup_s: 200.0          # filtered-noise: filter run-in discarded before t = 0
 
 controller:
   kp: 4.0

@@ -148,7 +148,6 @@ class ReferenceConfig:
     amplitude: float = setting(0.05, ge=0.0, unit="rad/s")  # sine and steps
     frequency_hz: float = setting(0.1, gt=0.0, unit="Hz")  # sine
     period_s: float = setting(10.0, gt=0.0, unit="s")  # steps: time between level changes
-    warmup_s: float = setting(200.0, ge=0.0, unit="s")  # filtered-noise: discarded start
 
 
 @dataclass(frozen=True)

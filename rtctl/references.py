@@ -3,11 +3,18 @@
 They live in rtctl, not sim/, because the rig needs them as much as the simulation: the paper's
 filtered-noise scenario is run on the real test-bed too.
 
-`filtered-noise` is the paper's v_d = H(s)·w with H(s) = (1/40)·s²/(s + 0.2)⁴ and w white noise
-of two-sided spectral density 1. With w held over each step h, its samples are N(0, 1/h) (a
-unit-variance draw per sample would scale the intensity by h), and H is discretised by
-zero-order hold, which is exact for a held input. The filter is run through `warmup_s` of noise
-first, so the run starts from a (numerically) stationary state.
+`filtered-noise` is the paper's v_d = H(s)·w with H(s) = (1/40)·s²/(s + a)⁴, a = 0.2, and w
+white noise of two-sided spectral density 1, discretised exactly: H is realised as four
+cascaded lags x₁' = −a·x₁ + w, x_{i+1}' = −a·x_{i+1} + x_i, with v_d = (x₂ − 2a·x₃ + a²·x₄)/40
+(that is s²·x₄/40). Over a step h the state moves by the matrix exponential, a Jordan block
+whose entries are p·h^j/j! with p = e^(−a·h), plus a Gaussian increment whose covariance is
+the exact integral, both in closed form. The run starts from a draw of the stationary state, so
+t = 0 is not special.
+
+Why not `cont2discrete` and `lfilter` on the transfer function: a quadruple pole at
+z = e^(−a·h) ≈ 0.9998 makes the expanded polynomial so ill-conditioned at h = 1 ms that the
+output variance comes out 14 % low. Here every recursion is a first-order section with the
+exact pole, which `lfilter` runs in C without loss.
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ from rtctl.config import ReferenceConfig
 NOISE_GAIN = 1.0 / 40.0
 NOISE_POLE = 0.2
 BLOCK = 4096
+ORDER = 4
 
 
 class Reference(Protocol):
@@ -34,30 +42,105 @@ class Reference(Protocol):
 
 def noise_filter() -> tuple[np.ndarray, np.ndarray]:
     """H(s) as (numerator, denominator) in descending powers of s."""
-    den = np.poly([-NOISE_POLE] * 4)
+    den = np.poly([-NOISE_POLE] * ORDER)
     return np.array([NOISE_GAIN, 0.0, 0.0]), den
 
 
+def cascade_model() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, C) of the cascade realisation of H: ẋ = A·x + B·w, v_d = C·x."""
+    a = NOISE_POLE
+    big_a = -a * np.eye(ORDER) + np.eye(ORDER, k=-1)
+    big_b = np.zeros((ORDER, 1))
+    big_b[0, 0] = 1.0
+    big_c = NOISE_GAIN * np.array([[0.0, 1.0, -2.0 * a, a * a]])
+    return big_a, big_b, big_c
+
+
+def _chain_gram(n_i: int, n_j: int, upper: float) -> float:
+    """∫₀^upper e^(−2a·σ)·σ^(i+j)/(i!·j!) dσ for the Jordan chain, by Gauss–Legendre on the
+    scaled variable σ = upper·u (exact to rounding for this smooth integrand)."""
+    nodes, weights = np.polynomial.legendre.leggauss(24)
+    u = 0.5 * (nodes + 1.0)
+    n = n_i + n_j
+    integrand = np.exp(-2.0 * NOISE_POLE * upper * u) * u**n
+    integral = 0.5 * float(weights @ integrand) * upper ** (n + 1)
+    return integral / (math.factorial(n_i) * math.factorial(n_j))
+
+
+def exact_discretisation(dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Ad, Qd): x_{k+1} = Ad·x_k + η_k with η_k ~ N(0, Qd), in closed form.
+
+    e^(A·σ) is the Jordan block with entries e^(−a·σ)·σ^(i−j)/(i−j)!, and the noise enters x₁,
+    so Qd[i, j] = ∫₀^h e^(−2a·σ)·σ^(i+j)/(i!·j!) dσ. (expm of Van Loan's matrix loses the
+    smallest of these entries, which are near h⁷ ≈ 1e-21 at 1 ms.)
+    """
+    p = math.exp(-NOISE_POLE * dt)
+    ad = np.zeros((ORDER, ORDER))
+    qd = np.zeros((ORDER, ORDER))
+    for i in range(ORDER):
+        for j in range(ORDER):
+            if j <= i:
+                ad[i, j] = p * dt ** (i - j) / math.factorial(i - j)
+            qd[i, j] = _chain_gram(i, j, dt)
+    return ad, qd
+
+
+def stationary_covariance() -> np.ndarray:
+    """P∞[i, j] = ∫₀^∞ e^(−2a·σ)·σ^(i+j)/(i!·j!) dσ = (i+j)!/(i!·j!·(2a)^(i+j+1))."""
+    two_a = 2.0 * NOISE_POLE
+    return np.array(
+        [
+            [
+                math.factorial(i + j)
+                / (math.factorial(i) * math.factorial(j) * two_a ** (i + j + 1))
+                for j in range(ORDER)
+            ]
+            for i in range(ORDER)
+        ]
+    )
+
+
+def _scaled_cholesky(cov: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """Cholesky factor of cov, taken on diag(1/scale)·cov·diag(1/scale): entries of Qd span
+    twenty orders of magnitude at small h, too many for a plain Cholesky."""
+    inner = cov / np.outer(scale, scale)
+    factor: np.ndarray = np.linalg.cholesky(inner) * scale[:, None]
+    return factor
+
+
 class FilteredNoise:
-    def __init__(self, seed: int, dt: float, warmup_s: float) -> None:
+    def __init__(self, seed: int, dt: float) -> None:
         from scipy import signal
 
-        num, den = noise_filter()
-        numd, dend, _ = signal.cont2discrete((num, den), dt, method="zoh")
-        self._b = np.ravel(numd)
-        self._a = np.ravel(dend)
         self._lfilter = signal.lfilter
+        ad, qd = exact_discretisation(dt)
+        self._pole = math.exp(-NOISE_POLE * dt)
+        # Ad is lower triangular: row i feeds x_i from x_0..x_{i-1} (off-diagonal) and itself.
+        self._feed = ad
+        self._noise_factor = _scaled_cholesky(qd, dt ** (np.arange(ORDER) + 0.5))
+        self._c = cascade_model()[2][0]
         self._rng = np.random.default_rng(seed)
-        self._scale = 1.0 / math.sqrt(dt)
-        self._zi = np.zeros(max(len(self._a), len(self._b)) - 1)
-        for _ in range(math.ceil(warmup_s / dt / BLOCK)):
-            self._block()
+        p_inf = stationary_covariance()
+        x0 = _scaled_cholesky(p_inf, np.sqrt(np.diag(p_inf))) @ self._rng.standard_normal(ORDER)
+        # lfilter state of each first-order section x_{k+1} = p·x_k + u_k, b = [0, 1]:
+        # its zi is the section's next output, i.e. the current state.
+        self._zi = [np.array([x]) for x in x0]
         self._buffer = self._block()
         self._index = 0
 
     def _block(self) -> list[float]:
-        w = self._rng.standard_normal(BLOCK) * self._scale
-        y, self._zi = self._lfilter(self._b, self._a, w, zi=self._zi)
+        eta = self._noise_factor @ self._rng.standard_normal((ORDER, BLOCK))
+        b = np.array([0.0, 1.0])
+        a = np.array([1.0, -self._pole])
+        states = []
+        for i in range(ORDER):
+            drive = eta[i].copy()
+            for j in range(i):
+                # x_{i,k+1} also gets Ad[i, j]·x_{j,k}: the earlier states at step k.
+                drive += self._feed[i, j] * states[j]
+            x, self._zi[i] = self._lfilter(b, a, drive, zi=self._zi[i])
+            states.append(x)
+        y = self._c @ np.vstack(states)
         values: list[float] = y.tolist()
         return values
 
@@ -119,7 +202,7 @@ class Steps:
 
 def make_reference(cfg: ReferenceConfig, dt: float) -> Reference:
     if cfg.kind == "filtered-noise":
-        return FilteredNoise(cfg.seed, dt, cfg.warmup_s)
+        return FilteredNoise(cfg.seed, dt)
     if cfg.kind == "constant":
         return Constant(cfg.value)
     if cfg.kind == "sine":

@@ -1,0 +1,188 @@
+"""Friction models against their closed forms and the invariants any correct one has."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rtctl.config import FrictionConfig, FrictionParams, PlantConfig
+from rtctl.friction import (
+    GmsFriction,
+    LuGreFriction,
+    StaticFriction,
+    make_friction,
+    relax,
+    stribeck,
+)
+from sim.plant import Plant, plant_parameters
+
+P = FrictionParams()
+
+
+def steady(v: float) -> float:
+    return math.copysign(stribeck(v, P.fs, P.fc, P.vs), v) + P.sigma2 * v
+
+
+def test_stribeck_curve_ends() -> None:
+    assert stribeck(0.0, P.fs, P.fc, P.vs) == pytest.approx(P.fs)
+    assert stribeck(1.0, P.fs, P.fc, P.vs) == pytest.approx(P.fc)
+    assert stribeck(P.vs, P.fs, P.fc, P.vs) == pytest.approx(P.fc + (P.fs - P.fc) / math.e)
+
+
+@given(z=st.floats(-1, 1), a=st.floats(-10, 10), b=st.floats(0.01, 100), h=st.floats(1e-5, 1))
+def test_relax_is_the_exact_solution(z: float, a: float, b: float, h: float) -> None:
+    expected = a / b + (z - a / b) * math.exp(-b * h)
+    assert relax(z, a, b, h) == pytest.approx(expected, rel=1e-9, abs=1e-12)
+
+
+def test_relax_composes_over_split_steps() -> None:
+    # Exact: two half steps equal one whole step.
+    once = relax(0.1, 2.0, 3.0, 0.2)
+    twice = relax(relax(0.1, 2.0, 3.0, 0.1), 2.0, 3.0, 0.1)
+    assert once == pytest.approx(twice, rel=1e-12)
+
+
+@pytest.mark.parametrize("model_cls", [LuGreFriction, GmsFriction])
+@pytest.mark.parametrize("v", [0.5, -0.5, 0.003, -0.003, 0.02, -0.02, 2.0])
+def test_steady_state_force_at_constant_velocity(model_cls: type, v: float) -> None:
+    model = model_cls(P)
+    model.reset(0.0)
+    force = 0.0
+    for _ in range(20000):  # 20 s at 1 ms: long past every bristle time constant
+        force = model.step(v, 1e-3, 0.0)
+    assert force == pytest.approx(steady(v), rel=1e-6)
+
+
+@pytest.mark.parametrize("model_cls", [LuGreFriction, GmsFriction])
+def test_reset_is_the_steady_state(model_cls: type) -> None:
+    model = model_cls(P)
+    model.reset(0.05)
+    assert model.step(0.05, 1e-3, 0.0) == pytest.approx(steady(0.05), rel=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.floats(-5, 5, allow_nan=False), min_size=1, max_size=200),
+    st.floats(1e-5, 0.1),
+)
+def test_lugre_bristle_stays_within_fs_over_sigma0(velocities: list[float], h: float) -> None:
+    model = LuGreFriction(P)
+    model.z = P.fs / P.sigma0  # the bound itself
+    for v in velocities:
+        model.step(v, h, 0.0)
+        assert abs(model.z) <= P.fs / P.sigma0 * (1 + 1e-12)
+
+
+def _displace(model: LuGreFriction | GmsFriction, x: float, steps: int = 100) -> float:
+    """Move from rest by x in `steps` equal steps; return the final force."""
+    h = 1e-3
+    v = x / (steps * h)
+    force = 0.0
+    for _ in range(steps):
+        force = model.step(v, h, 0.0)
+    # the damping terms scale with v; remove them to leave the spring part
+    return force - P.sigma2 * v
+
+
+def test_lugre_presliding_stiffness_is_sigma0() -> None:
+    model = LuGreFriction(P)
+    x = 1e-7
+    spring = _displace(model, x) - P.sigma1 * x / 0.1
+    assert spring / x == pytest.approx(P.sigma0, rel=1e-3)
+
+
+def test_gms_presliding_stiffness_is_the_sum_of_element_stiffness() -> None:
+    model = GmsFriction(P)
+    x = 1e-5
+    spring = _displace(model, x) - P.gms.elements * P.gms.damping * x / 0.1
+    assert spring / x == pytest.approx(P.gms.elements * P.gms.stiffness, rel=1e-6)
+
+
+def _gms_unequal() -> GmsFriction:
+    params = FrictionParams(
+        gms=FrictionParams().gms.__class__(elements=4, fractions=(0.1, 0.2, 0.3, 0.4))
+    )
+    # Unequal elements slip one after another: a piecewise-linear virgin curve.
+    return GmsFriction(params)
+
+
+def _move(model: GmsFriction, dx: float, steps: int = 200) -> float:
+    h = 1e-3
+    v = dx / (steps * h)
+    force = 0.0
+    for _ in range(steps):
+        force = model.step(v, h, 0.0)
+    return force - P.sigma2 * v
+
+
+def test_gms_hysteresis_has_nonlocal_memory() -> None:
+    """Return-point memory: after an inner loop closes, the force curve continues as if the
+    inner loop never happened (the hallmark of Maxwell-slip models)."""
+    model = _gms_unequal()
+    # Elements slip at deflections α_i·Fs/k = 0.0013, 0.0026, 0.0040, 0.0053 rad (at v≈0),
+    # so 3e-3 lies on the virgin curve with two elements slipping.
+    a = _move(model, 3e-3)
+    b = _move(model, -2e-3)  # reversal: an inner branch
+    _move(model, 1e-3)  # partial return
+    _move(model, -1e-3)  # inner reversal ...
+    back_at_b = _move(model, 0.0, steps=1)
+    assert back_at_b == pytest.approx(b, abs=1e-4)
+    closed = _move(model, 2e-3)  # ... closing the outer loop back to the first reversal point
+    assert closed == pytest.approx(a, abs=1e-4)
+
+
+def _drift(kind: str) -> float:
+    """Position change over 30 s under a force oscillating below breakaway around a bias.
+
+    The force is ramped in over 5 s: GMS's pre-sliding spring with the paper's tiny damping
+    is a nearly undamped oscillator, and a step would ring on past the slip limits.
+    """
+    plant = Plant(plant_parameters(PlantConfig()), make_friction(FrictionConfig(kind=kind)))
+    plant.reset(0.0)
+    period = 0.001
+    marks = {}
+    for k in range(40000):
+        t = k * period
+        ramp = min(1.0, t / 5.0)
+        plant.advance(ramp * (0.15 + 0.1 * math.sin(2 * math.pi * 0.2 * t)), period, 4)
+        if k in (9999, 39999):
+            marks[k] = plant.position
+    return marks[39999] - marks[9999]  # whole periods of the 0.2 Hz force: same phase
+
+
+def test_lugre_drifts_below_breakaway_and_gms_does_not() -> None:
+    lugre = _drift("lugre")
+    gms = _drift("gms")
+    assert lugre > 1e-3  # LuGre creeps forward cycle after cycle
+    assert abs(gms) < 2e-5  # GMS stays on its closed loop (what is left is ringing)
+    assert lugre > 100 * abs(gms)
+
+
+def test_static_model_holds_below_fs_and_breaks_away_above() -> None:
+    plant = Plant(plant_parameters(PlantConfig()), StaticFriction(P))
+    plant.reset(0.0)
+    for _ in range(1000):
+        plant.advance(0.3, 1e-3, 4)  # below Fs = 0.33
+    assert plant.velocity == 0.0 and plant.position == 0.0
+    assert plant.friction_force == pytest.approx(0.3)
+    for _ in range(1000):
+        plant.advance(0.4, 1e-3, 4)
+    # Sliding: J·a = 0.4 − (g(v) + σ2·v) > 0; after 1 s the velocity is well above 0.1.
+    assert plant.velocity > 0.1
+    for _ in range(3000):
+        plant.advance(0.0, 1e-3, 4)  # no drive: friction stops it and it stays stopped
+    assert plant.velocity == 0.0
+
+
+def test_make_friction_kinds() -> None:
+    kinds = {
+        "none": "NoFriction",
+        "stribeck": "StaticFriction",
+        "lugre": "LuGreFriction",
+        "gms": "GmsFriction",
+    }
+    for kind, name in kinds.items():
+        assert type(make_friction(FrictionConfig(kind=kind))).__name__ == name  # type: ignore[arg-type]
