@@ -132,7 +132,7 @@ class FilteredNoise:
         eta = self._noise_factor @ self._rng.standard_normal((ORDER, BLOCK))
         b = np.array([0.0, 1.0])
         a = np.array([1.0, -self._pole])
-        states = []
+        states: list[np.ndarray] = []
         for i in range(ORDER):
             drive = eta[i].copy()
             for j in range(i):
