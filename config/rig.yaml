@@ -1,7 +1,11 @@
 # The real test-bed: the SRV02-class servo on socketcan can0 at 1 Mbit/s, in real time.
 # Bring the bus up first:  ip link set can0 up type can bitrate 1000000
 # Gains are for the srv02 plant (volts in, rad/s at the load): open-loop time constant
-# J_eq/B ≈ 17 ms, 0.2065 N·m per volt; PI places the closed loop near 60 rad/s.
+# J_eq/B ≈ 17 ms, 0.2065 N·m per volt. kp = 0.4, ki = 40 put the closed-loop poles near
+# 65 rad/s (well inside what a 1 kHz loop with one sample of delay supports) and keep the
+# tracking error of the 0.2 Hz sine near 2 %.
+# The friction observer is off: its model must first be identified on this rig (the paper's
+# LuGre values describe its normalised example, not this servo).
 duration_s: 60.0
 rate_hz: 1000.0
 clock: realtime
@@ -14,13 +18,12 @@ reference:
   frequency_hz: 0.2
 
 controller:
-  kp: 0.5
-  ki: 10.0
+  kp: 0.4
+  ki: 40.0
   output_limit: 10.0      # volts
 
 observer:
-  kind: lugre
-  gain: 0.25
+  kind: none
 
 can:
   interface: socketcan

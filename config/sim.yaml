@@ -62,6 +62,9 @@ sim:
     velocity: ideal        # ideal (true velocity) | difference (counts over the period)
   substeps: 10             # plant integration steps per control period
 
+safety:
+  max_lost_feedback: 10    # consecutive cycles without valid feedback before a safe stop
+
 log:
   out: null                # MCAP path; null: runs/rtctl-<time>.mcap
   can_frames: true

@@ -13,6 +13,8 @@ from typing import Protocol
 class LoopClock(Protocol):
     def now(self) -> float: ...
 
+    def restart(self) -> None: ...
+
     def wait_until(self, deadline: float) -> float:
         """Return at `deadline` or as soon after as possible; return the time of waking."""
 
@@ -21,6 +23,9 @@ class LockstepClock:
     """Virtual time: waiting is instant, and time is exactly the deadline waited for."""
 
     def __init__(self) -> None:
+        self.t = 0.0
+
+    def restart(self) -> None:
         self.t = 0.0
 
     def now(self) -> float:
@@ -38,6 +43,10 @@ class RealtimeClock:
 
     def __init__(self, spin_s: float = 0.0) -> None:
         self.spin_s = spin_s
+        self._t0 = time.monotonic()
+
+    def restart(self) -> None:
+        """Make now the start of the run (call right before the first cycle)."""
         self._t0 = time.monotonic()
 
     def now(self) -> float:

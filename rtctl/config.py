@@ -151,6 +151,12 @@ class ReferenceConfig:
 
 
 @dataclass(frozen=True)
+class SafetyConfig:
+    # Consecutive cycles without valid matched feedback before the loop stops safely.
+    max_lost_feedback: int = setting(10, ge=0, le=100000)
+
+
+@dataclass(frozen=True)
 class LogConfig:
     out: str | None = None  # MCAP path; None: runs/rtctl-<time>.mcap under the working folder
     can_frames: bool = True
@@ -169,6 +175,7 @@ class RunConfig:
     can: CanConfig = setting(CanConfig())
     encoder: EncoderConfig = setting(EncoderConfig())
     sim: SimConfig = setting(SimConfig())
+    safety: SafetyConfig = setting(SafetyConfig())
     log: LogConfig = setting(LogConfig())
 
     @property

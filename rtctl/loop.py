@@ -82,6 +82,7 @@ class ControlLoop:
         u = 0.0
         velocity = measurement.velocity
         k = 0
+        clock.restart()
         while k < cycles:
             deadline = k * period
             woke = clock.wait_until(deadline)
@@ -144,7 +145,7 @@ class ControlLoop:
                 stats.overruns += 1
                 behind = int((after - deadline) / period)  # whole periods already gone
                 if behind > 1:
-                    skip = behind - 1
+                    skip = min(behind - 1, cycles - k)
                     for _ in range(skip):
                         next_reference()
                     k += skip

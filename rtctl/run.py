@@ -42,7 +42,7 @@ class RunResult:
             f"mse {s.mse:.4g}  max|error| {s.max_abs_error:.4g}  cycles {s.cycles}  "
             f"overruns {s.overruns}  lost feedback {s.lost_feedback}  "
             f"log drops {drops}  ({self.config.clock}, {self.wall_s:.2f} s wall, "
-            f"{speed:.1f}x real time)"
+            f"{speed:.1f}x real time); stop: {s.stop_reason}"
         )
 
 
@@ -102,6 +102,7 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
             dt,
             cycle_sink=recorder.cycle if recorder else None,
             events=recorder.event if recorder else None,
+            max_lost_feedback=config.safety.max_lost_feedback,
         )
         if recorder:
             recorder.event(

@@ -1,0 +1,77 @@
+"""The `rtctl` command as a user runs it: exit codes, one-line errors, files written."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from rtctl.mcapio import read_topic
+
+
+def rtctl(cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "rtctl", *args], cwd=cwd, capture_output=True, text=True, timeout=300
+    )
+
+
+def test_run_with_defaults_writes_an_mcap_under_runs(tmp_path: Path) -> None:
+    proc = rtctl(tmp_path, "run", "--duration", "0.5")
+    assert proc.returncode == 0, proc.stderr
+    written = list((tmp_path / "runs").glob("rtctl-*.mcap"))
+    assert len(written) == 1
+    assert f"wrote {written[0]}" in proc.stdout
+    assert "mse " in proc.stdout and "cycles 500" in proc.stdout and "overruns 0" in proc.stdout
+    assert len(read_topic(written[0], "/control")) == 500
+
+
+def test_run_takes_config_set_and_out(tmp_path: Path) -> None:
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("duration_s: 0.3\nobserver: {kind: gms}\nsim: {friction: {kind: gms}}\n")
+    out = tmp_path / "x" / "y.mcap"
+    proc = rtctl(tmp_path, "run", "--config", str(cfg), "--set", "rate_hz=500", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert len(read_topic(out, "/control")) == 150
+
+
+def test_bad_set_exits_2_with_one_line_and_no_traceback(tmp_path: Path) -> None:
+    proc = rtctl(tmp_path, "run", "--set", "observer.kind=kalman")
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        "rtctl: config: observer.kind: expected one of none | lugre | gms, found 'kalman'"
+    ]
+    assert not (tmp_path / "runs").exists()  # nothing ran, nothing written
+
+
+def test_bad_config_file_exits_2(tmp_path: Path) -> None:
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("sim:\n  plant:\n    inertia: -1\n")
+    proc = rtctl(tmp_path, "run", "--config", str(cfg))
+    assert proc.returncode == 2
+    assert "sim.plant.inertia: expected a number > 0" in proc.stderr
+    assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_unwritable_output_stops_before_the_run(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    proc = rtctl(tmp_path, "run", "--duration", "0.1", "--out", str(blocker / "run.mcap"))
+    assert proc.returncode == 1
+    assert proc.stderr.startswith("rtctl: cannot write")
+    assert "Traceback" not in proc.stderr
+
+
+def test_paper_runs_four_schemes_and_writes_a_summary(tmp_path: Path) -> None:
+    proc = rtctl(tmp_path, "paper", "--seeds", "1", "--duration", "2", "--out", "p")
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((tmp_path / "p" / "summary.json").read_text())
+    assert {r["scheme"] for r in summary["runs"]} == {
+        "pi-nofriction",
+        "pi-friction",
+        "pi-lugre",
+        "pi-gms",
+    }
+    assert all(r["cycles"] == 2000 for r in summary["runs"])
+    assert len(list((tmp_path / "p").glob("*.mcap"))) == 4
+    assert "PI + GMS observer" in proc.stdout and "[4/4]" in proc.stdout

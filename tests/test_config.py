@@ -1,0 +1,193 @@
+"""Config: the shipped files, defaults, overrides, and clear one-line errors for bad input."""
+
+from __future__ import annotations
+
+import string
+from pathlib import Path
+
+import pytest
+import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rtctl.config import RunConfig, config_to_yaml, load_config, parse_override
+from rtctl.errors import ConfigError, ConfigFileError, UnknownKeyError
+from rtctl.protocol import config_dir
+from rtctl.schema import from_mapping
+
+CONFIG = config_dir()
+
+
+def test_sim_yaml_is_the_embedded_default() -> None:
+    assert load_config(CONFIG / "sim.yaml") == load_config(None) == RunConfig()
+
+
+def test_sim_yaml_names_every_key() -> None:
+    def keys(tree: object, prefix: str = "") -> set[str]:
+        if not isinstance(tree, dict):
+            return {prefix}
+        return set().union(*(keys(v, f"{prefix}.{k}" if prefix else k) for k, v in tree.items()))
+
+    written = yaml.safe_load((CONFIG / "sim.yaml").read_text())
+    assert keys(written) == keys(yaml.safe_load(config_to_yaml(RunConfig())))
+
+
+@pytest.mark.parametrize("name", ["pi-nofriction", "pi-friction", "pi-lugre", "pi-gms"])
+def test_paper_rows_load(name: str) -> None:
+    cfg = load_config(CONFIG / "paper" / f"{name}.yaml")
+    assert cfg.duration_s == 500.0 and cfg.clock == "lockstep"
+    expected = {
+        "pi-nofriction": ("none", "none"),
+        "pi-friction": ("none", "lugre"),
+        "pi-lugre": ("lugre", "lugre"),
+        "pi-gms": ("gms", "gms"),
+    }[name]
+    assert (cfg.observer.kind, cfg.sim.friction.kind) == expected
+
+
+def test_rig_yaml_is_socketcan_realtime_on_the_srv02() -> None:
+    cfg = load_config(CONFIG / "rig.yaml")
+    assert (cfg.backend, cfg.clock, cfg.can.interface, cfg.can.channel, cfg.can.bitrate) == (
+        "can",
+        "realtime",
+        "socketcan",
+        "can0",
+        1_000_000,
+    )
+    assert cfg.sim.plant.kind == "srv02"
+
+
+def test_overrides_take_dotted_keys_and_yaml_values() -> None:
+    cfg = load_config(
+        None,
+        [
+            "sim.plant.inertia=2",
+            "observer.kind=gms",
+            "clock=realtime",
+            "reference.seed=9",
+            "log.can_frames=false",
+            "observer.model.gms.fractions=[0.5, 0.5]",
+            "observer.model.gms.elements=2",
+        ],
+    )
+    assert cfg.sim.plant.inertia == 2.0
+    assert cfg.observer.kind == "gms" and cfg.clock == "realtime"
+    assert cfg.reference.seed == 9 and cfg.log.can_frames is False
+    assert cfg.observer.model.gms.alphas() == (0.5, 0.5)
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("sim.plant.inerta=1", "sim.plant.inerta: unknown key (did you mean sim.plant.inertia?)"),
+        ("observer.kind=foo", "observer.kind: expected one of none | lugre | gms, found 'foo'"),
+        ("duration_s=-1", "duration_s: expected a number > 0 s, found -1.0"),
+        ("rate_hz=fast", "rate_hz: expected a number >= 10 and <= 10000 Hz, found 'fast'"),
+        ("reference.seed=1.5", "reference.seed: expected an integer >= 0, found 1.5"),
+        ("sim.friction.fc=1", "sim.friction.fc: expected at most fs = 0.33, found 1.0"),
+        ("rate_hz=5000", "rate_hz: expected a rate the bus carries at 1000000 bit/s"),
+        ("sim.plant=3", "sim.plant: expected a mapping of keys to values, found 3"),
+        ("log.can_frames=yes please", "log.can_frames: expected true or false"),
+        (
+            "sim.friction.gms.fractions=[0.5, 0.6, 0.1, 0.1]",
+            "sim.friction.gms.fractions: expected positive fractions summing to 1",
+        ),
+        ("sim.substeps=0", "sim.substeps: expected an integer >= 1 and <= 1000, found 0"),
+        ("duration_s=.nan", "duration_s: expected a finite number"),
+        ("nosuchkey", "--set: expected KEY=VALUE, found 'nosuchkey'"),
+    ],
+)
+def test_bad_values_name_the_key_and_what_was_expected(override: str, message: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        load_config(None, [override])
+    assert message in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_unknown_key_lists_the_known_ones() -> None:
+    with pytest.raises(UnknownKeyError) as err:
+        load_config(None, ["controler.kp=1"])
+    assert "did you mean controller?" in str(err.value)
+
+
+def test_file_errors(tmp_path: Path) -> None:
+    with pytest.raises(ConfigFileError, match="cannot read"):
+        load_config(tmp_path / "missing.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("duration_s: [1,\n")
+    with pytest.raises(ConfigFileError, match="not valid YAML at line"):
+        load_config(bad)
+    listed = tmp_path / "list.yaml"
+    listed.write_text("- 1\n- 2\n")
+    with pytest.raises(ConfigError, match="expected a mapping"):
+        load_config(listed)
+
+
+def test_yaml_cannot_run_code(tmp_path: Path) -> None:
+    evil = tmp_path / "evil.yaml"
+    evil.write_text("duration_s: !!python/object/apply:os.system ['echo pwned']\n")
+    with pytest.raises(ConfigFileError):
+        load_config(evil)
+
+
+def test_round_trip_through_yaml() -> None:
+    cfg = load_config(None, ["observer.kind=gms", "sim.plant.kind=srv02"])
+    assert from_mapping(RunConfig, yaml.safe_load(config_to_yaml(cfg))) == cfg
+
+
+def test_parse_override_keeps_strings_that_are_not_yaml() -> None:
+    assert parse_override("can.channel=vcan0") == ("can.channel", "vcan0")
+    assert parse_override("log.out=") == ("log.out", "")
+
+
+KEYS = [
+    "duration_s",
+    "rate_hz",
+    "clock",
+    "reference.kind",
+    "reference.seed",
+    "observer.gain",
+    "sim.friction.kind",
+    "sim.plant.inertia",
+    "sim.friction.gms",
+    "controller",
+    "can.bitrate",
+    "encoder.counts_per_rev",
+    "log.out",
+    "bogus.key",
+    "sim.friction.gms.fractions",
+    "sim.substeps",
+]
+VALUES = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-(10**9), 10**9),
+    st.floats(allow_nan=True),
+    st.text(string.printable, max_size=8),
+    st.lists(st.floats(-2, 2), max_size=5),
+    st.dictionaries(st.sampled_from(["kind", "x", "elements"]), st.integers(-3, 3), max_size=2),
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from(KEYS), VALUES), max_size=4))
+def test_malformed_input_is_a_config_error_or_a_valid_config(
+    edits: list[tuple[str, object]],
+) -> None:
+    raw: dict[str, object] = {}
+    for key, value in edits:
+        node = raw
+        parts = key.split(".")
+        for part in parts[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                break
+            node = child
+        else:
+            node[parts[-1]] = value
+    try:
+        cfg = from_mapping(RunConfig, raw)
+    except ConfigError as exc:
+        assert str(exc).startswith("config: ") and "\n" not in str(exc)
+    else:
+        assert cfg.duration_s > 0 and cfg.rate_hz >= 10

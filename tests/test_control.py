@@ -1,0 +1,58 @@
+"""PI against the analytic closed loop, and its limits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from rtctl.config import PlantConfig
+from rtctl.control import PIController
+from rtctl.friction import NoFriction
+from sim.plant import Plant, plant_parameters
+
+J, KP, KI = 0.63, 4.0, 16.0
+
+
+def sampled_step_response(rate_hz: float, seconds: float) -> tuple[np.ndarray, np.ndarray]:
+    """PI sampled at rate_hz on the paper plant (no friction), reference step to 1."""
+    h = 1.0 / rate_hz
+    plant = Plant(plant_parameters(PlantConfig(inertia=J)), NoFriction())
+    plant.reset(0.0)
+    pi = PIController(KP, KI, 100.0)
+    n = round(seconds * rate_hz)
+    t = np.arange(n) * h
+    w = np.empty(n)
+    for k in range(n):
+        w[k] = plant.velocity
+        plant.advance(pi.step(1.0 - plant.velocity, h), h, 1)
+    return t, w
+
+
+def analytic(t: np.ndarray) -> np.ndarray:
+    # ω/r = (kp·s + ki) / (J·s² + kp·s + ki)
+    _, y = signal.step(([KP, KI], [J, KP, KI]), T=t)
+    return np.asarray(y)
+
+
+def test_pi_converges_to_the_continuous_closed_loop() -> None:
+    t1, w1 = sampled_step_response(1000.0, 3.0)
+    t2, w2 = sampled_step_response(10000.0, 3.0)
+    err1 = np.max(np.abs(w1 - analytic(t1)))
+    err2 = np.max(np.abs(w2 - analytic(t2)))
+    assert err2 < 1e-3
+    assert err1 / err2 == pytest.approx(10.0, rel=0.2)  # first order in the sample time
+    assert w2[-1] == pytest.approx(1.0, abs=5e-3)  # the integrator removes the offset
+
+
+def test_output_limit_applies_to_the_total_command() -> None:
+    pi = PIController(1.0, 0.0, 2.0)
+    assert pi.step(1.5, 0.01, feedforward=1.0) == 2.0
+    assert pi.u_pi == 1.5 and pi.saturated
+    assert pi.step(-5.0, 0.01) == -2.0
+
+
+def test_reset_sets_the_integrator() -> None:
+    pi = PIController(0.0, 1.0, 10.0)
+    pi.reset(0.7)
+    assert pi.step(0.0, 0.01) == pytest.approx(0.7)

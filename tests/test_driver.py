@@ -1,0 +1,300 @@
+"""The CAN servo driver against a scripted device on python-can's virtual bus: matching,
+lost, late, stale and garbled frames, the lifecycle, and random traffic that must not crash it."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import uuid
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import can
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from drivers.bus import bus_arguments, open_bus
+from drivers.can_servo import CanServoDriver
+from rtctl.config import CanConfig
+from rtctl.hal import Status
+from rtctl.protocol import load_protocol
+
+P = load_protocol()
+
+
+@dataclass
+class ScriptedServo:
+    """Answers SYNC the way a test asks: good, silent, stale, garbled, ..."""
+
+    bus: can.BusABC
+    mode: str = "good"
+    counts: int = 1000
+    velocity: float = 0.125
+    extra: list[can.Message] = field(default_factory=list)  # sent before the answer
+    commands: list[tuple[int, int, int, float]] = field(default_factory=list)
+    held: list[can.Message] = field(default_factory=list)  # "late": sent one cycle later
+
+    def respond(self) -> None:
+        msg = self.bus.recv(0.0)
+        while msg is not None:
+            if msg.arbitration_id == P.sync.frame_id:
+                self._answer(msg.data[0])
+            elif msg.arbitration_id == P.command.frame_id:
+                values = P.command.unpack(msg.data)
+                assert values is not None
+                self.commands.append(values)  # type: ignore[arg-type]
+            msg = self.bus.recv(0.0)
+
+    def _send(self, fid: int, data: bytes) -> None:
+        self.bus.send(can.Message(arbitration_id=fid, data=data, is_extended_id=False))
+
+    def _answer(self, counter: int) -> None:
+        for m in self.extra:
+            self.bus.send(m)
+        fb = P.feedback.pack(counter, self.counts, self.velocity)
+        st_ = P.status.pack(counter, 1, 0, 0.0, 0, 0)
+        if self.mode == "good":
+            self._send(P.feedback.frame_id, fb)
+            self._send(P.status.frame_id, st_)
+        elif self.mode == "stale":
+            self._send(P.feedback.frame_id, P.feedback.pack((counter - 1) & 0xFF, 0, 0.0))
+            self._send(P.status.frame_id, st_)
+        elif self.mode == "garbled":
+            bad = bytearray(fb)
+            bad[3] ^= 0x10
+            self._send(P.feedback.frame_id, bytes(bad))
+        elif self.mode == "short":
+            self._send(P.feedback.frame_id, fb[:6])
+        elif self.mode == "late":
+            for m in self.held:
+                self.bus.send(m)
+            self.held = [
+                can.Message(arbitration_id=P.feedback.frame_id, data=fb, is_extended_id=False)
+            ]
+        # "silent": nothing
+
+
+@pytest.fixture
+def link() -> Iterator[tuple[CanServoDriver, ScriptedServo]]:
+    cfg = CanConfig(channel=f"test-{uuid.uuid4()}")
+    driver_bus, device_bus = open_bus(cfg), open_bus(cfg)
+    servo = ScriptedServo(device_bus)
+    driver = CanServoDriver(
+        driver_bus,
+        P,
+        counts_per_rev=4096,
+        velocity_source="device",
+        period_s=1e-3,
+        feedback_timeout_s=0.002,
+        now=lambda: 0.0,
+        pump=servo.respond,
+    )
+    driver.configure()
+    yield driver, servo
+    driver.shutdown()
+    driver_bus.shutdown()
+    device_bus.shutdown()
+
+
+def test_matched_feedback_fills_the_measurement(link: tuple[CanServoDriver, ScriptedServo]) -> None:
+    driver, _ = link
+    assert driver.read() == Status.OK
+    m = driver.measurement
+    assert m.velocity == pytest.approx(0.125)
+    assert m.position == pytest.approx(1000 * 2 * math.pi / 4096)
+    assert m.amplifier_state == 1
+    assert driver.counters.feedback == 1 and driver.counters.lost_feedback == 0
+
+
+@pytest.mark.parametrize(
+    ("mode", "counter"),
+    [
+        ("silent", "lost_feedback"),
+        ("stale", "stale_frames"),
+        ("garbled", "malformed_frames"),
+        ("short", "malformed_frames"),
+    ],
+)
+def test_bad_feedback_is_a_status_and_a_count(
+    link: tuple[CanServoDriver, ScriptedServo], mode: str, counter: str
+) -> None:
+    driver, servo = link
+    servo.mode = mode
+    assert driver.read() == Status.NO_FEEDBACK
+    assert getattr(driver.counters, counter) >= 1
+    assert driver.counters.lost_feedback == 1
+    servo.mode = "good"
+    assert driver.read() == Status.OK  # and it recovers on the next good frame
+
+
+def test_late_feedback_is_rejected_as_stale(link: tuple[CanServoDriver, ScriptedServo]) -> None:
+    driver, servo = link
+    servo.mode = "late"
+    assert driver.read() == Status.NO_FEEDBACK  # nothing this cycle
+    assert driver.read() == Status.NO_FEEDBACK  # last cycle's frame arrives: stale
+    assert driver.counters.stale_frames == 1
+
+
+def test_foreign_traffic_is_counted_and_ignored(link: tuple[CanServoDriver, ScriptedServo]) -> None:
+    driver, servo = link
+    servo.extra = [
+        can.Message(arbitration_id=0x123, data=b"\x01\x02", is_extended_id=False),
+        can.Message(arbitration_id=0x181, data=b"\x00" * 8, is_extended_id=True),
+        can.Message(arbitration_id=0x181, is_remote_frame=True, is_extended_id=False),
+        can.Message(is_error_frame=True),
+    ]
+    assert driver.read() == Status.OK
+    assert driver.counters.unknown_frames == 3
+    assert driver.counters.error_frames == 1
+
+
+@settings(
+    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    frames=st.lists(
+        st.tuples(st.integers(0, 0x7FF), st.binary(max_size=8), st.booleans()), max_size=12
+    )
+)
+def test_random_traffic_never_raises(
+    link: tuple[CanServoDriver, ScriptedServo], frames: list[tuple[int, bytes, bool]]
+) -> None:
+    driver, servo = link
+    servo.extra = [
+        can.Message(arbitration_id=fid, data=data, is_extended_id=ext) for fid, data, ext in frames
+    ]
+    status = driver.read()
+    assert status in (Status.OK, Status.NO_FEEDBACK)
+    assert math.isfinite(driver.measurement.velocity)
+
+
+def test_without_a_pump_the_driver_waits_for_its_deadline() -> None:
+    cfg = CanConfig(channel=f"test-{uuid.uuid4()}")
+    bus = open_bus(cfg)
+    driver = CanServoDriver(
+        bus,
+        P,
+        counts_per_rev=4096,
+        velocity_source="device",
+        period_s=1e-3,
+        feedback_timeout_s=0.001,
+        now=lambda: 0.0,
+    )
+    with driver:
+        assert driver.read() == Status.NO_FEEDBACK
+    bus.shutdown()
+
+
+def test_commands_are_refused_while_inactive(link: tuple[CanServoDriver, ScriptedServo]) -> None:
+    driver, servo = link
+    assert driver.write(0.5) == Status.INACTIVE
+    driver.read()
+    assert servo.commands == []
+    driver.activate()
+    assert driver.write(0.5) == Status.OK
+    driver.deactivate()
+    assert driver.write(0.5) == Status.INACTIVE
+    driver.read()
+    (c1, en1, _, u1), (c2, en2, _, u2) = servo.commands
+    assert (en1, u1) == (1, pytest.approx(0.5)) and (en2, u2) == (0, 0.0)
+    assert c2 == (c1 + 1) & 0xFF  # the rolling counter advances per command
+
+
+def test_non_finite_command_is_sent_as_zero(link: tuple[CanServoDriver, ScriptedServo]) -> None:
+    driver, servo = link
+    driver.activate()
+    driver.write(float("nan"))
+    driver.read()
+    assert servo.commands[0][3] == 0.0
+
+
+def test_position_unwraps_across_the_24_bit_wrap(
+    link: tuple[CanServoDriver, ScriptedServo],
+) -> None:
+    driver, servo = link
+    positions = []
+    for counts in ((1 << 23) - 100, (1 << 23) - 1, -(1 << 23) + 50, -(1 << 23) + 400):
+        servo.counts = counts
+        assert driver.read() == Status.OK
+        positions.append(driver.measurement.position)
+    steps = [b - a for a, b in itertools.pairwise(positions)]
+    rad = 2 * math.pi / 4096
+    assert steps == pytest.approx([99 * rad, 51 * rad, 350 * rad])
+
+
+def test_velocity_from_position_differences() -> None:
+    cfg = CanConfig(channel=f"test-{uuid.uuid4()}")
+    driver_bus, device_bus = open_bus(cfg), open_bus(cfg)
+    servo = ScriptedServo(device_bus, velocity=99.0)
+    driver = CanServoDriver(
+        driver_bus,
+        P,
+        counts_per_rev=4096,
+        velocity_source="position",
+        period_s=1e-3,
+        feedback_timeout_s=0.002,
+        now=lambda: 0.0,
+        pump=servo.respond,
+    )
+    with driver:
+        driver.read()
+        servo.counts += 3
+        driver.read()
+        assert driver.measurement.velocity == pytest.approx(3 * 2 * math.pi / 4096 / 1e-3)
+    driver_bus.shutdown()
+    device_bus.shutdown()
+
+
+def test_shutdown_is_idempotent(link: tuple[CanServoDriver, ScriptedServo]) -> None:
+    driver, _ = link
+    driver.shutdown()
+    driver.shutdown()
+    assert driver.read() == Status.INACTIVE
+
+
+def test_bus_arguments_are_explicit() -> None:
+    sock = bus_arguments(CanConfig(interface="socketcan", channel="can0"))
+    assert sock == {
+        "interface": "socketcan",
+        "channel": "can0",
+        "ignore_config": True,
+        "receive_own_messages": False,
+    }  # bitrate is set with `ip link`
+    pcan = bus_arguments(CanConfig(interface="pcan", channel="PCAN_USBBUS1", bitrate=500000))
+    assert pcan["bitrate"] == 500000 and pcan["ignore_config"] is True
+
+
+def test_user_can_config_does_not_leak_in(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CAN_INTERFACE", "socketcan")
+    monkeypatch.setenv("CAN_CHANNEL", "can9")
+    bus = open_bus(CanConfig(channel=f"test-{uuid.uuid4()}"))
+    try:
+        assert bus.channel_info.startswith("Virtual bus channel")  # not socketcan can9
+    finally:
+        bus.shutdown()
+
+
+REAL_BUS = os.environ.get("RTCTL_TEST_CAN_CHANNEL")
+
+
+@pytest.mark.realbus
+@pytest.mark.skipif(not REAL_BUS, reason="set RTCTL_TEST_CAN_CHANNEL (e.g. vcan0) to run")
+def test_driver_and_sim_device_over_socketcan() -> None:
+    """The same closed loop as on the virtual bus, on a SocketCAN channel (vcan0 or a real
+    bus with nothing else answering), with the device in its own thread."""
+    from rtctl.config import load_config
+    from rtctl.run import execute
+
+    config = load_config(
+        overrides=[
+            "can.interface=socketcan",
+            f"can.channel={REAL_BUS}",
+            "clock=realtime",
+            "duration_s=2",
+        ]
+    )
+    result = execute(config, None, record=False)
+    assert result.stats.stop_reason == "completed"
+    assert result.stats.lost_feedback < 0.01 * result.stats.cycles

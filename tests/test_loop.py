@@ -1,0 +1,155 @@
+"""The loop's logic with plumbing stand-ins: the clock, overruns, lost feedback, the record."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import pytest
+
+from rtctl.clocks import LockstepClock
+from rtctl.control import PIController
+from rtctl.hal import LinkCounters, Measurement, Status
+from rtctl.loop import ControlLoop
+from rtctl.observers import NoObserver
+from rtctl.references import Constant
+
+
+@dataclass
+class EchoHardware:
+    """A plumbing stand-in (not a simulation): reports `velocity`, fails cycles on request."""
+
+    velocity: float = 0.0
+    fail: set[int] = field(default_factory=set)
+    measurement: Measurement = field(default_factory=Measurement)
+    counters: LinkCounters = field(default_factory=LinkCounters)
+    writes: list[float] = field(default_factory=list)
+    reads: int = 0
+    on_read: object = None
+
+    @property
+    def active(self) -> bool:
+        return True
+
+    def configure(self) -> None: ...
+    def activate(self) -> None: ...
+    def deactivate(self) -> None: ...
+    def shutdown(self) -> None: ...
+
+    def read(self) -> Status:
+        k = self.reads
+        self.reads += 1
+        if callable(self.on_read):
+            self.on_read(k)
+        if k in self.fail:
+            return Status.NO_FEEDBACK
+        self.measurement.velocity = self.velocity
+        return Status.OK
+
+    def write(self, command: float) -> Status:
+        self.writes.append(command)
+        return Status.OK
+
+
+class Rows:
+    def __init__(self) -> None:
+        self.rows: list[tuple[float, ...]] = []
+
+    def push(self, *values: float) -> bool:
+        self.rows.append(values)
+        return True
+
+
+def _loop(hw: EchoHardware, clock: object = None, **kw: object) -> tuple[ControlLoop, Rows]:
+    rows = Rows()
+    events: list[tuple[float, str, str, str]] = []
+    loop = ControlLoop(
+        hw,
+        PIController(2.0, 10.0, 5.0),
+        NoObserver(),
+        Constant(1.0),
+        clock or LockstepClock(),
+        0.01,
+        cycle_sink=rows,
+        events=lambda *e: events.append(e),
+        **kw,
+    )  # type: ignore[arg-type]
+    loop.events_seen = events  # type: ignore[attr-defined]
+    return loop, rows
+
+
+def test_pi_commands_and_record_in_lockstep() -> None:
+    hw = EchoHardware(velocity=0.5)
+    loop, rows = _loop(hw)
+    stats = loop.run(3)
+    # e = 0.5 each cycle; u_k = 2·0.5 + 10·0.5·0.01·k
+    assert hw.writes == pytest.approx([1.0, 1.05, 1.1])
+    assert [r[0] for r in rows.rows] == pytest.approx([0.0, 0.01, 0.02])  # t on the clock
+    assert [r[1] for r in rows.rows] == [0, 1, 2]
+    assert stats.mse == pytest.approx(0.25) and stats.max_abs_error == pytest.approx(0.5)
+    assert stats.overruns == 0 and stats.stop_reason == "completed"
+
+
+def test_lost_feedback_holds_the_command_then_stops_safely() -> None:
+    hw = EchoHardware(velocity=0.5, fail=set(range(2, 100)))
+    loop, rows = _loop(hw, max_lost_feedback=3)
+    stats = loop.run(50)
+    assert hw.writes[2:] == [hw.writes[1]] * 3  # held while feedback is missing
+    assert stats.lost_feedback == 4 and stats.cycles == 5
+    assert "no valid feedback for 4 cycles" in stats.stop_reason
+    assert [r[9] for r in rows.rows] == [0, 0, 1, 1, 1]  # the status column
+    warnings = [e for e in loop.events_seen if e[2] == "lost_feedback"]  # type: ignore[attr-defined]
+    assert len(warnings) == 1  # rate-limited to one per second
+
+
+def test_a_few_lost_frames_are_ridden_through() -> None:
+    hw = EchoHardware(velocity=0.5, fail={3, 7, 8})
+    loop, _ = _loop(hw, max_lost_feedback=3)
+    stats = loop.run(20)
+    assert stats.stop_reason == "completed" and stats.lost_feedback == 3
+
+
+class SteppedClock:
+    """A clock the test moves: waiting returns at the deadline or at `now` if later."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def restart(self) -> None:
+        self.t = 0.0
+
+    def now(self) -> float:
+        return self.t
+
+    def wait_until(self, deadline: float) -> float:
+        self.t = max(self.t, deadline)
+        return self.t
+
+
+def test_overruns_are_counted_and_whole_missed_periods_skipped() -> None:
+    clock = SteppedClock()
+    hw = EchoHardware()
+
+    def slow(k: int) -> None:
+        if k == 2:
+            clock.t += 0.015  # cycle 2 takes 1.5 periods: an overrun, nothing to skip
+        if k == 4:
+            clock.t += 0.035  # cycle 3's work... cycle 4 takes 3.5 periods: skip 2 deadlines
+
+    hw.on_read = slow
+    loop, rows = _loop(hw, clock=clock)
+    stats = loop.run(10)
+    assert stats.overruns == 2
+    assert stats.skipped == 2
+    assert stats.cycles + stats.skipped == 10
+    assert [int(r[1]) for r in rows.rows] == [0, 1, 2, 3, 4, 7, 8, 9]
+    wake_late = [r[10] for r in rows.rows]
+    assert wake_late[3] == pytest.approx(0.5 * 0.01 * 1e6)  # cycle 3 woke 5 ms late
+
+
+def test_anti_windup_holds_the_integrator_in_saturation() -> None:
+    pi = PIController(1.0, 100.0, 1.0)
+    for _ in range(100):
+        u = pi.step(10.0, 0.01)
+    assert u == 1.0 and pi.saturated and pi.integral == pytest.approx(0.0)
+    # the error reverses: the output leaves saturation at once, no wound-up integral to undo
+    assert pi.step(-0.5, 0.01) == pytest.approx(-0.5)

@@ -1,0 +1,148 @@
+"""The DBC-compiled codec: round trips, agreement with cantools, integrity checks."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cantools
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from rtctl.busload import bus_load, frame_bits
+from rtctl.crc import crc8_j1850
+from rtctl.errors import ProtocolError
+from rtctl.protocol import FrameLayout, SignalLayout, default_dbc_path, load_protocol
+
+PROTOCOL = load_protocol()
+DB = cantools.database.load_file(str(default_dbc_path()))
+FRAMES = list(PROTOCOL.frames.values())
+
+
+def test_crc8_j1850_check_value() -> None:
+    assert crc8_j1850(b"123456789") == 0x4B  # the catalogued check value of CRC-8/SAE-J1850
+
+
+def _values(frame: FrameLayout) -> st.SearchStrategy[tuple[float, ...]]:
+    parts = []
+    for s in frame.signals:
+        lo, hi = s.raw_min, s.raw_max
+        if s.integer:
+            parts.append(st.integers(lo, hi))
+        else:
+            parts.append(st.floats(lo * s.scale + s.offset, hi * s.scale + s.offset))
+    return st.tuples(*parts)
+
+
+@pytest.mark.parametrize("frame", FRAMES, ids=lambda f: f.name)
+@given(data=st.data())
+def test_round_trip_within_resolution(frame: FrameLayout, data: st.DataObject) -> None:
+    values = data.draw(_values(frame))
+    decoded = frame.unpack(frame.pack(*values))
+    assert decoded is not None
+    for s, v, d in zip(frame.signals, values, decoded, strict=True):
+        assert abs(d - v) <= s.scale / 2 * (1 + 1e-9), s.name
+
+
+@pytest.mark.parametrize("frame", FRAMES, ids=lambda f: f.name)
+@given(data=st.data())
+def test_agrees_with_cantools(frame: FrameLayout, data: st.DataObject) -> None:
+    values = data.draw(_values(frame))
+    ours = frame.pack(*values)
+    decoded = DB.decode_message(frame.frame_id, ours, scaling=True, decode_choices=False)
+    expected = dict(zip(frame.names, frame.unpack(ours) or (), strict=True))
+    for name, value in expected.items():
+        assert decoded[name] == pytest.approx(value, abs=1e-12), name
+    signals = {name: decoded[name] for name in decoded}
+    assert DB.encode_message(frame.frame_id, signals, scaling=True) == ours
+
+
+@pytest.mark.parametrize("frame", [f for f in FRAMES if f.has_checksum], ids=lambda f: f.name)
+def test_every_single_bit_error_is_caught(frame: FrameLayout) -> None:
+    good = frame.pack(*[1] * len(frame.signals))
+    assert frame.unpack(good) is not None
+    for bit in range(8 * len(good)):
+        bad = bytearray(good)
+        bad[bit // 8] ^= 1 << (bit % 8)
+        assert frame.unpack(bytes(bad)) is None, bit
+
+
+def test_checksum_covers_the_frame_id() -> None:
+    fb = PROTOCOL.feedback
+    data = fb.pack(1, 2, 0.5)
+    other = FrameLayout(
+        "Other",
+        fb.frame_id + 1,
+        fb.length,
+        [*fb.signals, SignalLayout("Checksum", 56, 8, False, 1.0, 0.0, True)],
+    )
+    assert other.unpack(data) is None
+
+
+def test_wrong_length_is_rejected() -> None:
+    data = PROTOCOL.command.pack(1, 1, 0, 0.25)
+    assert PROTOCOL.command.unpack(data[:-1]) is None
+    assert PROTOCOL.command.unpack(data + b"\0") is None
+
+
+def test_pack_saturates_out_of_range_values() -> None:
+    decoded = PROTOCOL.command.unpack(PROTOCOL.command.pack(1, 1, 0, 1e9))
+    assert decoded is not None
+    assert decoded[3] == pytest.approx(((1 << 23) - 1) * 2e-6)
+
+
+def test_resolutions_are_fine_enough_for_the_paper() -> None:
+    """Quantisation noise must not move the paper's mse (~1.7e-6) by 1 %: q²/12 ≪ 1.7e-8."""
+    velocity = PROTOCOL.feedback.signals[PROTOCOL.feedback.index("Velocity")]
+    command = PROTOCOL.command.signals[PROTOCOL.command.index("Command")]
+    assert velocity.scale**2 / 12 < 1.7e-8 * 1e-3
+    assert command.scale <= 2e-6
+    # ranges cover the srv02 at full voltage (~22 rad/s at 12 V) and its ±12 V command
+    assert velocity.raw_max * velocity.scale > 80.0
+    assert command.raw_max * command.scale > 12.0
+
+
+def _edited_dbc(tmp_path: Path, old: str, new: str) -> str:
+    text = default_dbc_path().read_text()
+    assert old in text
+    path = tmp_path / "edited.dbc"
+    path.write_text(text.replace(old, new))
+    return str(path)
+
+
+def test_missing_message_is_a_protocol_error(tmp_path: Path) -> None:
+    path = _edited_dbc(tmp_path, "AmplifierStatus: 8", "AmpStatus: 8")
+    with pytest.raises(ProtocolError, match="no message AmplifierStatus"):
+        load_protocol(path)
+
+
+def test_renamed_signal_is_a_protocol_error(tmp_path: Path) -> None:
+    path = _edited_dbc(tmp_path, "SG_ Command :", "SG_ Torque :")
+    with pytest.raises(ProtocolError, match="AmplifierCommand signals"):
+        load_protocol(path)
+
+
+def test_big_endian_signal_is_refused(tmp_path: Path) -> None:
+    path = _edited_dbc(tmp_path, "SG_ Velocity : 32|24@1-", "SG_ Velocity : 39|24@0-")
+    with pytest.raises(ProtocolError, match="little-endian"):
+        load_protocol(path)
+
+
+def test_unreadable_dbc_is_a_protocol_error(tmp_path: Path) -> None:
+    with pytest.raises(ProtocolError, match="cannot load"):
+        load_protocol(str(tmp_path / "nope.dbc"))
+
+
+def test_frame_bits_closed_form() -> None:
+    assert frame_bits(8, worst_case=False) == 111
+    assert frame_bits(8, worst_case=True) == 135
+    assert frame_bits(0, worst_case=True) == 47 + 8
+
+
+def test_bus_load_scales_with_rate() -> None:
+    one = bus_load(1000.0, 1_000_000)
+    two = bus_load(2000.0, 1_000_000)
+    # per cycle: three 8-byte frames and a 1-byte SYNC, plus 10 Hz heartbeats
+    assert one.nominal == pytest.approx((1000 * (3 * 111 + 55) + 10 * 2 * 63) / 1e6)
+    assert two.worst_case > one.worst_case
+    assert bus_load(one.max_rate_hz, 1_000_000).worst_case == pytest.approx(1.0)
