@@ -30,6 +30,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     result = execute(config, out)
     print(f"wrote {out}")
     print(result.summary())
+    if config.clock == "realtime":
+        print(result.timing())
     if result.interrupted:
         return 0
     return 0 if result.stats.stop_reason == "completed" else 1

@@ -10,13 +10,14 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from rtctl.clocks import LoopClock
 from rtctl.control import PIController
 from rtctl.hal import RowSink, ServoHardware, Status
 from rtctl.observers import FrictionObserver
 from rtctl.references import Reference
+from rtctl.timing import LatencyHistogram
 
 EventSink = Callable[[float, str, str, str], None]
 WARN_INTERVAL_S = 1.0  # at most one warning of a kind per second
@@ -31,6 +32,9 @@ class LoopStats:
     sum_sq_error: float = 0.0
     max_abs_error: float = 0.0
     stop_reason: str = ""
+    wake_latency: LatencyHistogram = field(default_factory=LatencyHistogram)
+    compute: LatencyHistogram = field(default_factory=LatencyHistogram)
+    sync_to_feedback: LatencyHistogram = field(default_factory=LatencyHistogram)
 
     @property
     def mse(self) -> float:
@@ -77,6 +81,9 @@ class ControlLoop:
         perf = time.perf_counter
         stats = self.stats
         ok = Status.OK
+        add_wake = stats.wake_latency.add
+        add_compute = stats.compute.add
+        add_s2f = stats.sync_to_feedback.add
         lost_in_row = 0
         primed = False
         u = 0.0
@@ -119,6 +126,12 @@ class ControlLoop:
             after = clock.now()
             overrun = after > deadline + period
             stats.cycles += 1
+            wake_us = wake_latency * 1e6
+            compute_us = (t_sent - t_feedback) * 1e6
+            s2f_us = measurement.sync_to_feedback_s * 1e6
+            add_wake(wake_us)
+            add_compute(compute_us)
+            add_s2f(s2f_us)
             stats.sum_sq_error += error * error
             if abs(error) > stats.max_abs_error:
                 stats.max_abs_error = abs(error)
@@ -134,10 +147,10 @@ class ControlLoop:
                     u_comp,
                     measurement.position,
                     status,
-                    wake_latency * 1e6,
-                    measurement.sync_to_feedback_s * 1e6,
-                    (t_sent - t_feedback) * 1e6,
-                    wake_latency * 1e6 + (t_sent - t_wake) * 1e6,
+                    wake_us,
+                    s2f_us,
+                    compute_us,
+                    wake_us + (t_sent - t_wake) * 1e6,
                     1.0 if overrun else 0.0,
                 )
             k += 1

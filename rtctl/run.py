@@ -29,6 +29,7 @@ class RunResult:
     recorder: RecorderStats | None = None
     interrupted: bool = False
     extras: dict[str, object] = field(default_factory=dict)
+    drain_s: float = 0.0  # after the loop: the recorder finishing what was still in the rings
 
     @property
     def simulated_s(self) -> float:
@@ -43,6 +44,13 @@ class RunResult:
             f"overruns {s.overruns}  lost feedback {s.lost_feedback}  "
             f"log drops {drops}  ({self.config.clock}, {self.wall_s:.2f} s wall, "
             f"{speed:.1f}x real time); stop: {s.stop_reason}"
+        )
+
+    def timing(self) -> str:
+        s = self.stats
+        return (
+            f"timing: wake latency {s.wake_latency.summary()}; SYNC to feedback "
+            f"{s.sync_to_feedback.summary()}; compute {s.compute.summary()}"
         )
 
 
@@ -127,5 +135,7 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
     finally:
         if backend is not None:
             backend.close()  # disables the amplifier first
+        drain0 = time.perf_counter()
         rec_stats = recorder.close() if recorder else None
-    return RunResult(config, stats, link, out, wall, rec_stats, interrupted, extras)
+        drain = time.perf_counter() - drain0
+    return RunResult(config, stats, link, out, wall, rec_stats, interrupted, extras, drain)

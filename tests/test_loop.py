@@ -153,3 +153,15 @@ def test_anti_windup_holds_the_integrator_in_saturation() -> None:
     assert u == 1.0 and pi.saturated and pi.integral == pytest.approx(0.0)
     # the error reverses: the output leaves saturation at once, no wound-up integral to undo
     assert pi.step(-0.5, 0.01) == pytest.approx(-0.5)
+
+
+def test_latency_histogram_percentiles() -> None:
+    from rtctl.timing import LatencyHistogram
+
+    hist = LatencyHistogram()
+    for us in range(1000):  # 0.5, 1.5, ... 999.5 µs: uniform
+        hist.add(us + 0.5)
+    hist.add(50000.0)  # one huge stall lands in the overflow bin, its value kept as max
+    assert hist.percentile(50) == pytest.approx(500, abs=1)
+    assert hist.percentile(99) == pytest.approx(990, abs=2)
+    assert hist.max == 50000.0 and hist.percentile(100) == 50000.0

@@ -1,0 +1,88 @@
+"""Lockstep speed of the paper scenario: simulated seconds per wall second.
+
+Runs with logging on and off alternate, so both see the same machine load; the figures are
+medians over the repeats. "loop" is the loop's own wall time; "end to end" adds the recorder
+draining what was still in its rings when the loop ended (the recorder's start-up is not
+counted: it overlaps nothing and is paid once per run).
+
+    python tools/bench_lockstep.py [--duration 20] [--repeats 5] [--profile]
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import pstats
+import statistics
+import tempfile
+from collections import defaultdict
+from pathlib import Path
+
+from rtctl.config import load_config
+from rtctl.run import execute
+
+
+def one(duration: float, record: bool, out: Path) -> tuple[float, float]:
+    config = load_config(None, [f"duration_s={duration}"])
+    result = execute(config, out if record else None, record=record)
+    sim = result.simulated_s
+    return sim / result.wall_s, sim / (result.wall_s + result.drain_s)
+
+
+def profile(duration: float) -> None:
+    """Where the loop's process spends its time, by package (logging off)."""
+    config = load_config(None, [f"duration_s={duration}"])
+    prof = cProfile.Profile()
+    prof.enable()
+    execute(config, None, record=False)
+    prof.disable()
+    stats = pstats.Stats(prof)
+    by_owner: dict[str, float] = defaultdict(float)
+    for (filename, _line, _name), (_cc, _nc, tottime, _ct, _callers) in stats.stats.items():  # type: ignore[attr-defined]
+        if "/can/" in filename:
+            owner = "python-can"
+        elif "/queue.py" in filename or "/threading.py" in filename or "copy.py" in filename:
+            owner = "python-can (stdlib it calls: queue, threading, copy)"
+        elif "/rtctl/" in filename:
+            owner = "rtctl: " + Path(filename).stem
+        elif "/sim/" in filename:
+            owner = "sim: " + Path(filename).stem
+        elif "/drivers/" in filename:
+            owner = "drivers: " + Path(filename).stem
+        else:
+            owner = "other"
+        by_owner[owner] += tottime
+    total = sum(by_owner.values())
+    print(f"\nprofile of {duration:g} s lockstep, logging off (cProfile inflates Python calls):")
+    for owner, seconds in sorted(by_owner.items(), key=lambda kv: -kv[1]):
+        print(f"  {owner:<55} {100 * seconds / total:5.1f} %")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=20.0)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--profile", action="store_true")
+    args = parser.parse_args()
+    on_loop, on_end, off_loop = [], [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "bench.mcap"
+        for _ in range(args.repeats):
+            loop, end = one(args.duration, True, out)
+            on_loop.append(loop)
+            on_end.append(end)
+            off_loop.append(one(args.duration, False, out)[0])
+    med = statistics.median
+    print(f"paper scenario, lockstep, {args.duration:g} s simulated, median of {args.repeats}:")
+    print(f"  logging on : {med(on_loop):5.1f}x real time (loop), {med(on_end):5.1f}x (end to end)")
+    print(f"  logging off: {med(off_loop):5.1f}x real time")
+    print(
+        f"  per cycle  : {1e6 / 1000 / med(on_loop):.0f} µs with logging, "
+        f"{1e6 / 1000 / med(off_loop):.0f} µs without"
+    )
+    if args.profile:
+        profile(args.duration)
+
+
+if __name__ == "__main__":
+    main()
