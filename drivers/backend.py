@@ -1,15 +1,38 @@
-"""The `can` backend: the driver on a real bus (the rig), nothing simulated."""
+"""The `can` backend: the driver on a real bus (the rig), nothing simulated; and the one place
+that builds the driver from a run's config, for this backend and the simulated one alike."""
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
 
-from drivers.bus import open_bus
+import can
+
 from drivers.can_servo import CanServoDriver
+from rtctl.canbus import open_bus
 from rtctl.config import RunConfig
 from rtctl.hal import Backend, FrameSink, RowSink
 from rtctl.protocol import load_protocol
+
+
+def make_driver(
+    config: RunConfig,
+    bus: can.BusABC,
+    now: Callable[[], float],
+    frame_sink: FrameSink | None,
+    pump: Callable[[], None] | None = None,
+) -> CanServoDriver:
+    return CanServoDriver(
+        bus,
+        load_protocol(),
+        counts_per_rev=config.encoder.counts_per_rev,
+        velocity_source=config.encoder.velocity_source,
+        period_s=config.period_s,
+        feedback_timeout_s=config.can.feedback_timeout_s,
+        now=now,
+        frame_sink=frame_sink,
+        pump=pump,
+    )
 
 
 def open_can_backend(
@@ -21,16 +44,7 @@ def open_can_backend(
 ) -> Backend:
     del plant_sink, initial_velocity  # a real rig has no plant to log or to start
     bus = open_bus(config.can)
-    driver = CanServoDriver(
-        bus,
-        load_protocol(),
-        counts_per_rev=config.encoder.counts_per_rev,
-        velocity_source=config.encoder.velocity_source,
-        period_s=config.period_s,
-        feedback_timeout_s=config.can.feedback_timeout_s,
-        now=now,
-        frame_sink=frame_sink,
-    )
+    driver = make_driver(config, bus, now, frame_sink)
 
     def close() -> None:
         try:

@@ -107,7 +107,7 @@ class BackendFactory(Protocol):
 
 # name -> "module:function", imported on demand (python-can's interface registry does this).
 BACKENDS = {
-    "sim": "sim.backend:open_sim_backend",
+    "sim": "rtctl.sim_backend:open_sim_backend",
     "can": "drivers.backend:open_can_backend",
 }
 

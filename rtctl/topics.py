@@ -9,35 +9,7 @@ import orjson
 
 from rtctl.ring import RecordLayout
 
-# Row layouts in the shared-memory rings (all float64).
-CYCLE_FIELDS = (
-    "t",
-    "cycle",
-    "reference",
-    "velocity",
-    "error",
-    "u",
-    "u_pi",
-    "u_comp",
-    "position",
-    "status",
-    "wake_latency_us",
-    "sync_to_feedback_us",
-    "compute_us",
-    "command_sent_us",
-    "overrun",
-)
-PLANT_FIELDS = ("t", "velocity", "friction", "command", "position")
-CAN_FIELDS = ("t", "id", "dlc", "rx", "data")
-
-CYCLE_LAYOUT = RecordLayout.floats(len(CYCLE_FIELDS))
-PLANT_LAYOUT = RecordLayout.floats(len(PLANT_FIELDS))
-# A frame as it came: no conversion on the loop's side beyond the struct packing.
-CAN_LAYOUT = RecordLayout(
-    "<dIBB2x8s",
-    [("t", "<f8"), ("id", "<u4"), ("dlc", "u1"), ("rx", "u1"), ("pad", "V2"), ("data", "S8")],
-)
-
+# Fields of the MCAP messages the loop's cycle row becomes.
 CONTROL_FIELDS = (
     "t",
     "cycle",
@@ -58,6 +30,18 @@ TIMING_FIELDS = (
     "compute_us",
     "command_sent_us",
     "overrun",
+)
+# Row layouts in the shared-memory rings. The cycle row is both messages, "t" and "cycle" once.
+CYCLE_FIELDS = CONTROL_FIELDS + TIMING_FIELDS[2:]
+PLANT_FIELDS = ("t", "velocity", "friction", "command", "position")
+CAN_FIELDS = ("t", "id", "dlc", "rx", "data")
+
+CYCLE_LAYOUT = RecordLayout.floats(len(CYCLE_FIELDS))
+PLANT_LAYOUT = RecordLayout.floats(len(PLANT_FIELDS))
+# A frame as it came: no conversion on the loop's side beyond the struct packing.
+CAN_LAYOUT = RecordLayout(
+    "<dIBB2x8s",
+    [("t", "<f8"), ("id", "<u4"), ("dlc", "u1"), ("rx", "u1"), ("pad", "V2"), ("data", "S8")],
 )
 
 CONTROL = "/control"

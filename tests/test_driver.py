@@ -3,6 +3,7 @@ lost, late, stale and garbled frames, the lifecycle, and random traffic that mus
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import os
@@ -15,8 +16,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from drivers.bus import bus_arguments, open_bus
 from drivers.can_servo import CanServoDriver
+from rtctl.canbus import bus_arguments, open_bus
 from rtctl.config import CanConfig
 from rtctl.hal import Status
 from rtctl.protocol import load_protocol
@@ -76,8 +77,12 @@ class ScriptedServo:
         # "silent": nothing
 
 
-@pytest.fixture
-def link() -> Iterator[tuple[CanServoDriver, ScriptedServo]]:
+@contextlib.contextmanager
+def scripted_link(
+    velocity_source: str = "device", pumped: bool = True
+) -> Iterator[tuple[CanServoDriver, ScriptedServo]]:
+    """A driver and a scripted servo on a fresh virtual channel; without `pumped` the servo
+    never answers and the driver waits out its real deadline."""
     cfg = CanConfig(channel=f"test-{uuid.uuid4()}")
     driver_bus, device_bus = open_bus(cfg), open_bus(cfg)
     servo = ScriptedServo(device_bus)
@@ -85,17 +90,25 @@ def link() -> Iterator[tuple[CanServoDriver, ScriptedServo]]:
         driver_bus,
         P,
         counts_per_rev=4096,
-        velocity_source="device",
+        velocity_source=velocity_source,
         period_s=1e-3,
         feedback_timeout_s=0.002,
         now=lambda: 0.0,
-        pump=servo.respond,
+        pump=servo.respond if pumped else None,
     )
     driver.configure()
-    yield driver, servo
-    driver.shutdown()
-    driver_bus.shutdown()
-    device_bus.shutdown()
+    try:
+        yield driver, servo
+    finally:
+        driver.shutdown()
+        driver_bus.shutdown()
+        device_bus.shutdown()
+
+
+@pytest.fixture
+def link() -> Iterator[tuple[CanServoDriver, ScriptedServo]]:
+    with scripted_link() as pair:
+        yield pair
 
 
 def test_matched_feedback_fills_the_measurement(link: tuple[CanServoDriver, ScriptedServo]) -> None:
@@ -171,20 +184,8 @@ def test_random_traffic_never_raises(
 
 
 def test_without_a_pump_the_driver_waits_for_its_deadline() -> None:
-    cfg = CanConfig(channel=f"test-{uuid.uuid4()}")
-    bus = open_bus(cfg)
-    driver = CanServoDriver(
-        bus,
-        P,
-        counts_per_rev=4096,
-        velocity_source="device",
-        period_s=1e-3,
-        feedback_timeout_s=0.001,
-        now=lambda: 0.0,
-    )
-    with driver:
+    with scripted_link(pumped=False) as (driver, _):
         assert driver.read() == Status.NO_FEEDBACK
-    bus.shutdown()
 
 
 def test_commands_are_refused_while_inactive(link: tuple[CanServoDriver, ScriptedServo]) -> None:
@@ -225,26 +226,12 @@ def test_position_unwraps_across_the_24_bit_wrap(
 
 
 def test_velocity_from_position_differences() -> None:
-    cfg = CanConfig(channel=f"test-{uuid.uuid4()}")
-    driver_bus, device_bus = open_bus(cfg), open_bus(cfg)
-    servo = ScriptedServo(device_bus, velocity=99.0)
-    driver = CanServoDriver(
-        driver_bus,
-        P,
-        counts_per_rev=4096,
-        velocity_source="position",
-        period_s=1e-3,
-        feedback_timeout_s=0.002,
-        now=lambda: 0.0,
-        pump=servo.respond,
-    )
-    with driver:
+    with scripted_link(velocity_source="position") as (driver, servo):
+        servo.velocity = 99.0  # what the device reports is not used
         driver.read()
         servo.counts += 3
         driver.read()
         assert driver.measurement.velocity == pytest.approx(3 * 2 * math.pi / 4096 / 1e-3)
-    driver_bus.shutdown()
-    device_bus.shutdown()
 
 
 def test_shutdown_is_idempotent(link: tuple[CanServoDriver, ScriptedServo]) -> None:

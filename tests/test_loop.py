@@ -108,25 +108,8 @@ def test_a_few_lost_frames_are_ridden_through() -> None:
     assert stats.stop_reason == "completed" and stats.lost_feedback == 3
 
 
-class SteppedClock:
-    """A clock the test moves: waiting returns at the deadline or at `now` if later."""
-
-    def __init__(self) -> None:
-        self.t = 0.0
-
-    def restart(self) -> None:
-        self.t = 0.0
-
-    def now(self) -> float:
-        return self.t
-
-    def wait_until(self, deadline: float) -> float:
-        self.t = max(self.t, deadline)
-        return self.t
-
-
 def test_overruns_are_counted_and_whole_missed_periods_skipped() -> None:
-    clock = SteppedClock()
+    clock = LockstepClock()  # waits return at the deadline, or at `t` if work ran past it
     hw = EchoHardware()
 
     def slow(k: int) -> None:

@@ -1,5 +1,8 @@
 """The `sim` backend: the very driver the rig uses, on a bus where a simulated rig answers.
 
+It lives in rtctl because it is the one place that joins the two sides: drivers/ and sim/ never
+import each other, and rtctl imports both only here, on demand, when this backend is chosen.
+
 Lockstep: the device runs in the driver's thread and answers each SYNC synchronously (the
 driver's pump), so a run is deterministic and as fast as the CPU allows. Real time: the device
 runs in its own thread, blocking on the bus, and advances its plant by the elapsed monotonic
@@ -12,14 +15,9 @@ import threading
 import time
 from collections.abc import Callable
 
-from drivers.bus import open_bus
-from drivers.can_servo import CanServoDriver
+from rtctl.canbus import open_bus
 from rtctl.config import RunConfig
-from rtctl.friction import make_friction
 from rtctl.hal import Backend, FrameSink, RowSink
-from rtctl.protocol import load_protocol
-from sim.plant import Plant, plant_parameters
-from sim.rig_device import DeviceSettings, SimRigDevice
 
 
 def open_sim_backend(
@@ -29,35 +27,19 @@ def open_sim_backend(
     plant_sink: RowSink | None,
     initial_velocity: float,
 ) -> Backend:
-    protocol = load_protocol()
+    from drivers.backend import make_driver
+    from sim.device import make_rig_device
+
     lockstep = config.clock == "lockstep"
-    plant = Plant(plant_parameters(config.sim.plant), make_friction(config.sim.friction))
-    plant.reset(initial_velocity)
     device_bus = open_bus(config.can)
     try:
         driver_bus = open_bus(config.can)
     except Exception:
         device_bus.shutdown()
         raise
-    settings = DeviceSettings(
-        period_s=config.period_s,
-        substeps=config.sim.substeps,
-        amplifier_limit=config.sim.amplifier.limit,
-        counts_per_rev=config.encoder.counts_per_rev,
-        velocity_mode=config.sim.encoder.velocity,
-        lockstep=lockstep,
-    )
-    device = SimRigDevice(device_bus, protocol, plant, settings, now, plant_sink)
-    driver = CanServoDriver(
-        driver_bus,
-        protocol,
-        counts_per_rev=config.encoder.counts_per_rev,
-        velocity_source=config.encoder.velocity_source,
-        period_s=config.period_s,
-        feedback_timeout_s=config.can.feedback_timeout_s,
-        now=now,
-        frame_sink=frame_sink,
-        pump=device.service if lockstep else None,
+    device = make_rig_device(config, device_bus, now, plant_sink, initial_velocity)
+    driver = make_driver(
+        config, driver_bus, now, frame_sink, pump=device.service if lockstep else None
     )
     stop = threading.Event()
     thread: threading.Thread | None = None
@@ -81,4 +63,4 @@ def open_sim_backend(
             driver_bus.shutdown()
             device_bus.shutdown()
 
-    return Backend(hardware=driver, close=close, extras={"device": device, "plant": plant})
+    return Backend(hardware=driver, close=close, extras={"device": device, "plant": device.plant})

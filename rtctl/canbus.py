@@ -1,5 +1,8 @@
 """Opening a python-can bus from rtctl's settings, with explicit arguments only.
 
+Both ends use it: the driver (drivers/) and the simulated rig device (sim/), which must not
+import each other.
+
 `ignore_config=True` keeps a user's ~/.canrc or CAN_* environment variables from leaking into
 the rig's bus settings: what the config file says is what the bus gets.
 """

@@ -1,0 +1,34 @@
+"""Building the simulated rig device from a run's config."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import can
+
+from rtctl.config import RunConfig
+from rtctl.friction import make_friction
+from rtctl.hal import RowSink
+from rtctl.protocol import load_protocol
+from sim.plant import Plant, plant_parameters
+from sim.rig_device import DeviceSettings, SimRigDevice
+
+
+def make_rig_device(
+    config: RunConfig,
+    bus: can.BusABC,
+    now: Callable[[], float],
+    plant_sink: RowSink | None,
+    initial_velocity: float,
+) -> SimRigDevice:
+    plant = Plant(plant_parameters(config.sim.plant), make_friction(config.sim.friction))
+    plant.reset(initial_velocity)
+    settings = DeviceSettings(
+        period_s=config.period_s,
+        substeps=config.sim.substeps,
+        amplifier_limit=config.sim.amplifier.limit,
+        counts_per_rev=config.encoder.counts_per_rev,
+        velocity_mode=config.sim.encoder.velocity,
+        lockstep=config.clock == "lockstep",
+    )
+    return SimRigDevice(bus, load_protocol(), plant, settings, now, plant_sink)
