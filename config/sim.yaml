@@ -58,12 +58,33 @@ sim:
     gms: {elements: 4, stiffness: 25.0, damping: 0.0015, attraction: 0.025, fractions: null}
   amplifier:
     limit: 10.0            # saturation (ideal for the paper scenario: never reached)
+    command_timeout_s: 0.05  # no valid command this long while enabled: amplifier faults
   encoder:
     velocity: ideal        # ideal (true velocity) | difference (counts over the period)
   substeps: 10             # plant integration steps per control period
+  faults:                  # injected faults, all off; reproducible from seed
+    seed: 0
+    drop_feedback: 0.0       # share of SYNC answers not sent
+    delay_feedback: 0.0      # share of feedback frames held back one cycle (arrive stale)
+    duplicate_feedback: 0.0  # share of feedback frames sent twice
+    corrupt_feedback: 0.0    # share of feedback frames with one bit flipped
+    error_frames: 0.0        # chance per cycle of a CAN error frame
+    freeze_encoder_at_s: null  # from then the encoder repeats its last reading
+    encoder_jump_at_s: null    # then the count jumps once by encoder_jump_counts
+    encoder_jump_counts: 100000
+    amplifier_fault_at_s: null # then the amplifier reports an overcurrent fault
+    silent_at_s: null          # from then the device sends nothing
 
 safety:
   max_lost_feedback: 10    # consecutive cycles without valid feedback before a safe stop
+  heartbeat_timeout_s: 0.5 # no servo heartbeat this long: safe stop
+  enable_timeout_s: 0.5    # the amplifier must report enabled this soon after the request
+  max_velocity: 50.0       # |velocity| beyond this: fault stop
+  slew_limit: 0.0          # command slew limit per second; 0: off
+  position_window: null    # [min, max] rad, or null
+  max_position_step: 0.05  # position step unexplained by the velocity: encoder jump, stop
+  frozen_encoder_cycles: 100  # position stuck while the velocity says it moves: stop
+  reset_fault_at_start: false # clear an amplifier fault found at start (never mid-run)
 
 log:
   out: null                # MCAP path; null: runs/rtctl-<time>.mcap

@@ -18,7 +18,14 @@ import can
 
 from rtctl.errors import HardwareError
 from rtctl.hal import FrameSink, LinkCounters, Measurement, Status
-from rtctl.protocol import NODE_OPERATIONAL, NODE_STOPPED, TestbedProtocol, set_payload
+from rtctl.protocol import (
+    AMP_ENABLED,
+    AMP_FAULT,
+    NODE_OPERATIONAL,
+    NODE_STOPPED,
+    TestbedProtocol,
+    set_payload,
+)
 
 _WRAP = 1 << 24
 _HALF = 1 << 23
@@ -62,6 +69,8 @@ class CanServoDriver:
         self._next_heartbeat = 0.0
         self._raw_counts: int | None = None
         self._counts = 0
+        self._last_feedback_counter = -1
+        self._fault_reset_requested = False
 
     # -- lifecycle ---------------------------------------------------------------------------
     @property
@@ -155,13 +164,28 @@ class CanServoDriver:
         self.counters.feedback += 1
         return Status.OK
 
+    def request_fault_reset(self) -> None:
+        self._fault_reset_requested = True
+
     def write(self, command: float) -> Status:
+        """Send the command, with Enable set. Until the amplifier has reported itself enabled,
+        the command sent is zero (the enable handshake): the driver never sends a non-zero
+        command to an amplifier it has not seen enabled. A faulted amplifier gets Enable
+        cleared, and FaultReset only when asked for."""
         if not self._active:
             self.counters.refused_commands += 1
             return Status.INACTIVE
         if not math.isfinite(command):
             command = 0.0
-        ok = self._send_command(command, enable=True)
+        state = self.measurement.amplifier_state
+        if state != AMP_ENABLED and command != 0.0:
+            self.counters.held_until_enabled += 1
+            command = 0.0
+        if state == AMP_FAULT:
+            ok = self._send_command(0.0, enable=False, fault_reset=self._fault_reset_requested)
+            self._fault_reset_requested = False
+        else:
+            ok = self._send_command(command, enable=True)
         t = self.now()
         if t >= self._next_heartbeat:
             self._next_heartbeat = t + HEARTBEAT_PERIOD_S
@@ -187,8 +211,15 @@ class CanServoDriver:
                 self.counters.malformed_frames += 1
                 return 0
             if values[0] != counter:
-                self.counters.stale_frames += 1
+                if values[0] == self._last_feedback_counter:
+                    self.counters.duplicate_frames += 1
+                else:
+                    self.counters.stale_frames += 1
                 return 0
+            if self._last_feedback_counter == counter:
+                self.counters.duplicate_frames += 1
+                return 0
+            self._last_feedback_counter = counter
             self._take_feedback(values[1], values[2])
             return 1
         if fid == self._status_id:
@@ -201,6 +232,7 @@ class CanServoDriver:
                 return 0
             m = self.measurement
             m.amplifier_state = status[1]
+            m.fault_code = status[2]
             m.applied = status[3]
             m.saturated = bool(status[4])
             return 2
@@ -209,6 +241,7 @@ class CanServoDriver:
                 self.counters.malformed_frames += 1
             else:
                 self.counters.heartbeats += 1
+                self.measurement.heartbeat_t = self.now()
             return 0
         self.counters.unknown_frames += 1
         return 0
@@ -229,11 +262,13 @@ class CanServoDriver:
             m.velocity = device_velocity
         m.counter = self._sync_counter
 
-    def _send_command(self, command: float, enable: bool) -> bool:
+    def _send_command(self, command: float, enable: bool, fault_reset: bool = False) -> bool:
         self._command_counter = (self._command_counter + 1) & 0xFF
         set_payload(
             self._command,
-            self.protocol.command.pack(self._command_counter, 1 if enable else 0, 0, command),
+            self.protocol.command.pack(
+                self._command_counter, 1 if enable else 0, 1 if fault_reset else 0, command
+            ),
         )
         ok = self._send(self._command)
         if ok:

@@ -32,9 +32,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(result.summary())
     if config.clock == "realtime":
         print(result.timing())
+    failure = result.recorder.failure if result.recorder else None
+    if failure:
+        print(f"rtctl: {failure}; the file keeps what was written before", file=sys.stderr)
+    if result.stats.safe_stop:
+        print(f"rtctl: safe stop: {result.stats.stop_reason}", file=sys.stderr)
+        return 1
     if result.interrupted:
+        print(f"rtctl: {result.stats.stop_reason}", file=sys.stderr)
         return 0
-    return 0 if result.stats.stop_reason == "completed" else 1
+    return 0
 
 
 def cmd_paper(args: argparse.Namespace) -> int:

@@ -92,6 +92,26 @@ class PlantConfig:
 @dataclass(frozen=True)
 class AmplifierConfig:
     limit: float = setting(10.0, gt=0.0)  # saturation, in command units (N·m or V)
+    # The amplifier faults (and its output goes to zero) when no valid command arrives for
+    # this long while it is enabled: the device side of the watchdog pair.
+    command_timeout_s: float = setting(0.05, gt=0.0, le=10.0, unit="s")
+
+
+@dataclass(frozen=True)
+class FaultsConfig:
+    """Faults the simulated rig injects, each off by default, reproducible from `seed`."""
+
+    seed: int = setting(0, ge=0)
+    drop_feedback: float = setting(0.0, ge=0.0, le=1.0)  # share of answers not sent
+    delay_feedback: float = setting(0.0, ge=0.0, le=1.0)  # share held back one cycle
+    duplicate_feedback: float = setting(0.0, ge=0.0, le=1.0)  # share sent twice
+    corrupt_feedback: float = setting(0.0, ge=0.0, le=1.0)  # share with a flipped bit
+    error_frames: float = setting(0.0, ge=0.0, le=1.0)  # chance per cycle of an error frame
+    freeze_encoder_at_s: float | None = None  # the encoder repeats its last reading from then
+    encoder_jump_at_s: float | None = None  # the count jumps once by encoder_jump_counts
+    encoder_jump_counts: int = setting(100000, ge=-(1 << 22), le=1 << 22)
+    amplifier_fault_at_s: float | None = None  # the amplifier reports an overcurrent fault
+    silent_at_s: float | None = None  # the device sends nothing at all from then
 
 
 @dataclass(frozen=True)
@@ -108,6 +128,7 @@ class SimConfig:
     amplifier: AmplifierConfig = setting(AmplifierConfig())
     encoder: SimEncoderConfig = setting(SimEncoderConfig())
     substeps: int = setting(10, ge=1, le=1000)  # plant integration steps per control period
+    faults: FaultsConfig = setting(FaultsConfig())
 
 
 @dataclass(frozen=True)
@@ -152,8 +173,34 @@ class ReferenceConfig:
 
 @dataclass(frozen=True)
 class SafetyConfig:
-    # Consecutive cycles without valid matched feedback before the loop stops safely.
+    """What the controller watches, and where it stops safely (command zero, amplifier
+    disabled, the reason logged)."""
+
+    # Consecutive cycles without valid matched feedback before a safe stop.
     max_lost_feedback: int = setting(10, ge=0, le=100000)
+    # No heartbeat from the servo for this long: a safe stop.
+    heartbeat_timeout_s: float = setting(0.5, gt=0.0, unit="s")
+    # The amplifier must report enabled this soon after the loop asks.
+    enable_timeout_s: float = setting(0.5, gt=0.0, unit="s")
+    # |measured velocity| beyond this is a fault stop.
+    max_velocity: float = setting(50.0, gt=0.0, unit="rad/s")
+    # Command slew limit; 0 leaves the slew free.
+    slew_limit: float = setting(0.0, ge=0.0, unit="command/s")
+    # Allowed position window [min, max] in rad; null: no window.
+    position_window: tuple[float, ...] | None = None
+    # A position step this much larger than the reported velocity explains is an encoder
+    # jump: a fault stop.
+    max_position_step: float = setting(0.05, gt=0.0, unit="rad")
+    # Position unchanged this many cycles while the reported velocity says it moves: the
+    # encoder is frozen, a fault stop.
+    frozen_encoder_cycles: int = setting(100, ge=2)
+    # Ask the amplifier to clear a fault it reports at start-up (never during a run).
+    reset_fault_at_start: bool = False
+
+    def check(self, path: str) -> None:
+        window = self.position_window
+        if window is not None and (len(window) != 2 or not window[0] < window[1]):
+            raise ConfigError(f"{path}.position_window", "[min, max] with min < max", list(window))
 
 
 @dataclass(frozen=True)

@@ -34,10 +34,12 @@ class Measurement:
     position: float = 0.0  # rad at the load, unwrapped
     velocity: float = 0.0  # rad/s at the load
     amplifier_state: int = 0
+    fault_code: int = 0
     applied: float = 0.0  # the command the amplifier reports it applies
     saturated: bool = False
     counter: int = 0  # SYNC counter this feedback answers
     sync_to_feedback_s: float = 0.0  # on the monotonic clock, SYNC sent to feedback matched
+    heartbeat_t: float = 0.0  # loop time of the servo's last valid heartbeat
 
 
 @dataclass(slots=True)
@@ -46,11 +48,13 @@ class LinkCounters:
     feedback: int = 0
     lost_feedback: int = 0
     stale_frames: int = 0  # a counter from an earlier cycle
+    duplicate_frames: int = 0  # the counter of feedback already taken
     malformed_frames: int = 0  # wrong length or checksum
     unknown_frames: int = 0
     error_frames: int = 0
     commands: int = 0
     refused_commands: int = 0
+    held_until_enabled: int = 0  # non-zero commands sent as zero: amplifier not seen enabled
     send_errors: int = 0
     heartbeats: int = 0
 
@@ -73,6 +77,9 @@ class ServoHardware(Protocol):
     def deactivate(self) -> None: ...
 
     def shutdown(self) -> None: ...
+
+    def request_fault_reset(self) -> None:
+        """Ask the amplifier, with the next command, to clear its fault."""
 
 
 class FrameSink(Protocol):

@@ -13,10 +13,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from rtctl.clocks import LoopClock
+from rtctl.config import SafetyConfig
 from rtctl.control import PIController
 from rtctl.hal import RowSink, ServoHardware, Status
 from rtctl.observers import FrictionObserver
+from rtctl.protocol import AMP_ENABLED, AMP_FAULT
 from rtctl.references import Reference
+from rtctl.safety import Supervisor
 from rtctl.timing import LatencyHistogram
 
 EventSink = Callable[[float, str, str, str], None]
@@ -32,6 +35,7 @@ class LoopStats:
     sum_sq_error: float = 0.0
     max_abs_error: float = 0.0
     stop_reason: str = ""
+    safe_stop: bool = False  # the run ended because a safety check tripped
     wake_latency: LatencyHistogram = field(default_factory=LatencyHistogram)
     compute: LatencyHistogram = field(default_factory=LatencyHistogram)
     sync_to_feedback: LatencyHistogram = field(default_factory=LatencyHistogram)
@@ -53,7 +57,9 @@ class ControlLoop:
         *,
         cycle_sink: RowSink | None = None,
         events: EventSink | None = None,
-        max_lost_feedback: int = 10,
+        safety: SafetyConfig | None = None,
+        rad_per_count: float = 1e-6,
+        should_stop: Callable[[], str | None] | None = None,
     ) -> None:
         self.hw = hardware
         self.pi = controller
@@ -63,7 +69,9 @@ class ControlLoop:
         self.period = period_s
         self.cycle_sink = cycle_sink
         self.events = events or (lambda t, level, kind, message: None)
-        self.max_lost_feedback = max_lost_feedback
+        self.safety = safety or SafetyConfig()
+        self.supervisor = Supervisor(self.safety, period_s, rad_per_count)
+        self.should_stop = should_stop
         self.stats = LoopStats()
         self._next_warning: dict[str, float] = {}
 
@@ -72,22 +80,52 @@ class ControlLoop:
             self._next_warning[kind] = t + WARN_INTERVAL_S
             self.events(t, "warning", kind, message)
 
+    def _stop(self, t: float, reason: str) -> None:
+        self.stats.stop_reason = reason
+        self.stats.safe_stop = True
+        self.events(t, "error", "safe_stop", reason)
+
+    def _starting(self, t: float, state: int, reset_asked: bool) -> tuple[str | None, bool]:
+        """While waiting for the amplifier to enable: a stop reason, and whether a fault reset
+        has now been asked for."""
+        if state == AMP_FAULT:
+            if not self.safety.reset_fault_at_start:
+                return (
+                    "amplifier in fault at start (set safety.reset_fault_at_start to clear it)"
+                ), reset_asked
+            if not reset_asked:
+                self.hw.request_fault_reset()
+                self.events(t, "info", "fault_reset", "asked the amplifier to clear its fault")
+                return None, True
+        if t > self.safety.enable_timeout_s:
+            return (
+                f"amplifier did not enable within {self.safety.enable_timeout_s:g} s",
+                reset_asked,
+            )
+        return None, reset_asked
+
     def run(self, cycles: int) -> LoopStats:
         hw, pi, observer, clock = self.hw, self.pi, self.observer, self.clock
+        supervisor = self.supervisor
+        check = supervisor.check
+        limit = supervisor.limit
         next_reference = self.reference.next
         measurement = hw.measurement
         period = self.period
         sink = self.cycle_sink.push if self.cycle_sink is not None else None
+        should_stop = self.should_stop
         perf = time.perf_counter
         stats = self.stats
         ok = Status.OK
         add_wake = stats.wake_latency.add
         add_compute = stats.compute.add
         add_s2f = stats.sync_to_feedback.add
-        lost_in_row = 0
-        primed = False
+        running = False  # the amplifier has been seen enabled: closed-loop control is on
+        reset_asked = False
         u = 0.0
+        u_comp = 0.0
         velocity = measurement.velocity
+        slew_seen = 0
         k = 0
         clock.restart()
         while k < cycles:
@@ -97,29 +135,46 @@ class ControlLoop:
             status = hw.read()
             reference = next_reference()
             t_feedback = perf()
+            reason = check(woke, status, measurement, running)
+            if reason is None and should_stop is not None and k % 64 == 0:
+                reason = should_stop()
+            if reason is not None:
+                self._stop(woke, reason)
+                break
             if status == ok:
-                lost_in_row = 0
                 velocity = measurement.velocity
-                if not primed:
-                    # The observer's copy starts where the plant is, not at zero deflection.
-                    observer.reset(velocity)
-                    primed = True
                 error = reference - velocity
-                u_comp = observer.step(velocity, reference, period)
-                u = pi.step(error, period, u_comp)
+                if running:
+                    u_comp = observer.step(velocity, reference, period)
+                    u = pi.step(error, period, u_comp)
+                elif measurement.amplifier_state == AMP_ENABLED:
+                    # Activation starts from the measured state: no integrator carried over,
+                    # the observer's copy where the plant is.
+                    running = True
+                    pi.reset()
+                    observer.reset(velocity)
+                    supervisor.reset_command()
+                    self.events(woke, "info", "enabled", f"amplifier enabled at cycle {k}")
+                    u_comp = observer.step(velocity, reference, period)
+                    u = pi.step(error, period, u_comp)
+                else:
+                    u = 0.0
+                    reason, reset_asked = self._starting(
+                        woke, measurement.amplifier_state, reset_asked
+                    )
+                    if reason is not None:
+                        self._stop(woke, reason)
+                        break
             else:
-                # Hold the last command for this cycle; stop if feedback stays away.
-                lost_in_row += 1
+                # Hold the last command for this cycle; the supervisor stops the run if
+                # feedback stays away.
                 stats.lost_feedback += 1
                 error = reference - velocity
-                u_comp = observer.estimate
                 self._warn(woke, "lost_feedback", f"no valid feedback ({status.name})")
-                if lost_in_row > self.max_lost_feedback:
-                    stats.stop_reason = (
-                        f"no valid feedback for {lost_in_row} cycles "
-                        f"(limit {self.max_lost_feedback})"
-                    )
-                    break
+            u = limit(u)
+            if supervisor.counts.slew_limited != slew_seen:
+                slew_seen = supervisor.counts.slew_limited
+                self._warn(woke, "limit", "slew limit acting on the command")
             hw.write(u)
             t_sent = perf()
             wake_latency = woke - deadline

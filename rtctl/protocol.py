@@ -149,6 +149,13 @@ REQUIRED = {
 
 # Amplifier states as the DBC's VAL_ table names them.
 AMP_DISABLED, AMP_ENABLED, AMP_FAULT = 0, 1, 2
+# Amplifier fault codes (AmplifierStatus.FaultCode).
+FAULT_NONE, FAULT_COMMAND_TIMEOUT, FAULT_OVERCURRENT = 0, 1, 2
+FAULT_NAMES = {
+    FAULT_NONE: "none",
+    FAULT_COMMAND_TIMEOUT: "command timeout",
+    FAULT_OVERCURRENT: "overcurrent",
+}
 # Heartbeat states.
 NODE_BOOT, NODE_OPERATIONAL, NODE_STOPPED = 0, 1, 2
 

@@ -7,8 +7,10 @@ core, away from the loop's GIL.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
+import signal
 import time
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
@@ -23,6 +25,9 @@ from rtctl.ring import RingSpec, ShmRing
 
 BATCH_ROWS = 512  # rows taken from one ring before looking at the others
 IDLE_SLEEP_S = 0.002
+# The file is flushed (chunk closed, written, OS buffers flushed) at least this often, so a
+# process killed outright leaves everything up to the last flush readable.
+FLUSH_INTERVAL_S = 0.5
 
 
 @dataclass
@@ -31,6 +36,7 @@ class RecorderStats:
     messages: dict[str, int] = field(default_factory=dict)
     dropped: dict[str, int] = field(default_factory=dict)
     bytes: int = 0
+    failure: str | None = None
 
 
 def check_writable(path: Path) -> None:
@@ -76,6 +82,34 @@ class Recorder:
             args=(str(path), metadata, specs, time_base_ns, child_conn),
         )
         self._closed = False
+        self._failure: str | None = None
+
+    def failure(self) -> str | None:
+        """Why the recorder stopped writing, if it did (a full disk, say); None while all is
+        well. Cheap enough to ask every few dozen cycles."""
+        if self._failure is None and not self._closed and self._conn.poll():
+            try:
+                reply = orjson.loads(self._conn.recv_bytes())
+            except (EOFError, OSError):
+                reply = {"error": "recorder: the recorder process died"}
+            self._failure = str(reply.get("error", "recorder: unexpected message"))
+        return self._failure
+
+    def abort(self) -> None:
+        """Stop now, without draining: the file keeps what was flushed (once a second)."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._process.is_alive():
+            self._process.kill()
+            self._process.join(timeout=5.0)
+        self._release()
+
+    def _release(self) -> None:
+        for ring in (self.cycle, self.plant, self.can):
+            if ring is not None:
+                ring.close()
+        self._conn.close()
 
     def start(self) -> None:
         """Start the process and wait until its file is open, so that an error surfaces
@@ -113,10 +147,13 @@ class Recorder:
             if self._process.is_alive():
                 try:
                     self._conn.send_bytes(orjson.dumps({"op": "stop"}))
-                    if self._conn.poll(120.0):
+                    while self._conn.poll(120.0):
                         reply = orjson.loads(self._conn.recv_bytes())
-                        stats.messages = reply["messages"]
-                        stats.bytes = reply["bytes"]
+                        if "messages" in reply:
+                            stats.messages = reply["messages"]
+                            stats.bytes = reply["bytes"]
+                            break
+                        self._failure = self._failure or reply.get("error")
                 except (EOFError, OSError):
                     pass  # the process is gone; what it flushed is on disk
             if self._process.pid is not None:
@@ -124,13 +161,11 @@ class Recorder:
                 if self._process.is_alive():
                     self._process.kill()
         finally:
-            stats.dropped = {"cycle": self.cycle.dropped}
-            rings = [("cycle", self.cycle), ("plant", self.plant), ("can", self.can)]
-            for name, ring in rings:
+            stats.failure = self._failure
+            for name, ring in (("cycle", self.cycle), ("plant", self.plant), ("can", self.can)):
                 if ring is not None:
                     stats.dropped[name] = ring.dropped
-                    ring.close()
-            self._conn.close()
+            self._release()
         return stats
 
 
@@ -160,6 +195,10 @@ class _McapSink:
         self.counts[topic] = seq + 1
         stamp = self.time_base_ns + round(t * 1e9)
         self.writer.add_message(self.channels[topic], stamp, payload, stamp, seq)
+
+    def flush(self) -> None:
+        self.writer.flush()  # type: ignore[no-untyped-call]
+        self._file.flush()
 
     def finish(self) -> int:
         self.writer.finish()  # type: ignore[no-untyped-call]
@@ -238,6 +277,8 @@ def _recorder_main(
     time_base_ns: int,
     conn: Connection,
 ) -> None:
+    # Ctrl-C reaches the whole process group; the parent decides when this process stops.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         sink = _McapSink(path, metadata, time_base_ns)
         rings = [
@@ -254,28 +295,55 @@ def _recorder_main(
         return
     conn.send_bytes(orjson.dumps({"ok": True}))
     stopping = False
+    failed = False
+    next_flush = time.monotonic() + FLUSH_INTERVAL_S
     while True:
         moved = 0
         for ring, writer in rings:
             block = ring.take(BATCH_ROWS)
-            if len(block):
-                writer(sink, block)
-                moved += len(block)
-        while conn.poll():
-            msg = orjson.loads(conn.recv_bytes())
-            if msg["op"] == "stop":
-                stopping = True
-            else:
-                sink.write(
-                    topics.EVENTS,
-                    msg["t"],
-                    orjson.dumps({k: msg[k] for k in ("t", "level", "kind", "message")}),
+            if len(block) and not failed:
+                try:
+                    writer(sink, block)
+                except OSError as exc:
+                    failed = True  # keep draining the rings so the loop never sees them full
+                    conn.send_bytes(
+                        orjson.dumps({"error": f"recorder: cannot write {path}: {exc.strerror}"})
+                    )
+            moved += len(block)
+        try:
+            while conn.poll():
+                msg = orjson.loads(conn.recv_bytes())
+                if msg["op"] == "stop":
+                    stopping = True
+                elif not failed:
+                    sink.write(
+                        topics.EVENTS,
+                        msg["t"],
+                        orjson.dumps({k: msg[k] for k in ("t", "level", "kind", "message")}),
+                    )
+        except (EOFError, OSError):
+            stopping = True  # the parent is gone (killed): finish the file with what is here
+        now = time.monotonic()
+        if now >= next_flush and not failed:
+            next_flush = now + FLUSH_INTERVAL_S
+            try:
+                sink.flush()
+            except OSError as exc:
+                failed = True
+                conn.send_bytes(
+                    orjson.dumps({"error": f"recorder: cannot write {path}: {exc.strerror}"})
                 )
         if not moved:
             if stopping:
                 break
             time.sleep(IDLE_SLEEP_S)
-    size = sink.finish()
+    size = 0
+    if not failed:
+        try:
+            size = sink.finish()
+        except OSError:
+            pass
     for ring, _ in rings:
         ring.close()
-    conn.send_bytes(orjson.dumps({"messages": sink.counts, "bytes": size}))
+    with contextlib.suppress(OSError):
+        conn.send_bytes(orjson.dumps({"messages": sink.counts, "bytes": size}))

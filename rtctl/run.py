@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+import signal
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -63,79 +66,139 @@ def _recorder_capacity(config: RunConfig) -> int:
     return max(1024, round(config.log.ring_seconds * config.rate_hz))
 
 
+class StopRequested(Exception):
+    """Raised in the main thread by SIGINT or SIGTERM: the user asked the run to stop."""
+
+
+class _Signals:
+    """SIGINT/SIGTERM handling for a run. The first signal stops the loop; while the amplifier
+    is being disabled signals only count (that must finish); a second signal skips draining
+    the recorder (what it flushed stays on disk)."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.name = ""
+        self.critical = False
+        self._previous: dict[int, object] = {}
+
+    def _handle(self, signum: int, frame: object) -> None:
+        self.count += 1
+        self.name = signal.Signals(signum).name
+        if not self.critical:
+            raise StopRequested(self.name)
+
+    def __enter__(self) -> _Signals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)  # type: ignore[arg-type]
+
+
+def _make_recorder(config: RunConfig, out: Path, lockstep: bool) -> Recorder:
+    capacity = _recorder_capacity(config)
+    return Recorder(
+        out,
+        {"config": config_to_yaml(config), "version": __version__},
+        cycle_capacity=capacity,
+        can_capacity=8 * capacity,
+        with_plant=config.backend == "sim",
+        with_can=config.log.can_frames,
+        time_base_ns=0 if lockstep else time.time_ns(),
+    )
+
+
 def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunResult:
-    """Run `config` to completion (or a stop); write the MCAP to `out` if recording."""
+    """Run `config` to completion or to a stop; write the MCAP to `out` if recording.
+
+    However the run ends (completed, a safe stop, a signal, an exception), the amplifier is
+    disabled first and the recorder then finishes the file."""
     dt = config.period_s
     reference = make_reference(config.reference, dt)
     lockstep = config.clock == "lockstep"
     clock: LoopClock = LockstepClock() if lockstep else RealtimeClock(REALTIME_SPIN_S)
-    recorder: Recorder | None = None
-    if record:
-        assert out is not None
-        capacity = _recorder_capacity(config)
-        recorder = Recorder(
-            out,
-            {"config": config_to_yaml(config), "version": __version__},
-            cycle_capacity=capacity,
-            can_capacity=8 * capacity,
-            with_plant=config.backend == "sim",
-            with_can=config.log.can_frames,
-            time_base_ns=0 if lockstep else time.time_ns(),
-        )
-        recorder.start()
-    backend: Backend | None = None
-    interrupted = False
-    wall0 = time.perf_counter()
-    loop: ControlLoop | None = None
-    try:
-        factory = backend_factory(config.backend)
-        backend = factory(
-            config,
-            clock.now,
-            recorder.can if recorder else None,
-            recorder.plant if recorder else None,
-            reference.initial(),
-        )
-        hw = backend.hardware
-        hw.configure()
-        hw.activate()
-        loop = ControlLoop(
-            hw,
-            PIController(
-                config.controller.kp, config.controller.ki, config.controller.output_limit
-            ),
-            make_observer(config.observer),
-            reference,
-            clock,
-            dt,
-            cycle_sink=recorder.cycle if recorder else None,
-            events=recorder.event if recorder else None,
-            max_lost_feedback=config.safety.max_lost_feedback,
-        )
-        if recorder:
-            recorder.event(
-                0.0,
-                "info",
-                "start",
-                f"rtctl {__version__}: {config.backend} backend, {config.clock} "
-                f"clock, {config.rate_hz:g} Hz, {config.duration_s:g} s",
-            )
+    with _Signals() as signals:
+        recorder: Recorder | None = None
+        if record:
+            assert out is not None
+            recorder = _make_recorder(config, out, lockstep)
+            recorder.start()
+        backend: Backend | None = None
+        interrupted = False
+        wall0 = time.perf_counter()
+        drain = 0.0
+        rec_stats: RecorderStats | None = None
+        stats = LoopStats(stop_reason="not started")
+        link = LinkCounters()
+        extras: dict[str, object] = {}
+        wall = 0.0
         try:
-            loop.run(config.cycles)
-        except KeyboardInterrupt:
+            backend = backend_factory(config.backend)(
+                config,
+                clock.now,
+                recorder.can if recorder else None,
+                recorder.plant if recorder else None,
+                reference.initial(),
+            )
+            hw = backend.hardware
+            hw.configure()
+            hw.activate()
+            loop = ControlLoop(
+                hw,
+                PIController(
+                    config.controller.kp, config.controller.ki, config.controller.output_limit
+                ),
+                make_observer(config.observer),
+                reference,
+                clock,
+                dt,
+                cycle_sink=recorder.cycle if recorder else None,
+                events=recorder.event if recorder else None,
+                safety=config.safety,
+                rad_per_count=2.0 * math.pi / config.encoder.counts_per_rev,
+                should_stop=recorder.failure if recorder else None,
+            )
+            if recorder:
+                recorder.event(
+                    0.0,
+                    "info",
+                    "start",
+                    f"rtctl {__version__}: {config.backend} backend, {config.clock} "
+                    f"clock, {config.rate_hz:g} Hz, {config.duration_s:g} s",
+                )
+            stats = loop.stats
+            try:
+                loop.run(config.cycles)
+            except StopRequested as stop:
+                interrupted = True
+                stats.stop_reason = f"stopped by {stop}"
+            wall = time.perf_counter() - wall0
+            if recorder:
+                level = "error" if stats.safe_stop else "info"
+                recorder.event(clock.now(), level, "stop", stats.stop_reason)
+            link = hw.counters
+            extras = backend.extras
+        except StopRequested as stop:  # before the loop started: nothing moved yet
             interrupted = True
-            loop.stats.stop_reason = "interrupted"
-        wall = time.perf_counter() - wall0
-        stats = loop.stats
-        if recorder:
-            level = "info" if stats.stop_reason in ("completed", "interrupted") else "error"
-            recorder.event(clock.now(), level, "stop", stats.stop_reason)
-        link = hw.counters
-        extras = backend.extras
-    finally:
-        if backend is not None:
-            backend.close()  # disables the amplifier first
-        drain0 = time.perf_counter()
-        rec_stats = recorder.close() if recorder else None
-        drain = time.perf_counter() - drain0
+            stats.stop_reason = f"stopped by {stop} before the run started"
+        finally:
+            signals.critical = True  # disabling the amplifier must not be interrupted
+            try:
+                if backend is not None:
+                    backend.close()  # disables the amplifier first
+            finally:
+                signals.critical = False
+            if recorder is not None:
+                drain0 = time.perf_counter()
+                try:
+                    if signals.count >= 2:
+                        recorder.abort()
+                    else:
+                        rec_stats = recorder.close()
+                except StopRequested:
+                    recorder.abort()  # a second signal while draining: stop at once
+                drain = time.perf_counter() - drain0
     return RunResult(config, stats, link, out, wall, rec_stats, interrupted, extras, drain)

@@ -27,8 +27,10 @@ def make_rig_device(
         period_s=config.period_s,
         substeps=config.sim.substeps,
         amplifier_limit=config.sim.amplifier.limit,
+        command_timeout_s=config.sim.amplifier.command_timeout_s,
         counts_per_rev=config.encoder.counts_per_rev,
         velocity_mode=config.sim.encoder.velocity,
         lockstep=config.clock == "lockstep",
+        faults=config.sim.faults,
     )
     return SimRigDevice(bus, load_protocol(), plant, settings, now, plant_sink)

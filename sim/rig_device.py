@@ -4,6 +4,12 @@ It is a device on the bus, not a fake driver: it sees only frames, speaks config
 through rtctl's codec, and drives a plant. On each SYNC it advances the plant (one period in
 lockstep, the elapsed monotonic time in real time) under the command it holds (zero-order
 hold), then answers with encoder feedback and amplifier status carrying the SYNC's counter.
+
+The amplifier behaves as the protocol says a real one must: disabled until a valid command
+asks for Enable; a fault (its own command watchdog, or an injected overcurrent) holds the
+output at zero until a command asks for FaultReset with Enable cleared. Commands whose checksum,
+length or rolling counter is wrong are rejected and counted. A non-zero command that arrives
+while the amplifier is not enabled is counted as unsafe: the controller must never send one.
 """
 
 from __future__ import annotations
@@ -16,13 +22,19 @@ from typing import Any, Protocol
 
 import can
 
+from rtctl.config import FaultsConfig
 from rtctl.protocol import (
     AMP_DISABLED,
     AMP_ENABLED,
+    AMP_FAULT,
+    FAULT_COMMAND_TIMEOUT,
+    FAULT_NONE,
+    FAULT_OVERCURRENT,
     NODE_OPERATIONAL,
     TestbedProtocol,
     set_payload,
 )
+from sim.faults import FaultInjector
 from sim.plant import Plant
 
 HEARTBEAT_PERIOD_S = 0.1
@@ -39,8 +51,11 @@ class DeviceCounters:
     syncs: int = 0
     commands: int = 0
     bad_commands: int = 0  # wrong length or checksum
-    stale_commands: int = 0  # counter did not advance
+    stale_commands: int = 0  # counter repeated or older than the last accepted one
     unknown_frames: int = 0
+    unsafe_commands: int = 0  # non-zero command while not enabled
+    watchdog_trips: int = 0
+    fault_resets: int = 0
 
 
 @dataclass(frozen=True)
@@ -48,9 +63,11 @@ class DeviceSettings:
     period_s: float
     substeps: int
     amplifier_limit: float
+    command_timeout_s: float
     counts_per_rev: int
     velocity_mode: str  # "ideal" | "difference"
     lockstep: bool
+    faults: FaultsConfig = FaultsConfig()
 
 
 class SimRigDevice:
@@ -70,30 +87,31 @@ class SimRigDevice:
         self.now = now
         self.plant_sink = plant_sink
         self.counters = DeviceCounters()
+        self.faults = FaultInjector(settings.faults)
         self.state = AMP_DISABLED
+        self.fault_code = FAULT_NONE
         self.command = 0.0  # as received
         self.applied = 0.0  # after enable and saturation
         self.saturated = False
-        self._last_command_counter = -1
+        self._last_command_counter: int | None = None
+        self._last_command_time = 0.0
         self._last_sync_time: float | None = None
         self._last_counts = 0
         self._next_heartbeat = 0.0
         self._heartbeat_counter = 0
+        self._held: list[can.Message] = []  # delayed feedback, sent at the next SYNC
         self._counts_per_rad = settings.counts_per_rev / (2.0 * math.pi)
         p = protocol
-        self._feedback = can.Message(
-            arbitration_id=p.feedback.frame_id,
-            is_extended_id=False,
-            data=bytearray(p.feedback.length),
-        )
-        self._status = can.Message(
-            arbitration_id=p.status.frame_id, is_extended_id=False, data=bytearray(p.status.length)
-        )
-        self._heartbeat = can.Message(
-            arbitration_id=p.servo_heartbeat.frame_id,
-            is_extended_id=False,
-            data=bytearray(p.servo_heartbeat.length),
-        )
+
+        def frame(layout_id: int, length: int) -> can.Message:
+            return can.Message(
+                arbitration_id=layout_id, is_extended_id=False, data=bytearray(length)
+            )
+
+        self._feedback = frame(p.feedback.frame_id, p.feedback.length)
+        self._status = frame(p.status.frame_id, p.status.length)
+        self._heartbeat = frame(p.servo_heartbeat.frame_id, p.servo_heartbeat.length)
+        self._error = can.Message(is_error_frame=True)
         self._sync_id = p.sync.frame_id
         self._command_id = p.command.frame_id
         self._controller_heartbeat_id = p.controller_heartbeat.frame_id
@@ -116,7 +134,9 @@ class SimRigDevice:
 
     def handle(self, msg: can.Message) -> None:
         fid = msg.arbitration_id
-        if fid == self._sync_id:
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+            self.counters.unknown_frames += 1
+        elif fid == self._sync_id:
             values = self.protocol.sync.unpack(msg.data)
             if values is not None:
                 self._on_sync(values[0])
@@ -125,30 +145,52 @@ class SimRigDevice:
         elif fid != self._controller_heartbeat_id:
             self.counters.unknown_frames += 1
 
-    # -- behaviour ---------------------------------------------------------------------------
-    def _on_command(self, data: bytearray) -> None:
+    # -- the amplifier -----------------------------------------------------------------------
+    def _fault(self, code: int) -> None:
+        self.state = AMP_FAULT
+        self.fault_code = code
+        self.applied, self.saturated = 0.0, False
+
+    def _on_command(self, data: bytearray | bytes) -> None:
         values = self.protocol.command.unpack(data)
         if values is None:
             self.counters.bad_commands += 1
             return
-        counter, enable, _fault_reset, command = values
-        if counter == self._last_command_counter:
+        counter, enable, fault_reset, command = values
+        last = self._last_command_counter
+        # Accept a counter 1..127 ahead (frames may have been lost); reject repeats and
+        # anything older.
+        if last is not None and not 0 < (counter - last) % 256 < 128:
             self.counters.stale_commands += 1
             return
         self._last_command_counter = counter
+        self._last_command_time = self.now()
         self.counters.commands += 1
-        self.state = AMP_ENABLED if enable else AMP_DISABLED
         self.command = command
-        limit = self.settings.amplifier_limit
-        if self.state != AMP_ENABLED:
+        if self.state != AMP_ENABLED and command != 0.0:
+            self.counters.unsafe_commands += 1
+        if self.state == AMP_FAULT:
+            if fault_reset and not enable:
+                self.state, self.fault_code = AMP_DISABLED, FAULT_NONE
+                self.counters.fault_resets += 1
+            return  # a faulted amplifier drives nothing
+        if not enable:
+            self.state = AMP_DISABLED
             self.applied, self.saturated = 0.0, False
-        elif abs(command) > limit:
+            return
+        was_enabled = self.state == AMP_ENABLED
+        self.state = AMP_ENABLED
+        if not was_enabled:
+            return  # the frame that enables applies nothing: enabled is seen first
+        limit = self.settings.amplifier_limit
+        if abs(command) > limit:
             self.applied, self.saturated = math.copysign(limit, command), True
         else:
             self.applied, self.saturated = command, False
 
     def _on_sync(self, counter: int) -> None:
         s = self.settings
+        faults = self.faults
         self.counters.syncs += 1
         t = self.now()
         if self._last_sync_time is None:
@@ -158,33 +200,78 @@ class SimRigDevice:
         else:
             dt = t - self._last_sync_time
         self._last_sync_time = t
+        if self.state == AMP_ENABLED and t - self._last_command_time > s.command_timeout_s:
+            self.counters.watchdog_trips += 1
+            self._fault(FAULT_COMMAND_TIMEOUT)
+        if faults.amplifier_fault(t):
+            self._fault(FAULT_OVERCURRENT)
         plant = self.plant
         if dt > 0.0:
             # In real time a late SYNC means a longer step; keep each sub-step near nominal.
             n = s.substeps if s.lockstep else max(1, round(s.substeps * dt / s.period_s))
             plant.advance(self.applied, dt, n)
+        if self.plant_sink is not None:
+            self.plant_sink.push(
+                t, plant.velocity, plant.friction_force, self.applied, plant.position
+            )
         counts = round(plant.position * self._counts_per_rad)
         if s.velocity_mode == "ideal" or dt <= 0.0:
             velocity = plant.velocity
         else:
             velocity = (counts - self._last_counts) / self._counts_per_rad / dt
         self._last_counts = counts
+        if faults.silent(t):
+            return
+        counts, velocity, _ = faults.encoder(t, counts, velocity)
         wrapped = (counts + _HALF) % _WRAP - _HALF
         p = self.protocol
-        set_payload(self._feedback, p.feedback.pack(counter, wrapped, velocity))
-        self.bus.send(self._feedback)
-        set_payload(
-            self._status, p.status.pack(counter, self.state, 0, self.applied, self.saturated, False)
-        )
-        self.bus.send(self._status)
-        if self.plant_sink is not None:
-            self.plant_sink.push(
-                t, plant.velocity, plant.friction_force, self.applied, plant.position
-            )
+        send = self.bus.send
+        if faults.any_random:
+            self._answer_with_faults(counter, wrapped, velocity)
+        else:
+            set_payload(self._feedback, p.feedback.pack(counter, wrapped, velocity))
+            send(self._feedback)
+            self._send_status(counter)
         if t >= self._next_heartbeat:
             self._next_heartbeat = t + HEARTBEAT_PERIOD_S
             self._heartbeat_counter = (self._heartbeat_counter + 1) & 0xFF
             set_payload(
                 self._heartbeat, p.servo_heartbeat.pack(NODE_OPERATIONAL, self._heartbeat_counter)
             )
-            self.bus.send(self._heartbeat)
+            send(self._heartbeat)
+
+    def _send_status(self, counter: int) -> None:
+        set_payload(
+            self._status,
+            self.protocol.status.pack(
+                counter,
+                self.state,
+                self.fault_code,
+                self.applied,
+                self.saturated,
+                self.fault_code == FAULT_COMMAND_TIMEOUT,
+            ),
+        )
+        self.bus.send(self._status)
+
+    def _answer_with_faults(self, counter: int, wrapped: int, velocity: float) -> None:
+        faults = self.faults
+        send = self.bus.send
+        for late in self._held:
+            send(late)
+        self._held = []
+        if faults.error_frame():
+            send(self._error)
+        if faults.drop():
+            return
+        data = faults.corrupt(self.protocol.feedback.pack(counter, wrapped, velocity))
+        frame = can.Message(
+            arbitration_id=self._feedback.arbitration_id, data=data, is_extended_id=False
+        )
+        if faults.delay():
+            self._held.append(frame)
+        else:
+            send(frame)
+            if faults.duplicate():
+                send(frame)
+        self._send_status(counter)

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import pytest
 
 from rtctl.clocks import LockstepClock
+from rtctl.config import SafetyConfig
 from rtctl.control import PIController
 from rtctl.hal import LinkCounters, Measurement, Status
 from rtctl.loop import ControlLoop
@@ -20,7 +21,10 @@ class EchoHardware:
 
     velocity: float = 0.0
     fail: set[int] = field(default_factory=set)
-    measurement: Measurement = field(default_factory=Measurement)
+    # enabled from the start, and a heartbeat that never ages
+    measurement: Measurement = field(
+        default_factory=lambda: Measurement(amplifier_state=1, heartbeat_t=1e9)
+    )
     counters: LinkCounters = field(default_factory=LinkCounters)
     writes: list[float] = field(default_factory=list)
     reads: int = 0
@@ -34,6 +38,7 @@ class EchoHardware:
     def activate(self) -> None: ...
     def deactivate(self) -> None: ...
     def shutdown(self) -> None: ...
+    def request_fault_reset(self) -> None: ...
 
     def read(self) -> Status:
         k = self.reads
@@ -91,11 +96,11 @@ def test_pi_commands_and_record_in_lockstep() -> None:
 
 def test_lost_feedback_holds_the_command_then_stops_safely() -> None:
     hw = EchoHardware(velocity=0.5, fail=set(range(2, 100)))
-    loop, rows = _loop(hw, max_lost_feedback=3)
+    loop, rows = _loop(hw, safety=SafetyConfig(max_lost_feedback=3))
     stats = loop.run(50)
     assert hw.writes[2:] == [hw.writes[1]] * 3  # held while feedback is missing
-    assert stats.lost_feedback == 4 and stats.cycles == 5
-    assert "no valid feedback for 4 cycles" in stats.stop_reason
+    assert stats.lost_feedback == 3 and stats.cycles == 5  # the 4th in a row stops it
+    assert "no valid feedback for 4 cycles" in stats.stop_reason and stats.safe_stop
     assert [r[9] for r in rows.rows] == [0, 0, 1, 1, 1]  # the status column
     warnings = [e for e in loop.events_seen if e[2] == "lost_feedback"]  # type: ignore[attr-defined]
     assert len(warnings) == 1  # rate-limited to one per second
@@ -103,7 +108,7 @@ def test_lost_feedback_holds_the_command_then_stops_safely() -> None:
 
 def test_a_few_lost_frames_are_ridden_through() -> None:
     hw = EchoHardware(velocity=0.5, fail={3, 7, 8})
-    loop, _ = _loop(hw, max_lost_feedback=3)
+    loop, _ = _loop(hw, safety=SafetyConfig(max_lost_feedback=3))
     stats = loop.run(20)
     assert stats.stop_reason == "completed" and stats.lost_feedback == 3
 

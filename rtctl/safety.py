@@ -1,0 +1,111 @@
+"""What the controller watches each cycle, and the limits it applies to its command.
+
+`check` returns the reason for a safe stop, or None. The loop then commands zero, the backend
+disables the amplifier, and the reason is logged and shown. Limits that merely act (slew) are
+counted and reported as events at a limited rate by the loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rtctl.config import SafetyConfig
+from rtctl.hal import Measurement, Status
+from rtctl.protocol import AMP_ENABLED, AMP_FAULT, FAULT_NAMES
+
+
+@dataclass
+class LimitCounts:
+    slew_limited: int = 0
+
+
+class Supervisor:
+    def __init__(self, cfg: SafetyConfig, period_s: float, rad_per_count: float) -> None:
+        self.cfg = cfg
+        self.period = period_s
+        self.rad_per_count = rad_per_count
+        self.counts = LimitCounts()
+        self.lost_in_row = 0
+        self._last_position: float | None = None
+        self._still_cycles = 0
+        self._still_travel = 0.0  # travel the reported velocity claims while the count stood
+        self._last_command = 0.0
+
+    def reset_command(self, command: float = 0.0) -> None:
+        self._last_command = command
+
+    def check(self, t: float, status: Status, m: Measurement, running: bool) -> str | None:
+        cfg = self.cfg
+        if status != Status.OK:
+            self.lost_in_row += 1
+            if self.lost_in_row > cfg.max_lost_feedback:
+                return (
+                    f"no valid feedback for {self.lost_in_row} cycles "
+                    f"(limit {cfg.max_lost_feedback})"
+                )
+        else:
+            self.lost_in_row = 0
+        if t - m.heartbeat_t > cfg.heartbeat_timeout_s:
+            return (
+                f"servo heartbeat lost: none for {t - m.heartbeat_t:.3f} s "
+                f"(limit {cfg.heartbeat_timeout_s:g} s)"
+            )
+        if running and m.amplifier_state != AMP_ENABLED:
+            if m.amplifier_state == AMP_FAULT:
+                name = FAULT_NAMES.get(m.fault_code, f"code {m.fault_code}")
+                return f"amplifier fault: {name}"
+            return "amplifier disabled itself"
+        if status != Status.OK:
+            return None
+        velocity = m.velocity
+        if abs(velocity) > cfg.max_velocity:
+            return f"velocity {velocity:.4g} rad/s beyond the limit {cfg.max_velocity:g}"
+        window = cfg.position_window
+        if window is not None and not window[0] <= m.position <= window[1]:
+            return (
+                f"position {m.position:.4g} rad outside the window [{window[0]:g}, {window[1]:g}]"
+            )
+        return self._check_encoder(m)
+
+    def _check_encoder(self, m: Measurement) -> str | None:
+        last = self._last_position
+        self._last_position = m.position
+        if last is None:
+            return None
+        step = m.position - last
+        unexplained = abs(step - m.velocity * self.period)
+        if unexplained > self.cfg.max_position_step:
+            return (
+                f"encoder jump: position moved {step:.4g} rad in one cycle, "
+                f"{unexplained:.4g} rad more than the velocity explains"
+            )
+        if step == 0.0:
+            self._still_cycles += 1
+            self._still_travel += abs(m.velocity) * self.period
+            if (
+                self._still_cycles >= self.cfg.frozen_encoder_cycles
+                and self._still_travel > 8 * self.rad_per_count
+            ):
+                return (
+                    f"encoder frozen: no count change in {self._still_cycles} cycles "
+                    f"while the velocity says {m.velocity:.4g} rad/s"
+                )
+        else:
+            self._still_cycles = 0
+            self._still_travel = 0.0
+        return None
+
+    def limit(self, command: float) -> float:
+        """Apply the slew limit (the output limit is the controller's)."""
+        rate = self.cfg.slew_limit
+        if rate > 0.0:
+            step = rate * self.period
+            last = self._last_command
+            if command > last + step:
+                command = last + step
+                self.counts.slew_limited += 1
+            elif command < last - step:
+                command = last - step
+                self.counts.slew_limited += 1
+        self._last_command = command
+        return command
