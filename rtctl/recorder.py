@@ -339,10 +339,8 @@ def _recorder_main(
             time.sleep(IDLE_SLEEP_S)
     size = 0
     if not failed:
-        try:
+        with contextlib.suppress(OSError):  # a disk that filled at the very end
             size = sink.finish()
-        except OSError:
-            pass
     for ring, _ in rings:
         ring.close()
     with contextlib.suppress(OSError):

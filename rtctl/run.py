@@ -66,7 +66,7 @@ def _recorder_capacity(config: RunConfig) -> int:
     return max(1024, round(config.log.ring_seconds * config.rate_hz))
 
 
-class StopRequested(Exception):
+class StopRequested(Exception):  # noqa: N818 (a request, not an error)
     """Raised in the main thread by SIGINT or SIGTERM: the user asked the run to stop."""
 
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import can
@@ -67,7 +67,7 @@ class DeviceSettings:
     counts_per_rev: int
     velocity_mode: str  # "ideal" | "difference"
     lockstep: bool
-    faults: FaultsConfig = FaultsConfig()
+    faults: FaultsConfig = field(default_factory=FaultsConfig)
 
 
 class SimRigDevice:
