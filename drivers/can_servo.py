@@ -188,7 +188,8 @@ class CanServoDriver:
             ok = self._send_command(command, enable=True)
         t = self.now()
         if t >= self._next_heartbeat:
-            self._next_heartbeat = t + HEARTBEAT_PERIOD_S
+            # On a fixed schedule: t + period would drift by up to a cycle per beat.
+            self._next_heartbeat = max(self._next_heartbeat + HEARTBEAT_PERIOD_S, t)
             self._send_heartbeat(NODE_OPERATIONAL)
         return Status.OK if ok else Status.BUS_ERROR
 

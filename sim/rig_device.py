@@ -233,7 +233,8 @@ class SimRigDevice:
             send(self._feedback)
             self._send_status(counter)
         if t >= self._next_heartbeat:
-            self._next_heartbeat = t + HEARTBEAT_PERIOD_S
+            # On a fixed schedule: t + period would drift by up to a cycle per beat.
+            self._next_heartbeat = max(self._next_heartbeat + HEARTBEAT_PERIOD_S, t)
             self._heartbeat_counter = (self._heartbeat_counter + 1) & 0xFF
             set_payload(
                 self._heartbeat, p.servo_heartbeat.pack(NODE_OPERATIONAL, self._heartbeat_counter)

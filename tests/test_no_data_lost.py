@@ -1,0 +1,111 @@
+"""Stops from outside: signals stop like a completed run, a killed run leaves a readable file,
+a full disk ends in a safe stop. These run `rtctl` as a user would, in its own process."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from rtctl import topics
+from rtctl.mcapio import read_topic
+from rtctl.protocol import load_protocol
+
+MAGIC = b"\x89MCAP0\r\n"
+
+
+def start(out: Path, *args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "rtctl", "run", "--duration", "600", "--out", str(out), *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+
+
+def wait_for_data(out: Path, proc: subprocess.Popen[str], size: int = 200_000) -> None:
+    deadline = time.monotonic() + 60
+    while not (out.exists() and out.stat().st_size > size):
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "the run wrote nothing"
+        time.sleep(0.1)
+
+
+def contiguous_cycles(path: Path) -> int:
+    cycles = [c["cycle"] for c in read_topic(path, topics.CONTROL)]
+    assert cycles == list(range(len(cycles)))
+    return len(cycles)
+
+
+def last_command(path: Path) -> tuple[int, float]:
+    frames = [f for f in read_topic(path, topics.CAN) if f["id"] == 0x201]
+    values = load_protocol().command.unpack(bytes.fromhex(frames[-1]["data"]))
+    assert values is not None
+    return values[1], values[3]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_stops_the_run_like_a_completed_one(tmp_path: Path, sig: int) -> None:
+    out = tmp_path / "run.mcap"
+    proc = start(out)
+    wait_for_data(out, proc)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    name = signal.Signals(sig).name
+    assert proc.returncode == 0, err
+    assert f"stopped by {name}" in err and "Traceback" not in err
+    assert out.read_bytes().endswith(MAGIC)  # finalised
+    assert contiguous_cycles(out) > 1000
+    events = read_topic(out, topics.EVENTS)
+    assert events[-1]["kind"] == "stop" and events[-1]["message"] == f"stopped by {name}"
+    assert last_command(out) == (0, 0.0)  # the amplifier was disabled
+
+
+def test_killed_controller_leaves_a_finished_file(tmp_path: Path) -> None:
+    """SIGKILL of the controller alone: the recorder sees its parent go, drains, finishes."""
+    out = tmp_path / "run.mcap"
+    proc = start(out)
+    wait_for_data(out, proc)
+    proc.kill()
+    proc.wait(timeout=30)
+    deadline = time.monotonic() + 60
+    while not out.read_bytes().endswith(MAGIC):
+        assert time.monotonic() < deadline, "the recorder did not finish the file"
+        time.sleep(0.2)
+    assert contiguous_cycles(out) > 1000
+
+
+def test_killed_process_group_leaves_everything_up_to_the_last_flush(tmp_path: Path) -> None:
+    out = tmp_path / "run.mcap"
+    proc = start(out)
+    wait_for_data(out, proc, size=400_000)
+    os.killpg(proc.pid, signal.SIGKILL)  # controller and recorder at once
+    proc.wait(timeout=30)
+    time.sleep(0.5)
+    data = out.read_bytes()
+    assert not data.endswith(MAGIC)  # never finalised...
+    recovered = contiguous_cycles(out)
+    assert recovered > 1000  # ...yet every flushed chunk reads back, in order
+
+
+def test_full_disk_during_the_run_is_a_safe_stop(tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "rtctl", "run", "--duration", "30", "--out", "/dev/full"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 1
+    lines = proc.stderr.strip().splitlines()
+    assert (
+        lines[0] == "rtctl: recorder: cannot write /dev/full: No space left on device; "
+        "the file keeps what was written before"
+    )
+    assert lines[1].startswith("rtctl: safe stop: recorder: cannot write /dev/full")
+    assert "Traceback" not in proc.stderr
