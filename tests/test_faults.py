@@ -4,6 +4,7 @@ lockstep over the virtual bus, so every outcome is exact and reproducible."""
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import pytest
@@ -173,7 +174,7 @@ def test_slew_limit_acts_and_is_logged(tmp_path: Path) -> None:
     )
     assert result.stats.stop_reason == "completed"
     control = read_topic(tmp_path / "run.mcap", topics.CONTROL)
-    steps = [abs(b["u"] - a["u"]) for a, b in zip(control, control[1:], strict=False)]
+    steps = [abs(b["u"] - a["u"]) for a, b in itertools.pairwise(control)]
     assert max(steps) <= 2.0 * 1e-3 + 1e-9
     events = read_topic(tmp_path / "run.mcap", topics.EVENTS)
     assert any(e["kind"] == "limit" for e in events)

@@ -97,7 +97,7 @@ def test_disabled_until_enable_and_the_enabling_frame_applies_nothing(rig: Harne
     rig.command(0.5)
     assert rig.sync() == (AMP_ENABLED, 0, pytest.approx(0.5))
     rig.command(3.0)
-    state, _, applied = rig.sync()
+    _, _, applied = rig.sync()
     assert applied == pytest.approx(1.0)  # saturated at the amplifier's limit
     rig.command(0.0, enable=False)
     assert rig.sync() == (AMP_DISABLED, 0, 0.0)
