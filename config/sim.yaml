@@ -86,6 +86,15 @@ safety:
   frozen_encoder_cycles: 100  # position stuck while the velocity says it moves: stop
   reset_fault_at_start: false # clear an amplifier fault found at start (never mid-run)
 
+realtime:                  # operating-system settings for clock: realtime; all off unless set
+  sched_fifo_priority: 0   # 1..99: SCHED_FIFO at that priority (needs root or CAP_SYS_NICE)
+  cpus: null               # CPU affinity, e.g. [1]
+  mlockall: false          # lock memory (no page faults mid-run)
+  gc: normal               # normal | freeze (collect, then freeze what exists) | disable
+  spin_s: 0.0              # busy-wait this long before each deadline (sleep wakes late)
+  switch_interval_s: null  # GIL switch interval while running (the sim device is a thread)
+  max_consecutive_overruns: 0  # missed deadlines in a row before a safe stop; 0: never
+
 log:
   out: null                # MCAP path; null: runs/rtctl-<time>.mcap
   can_frames: true

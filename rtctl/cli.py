@@ -28,6 +28,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         else (Path(config.log.out) if config.log.out else default_out_path())
     )
     result = execute(config, out)
+    for line in result.realtime_report:
+        print(f"realtime: {line}")
     print(f"wrote {out}")
     print(result.summary())
     if config.clock == "realtime":

@@ -172,6 +172,23 @@ class ReferenceConfig:
 
 
 @dataclass(frozen=True)
+class RealtimeConfig:
+    """Operating-system settings for the real-time clock; all off unless set. Each is reported
+    at start; one the process lacks the privilege for is reported and skipped."""
+
+    sched_fifo_priority: int = setting(0, ge=0, le=99)  # 0: the normal scheduler
+    cpus: tuple[int, ...] | None = None  # CPU affinity of the loop's process
+    mlockall: bool = False  # lock all pages in memory (no page faults mid-run)
+    gc: Literal["normal", "freeze", "disable"] = "normal"  # the garbage collector in the run
+    spin_s: float = setting(0.0, ge=0.0, le=0.01, unit="s")  # busy-wait before each deadline
+    # Python's GIL switch interval while running (None: leave it). The simulated rig device is
+    # a thread of this process in real time; a long interval delays its answers.
+    switch_interval_s: float | None = None
+    # Consecutive missed deadlines before a safe stop; 0: never stop for overruns.
+    max_consecutive_overruns: int = setting(0, ge=0)
+
+
+@dataclass(frozen=True)
 class SafetyConfig:
     """What the controller watches, and where it stops safely (command zero, amplifier
     disabled, the reason logged)."""
@@ -223,6 +240,7 @@ class RunConfig:
     encoder: EncoderConfig = setting(EncoderConfig())
     sim: SimConfig = setting(SimConfig())
     safety: SafetyConfig = setting(SafetyConfig())
+    realtime: RealtimeConfig = setting(RealtimeConfig())
     log: LogConfig = setting(LogConfig())
 
     @property

@@ -60,6 +60,7 @@ class ControlLoop:
         safety: SafetyConfig | None = None,
         rad_per_count: float = 1e-6,
         should_stop: Callable[[], str | None] | None = None,
+        max_consecutive_overruns: int = 0,
     ) -> None:
         self.hw = hardware
         self.pi = controller
@@ -72,6 +73,7 @@ class ControlLoop:
         self.safety = safety or SafetyConfig()
         self.supervisor = Supervisor(self.safety, period_s, rad_per_count)
         self.should_stop = should_stop
+        self.max_consecutive_overruns = max_consecutive_overruns
         self.stats = LoopStats()
         self._next_warning: dict[str, float] = {}
 
@@ -126,6 +128,8 @@ class ControlLoop:
         u_comp = 0.0
         velocity = measurement.velocity
         slew_seen = 0
+        overruns_in_row = 0
+        max_overruns = self.max_consecutive_overruns
         k = 0
         clock.restart()
         while k < cycles:
@@ -209,8 +213,16 @@ class ControlLoop:
                     1.0 if overrun else 0.0,
                 )
             k += 1
-            if overrun:
+            if not overrun:
+                overruns_in_row = 0
+            else:
                 stats.overruns += 1
+                overruns_in_row += 1
+                if max_overruns and overruns_in_row >= max_overruns:
+                    self._stop(
+                        after, f"{overruns_in_row} consecutive overruns (limit {max_overruns})"
+                    )
+                    break
                 behind = int((after - deadline) / period)  # whole periods already gone
                 if behind > 1:
                     skip = min(behind - 1, cycles - k)

@@ -9,7 +9,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rtctl import __version__
+from rtctl import __version__, realtime
 from rtctl.clocks import LockstepClock, LoopClock, RealtimeClock
 from rtctl.config import RunConfig, config_to_yaml
 from rtctl.control import PIController
@@ -18,8 +18,6 @@ from rtctl.loop import ControlLoop, LoopStats
 from rtctl.observers import make_observer
 from rtctl.recorder import Recorder, RecorderStats
 from rtctl.references import make_reference
-
-REALTIME_SPIN_S = 0.0003
 
 
 @dataclass
@@ -33,6 +31,7 @@ class RunResult:
     interrupted: bool = False
     extras: dict[str, object] = field(default_factory=dict)
     drain_s: float = 0.0  # after the loop: the recorder finishing what was still in the rings
+    realtime_report: list[str] = field(default_factory=list)  # what each realtime.* did
 
     @property
     def simulated_s(self) -> float:
@@ -119,7 +118,7 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
     dt = config.period_s
     reference = make_reference(config.reference, dt)
     lockstep = config.clock == "lockstep"
-    clock: LoopClock = LockstepClock() if lockstep else RealtimeClock(REALTIME_SPIN_S)
+    clock: LoopClock = LockstepClock() if lockstep else RealtimeClock(config.realtime.spin_s)
     with _Signals() as signals:
         recorder: Recorder | None = None
         if record:
@@ -134,6 +133,7 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
         stats = LoopStats(stop_reason="not started")
         link = LinkCounters()
         extras: dict[str, object] = {}
+        report: list[str] = []
         wall = 0.0
         try:
             backend = backend_factory(config.backend)(
@@ -160,6 +160,7 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
                 safety=config.safety,
                 rad_per_count=2.0 * math.pi / config.encoder.counts_per_rev,
                 should_stop=recorder.failure if recorder else None,
+                max_consecutive_overruns=config.realtime.max_consecutive_overruns,
             )
             if recorder:
                 recorder.event(
@@ -170,11 +171,17 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
                     f"clock, {config.rate_hz:g} Hz, {config.duration_s:g} s",
                 )
             stats = loop.stats
+            report, restore = realtime.apply(config.realtime)
+            for line in report:
+                if recorder:
+                    recorder.event(0.0, "info", "realtime", line)
             try:
                 loop.run(config.cycles)
             except StopRequested as stop:
                 interrupted = True
                 stats.stop_reason = f"stopped by {stop}"
+            finally:
+                restore()
             wall = time.perf_counter() - wall0
             if recorder:
                 level = "error" if stats.safe_stop else "info"
@@ -201,4 +208,4 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
                 except StopRequested:
                     recorder.abort()  # a second signal while draining: stop at once
                 drain = time.perf_counter() - drain0
-    return RunResult(config, stats, link, out, wall, rec_stats, interrupted, extras, drain)
+    return RunResult(config, stats, link, out, wall, rec_stats, interrupted, extras, drain, report)

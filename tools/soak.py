@@ -38,15 +38,27 @@ def main() -> None:
     parser.add_argument("--stress", action="store_true", help="stress-ng on the other core")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = parser.parse_args()
-    config = load_config(None, ["clock=realtime", f"duration_s={60 * args.minutes}",
-                                *FAULTS, *args.set])
+    config = load_config(
+        None, ["clock=realtime", f"duration_s={60 * args.minutes}", *FAULTS, *args.set]
+    )
     stress = None
     if args.stress:
         if shutil.which("stress-ng") is None:
             raise SystemExit("soak: stress-ng is not installed (apt-get install stress-ng)")
         other = str((os.cpu_count() or 2) - 1)
-        stress = subprocess.Popen(["taskset", "-c", other, "stress-ng", "--cpu", "1",
-                                   "--timeout", f"{int(60 * args.minutes) + 30}s", "--quiet"])
+        stress = subprocess.Popen(
+            [
+                "taskset",
+                "-c",
+                other,
+                "stress-ng",
+                "--cpu",
+                "1",
+                "--timeout",
+                f"{int(60 * args.minutes) + 30}s",
+                "--quiet",
+            ]
+        )
     try:
         with tempfile.TemporaryDirectory() as tmp:
             result = execute(config, Path(tmp) / "soak.mcap")
@@ -61,9 +73,11 @@ def main() -> None:
     print(result.summary())
     print(result.timing())
     print(f"faults injected: {injected}")
-    print(f"driver rejected: stale {link.stale_frames}, duplicate {link.duplicate_frames}, "
-          f"malformed {link.malformed_frames}, error frames {link.error_frames}; "
-          f"lost feedback cycles {result.stats.lost_feedback}")
+    print(
+        f"driver rejected: stale {link.stale_frames}, duplicate {link.duplicate_frames}, "
+        f"malformed {link.malformed_frames}, error frames {link.error_frames}; "
+        f"lost feedback cycles {result.stats.lost_feedback}"
+    )
     print(f"unsafe commands: {device.counters.unsafe_commands}")
     raise SystemExit(0 if device.counters.unsafe_commands == 0 else 1)
 

@@ -1,0 +1,79 @@
+"""Operating-system settings for a real-time run, applied to the loop's thread before the first
+cycle and undone afterwards. Each is reported; one that needs a privilege the process lacks is
+reported as skipped and the run goes on without it."""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import gc
+import os
+import sys
+from collections.abc import Callable
+
+from rtctl.config import RealtimeConfig
+
+MCL_CURRENT, MCL_FUTURE = 1, 2
+
+
+def _mlockall() -> str:
+    libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+    if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+        err = ctypes.get_errno()
+        return f"mlockall: skipped ({os.strerror(err)})"
+    return "mlockall: memory locked"
+
+
+def _munlockall() -> None:
+    libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+    libc.munlockall()
+
+
+def apply(cfg: RealtimeConfig) -> tuple[list[str], Callable[[], None]]:
+    """Apply the settings; return one report line per setting that was asked for, and the
+    function that undoes them."""
+    report: list[str] = []
+    undo: list[Callable[[], None]] = []
+    if cfg.sched_fifo_priority:
+        try:
+            before = os.sched_getscheduler(0), os.sched_getparam(0)
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(cfg.sched_fifo_priority))
+            report.append(f"sched_fifo: SCHED_FIFO at priority {cfg.sched_fifo_priority}")
+            undo.append(lambda: os.sched_setscheduler(0, before[0], before[1]))
+        except OSError as exc:
+            report.append(f"sched_fifo: skipped ({exc.strerror})")
+    if cfg.cpus is not None:
+        try:
+            previous = os.sched_getaffinity(0)
+            os.sched_setaffinity(0, set(cfg.cpus))
+            report.append(f"cpus: pinned to {sorted(cfg.cpus)}")
+            undo.append(lambda: os.sched_setaffinity(0, previous))
+        except OSError as exc:
+            report.append(f"cpus: skipped ({exc.strerror})")
+    if cfg.mlockall:
+        line = _mlockall()
+        report.append(line)
+        if line.endswith("locked"):
+            undo.append(_munlockall)
+    if cfg.gc == "freeze":
+        gc.collect()
+        gc.freeze()  # what exists now is never scanned again: collections stay short
+        report.append("gc: collected, then froze the objects built at start")
+        undo.append(gc.unfreeze)
+    elif cfg.gc == "disable":
+        gc.disable()
+        report.append("gc: disabled for the run")
+        undo.append(gc.enable)
+    if cfg.spin_s:
+        report.append(f"spin: busy-wait the last {cfg.spin_s * 1e6:.0f} µs before each deadline")
+    if cfg.switch_interval_s is not None:
+        previous_interval = sys.getswitchinterval()
+        sys.setswitchinterval(cfg.switch_interval_s)
+        report.append(f"switch interval: {cfg.switch_interval_s * 1e6:.0f} µs")
+        undo.append(lambda: sys.setswitchinterval(previous_interval))
+
+    def restore() -> None:
+        for step in reversed(undo):
+            step()
+
+    return report, restore

@@ -1,0 +1,124 @@
+"""Real-time settings, the overrun policy, other rates, and allocation in the hot loop."""
+
+from __future__ import annotations
+
+import gc
+import os
+import sys
+import tracemalloc
+
+import pytest
+
+from rtctl import realtime
+from rtctl.clocks import LockstepClock
+from rtctl.config import RealtimeConfig, load_config
+from rtctl.errors import ConfigError
+from tests.conftest import config, run
+from tests.test_loop import EchoHardware, _loop
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root")
+def test_sched_fifo_and_affinity_are_applied_and_undone() -> None:
+    before = os.sched_getscheduler(0), os.sched_getaffinity(0)
+    report, restore = realtime.apply(RealtimeConfig(sched_fifo_priority=10, cpus=(0,)))
+    try:
+        assert os.sched_getscheduler(0) == os.SCHED_FIFO
+        assert os.sched_getparam(0).sched_priority == 10
+        assert os.sched_getaffinity(0) == {0}
+        assert report == ["sched_fifo: SCHED_FIFO at priority 10", "cpus: pinned to [0]"]
+    finally:
+        restore()
+    assert (os.sched_getscheduler(0), os.sched_getaffinity(0)) == before
+
+
+def test_a_missing_privilege_is_reported_and_skipped(monkeypatch: pytest.MonkeyPatch) -> None:
+    def refuse(*args: object) -> None:
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    report, restore = realtime.apply(RealtimeConfig(sched_fifo_priority=50))
+    restore()
+    assert report == ["sched_fifo: skipped (Operation not permitted)"]
+
+
+def test_gc_and_switch_interval_are_restored() -> None:
+    interval = sys.getswitchinterval()
+    report, restore = realtime.apply(RealtimeConfig(gc="freeze", switch_interval_s=1e-4))
+    assert gc.get_freeze_count() > 0 and sys.getswitchinterval() == pytest.approx(1e-4)
+    restore()
+    assert gc.get_freeze_count() == 0 and sys.getswitchinterval() == interval
+    _, restore = realtime.apply(RealtimeConfig(gc="disable"))
+    assert not gc.isenabled()
+    restore()
+    assert gc.isenabled()
+    assert len(report) == 2
+
+
+def test_nothing_is_applied_by_default() -> None:
+    report, restore = realtime.apply(RealtimeConfig())
+    restore()
+    assert report == []
+
+
+def test_consecutive_overruns_stop_safely() -> None:
+    clock = LockstepClock()
+    hw = EchoHardware()
+
+    def slow(k: int) -> None:
+        if k >= 3:
+            clock.t += 0.011  # every cycle from 3 on takes 1.1 periods
+
+    hw.on_read = slow
+    loop, _ = _loop(hw, clock=clock, max_consecutive_overruns=4)
+    stats = loop.run(100)
+    assert stats.safe_stop and stats.stop_reason == "4 consecutive overruns (limit 4)"
+    assert stats.overruns == 4
+
+
+@pytest.mark.parametrize("rate", [250.0, 500.0, 2000.0])
+def test_other_rates_run_the_paper_scenario(rate: float) -> None:
+    """At each rate the observer still brings the error to the friction-free level of the
+    same rate and noise (a paired comparison: noise is drawn per step, so rates differ)."""
+    sets = ("duration_s=8", f"rate_hz={rate}", "reference.seed=2")
+    observed = run(None, *sets)
+    free = run(None, *sets, "observer.kind=none", "sim.friction.kind=none")
+    assert observed.stats.stop_reason == "completed"
+    assert observed.stats.cycles == round(8 * rate)
+    assert observed.stats.mse <= 1.1 * free.stats.mse
+
+
+def test_a_rate_the_bus_cannot_carry_is_refused() -> None:
+    with pytest.raises(ConfigError, match="at most 2124 Hz"):
+        load_config(None, ["rate_hz=2200"])
+    load_config(None, ["rate_hz=2200", "can.bitrate=1000000", "rate_hz=2000"])
+
+
+def test_the_hot_loop_does_not_grow_memory() -> None:
+    """Run the full stack (driver, virtual bus, rig device, loop) and measure net growth
+    between two points well into the run: buffers are built at configure time, so what the
+    cycle allocates it frees again."""
+    from rtctl.run import execute
+
+    cfg = config("duration_s=30")
+    tracemalloc.start()
+    growth: list[int] = []
+    import rtctl.loop as loop_module
+
+    original = loop_module.ControlLoop.run
+
+    def measured(self: loop_module.ControlLoop, cycles: int) -> loop_module.LoopStats:
+        original(self, 3000)  # warm up: first blocks, caches, lazily built frames
+        first = tracemalloc.take_snapshot()
+        original(self, 20000)
+        second = tracemalloc.take_snapshot()
+        growth.append(sum(s.size_diff for s in second.compare_to(first, "filename")))
+        return self.stats
+
+    loop_module.ControlLoop.run = measured  # type: ignore[method-assign]
+    try:
+        execute(cfg, None, record=False)
+    finally:
+        loop_module.ControlLoop.run = original  # type: ignore[method-assign]
+        tracemalloc.stop()
+    print(f"net growth over 20000 cycles: {growth[0]} bytes")
+    assert growth and growth[0] < 64 * 1024, f"grew {growth[0]} bytes over 20000 cycles"
