@@ -71,6 +71,7 @@ class CanServoDriver:
         self._counts = 0
         self._last_feedback_counter = -1
         self._fault_reset_requested = False
+        self._status_fresh = False  # this cycle's amplifier status (matching counter) arrived
 
     # -- lifecycle ---------------------------------------------------------------------------
     @property
@@ -139,6 +140,7 @@ class CanServoDriver:
             self.pump()
         deadline = t_sync + self.feedback_timeout_s
         got_feedback = got_status = False
+        self._status_fresh = False
         bus_recv = self.bus.recv
         polled = self.pump is not None
         while not (got_feedback and got_status):
@@ -157,7 +159,7 @@ class CanServoDriver:
                 got_feedback = True
                 self.measurement.sync_to_feedback_s = time.monotonic() - t_sync
             elif kind == 2:
-                got_status = True
+                got_status = self._status_fresh = True
         if not got_feedback:
             self.counters.lost_feedback += 1
             return Status.NO_FEEDBACK
@@ -168,17 +170,18 @@ class CanServoDriver:
         self._fault_reset_requested = True
 
     def write(self, command: float) -> Status:
-        """Send the command, with Enable set. Until the amplifier has reported itself enabled,
-        the command sent is zero (the enable handshake): the driver never sends a non-zero
-        command to an amplifier it has not seen enabled. A faulted amplifier gets Enable
-        cleared, and FaultReset only when asked for."""
+        """Send the command, with Enable set. Unless this cycle's amplifier status reported it
+        enabled, the command sent is zero (the enable handshake, and no command on a stale
+        status): the driver never sends a non-zero command to an amplifier it has not just
+        seen enabled. A faulted amplifier gets Enable cleared, and FaultReset only when asked
+        for."""
         if not self._active:
             self.counters.refused_commands += 1
             return Status.INACTIVE
         if not math.isfinite(command):
             command = 0.0
         state = self.measurement.amplifier_state
-        if state != AMP_ENABLED and command != 0.0:
+        if (state != AMP_ENABLED or not self._status_fresh) and command != 0.0:
             self.counters.held_until_enabled += 1
             command = 0.0
         if state == AMP_FAULT:

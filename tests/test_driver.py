@@ -59,6 +59,8 @@ class ScriptedServo:
         if self.mode == "good":
             self._send(P.feedback.frame_id, fb)
             self._send(P.status.frame_id, st_)
+        elif self.mode == "feedback-only":
+            self._send(P.feedback.frame_id, fb)
         elif self.mode == "stale":
             self._send(P.feedback.frame_id, P.feedback.pack((counter - 1) & 0xFF, 0, 0.0))
             self._send(P.status.frame_id, st_)
@@ -285,3 +287,19 @@ def test_driver_and_sim_device_over_socketcan() -> None:
     result = execute(config, None, record=False)
     assert result.stats.stop_reason == "completed"
     assert result.stats.lost_feedback < 0.01 * result.stats.cycles
+
+
+def test_no_command_on_a_stale_amplifier_status(link: tuple[CanServoDriver, ScriptedServo]) -> None:
+    """Feedback arrived but this cycle's status did not: the amplifier may have faulted since
+    the last status, so the command goes out as zero."""
+    driver, servo = link
+    driver.activate()
+    assert driver.read() == Status.OK
+    driver.write(0.4)
+    servo.mode = "feedback-only"
+    assert driver.read() == Status.OK
+    driver.write(0.4)
+    servo.mode = "good"
+    driver.read()
+    assert [c[3] for c in servo.commands] == [pytest.approx(0.4), 0.0]
+    assert driver.counters.held_until_enabled == 1
