@@ -58,6 +58,13 @@ def cmd_paper(args: argparse.Namespace) -> int:
     )
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    from rtctl.bench import run_bench
+
+    run_bench(args.seconds, args.repeats, Path(args.json), with_stress=not args.no_stress)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rtctl", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -81,6 +88,13 @@ def build_parser() -> argparse.ArgumentParser:
     paper.add_argument("--out", default="runs/paper")
     paper.add_argument("--jobs", type=int, default=0, help="worker processes (0: one per core)")
     paper.set_defaults(func=cmd_paper)
+
+    bench = sub.add_parser("bench", help="timing and speed figures, side by side with cyclictest")
+    bench.add_argument("--seconds", type=float, default=60.0, help="length of each latency run")
+    bench.add_argument("--repeats", type=int, default=3, help="repeats of the lockstep runs")
+    bench.add_argument("--json", default="bench.json", help="where to write the figures")
+    bench.add_argument("--no-stress", action="store_true", help="skip the rows under load")
+    bench.set_defaults(func=cmd_bench)
     return parser
 
 

@@ -232,7 +232,7 @@ class RunConfig:
     duration_s: float = setting(60.0, gt=0.0, unit="s")
     rate_hz: float = setting(1000.0, ge=10.0, le=10000.0, unit="Hz")
     clock: Literal["lockstep", "realtime"] = "lockstep"
-    backend: Literal["sim", "can"] = "sim"
+    backend: Literal["sim", "can", "direct"] = "sim"
     reference: ReferenceConfig = setting(ReferenceConfig())
     controller: ControllerConfig = setting(ControllerConfig())
     observer: ObserverConfig = setting(ObserverConfig())

@@ -9,6 +9,7 @@ Backends are named here and imported on demand, so rtctl never imports drivers o
 from __future__ import annotations
 
 import importlib
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -99,6 +100,7 @@ class Backend:
     hardware: ServoHardware
     close: Callable[[], None] = lambda: None
     extras: dict[str, object] = field(default_factory=dict)
+    threads: tuple[threading.Thread, ...] = ()  # threads the backend runs (sim device)
 
 
 class BackendFactory(Protocol):
@@ -116,6 +118,7 @@ class BackendFactory(Protocol):
 BACKENDS = {
     "sim": "rtctl.sim_backend:open_sim_backend",
     "can": "drivers.backend:open_can_backend",
+    "direct": "sim.direct:open_direct_backend",  # no bus: the benchmarks' floor
 }
 
 

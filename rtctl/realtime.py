@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import functools
 import gc
 import os
 import sys
@@ -29,25 +30,32 @@ def _munlockall() -> None:
     libc.munlockall()
 
 
-def apply(cfg: RealtimeConfig) -> tuple[list[str], Callable[[], None]]:
-    """Apply the settings; return one report line per setting that was asked for, and the
-    function that undoes them."""
+def apply(
+    cfg: RealtimeConfig, helper_threads: tuple[int, ...] = ()
+) -> tuple[list[str], Callable[[], None]]:
+    """Apply the settings to the calling thread (the loop's) and to `helper_threads` (native
+    thread ids, e.g. the simulated rig's device thread, which stands in for hardware and must
+    not wait behind the loop); return one report line per setting asked for, and the function
+    that undoes them."""
     report: list[str] = []
     undo: list[Callable[[], None]] = []
+    threads = (0, *helper_threads)
     if cfg.sched_fifo_priority:
         try:
-            before = os.sched_getscheduler(0), os.sched_getparam(0)
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(cfg.sched_fifo_priority))
+            for tid in threads:
+                before = os.sched_getscheduler(tid), os.sched_getparam(tid)
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(cfg.sched_fifo_priority))
+                undo.append(functools.partial(os.sched_setscheduler, tid, *before))
             report.append(f"sched_fifo: SCHED_FIFO at priority {cfg.sched_fifo_priority}")
-            undo.append(lambda: os.sched_setscheduler(0, before[0], before[1]))
         except OSError as exc:
             report.append(f"sched_fifo: skipped ({exc.strerror})")
     if cfg.cpus is not None:
         try:
-            previous = os.sched_getaffinity(0)
-            os.sched_setaffinity(0, set(cfg.cpus))
+            for tid in threads:
+                previous = os.sched_getaffinity(tid)
+                os.sched_setaffinity(tid, set(cfg.cpus))
+                undo.append(functools.partial(os.sched_setaffinity, tid, previous))
             report.append(f"cpus: pinned to {sorted(cfg.cpus)}")
-            undo.append(lambda: os.sched_setaffinity(0, previous))
         except OSError as exc:
             report.append(f"cpus: skipped ({exc.strerror})")
     if cfg.mlockall:

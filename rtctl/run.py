@@ -104,7 +104,7 @@ def _make_recorder(config: RunConfig, out: Path, lockstep: bool) -> Recorder:
         {"config": config_to_yaml(config), "version": __version__},
         cycle_capacity=capacity,
         can_capacity=8 * capacity,
-        with_plant=config.backend == "sim",
+        with_plant=config.backend != "can",
         with_can=config.log.can_frames,
         time_base_ns=0 if lockstep else time.time_ns(),
     )
@@ -171,7 +171,8 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
                     f"clock, {config.rate_hz:g} Hz, {config.duration_s:g} s",
                 )
             stats = loop.stats
-            report, restore = realtime.apply(config.realtime)
+            helpers = tuple(t.native_id for t in backend.threads if t.native_id is not None)
+            report, restore = realtime.apply(config.realtime, helpers)
             for line in report:
                 if recorder:
                     recorder.event(0.0, "info", "realtime", line)

@@ -63,4 +63,9 @@ def open_sim_backend(
             driver_bus.shutdown()
             device_bus.shutdown()
 
-    return Backend(hardware=driver, close=close, extras={"device": device, "plant": device.plant})
+    return Backend(
+        hardware=driver,
+        close=close,
+        extras={"device": device, "plant": device.plant},
+        threads=(thread,) if thread is not None else (),
+    )

@@ -122,3 +122,20 @@ def test_the_hot_loop_does_not_grow_memory() -> None:
         tracemalloc.stop()
     print(f"net growth over 20000 cycles: {growth[0]} bytes")
     assert growth and growth[0] < 64 * 1024, f"grew {growth[0]} bytes over 20000 cycles"
+
+
+def test_cyclictest_histogram_parses_like_ours() -> None:
+    from rtctl.bench import parse_cyclictest_histogram
+
+    lines = ["# Histogram"] + [f"{b:06d} {1 if b < 100 else 0:06d}" for b in range(200)]
+    lines += [
+        "# Total: 000000102",
+        "# Min Latencies: 00000",
+        "# Avg Latencies: 00060",
+        "# Max Latencies: 45000",
+        "# Histogram Overflows: 00002",
+    ]
+    hist = parse_cyclictest_histogram("\n".join(lines))
+    assert hist.n == 102
+    assert hist.percentile(50) == pytest.approx(52, abs=1)
+    assert hist.max == 45000.0 and hist.percentile(100) == 45000.0

@@ -1,0 +1,90 @@
+"""The `direct` backend: the loop against the plant with no bus in between.
+
+It exists as the floor for benchmarks (how fast is the loop without CAN?) and is not a
+simulation of the rig: there is no protocol, no amplifier lifecycle and no faults. A run
+through the real protocol uses the `sim` backend.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from rtctl.config import RunConfig
+from rtctl.friction import make_friction
+from rtctl.hal import Backend, FrameSink, LinkCounters, Measurement, RowSink, Status
+from rtctl.protocol import AMP_ENABLED
+from sim.plant import Plant, plant_parameters
+
+
+class DirectPlantHardware:
+    def __init__(
+        self,
+        plant: Plant,
+        period_s: float,
+        substeps: int,
+        limit: float,
+        now: Callable[[], float],
+        plant_sink: RowSink | None,
+    ) -> None:
+        self.plant = plant
+        self.period = period_s
+        self.substeps = substeps
+        self.limit = limit
+        self.now = now
+        self.plant_sink = plant_sink
+        self.measurement = Measurement(amplifier_state=AMP_ENABLED)
+        self.counters = LinkCounters()
+        self._command = 0.0
+        self._started = False
+
+    @property
+    def active(self) -> bool:
+        return True
+
+    def configure(self) -> None: ...
+    def activate(self) -> None: ...
+    def deactivate(self) -> None:
+        self._command = 0.0
+
+    def shutdown(self) -> None:
+        self._command = 0.0
+
+    def request_fault_reset(self) -> None: ...
+
+    def read(self) -> Status:
+        plant = self.plant
+        if self._started:
+            plant.advance(self._command, self.period, self.substeps)
+        self._started = True
+        t = self.now()
+        if self.plant_sink is not None:
+            self.plant_sink.push(
+                t, plant.velocity, plant.friction_force, self._command, plant.position
+            )
+        m = self.measurement
+        m.velocity = plant.velocity
+        m.position = plant.position
+        m.heartbeat_t = t
+        self.counters.feedback += 1
+        return Status.OK
+
+    def write(self, command: float) -> Status:
+        self._command = max(-self.limit, min(self.limit, command))
+        self.counters.commands += 1
+        return Status.OK
+
+
+def open_direct_backend(
+    config: RunConfig,
+    now: Callable[[], float],
+    frame_sink: FrameSink | None,
+    plant_sink: RowSink | None,
+    initial_velocity: float,
+) -> Backend:
+    del frame_sink  # no bus, no frames
+    plant = Plant(plant_parameters(config.sim.plant), make_friction(config.sim.friction))
+    plant.reset(initial_velocity)
+    hw = DirectPlantHardware(
+        plant, config.period_s, config.sim.substeps, config.sim.amplifier.limit, now, plant_sink
+    )
+    return Backend(hardware=hw, extras={"plant": plant})
