@@ -106,11 +106,22 @@ class LuGreFriction:
         self.z = self.steady_z(velocity)
 
     def step(self, v: float, h: float, stop_force: float, injection: float = 0.0) -> float:
+        # stribeck() and relax() written out: this runs once per plant sub-step, ten times a
+        # cycle, and the two calls cost more than the arithmetic.
         z0 = self.z
-        b = self.sigma0 * abs(v) / stribeck(v, self.fs, self.fc, self.vs)
-        z1 = relax(z0, v + injection, b, h)
+        sigma0 = self.sigma0
+        r = v / self.vs
+        g = self.fc + (self.fs - self.fc) * math.exp(-r * r)
+        b = sigma0 * abs(v) / g
+        a = v + injection
+        bh = b * h
+        if bh < 1e-12:
+            z1 = z0 + a * h
+        else:
+            z_inf = a / b
+            z1 = z_inf + (z0 - z_inf) * math.exp(-bh)
         self.z = z1
-        return self.sigma0 * z1 + self.sigma1 * (z1 - z0) / h + self.sigma2 * v
+        return sigma0 * z1 + self.sigma1 * (z1 - z0) / h + self.sigma2 * v
 
 
 class GmsFriction:

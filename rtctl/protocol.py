@@ -13,6 +13,7 @@ Frames that carry a `Checksum` signal protect bytes 0..6 and the frame id with C
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -76,21 +77,9 @@ class FrameLayout:
         for b in (frame_id & 0xFF, (frame_id >> 8) & 0xFF):
             crc = TABLE[crc ^ b]
         self._id_crc = crc
-        self._plan = tuple(
-            (
-                s.start,
-                (1 << s.length) - 1,
-                s.signed,
-                1 << (s.length - 1),
-                1 << s.length,
-                s.scale,
-                s.offset,
-                s.integer,
-                s.raw_min,
-                s.raw_max,
-            )
-            for s in self.signals
-        )
+        self.pack: Callable[..., bytes]
+        self.unpack: Callable[[bytes | bytearray], tuple[Any, ...] | None]
+        self.pack, self.unpack = self._compile()
 
     def index(self, name: str) -> int:
         return self.names.index(name)
@@ -101,33 +90,45 @@ class FrameLayout:
             crc = TABLE[crc ^ b]
         return crc ^ 0xFF
 
-    def pack(self, *values: float) -> bytes:
-        word = 0
-        for value, (start, mask, _s, _h, _f, scale, offset, _i, lo, hi) in zip(
-            values, self._plan, strict=True
-        ):
-            raw = round((value - offset) / scale)
-            raw = lo if raw < lo else (hi if raw > hi else raw)
-            word |= (raw & mask) << start
-        data = word.to_bytes(self.length, "little")
+    def _compile(
+        self,
+    ) -> tuple[Callable[..., bytes], Callable[[bytes | bytearray], tuple[Any, ...] | None]]:
+        """Build `pack(v0, v1, ...)` and `unpack(data)` as straight-line code with this
+        frame's shifts, masks and scales as constants, as moteus builds its codecs once at
+        import: the generic loop over signals costs twice as much, three frames a cycle.
+        `pack` saturates each value to its signal's raw range; `unpack` returns None when the
+        length or the checksum is wrong."""
+        args = [f"v{i}" for i in range(len(self.signals))]
+        pack = [f"def pack({', '.join(args)}):", "    word = 0"]
+        unpack = ["def unpack(data):", f"    if len(data) != {self.length}:", "        return None"]
         if self.has_checksum:
-            return data[:-1] + bytes((self.checksum(data),))
-        return data
-
-    def unpack(self, data: bytes | bytearray) -> tuple[Any, ...] | None:
-        """Signal values in DBC order, or None if the length or the checksum is wrong."""
-        if len(data) != self.length:
-            return None
-        if self.has_checksum and data[-1] != self.checksum(data):
-            return None
-        word = int.from_bytes(data, "little")
-        out = []
-        for start, mask, signed, half, full, scale, offset, integer, _lo, _hi in self._plan:
-            raw = (word >> start) & mask
-            if signed and raw >= half:
-                raw -= full
-            out.append(raw if integer else raw * scale + offset)
-        return tuple(out)
+            unpack += ["    if data[-1] != checksum(data):", "        return None"]
+        unpack.append("    word = int.from_bytes(data, 'little')")
+        outs = []
+        for i, sig in enumerate(self.signals):
+            mask = (1 << sig.length) - 1
+            if sig.integer:
+                pack.append(f"    r = round(v{i})")
+            else:
+                pack.append(f"    r = round((v{i} - {sig.offset!r}) / {sig.scale!r})")
+            pack += [
+                f"    r = {sig.raw_min} if r < {sig.raw_min} else "
+                f"({sig.raw_max} if r > {sig.raw_max} else r)",
+                f"    word |= (r & {mask}) << {sig.start}",
+            ]
+            unpack.append(f"    r{i} = (word >> {sig.start}) & {mask}")
+            if sig.signed:
+                unpack.append(f"    if r{i} >= {1 << (sig.length - 1)}: r{i} -= {1 << sig.length}")
+            outs.append(f"r{i}" if sig.integer else f"r{i} * {sig.scale!r} + {sig.offset!r}")
+        pack.append(f"    data = word.to_bytes({self.length}, 'little')")
+        if self.has_checksum:
+            pack.append("    return data[:-1] + bytes((checksum(data),))")
+        else:
+            pack.append("    return data")
+        unpack.append(f"    return ({', '.join(outs)},)")
+        namespace: dict[str, Any] = {"checksum": self.checksum}
+        exec("\n".join(pack) + "\n\n" + "\n".join(unpack), namespace)
+        return namespace["pack"], namespace["unpack"]
 
 
 def set_payload(frame: can.Message, payload: bytes) -> None:

@@ -186,3 +186,24 @@ def test_make_friction_kinds() -> None:
     }
     for kind, name in kinds.items():
         assert type(make_friction(FrictionConfig(kind=kind))).__name__ == name  # type: ignore[arg-type]
+
+
+@given(
+    z=st.floats(-3e-4, 3e-4),
+    v=st.floats(-2, 2),
+    h=st.floats(1e-5, 1e-2),
+    injection=st.floats(-1, 1),
+)
+def test_lugre_step_is_relax_of_the_bristle_law(
+    z: float, v: float, h: float, injection: float
+) -> None:
+    """The step is written out for speed; it must stay the exact update of
+    ż = (v + injection) − σ0·|v|/g(v)·z."""
+    model = LuGreFriction(P)
+    model.z = z
+    force = model.step(v, h, 0.0, injection)
+    b = P.sigma0 * abs(v) / stribeck(v, P.fs, P.fc, P.vs)
+    z1 = relax(z, v + injection, b, h)
+    assert model.z == pytest.approx(z1, rel=1e-12, abs=1e-18)
+    expected = P.sigma0 * z1 + P.sigma1 * (z1 - z) / h + P.sigma2 * v
+    assert force == pytest.approx(expected, rel=1e-9, abs=1e-12)
