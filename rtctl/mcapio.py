@@ -59,3 +59,82 @@ def read_config(path: str | Path) -> dict[str, Any]:
     text = read_metadata(path)["rtctl"]["config"]
     data: dict[str, Any] = yaml.safe_load(text)
     return data
+
+
+# -- fast column reads for analysis ---------------------------------------------------------------
+#
+# mcap's Python reader builds an object per record (~4 µs each); a 500 s run at 1 kHz holds
+# 3.5 million records, so analysis would take a quarter of a minute. This scanner walks the
+# chunks itself, decompresses each once, and slices out only the messages of the topics asked
+# for; their JSON is then parsed in one call per topic. It reads the MCAP format's record
+# framing only (opcode, length, and the fields of Channel, Chunk and Message records), and
+# stops quietly at a truncated tail, like the stream reader above.
+
+_MAGIC = b"\x89MCAP0\r\n"
+_OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x04, 0x05, 0x06
+
+
+def _scan(buf: bytes | memoryview, wanted: set[str], channels: dict[int, str],
+          out: dict[str, list[bytes]]) -> None:
+    """Records in `buf` (a file body or a chunk's records): collect wanted messages."""
+    import struct
+
+    import zstandard
+
+    unpack_from = struct.unpack_from
+    pos, end = 0, len(buf)
+    while pos + 9 <= end:
+        op = buf[pos]
+        (length,) = unpack_from("<Q", buf, pos + 1)
+        body = pos + 9
+        nxt = body + length
+        if nxt > end:
+            return  # truncated
+        if op == _OP_MESSAGE:
+            (cid,) = unpack_from("<H", buf, body)
+            topic = channels.get(cid)
+            if topic in wanted:
+                out[topic].append(bytes(buf[body + 22:nxt]))
+        elif op == _OP_CHANNEL:
+            cid, _schema, tlen = unpack_from("<HHI", buf, body)
+            channels[cid] = bytes(buf[body + 8:body + 8 + tlen]).decode()
+        elif op == _OP_CHUNK:
+            (usize,) = unpack_from("<Q", buf, body + 16)
+            (clen,) = unpack_from("<I", buf, body + 28)
+            compression = bytes(buf[body + 32:body + 32 + clen])
+            rpos = body + 32 + clen
+            (rlen,) = unpack_from("<Q", buf, rpos)
+            records = buf[rpos + 8:rpos + 8 + rlen]
+            if compression == b"zstd":
+                records = zstandard.ZstdDecompressor().decompress(records, max_output_size=usize)
+            elif compression:
+                raise ValueError(f"unsupported chunk compression {compression!r}")
+            _scan(records, wanted, channels, out)
+        pos = nxt
+
+
+def read_payloads(path: str | Path, topics: Iterable[str]) -> dict[str, list[bytes]]:
+    """The raw JSON payloads of each topic, in file order."""
+    wanted = set(topics)
+    out: dict[str, list[bytes]] = {t: [] for t in wanted}
+    data = Path(path).read_bytes()
+    if not data.startswith(_MAGIC):
+        raise ValueError(f"{path} is not an MCAP file")
+    _scan(memoryview(data)[len(_MAGIC):], wanted, {}, out)
+    return out
+
+
+def decode_rows(payloads: list[bytes]) -> list[dict[str, Any]]:
+    """Parse many JSON objects in one call."""
+    if not payloads:
+        return []
+    rows: list[dict[str, Any]] = orjson.loads(b"[" + b",".join(payloads) + b"]")
+    return rows
+
+
+def columns(rows: list[dict[str, Any]], fields: Iterable[str]) -> dict[str, Any]:
+    """Numeric fields of decoded rows as numpy arrays (booleans as 0/1)."""
+    import numpy as np
+
+    n = len(rows)
+    return {f: np.fromiter((r[f] for r in rows), dtype=float, count=n) for f in fields}
