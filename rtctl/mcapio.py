@@ -74,8 +74,9 @@ _MAGIC = b"\x89MCAP0\r\n"
 _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x04, 0x05, 0x06
 
 
-def _scan(buf: bytes | memoryview, wanted: set[str], channels: dict[int, str],
-          out: dict[str, list[bytes]]) -> None:
+def _scan(
+    buf: bytes | memoryview, wanted: set[str], channels: dict[int, str], out: dict[str, list[bytes]]
+) -> None:
     """Records in `buf` (a file body or a chunk's records): collect wanted messages."""
     import struct
 
@@ -94,17 +95,17 @@ def _scan(buf: bytes | memoryview, wanted: set[str], channels: dict[int, str],
             (cid,) = unpack_from("<H", buf, body)
             topic = channels.get(cid)
             if topic in wanted:
-                out[topic].append(bytes(buf[body + 22:nxt]))
+                out[topic].append(bytes(buf[body + 22 : nxt]))
         elif op == _OP_CHANNEL:
             cid, _schema, tlen = unpack_from("<HHI", buf, body)
-            channels[cid] = bytes(buf[body + 8:body + 8 + tlen]).decode()
+            channels[cid] = bytes(buf[body + 8 : body + 8 + tlen]).decode()
         elif op == _OP_CHUNK:
             (usize,) = unpack_from("<Q", buf, body + 16)
             (clen,) = unpack_from("<I", buf, body + 28)
-            compression = bytes(buf[body + 32:body + 32 + clen])
+            compression = bytes(buf[body + 32 : body + 32 + clen])
             rpos = body + 32 + clen
             (rlen,) = unpack_from("<Q", buf, rpos)
-            records = buf[rpos + 8:rpos + 8 + rlen]
+            records = buf[rpos + 8 : rpos + 8 + rlen]
             if compression == b"zstd":
                 records = zstandard.ZstdDecompressor().decompress(records, max_output_size=usize)
             elif compression:
@@ -120,7 +121,7 @@ def read_payloads(path: str | Path, topics: Iterable[str]) -> dict[str, list[byt
     data = Path(path).read_bytes()
     if not data.startswith(_MAGIC):
         raise ValueError(f"{path} is not an MCAP file")
-    _scan(memoryview(data)[len(_MAGIC):], wanted, {}, out)
+    _scan(memoryview(data)[len(_MAGIC) :], wanted, {}, out)
     return out
 
 

@@ -127,7 +127,8 @@ class FrameLayout:
             pack.append("    return data")
         unpack.append(f"    return ({', '.join(outs)},)")
         namespace: dict[str, Any] = {"checksum": self.checksum}
-        exec("\n".join(pack) + "\n\n" + "\n".join(unpack), namespace)
+        source = "\n".join(pack) + "\n\n" + "\n".join(unpack)
+        exec(compile(source, f"<rtctl/protocol.py codec {self.name}>", "exec"), namespace)
         return namespace["pack"], namespace["unpack"]
 
 

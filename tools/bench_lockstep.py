@@ -30,12 +30,25 @@ def one(duration: float, record: bool, out: Path) -> tuple[float, float]:
 
 
 def profile(duration: float) -> None:
-    """Where the loop's process spends its time, by package (logging off)."""
+    """Where the loop spends its time, by package (logging off; the loop only, not set-up)."""
+    import rtctl.loop as loop_module
+
     config = load_config(None, [f"duration_s={duration}"])
     prof = cProfile.Profile()
-    prof.enable()
-    execute(config, None, record=False)
-    prof.disable()
+    original = loop_module.ControlLoop.run
+
+    def profiled(self: loop_module.ControlLoop, cycles: int) -> loop_module.LoopStats:
+        prof.enable()
+        try:
+            return original(self, cycles)
+        finally:
+            prof.disable()
+
+    loop_module.ControlLoop.run = profiled  # type: ignore[method-assign]
+    try:
+        execute(config, None, record=False)
+    finally:
+        loop_module.ControlLoop.run = original  # type: ignore[method-assign]
     stats = pstats.Stats(prof)
     by_owner: dict[str, float] = defaultdict(float)
     for (filename, _line, _name), (_cc, _nc, tottime, _ct, _callers) in stats.stats.items():  # type: ignore[attr-defined]
@@ -43,6 +56,10 @@ def profile(duration: float) -> None:
             owner = "python-can"
         elif "/queue.py" in filename or "/threading.py" in filename or "copy.py" in filename:
             owner = "python-can (stdlib it calls: queue, threading, copy)"
+        elif filename == "~":
+            owner = "Python built-ins (math, int and bytes, time)"
+        elif "rtctl/protocol.py codec" in filename:
+            owner = "rtctl: protocol (generated codecs)"
         elif "/rtctl/" in filename:
             owner = "rtctl: " + Path(filename).stem
         elif "/sim/" in filename:
