@@ -65,6 +65,49 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_analyze(args: argparse.Namespace) -> int:
+    import json
+
+    from rtctl.analyze import analyze, format_rows
+
+    paths = [Path(p) for p in args.runs]
+    for p in paths:
+        if not p.is_file():
+            print(f"rtctl: analyze: no such file {p}", file=sys.stderr)
+            return 2
+    try:
+        results = [analyze(p, args.t_from, args.t_to) for p in paths]
+    except ValueError as exc:
+        print(f"rtctl: analyze: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(results if len(results) > 1 else results[0], indent=2))
+    else:
+        print(format_rows(results))
+    if args.plot:
+        from rtctl.plots import plot_comparison, plot_run
+
+        out = Path(args.plot)
+        written = [plot_run(p, out, args.t_from, args.t_to) for p in paths]
+        if len(paths) > 1:
+            written.append(plot_comparison(paths, results, out, args.t_from, args.t_to))
+        for w in written:
+            print(f"wrote {w}", file=sys.stderr if args.json else sys.stdout)
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from rtctl.export import export_can
+
+    try:
+        n = export_can(Path(args.run), Path(args.can))
+    except (ValueError, OSError) as exc:
+        print(f"rtctl: export: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {n} frames to {args.can}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rtctl", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -95,6 +138,21 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", default="bench.json", help="where to write the figures")
     bench.add_argument("--no-stress", action="store_true", help="skip the rows under load")
     bench.set_defaults(func=cmd_bench)
+
+    ana = sub.add_parser("analyze", help="figures of one or many runs from their MCAP files")
+    ana.add_argument("runs", nargs="+", metavar="RUN.mcap")
+    ana.add_argument("--json", action="store_true", help="print the figures as JSON")
+    ana.add_argument("--plot", metavar="DIR", help="write PNG figures into DIR")
+    ana.add_argument("--from", dest="t_from", type=float, metavar="S", help="window start, s")
+    ana.add_argument("--to", dest="t_to", type=float, metavar="S", help="window end, s")
+    ana.set_defaults(func=cmd_analyze)
+
+    exp = sub.add_parser("export", help="a run's CAN frames as .asc, .blf, .log, ...")
+    exp.add_argument("run", metavar="RUN.mcap")
+    exp.add_argument(
+        "--can", required=True, metavar="OUT", help="the file; its suffix picks python-can's writer"
+    )
+    exp.set_defaults(func=cmd_export)
     return parser
 
 

@@ -43,14 +43,34 @@ def read_topic(path: str | Path, topic: str) -> list[dict[str, Any]]:
 
 
 def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
-    from mcap.records import Metadata
-    from mcap.stream_reader import StreamReader
+    """Metadata records by name. They sit between chunks, so only the top-level record framing
+    is walked (mcap's readers would parse every message index on the way)."""
+    import struct
 
+    data = memoryview(Path(path).read_bytes())
     out: dict[str, dict[str, str]] = {}
-    with open(path, "rb") as stream:
-        for record in StreamReader(stream, emit_chunks=False).records:
-            if isinstance(record, Metadata):
-                out[record.name] = dict(record.metadata)
+    pos, end = 8, len(data)
+
+    def string(at: int) -> tuple[str, int]:
+        (n,) = struct.unpack_from("<I", data, at)
+        return bytes(data[at + 4 : at + 4 + n]).decode(), at + 4 + n
+
+    while pos + 9 <= end:
+        op = data[pos]
+        (length,) = struct.unpack_from("<Q", data, pos + 1)
+        if pos + 9 + length > end:
+            break  # truncated
+        if op == _OP_METADATA:
+            name, at = string(pos + 9)
+            (map_bytes,) = struct.unpack_from("<I", data, at)
+            at += 4
+            stop = at + map_bytes
+            entries: dict[str, str] = {}
+            while at < stop:
+                key, at = string(at)
+                entries[key], at = string(at)
+            out[name] = entries
+        pos += 9 + length
     return out
 
 
@@ -64,65 +84,142 @@ def read_config(path: str | Path) -> dict[str, Any]:
 # -- fast column reads for analysis ---------------------------------------------------------------
 #
 # mcap's Python reader builds an object per record (~4 µs each); a 500 s run at 1 kHz holds
-# 3.5 million records, so analysis would take a quarter of a minute. This scanner walks the
-# chunks itself, decompresses each once, and slices out only the messages of the topics asked
-# for; their JSON is then parsed in one call per topic. It reads the MCAP format's record
-# framing only (opcode, length, and the fields of Channel, Chunk and Message records), and
-# stops quietly at a truncated tail, like the stream reader above.
+# 3.5 million records, so analysis through it would take a quarter of a minute. This reader
+# uses the MCAP format's own indexes instead: after each chunk the writer puts a MessageIndex
+# per channel listing the offset of every message of that channel in the chunk. The chunk is
+# decompressed once and the payloads of the wanted channels are gathered with numpy by those
+# offsets, with no Python step per message; their JSON is then turned into numbers by C-level
+# byte operations (see `numeric_columns`). It reads only the record framing and the fields of
+# Channel, Chunk and MessageIndex records, and stops quietly at a truncated tail, keeping every
+# complete chunk.
 
 _MAGIC = b"\x89MCAP0\r\n"
-_OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x04, 0x05, 0x06
+_OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_MESSAGE_INDEX = 0x04, 0x05, 0x06, 0x07
+_OP_METADATA = 0x0C
+_MESSAGE_HEADER = 22  # channel id u16, sequence u32, log time u64, publish time u64
 
 
-def _scan(
-    buf: bytes | memoryview, wanted: set[str], channels: dict[int, str], out: dict[str, list[bytes]]
-) -> None:
-    """Records in `buf` (a file body or a chunk's records): collect wanted messages."""
+def _channels_in(records: memoryview, channels: dict[int, str]) -> None:
+    """Channel records at the head of a chunk (they precede its first message)."""
     import struct
 
+    pos = 0
+    while pos + 9 <= len(records):
+        op = records[pos]
+        (length,) = struct.unpack_from("<Q", records, pos + 1)
+        if op == _OP_CHANNEL:
+            cid, _schema, tlen = struct.unpack_from("<HHI", records, pos + 9)
+            channels[cid] = bytes(records[pos + 17 : pos + 17 + tlen]).decode()
+        elif op == _OP_MESSAGE:
+            return
+        pos += 9 + length
+
+
+def _gather(records: Any, offsets: Any) -> bytes:
+    """The payloads of the message records at `offsets`, concatenated, with numpy."""
+    import numpy as np
+
+    if offsets.size == 0:
+        return b""
+    length_bytes = records[offsets[:, None] + 1 + np.arange(8)]
+    lengths = length_bytes.copy().view("<u8").ravel() - _MESSAGE_HEADER
+    starts = offsets + 9 + _MESSAGE_HEADER
+    total = int(lengths.sum())
+    # positions of every payload byte: each run starts at its payload's start
+    run_starts = np.cumsum(lengths) - lengths
+    positions = np.repeat(
+        starts.astype(np.int64) - run_starts.astype(np.int64), lengths.astype(np.int64)
+    ) + np.arange(total)
+    payload: bytes = records[positions].tobytes()
+    return payload
+
+
+def read_topic_bytes(
+    path: str | Path,
+    topics: Iterable[str],
+    t_from: float | None = None,
+    t_to: float | None = None,
+) -> dict[str, list[bytes]]:
+    """Each wanted topic's JSON payloads in file order, concatenated chunk by chunk
+    (`{..}{..}...`, one bytes object per chunk: small pieces keep the later passes over them
+    in the CPU's cache). `t_from`/`t_to` keep messages logged in that window, in seconds
+    from the file's first message (the run's start)."""
+    import struct
+
+    import numpy as np
     import zstandard
 
-    unpack_from = struct.unpack_from
-    pos, end = 0, len(buf)
+    wanted = set(topics)
+    parts: dict[str, list[bytes]] = {t: [] for t in wanted}
+    data = memoryview(Path(path).read_bytes())
+    if bytes(data[:8]) != _MAGIC:
+        raise ValueError(f"{path} is not an MCAP file")
+    channels: dict[int, str] = {}
+    records: Any = None
+    base: int | None = None
+    lo = -1 if t_from is None else round(t_from * 1e9)
+    hi = (1 << 64) - 1 if t_to is None else round(t_to * 1e9)
+    pos, end = 8, len(data)
     while pos + 9 <= end:
-        op = buf[pos]
-        (length,) = unpack_from("<Q", buf, pos + 1)
-        body = pos + 9
-        nxt = body + length
+        op = data[pos]
+        (length,) = struct.unpack_from("<Q", data, pos + 1)
+        body, nxt = pos + 9, pos + 9 + length
         if nxt > end:
-            return  # truncated
-        if op == _OP_MESSAGE:
-            (cid,) = unpack_from("<H", buf, body)
-            topic = channels.get(cid)
-            if topic in wanted:
-                out[topic].append(bytes(buf[body + 22 : nxt]))
-        elif op == _OP_CHANNEL:
-            cid, _schema, tlen = unpack_from("<HHI", buf, body)
-            channels[cid] = bytes(buf[body + 8 : body + 8 + tlen]).decode()
-        elif op == _OP_CHUNK:
-            (usize,) = unpack_from("<Q", buf, body + 16)
-            (clen,) = unpack_from("<I", buf, body + 28)
-            compression = bytes(buf[body + 32 : body + 32 + clen])
+            break  # truncated: keep what came before
+        if op == _OP_CHUNK:
+            (usize,) = struct.unpack_from("<Q", data, body + 16)
+            (clen,) = struct.unpack_from("<I", data, body + 28)
+            compression = bytes(data[body + 32 : body + 32 + clen])
             rpos = body + 32 + clen
-            (rlen,) = unpack_from("<Q", buf, rpos)
-            records = buf[rpos + 8 : rpos + 8 + rlen]
+            (rlen,) = struct.unpack_from("<Q", data, rpos)
+            raw = data[rpos + 8 : rpos + 8 + rlen]
             if compression == b"zstd":
-                records = zstandard.ZstdDecompressor().decompress(records, max_output_size=usize)
+                raw = memoryview(
+                    zstandard.ZstdDecompressor().decompress(raw, max_output_size=usize)
+                )
             elif compression:
                 raise ValueError(f"unsupported chunk compression {compression!r}")
-            _scan(records, wanted, channels, out)
+            if not channels:
+                _channels_in(raw, channels)
+            if base is None:
+                (base,) = struct.unpack_from("<Q", data, body)  # its first message's time
+            records = np.frombuffer(raw, dtype=np.uint8)
+        elif op == _OP_MESSAGE_INDEX and records is not None:
+            (cid,) = struct.unpack_from("<H", data, body)
+            topic = channels.get(cid)
+            if topic in wanted:
+                (nbytes,) = struct.unpack_from("<I", data, body + 2)
+                entries = np.frombuffer(data[body + 6 : body + 6 + nbytes], dtype="<u8")
+                since_start = entries[0::2].astype(np.int64) - np.int64(base or 0)
+                keep = (since_start >= lo) & (since_start <= hi)
+                offsets = entries[1::2][keep].astype(np.int64)
+                parts[topic].append(_gather(records, np.sort(offsets)))
         pos = nxt
+    return parts
 
 
-def read_payloads(path: str | Path, topics: Iterable[str]) -> dict[str, list[bytes]]:
-    """The raw JSON payloads of each topic, in file order."""
-    wanted = set(topics)
-    out: dict[str, list[bytes]] = {t: [] for t in wanted}
-    data = Path(path).read_bytes()
-    if not data.startswith(_MAGIC):
-        raise ValueError(f"{path} is not an MCAP file")
-    _scan(memoryview(data)[len(_MAGIC) :], wanted, {}, out)
-    return out
+def numeric_columns(parts: list[bytes], fields: tuple[str, ...]) -> dict[str, Any]:
+    """Columns of JSON objects whose values are all numbers or booleans, in `fields` order
+    (orjson writes keys in the order the recorder builds them). In each part the keys are cut
+    out, the punctuation turned to spaces, and numpy parses what is left in one pass."""
+    import numpy as np
+
+    keys = [b'"' + name.encode() + b'":' for name in fields]
+    tables = []
+    for text in parts:
+        for key in keys:
+            text = text.replace(key, b" ")
+        if b"t" in text or b"f" in text or b"n" in text:
+            text = text.replace(b"true", b"1").replace(b"false", b"0").replace(b"null", b"nan")
+        values = np.fromstring(text.translate(_PUNCTUATION), dtype=float, sep=" ")
+        if values.size % len(fields):
+            raise ValueError("payloads do not all have the fields asked for")
+        tables.append(values.reshape(-1, len(fields)))
+    table = np.concatenate(tables) if tables else np.empty((0, len(fields)))
+    return {name: table[:, i] for i, name in enumerate(fields)}
+
+
+_PUNCTUATION = bytes.maketrans(b"{},", b"   ")
 
 
 def decode_rows(payloads: list[bytes]) -> list[dict[str, Any]]:
@@ -133,9 +230,36 @@ def decode_rows(payloads: list[bytes]) -> list[dict[str, Any]]:
     return rows
 
 
-def columns(rows: list[dict[str, Any]], fields: Iterable[str]) -> dict[str, Any]:
-    """Numeric fields of decoded rows as numpy arrays (booleans as 0/1)."""
-    import numpy as np
+def _split_objects(payloads: bytes) -> list[bytes]:
+    """Concatenated JSON objects one by one, minding strings (which may hold braces)."""
+    out, depth, start, in_string, escaped = [], 0, 0, False, False
+    for i, ch in enumerate(payloads):
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == 0x5C:  # backslash
+                escaped = True
+            elif ch == 0x22:
+                in_string = False
+        elif ch == 0x22:
+            in_string = True
+        elif ch == 0x7B:
+            depth += 1
+        elif ch == 0x7D:
+            depth -= 1
+            if depth == 0:
+                out.append(payloads[start : i + 1])
+                start = i + 1
+    return out
 
-    n = len(rows)
-    return {f: np.fromiter((r[f] for r in rows), dtype=float, count=n) for f in fields}
+
+def json_objects(parts: list[bytes], braces_in_strings: bool = True) -> list[dict[str, Any]]:
+    """Decode concatenated JSON objects. With `braces_in_strings` False (a topic whose strings
+    never hold braces, like /can) the boundaries are found by one byte replace."""
+    joined = b"".join(parts)
+    if not joined:
+        return []
+    if braces_in_strings:
+        return decode_rows(_split_objects(joined))
+    rows: list[dict[str, Any]] = orjson.loads(b"[" + joined.replace(b"}{", b"},{") + b"]")
+    return rows

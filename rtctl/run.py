@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import signal
 import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import orjson
 
 from rtctl import __version__, realtime
 from rtctl.clocks import LockstepClock, LoopClock, RealtimeClock
@@ -184,10 +187,13 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
             finally:
                 restore()
             wall = time.perf_counter() - wall0
+            link = hw.counters
             if recorder:
                 level = "error" if stats.safe_stop else "info"
+                recorder.event(
+                    clock.now(), "info", "link", orjson.dumps(dataclasses.asdict(link)).decode()
+                )
                 recorder.event(clock.now(), level, "stop", stats.stop_reason)
-            link = hw.counters
             extras = backend.extras
         except StopRequested as stop:  # before the loop started: nothing moved yet
             interrupted = True

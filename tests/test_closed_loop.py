@@ -149,7 +149,7 @@ def test_metadata_holds_the_effective_config(recorded: tuple[Path, RunConfig, in
 def test_events_mark_start_and_stop(recorded: tuple[Path, RunConfig, int]) -> None:
     path, _, _ = recorded
     kinds = [e["kind"] for e in read_topic(path, topics.EVENTS)]
-    assert kinds == ["start", "enabled", "stop"]
+    assert kinds == ["start", "enabled", "link", "stop"]
 
 
 def test_same_seed_same_config_gives_bit_identical_logs(tmp_path: Path) -> None:

@@ -117,7 +117,7 @@ def test_amplifier_fault_stops_at_once(tmp_path: Path) -> None:
     assert result.stats.stop_reason == "amplifier fault: overcurrent"
     assert result.stats.cycles == 1000
     events = read_topic(tmp_path / "run.mcap", topics.EVENTS)
-    assert [e["kind"] for e in events] == ["start", "enabled", "safe_stop", "stop"]
+    assert [e["kind"] for e in events] == ["start", "enabled", "safe_stop", "link", "stop"]
     assert events[2]["message"] == "amplifier fault: overcurrent"
     assert_safe(result)
 

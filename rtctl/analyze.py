@@ -1,0 +1,181 @@
+"""`rtctl analyze`: the figures of one or many runs, from their MCAP files alone.
+
+Regimes where friction bites, as used here:
+- near zero velocity: |reference| < 0.01 rad/s, the Stribeck velocity of the paper's model,
+  below which friction changes fastest with velocity;
+- around reversals: within 0.25 s of a sign change of the reference.
+
+Friction estimation compares the plant's true friction over each step with the observer's
+estimate that was applied during that step (the compensation of the cycle before).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import orjson
+import yaml
+
+from rtctl import topics
+from rtctl.busload import frame_bits
+from rtctl.mcapio import json_objects, numeric_columns, read_metadata, read_topic_bytes
+
+NEAR_ZERO_RAD_S = 0.01
+REVERSAL_WINDOW_S = 0.25
+# payload bytes of the protocol's frames, for the bus load (others count as 8)
+_DLC = {0x080: 1, 0x181: 8, 0x182: 8, 0x201: 8, 0x701: 2, 0x702: 2}
+
+
+def _tracking(error: np.ndarray) -> dict[str, float]:
+    if error.size == 0:
+        return {"mse": math.nan, "rms": math.nan, "max_abs": math.nan, "samples": 0}
+    mse = float(np.mean(error**2))
+    return {
+        "mse": mse,
+        "rms": math.sqrt(mse),
+        "max_abs": float(np.max(np.abs(error))),
+        "samples": int(error.size),
+    }
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(x**2))) if x.size else math.nan
+
+
+def _percentiles(x: np.ndarray) -> dict[str, float]:
+    if x.size == 0:
+        return {k: math.nan for k in ("p50", "p99", "p99.9", "max")}
+    p50, p99, p999 = np.percentile(x, [50, 99, 99.9])
+    return {"p50": float(p50), "p99": float(p99), "p99.9": float(p999), "max": float(x.max())}
+
+
+def _near_reversal(t: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    sign = np.sign(reference)
+    flips = np.flatnonzero(sign[1:] * sign[:-1] < 0) + 1
+    mask = np.zeros(t.size, dtype=bool)
+    if flips.size:
+        times = t[flips]
+        idx = np.searchsorted(times, t)
+        before = np.abs(t - times[np.clip(idx - 1, 0, times.size - 1)])
+        after = np.abs(times[np.clip(idx, 0, times.size - 1)] - t)
+        mask = np.minimum(before, after) <= REVERSAL_WINDOW_S
+    return mask
+
+
+def analyze(
+    path: str | Path, t_from: float | None = None, t_to: float | None = None
+) -> dict[str, Any]:
+    path = Path(path)
+    wanted = (topics.CONTROL, topics.PLANT, topics.TIMING, topics.EVENTS, topics.CAN)
+    raw = read_topic_bytes(path, wanted, t_from, t_to)
+    control = numeric_columns(raw[topics.CONTROL], topics.CONTROL_FIELDS)
+    plant = numeric_columns(raw[topics.PLANT], topics.PLANT_FIELDS)
+    timing = numeric_columns(raw[topics.TIMING], topics.TIMING_FIELDS)
+    events = json_objects(raw[topics.EVENTS])
+    lo = -math.inf if t_from is None else t_from
+    hi = math.inf if t_to is None else t_to
+
+    def window(cols: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        keep = (cols["t"] >= lo) & (cols["t"] <= hi)
+        return {k: v[keep] for k, v in cols.items()}
+
+    c, p, tm = window(control), window(plant), window(timing)
+    t = c["t"]
+    duration = float(t[-1] - t[0]) + (float(t[1] - t[0]) if t.size > 1 else 0.0) if t.size else 0.0
+    near_zero = np.abs(c["reference"]) < NEAR_ZERO_RAD_S
+    reversal = _near_reversal(t, c["reference"])
+    result: dict[str, Any] = {
+        "file": str(path),
+        "window_s": [float(t[0]), float(t[-1])] if t.size else [math.nan, math.nan],
+        "cycles": int(t.size),
+        "tracking": {
+            "overall": _tracking(c["error"]),
+            "near_zero_velocity": _tracking(c["error"][near_zero]),
+            "around_reversals": _tracking(c["error"][reversal]),
+        },
+        "effort": {
+            "u_rms": _rms(c["u"]),
+            "u_pi_rms": _rms(c["u_pi"]),
+            "u_comp_rms": _rms(c["u_comp"]),
+        },
+        "lost_feedback_cycles": int(np.count_nonzero(c["status"] != 0)),
+    }
+    if p["t"].size and t.size:
+        # the estimate applied during a plant step is the compensation of the cycle before
+        k = np.searchsorted(t, p["t"], side="left") - 1
+        ok = k >= 0
+        error = p["friction"][ok] - c["u_comp"][k[ok]]
+        result["friction"] = {
+            "true_minus_estimated_rms": _rms(error),
+            "true_rms": _rms(p["friction"][ok]),
+        }
+    result["timing_us"] = {
+        "wake_latency": _percentiles(tm["wake_latency_us"]),
+        "sync_to_feedback": _percentiles(tm["sync_to_feedback_us"]),
+        "compute": _percentiles(tm["compute_us"]),
+        "overruns": int(np.count_nonzero(tm["overrun"])),
+    }
+    result["can"] = _can(raw[topics.CAN], duration, _bitrate(path))
+    link = [e for e in events if e["kind"] == "link"]
+    if link:
+        counters = orjson.loads(link[-1]["message"])
+        result["can"]["late_or_stale_frames"] = counters.get("stale_frames", 0)
+        result["can"]["malformed_frames"] = counters.get("malformed_frames", 0)
+        result["can"]["duplicate_frames"] = counters.get("duplicate_frames", 0)
+    result["events"] = dict(Counter(e["kind"] for e in events))
+    stops = [e["message"] for e in events if e["kind"] == "stop"]
+    result["stop"] = stops[-1] if stops else "not recorded (the run did not finish)"
+    return result
+
+
+def _bitrate(path: Path) -> int:
+    try:
+        config = yaml.safe_load(read_metadata(path)["rtctl"]["config"])
+        return int(config["can"]["bitrate"])
+    except (KeyError, TypeError, ValueError):
+        return 1_000_000
+
+
+def _can(parts: list[bytes], duration: float, bitrate: int) -> dict[str, Any]:
+    """Frames per second by id and the bus load, counted straight from the JSON bytes (two
+    million frames in a 500 s run: parsing each would dominate the analysis)."""
+    ids = {fid: sum(p.count(b'"id":%d,' % fid) for p in parts) for fid in _DLC}
+    other = sum(p.count(b'"id":') for p in parts) - sum(ids.values())
+    if other:
+        ids[-1] = other  # ids the protocol does not have
+    seconds = duration if duration > 0 else math.nan
+    bits = sum(n * frame_bits(_DLC.get(fid, 8), worst_case=False) for fid, n in ids.items())
+    return {
+        "frames": sum(ids.values()),
+        "frames_per_s": {
+            (f"0x{fid:03X}" if fid >= 0 else "other"): n / seconds
+            for fid, n in sorted(ids.items())
+            if n
+        },
+        "bus_load_nominal": bits / seconds / bitrate,
+        "bitrate": bitrate,
+    }
+
+
+def format_rows(results: list[dict[str, Any]]) -> str:
+    """One row per run, side by side like the paper's Table II."""
+    head = (
+        f"{'run':<32}{'mse':>11}{'max|e|':>10}{'mse@v≈0':>11}{'mse@rev':>11}"
+        f"{'fric rms':>10}{'u rms':>8}{'wake p99':>10}{'overruns':>9}{'bus':>7}"
+    )
+    lines = [head]
+    for r in results:
+        tr = r["tracking"]
+        fric = r.get("friction", {}).get("true_minus_estimated_rms", math.nan)
+        lines.append(
+            f"{Path(r['file']).name[:31]:<32}{tr['overall']['mse']:>11.4g}"
+            f"{tr['overall']['max_abs']:>10.4g}{tr['near_zero_velocity']['mse']:>11.4g}"
+            f"{tr['around_reversals']['mse']:>11.4g}{fric:>10.4g}{r['effort']['u_rms']:>8.3g}"
+            f"{r['timing_us']['wake_latency']['p99']:>10.0f}{r['timing_us']['overruns']:>9d}"
+            f"{100 * r['can']['bus_load_nominal']:>6.1f}%"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,173 @@
+"""Offline analysis: a golden MCAP with its expected figures, the fast reader against mcap's
+own, truncated files, CAN export through python-can, and the command line."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import can
+import numpy as np
+import orjson
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from rtctl import topics
+from rtctl.analyze import NEAR_ZERO_RAD_S, analyze
+from rtctl.export import export_can
+from rtctl.mcapio import (
+    iter_records,
+    json_objects,
+    numeric_columns,
+    read_metadata,
+    read_topic,
+    read_topic_bytes,
+)
+
+DATA = Path(__file__).parent / "data"
+GOLDEN = DATA / "golden-sine-pi-friction.mcap"
+EXPECTED = json.loads((DATA / "golden-sine-pi-friction.json").read_text())
+
+
+def test_golden_figures() -> None:
+    """Every figure of the golden run, as recorded when the file was made (timing excepted:
+    it holds the wall-clock measurements of that run)."""
+    result = json.loads(json.dumps(analyze(GOLDEN)))
+    for key, expected in EXPECTED.items():
+        assert _close(result[key], expected), key
+
+
+def _close(got: object, expected: object) -> bool:
+    if isinstance(expected, dict):
+        assert isinstance(got, dict) and set(got) == set(expected)
+        return all(_close(got[k], v) for k, v in expected.items())
+    if isinstance(expected, list):
+        assert isinstance(got, list)
+        return all(_close(g, e) for g, e in zip(got, expected, strict=True))
+    if isinstance(expected, float):
+        assert got == pytest.approx(expected, rel=1e-9, nan_ok=True)
+        return True
+    assert got == expected
+    return True
+
+
+def test_figures_agree_with_a_plain_reading_of_the_file() -> None:
+    """The same figures computed the slow, obvious way, through mcap's own reader."""
+    control = read_topic(GOLDEN, topics.CONTROL)
+    errors = np.array([c["error"] for c in control])
+    reference = np.array([c["reference"] for c in control])
+    result = analyze(GOLDEN)
+    assert result["tracking"]["overall"]["mse"] == pytest.approx(np.mean(errors**2), rel=1e-12)
+    assert result["tracking"]["overall"]["max_abs"] == np.max(np.abs(errors))
+    near = np.abs(reference) < NEAR_ZERO_RAD_S
+    assert result["tracking"]["near_zero_velocity"]["mse"] == pytest.approx(
+        np.mean(errors[near] ** 2), rel=1e-12
+    )
+    plant = read_topic(GOLDEN, topics.PLANT)
+    # no observer: the whole true friction is the estimation error
+    friction = np.array([p["friction"] for p in plant[1:]])
+    assert result["friction"]["true_minus_estimated_rms"] == pytest.approx(
+        math.sqrt(np.mean(friction**2)), rel=1e-9
+    )
+    frames = read_topic(GOLDEN, topics.CAN)
+    assert result["can"]["frames"] == len(frames)
+
+
+def test_fast_reader_matches_mcaps_reader() -> None:
+    ours = read_topic_bytes(GOLDEN, list(topics.SCHEMAS))
+    for topic in topics.SCHEMAS:
+        theirs = [orjson.loads(d) for t, _, d in iter_records(GOLDEN, [topic])]
+        braces = topic == topics.EVENTS
+        assert json_objects(ours[topic], braces_in_strings=braces) == theirs, topic
+    assert read_metadata(GOLDEN)["rtctl"]["version"]
+
+
+@given(
+    st.lists(
+        st.tuples(
+            st.floats(allow_nan=False, allow_infinity=False),
+            st.integers(-(10**12), 10**12),
+            st.booleans(),
+        ),
+        min_size=1,
+        max_size=50,
+    )
+)
+def test_numeric_columns_parse_what_orjson_writes(rows: list[tuple[float, int, bool]]) -> None:
+    payload = b"".join(orjson.dumps({"t": a, "cycle": b, "overrun": c}) for a, b, c in rows)
+    cols = numeric_columns([payload], ("t", "cycle", "overrun"))
+    assert cols["t"].tolist() == [a for a, _, _ in rows]
+    assert cols["cycle"].tolist() == [float(b) for _, b, _ in rows]
+    assert cols["overrun"].tolist() == [float(c) for _, _, c in rows]
+
+
+def test_window_selects_by_time() -> None:
+    part = analyze(GOLDEN, t_from=1.0, t_to=1.999)
+    assert part["cycles"] == 1000
+    assert part["window_s"] == pytest.approx([1.0, 1.999])
+    assert part["can"]["frames_per_s"]["0x080"] == pytest.approx(1000.0)
+
+
+def test_a_truncated_file_gives_what_it_holds(tmp_path: Path) -> None:
+    cut = tmp_path / "cut.mcap"
+    data = GOLDEN.read_bytes()
+    cut.write_bytes(data[: len(data) * 6 // 10])
+    result = analyze(cut)
+    assert 0 < result["cycles"] < 2500
+    cycles = numeric_columns(
+        read_topic_bytes(cut, [topics.CONTROL])[topics.CONTROL], topics.CONTROL_FIELDS
+    )["cycle"]
+    assert cycles.tolist() == list(range(len(cycles)))  # contiguous from the start
+    assert result["stop"].startswith("not recorded")
+
+
+@pytest.mark.parametrize("suffix", [".asc", ".blf", ".log", ".csv"])
+def test_export_round_trips_through_python_cans_readers(tmp_path: Path, suffix: str) -> None:
+    out = tmp_path / f"frames{suffix}"
+    n = export_can(GOLDEN, out)
+    frames = read_topic(GOLDEN, topics.CAN)
+    assert n == len(frames)
+    back = list(can.LogReader(str(out)))
+    assert len(back) == n
+    for f, m in zip(frames[:200], back[:200], strict=True):
+        assert m.arbitration_id == f["id"]
+        assert bytes(m.data) == bytes.fromhex(f["data"])
+
+
+def rtctl(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "rtctl", *args], capture_output=True, text=True, cwd=cwd, timeout=300
+    )
+
+
+def test_cli_analyze_rows_json_and_plots(tmp_path: Path) -> None:
+    other = tmp_path / "second.mcap"
+    shutil.copy(GOLDEN, other)
+    proc = rtctl("analyze", str(GOLDEN), str(other), "--plot", "figs", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert lines[0].split()[:3] == ["run", "mse", "max|e|"]
+    assert lines[1].startswith("golden-sine-pi-friction") and lines[2].startswith("second")
+    for name in ("golden-sine-pi-friction.png", "second.png", "comparison.png"):
+        png = (tmp_path / "figs" / name).read_bytes()
+        assert png.startswith(b"\x89PNG") and len(png) > 20_000
+    js = rtctl("analyze", str(GOLDEN), "--json", cwd=tmp_path)
+    assert json.loads(js.stdout)["tracking"]["overall"]["mse"] == pytest.approx(
+        EXPECTED["tracking"]["overall"]["mse"]
+    )
+
+
+def test_cli_analyze_missing_file_is_exit_2(tmp_path: Path) -> None:
+    proc = rtctl("analyze", "nope.mcap", cwd=tmp_path)
+    assert proc.returncode == 2 and proc.stderr.strip() == "rtctl: analyze: no such file nope.mcap"
+
+
+def test_cli_export(tmp_path: Path) -> None:
+    proc = rtctl("export", str(GOLDEN), "--can", "out.blf", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("wrote 10052 frames to out.blf")
