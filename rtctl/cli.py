@@ -15,6 +15,8 @@ def _config_from_args(args: argparse.Namespace) -> RunConfig:
     overrides = list(args.set or [])
     if getattr(args, "duration", None) is not None:
         overrides.append(f"duration_s={args.duration}")
+    if getattr(args, "rerun", None) is not None:
+        overrides.append(f"log.rerun={args.rerun}")
     return load_config(args.config, overrides)
 
 
@@ -32,6 +34,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"realtime: {line}")
     print(f"wrote {out}")
     print(result.summary())
+    if result.recorder and result.recorder.rerun_dropped:
+        print(
+            f"rerun: {result.recorder.rerun_dropped} rows not streamed (viewer too slow or "
+            "gone); the MCAP file has them all"
+        )
     if config.clock == "realtime":
         print(result.timing())
     failure = result.recorder.failure if result.recorder else None
@@ -96,6 +103,22 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    from rtctl.rerun_log import parse_mode, replay
+
+    try:
+        parse_mode(args.rerun)
+    except ValueError as exc:
+        print(f"rtctl: {exc}", file=sys.stderr)
+        return 2
+    if not Path(args.run).is_file():
+        print(f"rtctl: replay: no such file {args.run}", file=sys.stderr)
+        return 2
+    counts = replay(Path(args.run), args.rerun)
+    print(f"replayed {counts['cycles']} cycles and {counts['events']} events to {args.rerun}")
+    return 0
+
+
 def cmd_export(args: argparse.Namespace) -> int:
     from rtctl.export import export_can
 
@@ -122,6 +145,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--duration", type=float, help="seconds to run (sets duration_s)")
     run.add_argument("--out", help="MCAP file to write (default runs/rtctl-<time>.mcap)")
+    run.add_argument(
+        "--rerun", metavar="MODE", help="live view: off | spawn | connect[:URL] | save:PATH.rrd"
+    )
     run.set_defaults(func=cmd_run)
 
     paper = sub.add_parser("paper", help="reproduce the paper's Table II over several seeds")
@@ -146,6 +172,16 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument("--from", dest="t_from", type=float, metavar="S", help="window start, s")
     ana.add_argument("--to", dest="t_to", type=float, metavar="S", help="window end, s")
     ana.set_defaults(func=cmd_analyze)
+
+    rep = sub.add_parser("replay", help="show a recorded run in Rerun, as it looked live")
+    rep.add_argument("run", metavar="RUN.mcap")
+    rep.add_argument(
+        "--rerun",
+        default="spawn",
+        metavar="MODE",
+        help="spawn (default) | connect[:URL] | save:PATH.rrd",
+    )
+    rep.set_defaults(func=cmd_replay)
 
     exp = sub.add_parser("export", help="a run's CAN frames as .asc, .blf, .log, ...")
     exp.add_argument("run", metavar="RUN.mcap")

@@ -225,6 +225,20 @@ class LogConfig:
     out: str | None = None  # MCAP path; None: runs/rtctl-<time>.mcap under the working folder
     can_frames: bool = True
     ring_seconds: float = setting(4.0, gt=0.0, le=600.0, unit="s")  # recorder buffer depth
+    # Live view: off | spawn | connect[:URL] | save:PATH.rrd (streamed by the recorder process)
+    rerun: str = "off"
+
+    def check(self, path: str) -> None:
+        from rtctl.rerun_log import parse_mode  # late: imports nothing heavy
+
+        try:
+            parse_mode(self.rerun)
+        except ValueError:
+            raise ConfigError(
+                f"{path}.rerun" if path else "rerun",
+                "off | spawn | connect[:URL] | save:PATH.rrd",
+                self.rerun,
+            ) from None
 
 
 @dataclass(frozen=True)

@@ -37,6 +37,7 @@ class RecorderStats:
     dropped: dict[str, int] = field(default_factory=dict)
     bytes: int = 0
     failure: str | None = None
+    rerun_dropped: int = 0  # rows not streamed to Rerun (slow or absent viewer); MCAP has all
 
 
 def check_writable(path: Path) -> None:
@@ -62,6 +63,8 @@ class Recorder:
         with_plant: bool,
         with_can: bool,
         time_base_ns: int,
+        rerun: str = "off",
+        recording_name: str = "rtctl",
     ) -> None:
         check_writable(path)
         self.path = path
@@ -79,7 +82,7 @@ class Recorder:
             target=_recorder_main,
             name="rtctl-recorder",
             daemon=True,
-            args=(str(path), metadata, specs, time_base_ns, child_conn),
+            args=(str(path), metadata, specs, time_base_ns, child_conn, rerun, recording_name),
         )
         self._closed = False
         self._failure: str | None = None
@@ -152,6 +155,7 @@ class Recorder:
                         if "messages" in reply:
                             stats.messages = reply["messages"]
                             stats.bytes = reply["bytes"]
+                            stats.rerun_dropped = reply.get("rerun_dropped", 0)
                             break
                         self._failure = self._failure or reply.get("error")
                 except (EOFError, OSError):
@@ -270,17 +274,42 @@ def _write_can(sink: _McapSink, block: Any) -> None:
         )
 
 
+def _to_rerun(stream: Any, writer: Any, block: Any) -> None:
+    """A ring block as columns for the Rerun stream (the same columns replay reads)."""
+    if writer is _write_cycles:
+        stream.feed(
+            "cycle",
+            {name: block[:, i].copy() for i, name in enumerate(topics.CYCLE_FIELDS)},
+            len(block),
+        )
+    elif writer is _write_plant:
+        stream.feed(
+            "plant",
+            {name: block[:, i].copy() for i, name in enumerate(topics.PLANT_FIELDS)},
+            len(block),
+        )
+    else:
+        stream.feed("can", block["t"].copy(), len(block))
+
+
 def _recorder_main(
     path: str,
     metadata: dict[str, str],
     specs: dict[str, RingSpec | None],
     time_base_ns: int,
     conn: Connection,
+    rerun: str = "off",
+    recording_name: str = "rtctl",
 ) -> None:
     # Ctrl-C reaches the whole process group; the parent decides when this process stops.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    stream = None
     try:
         sink = _McapSink(path, metadata, time_base_ns)
+        if rerun != "off":
+            from rtctl.rerun_log import RerunStream
+
+            stream = RerunStream(rerun, recording_name)
         rings = [
             (ShmRing.attach(spec), writer)
             for key, writer in (
@@ -301,6 +330,8 @@ def _recorder_main(
         moved = 0
         for ring, writer in rings:
             block = ring.take(BATCH_ROWS)
+            if len(block) and stream is not None:
+                _to_rerun(stream, writer, block)
             if len(block) and not failed:
                 try:
                     writer(sink, block)
@@ -315,7 +346,11 @@ def _recorder_main(
                 msg = orjson.loads(conn.recv_bytes())
                 if msg["op"] == "stop":
                     stopping = True
-                elif not failed:
+                elif stream is not None or not failed:
+                    if stream is not None:
+                        stream.feed("event", msg, 1)
+                    if failed:
+                        continue
                     sink.write(
                         topics.EVENTS,
                         msg["t"],
@@ -343,5 +378,8 @@ def _recorder_main(
             size = sink.finish()
     for ring, _ in rings:
         ring.close()
+    rerun_dropped = stream.close() if stream is not None else 0
     with contextlib.suppress(OSError):
-        conn.send_bytes(orjson.dumps({"messages": sink.counts, "bytes": size}))
+        conn.send_bytes(
+            orjson.dumps({"messages": sink.counts, "bytes": size, "rerun_dropped": rerun_dropped})
+        )

@@ -110,6 +110,8 @@ def _make_recorder(config: RunConfig, out: Path, lockstep: bool) -> Recorder:
         with_plant=config.backend != "can",
         with_can=config.log.can_frames,
         time_base_ns=0 if lockstep else time.time_ns(),
+        rerun=config.log.rerun,
+        recording_name=out.stem,
     )
 
 

@@ -1,0 +1,165 @@
+"""Rerun: the live stream from the recorder, replay from MCAP through the same code, and the
+real viewer, headless, showing the plots."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rtctl.rerun_log import parse_mode, replay
+from tests.conftest import run
+
+DATA = Path(__file__).parent / "data"
+GOLDEN = DATA / "golden-sine-pi-friction.mcap"
+RERUN = Path(sys.executable).with_name("rerun")
+ENTITIES = {
+    "/velocity/reference",
+    "/velocity/measured",
+    "/velocity/true",
+    "/error",
+    "/friction/true",
+    "/friction/estimated",
+    "/command/u",
+    "/command/u_pi",
+    "/timing/wake_latency_us",
+    "/timing/compute_us",
+    "/timing/overrun",
+    "/can/frames_per_s",
+    "/events",
+}
+
+
+def entities(rrd: Path) -> set[str]:
+    out = subprocess.run(
+        [str(RERUN), "rrd", "stats", str(rrd)], capture_output=True, text=True, check=True
+    ).stdout
+    block = out.split("Num chunks per entity")[1].split("Num chunks per index")[0]
+    return {line.split(":")[0] for line in block.splitlines() if line.startswith("/")}
+
+
+def test_modes() -> None:
+    assert parse_mode("off") == ("off", None)
+    assert parse_mode("spawn") == ("spawn", None)
+    assert parse_mode("connect") == ("connect", None)
+    assert parse_mode("connect:rerun+http://127.0.0.1:9999/proxy")[1].endswith("/proxy")
+    assert parse_mode("save:x.rrd") == ("save", "x.rrd")
+    for bad in ("save", "spawn:1", "serve:0.0.0.0", "bogus"):
+        with pytest.raises(ValueError):
+            parse_mode(bad)
+
+
+def test_bad_mode_stops_before_the_run(tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "rtctl", "run", "--rerun", "sav:x"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == (
+        "rtctl: config: log.rerun: expected off | spawn | "
+        "connect[:URL] | save:PATH.rrd, found 'sav:x'"
+    )
+
+
+def test_live_run_streams_every_view(tmp_path: Path) -> None:
+    rrd = tmp_path / "live.rrd"
+    result = run(tmp_path, "duration_s=2", f"log.rerun=save:{rrd}")
+    assert result.recorder is not None and result.recorder.rerun_dropped == 0
+    assert entities(rrd) >= ENTITIES
+    assert result.stats.cycles == 2000  # the MCAP side is untouched by streaming
+
+
+def test_replay_shows_the_same_views_as_live(tmp_path: Path) -> None:
+    rrd = tmp_path / "replay.rrd"
+    counts = replay(GOLDEN, f"save:{rrd}")
+    assert counts == {"cycles": 2500, "events": 4}
+    assert entities(rrd) >= ENTITIES
+
+
+def test_replay_of_a_truncated_file(tmp_path: Path) -> None:
+    cut = tmp_path / "cut.mcap"
+    data = GOLDEN.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    counts = replay(cut, f"save:{tmp_path / 'cut.rrd'}")
+    assert 0 < counts["cycles"] < 2500
+
+
+def test_an_absent_viewer_does_not_hold_up_the_run(tmp_path: Path) -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]  # nothing listens here
+    result = run(tmp_path, "duration_s=2", f"log.rerun=connect:rerun+http://127.0.0.1:{port}/proxy")
+    assert result.stats.stop_reason == "completed" and result.stats.cycles == 2000
+    assert result.recorder is not None and sum(result.recorder.messages.values()) > 10000
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+HEADLESS = shutil.which("Xvfb") is not None and any(
+    Path("/usr/share/vulkan/icd.d").glob("lvp_icd*.json")
+)
+
+
+@pytest.mark.skipif(not HEADLESS, reason="needs Xvfb and mesa-vulkan-drivers (lavapipe)")
+def test_viewer_shows_the_plots_headless(tmp_path: Path) -> None:
+    import rerun.experimental as rx
+    from matplotlib import image
+
+    display = f":{_free_port() % 1000 + 100}"
+    port = _free_port()
+    xvfb = subprocess.Popen(
+        ["Xvfb", display, "-screen", "0", "1600x1000x24"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    env = {
+        **os.environ,
+        "DISPLAY": display,
+        "WGPU_BACKEND": "vulkan",
+        "XDG_RUNTIME_DIR": str(tmp_path),
+    }
+    viewer = subprocess.Popen(
+        [str(RERUN), "--port", str(port), "--hide-welcome-screen"],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        url = f"rerun+http://127.0.0.1:{port}/proxy"
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                with socket.create_connection(("127.0.0.1", port), timeout=1):
+                    break
+            except OSError:
+                assert time.monotonic() < deadline, "the viewer did not start"
+                time.sleep(0.5)
+        replay(GOLDEN, f"connect:{url}")
+        time.sleep(3)
+        png = rx.ViewerClient(url).take_screenshot()
+        shot = tmp_path / "viewer.png"
+        shot.write_bytes(png)
+        pixels = image.imread(shot)[..., :3]
+        assert pixels.shape[0] > 500 and pixels.shape[1] > 800
+        # plotted lines: many distinct colours, not a blank or a single-colour frame
+        colours = np.unique((pixels * 255).astype(np.uint8).reshape(-1, 3), axis=0)
+        assert len(colours) > 200
+        assert pixels.std() > 0.05
+    finally:
+        viewer.terminate()
+        xvfb.terminate()
+        viewer.wait(timeout=10)
+        xvfb.wait(timeout=10)
