@@ -99,4 +99,4 @@ log:
   out: null                # MCAP path; null: runs/rtctl-<time>.mcap
   can_frames: true
   ring_seconds: 4.0
-  rerun: "off"             # off | spawn | connect[:URL] | save:PATH.rrd  (live view in Rerun)
+  rerun: "off"             # off | spawn | connect[:URL] | save:PATH.rrd | serve[:PORT] (Rerun)

@@ -34,6 +34,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"realtime: {line}")
     print(f"wrote {out}")
     print(result.summary())
+    if result.rerun_url:
+        print(
+            f"rerun: serving on 127.0.0.1; view with `rerun {result.rerun_url}` "
+            f"(the server keeps running; pid {getattr(result.rerun_server, 'pid', '?')})"
+        )
     if result.recorder and result.recorder.rerun_dropped:
         print(
             f"rerun: {result.recorder.rerun_dropped} rows not streamed (viewer too slow or "
@@ -146,7 +151,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=float, help="seconds to run (sets duration_s)")
     run.add_argument("--out", help="MCAP file to write (default runs/rtctl-<time>.mcap)")
     run.add_argument(
-        "--rerun", metavar="MODE", help="live view: off | spawn | connect[:URL] | save:PATH.rrd"
+        "--rerun",
+        metavar="MODE",
+        help="live view: off | spawn | connect[:URL] | save:PATH.rrd | serve[:PORT]",
     )
     run.set_defaults(func=cmd_run)
 

@@ -225,7 +225,8 @@ class LogConfig:
     out: str | None = None  # MCAP path; None: runs/rtctl-<time>.mcap under the working folder
     can_frames: bool = True
     ring_seconds: float = setting(4.0, gt=0.0, le=600.0, unit="s")  # recorder buffer depth
-    # Live view: off | spawn | connect[:URL] | save:PATH.rrd (streamed by the recorder process)
+    # Live view: off | spawn | connect[:URL] | save:PATH.rrd | serve[:PORT] (streamed by the
+    # recorder process; serve binds 127.0.0.1 only)
     rerun: str = "off"
 
     def check(self, path: str) -> None:
@@ -236,7 +237,7 @@ class LogConfig:
         except ValueError:
             raise ConfigError(
                 f"{path}.rerun" if path else "rerun",
-                "off | spawn | connect[:URL] | save:PATH.rrd",
+                "off | spawn | connect[:URL] | save:PATH.rrd | serve[:PORT]",
                 self.rerun,
             ) from None
 

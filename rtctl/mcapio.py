@@ -199,24 +199,29 @@ def read_topic_bytes(
 
 
 def numeric_columns(parts: list[bytes], fields: tuple[str, ...]) -> dict[str, Any]:
-    """Columns of JSON objects whose values are all numbers or booleans, in `fields` order
-    (orjson writes keys in the order the recorder builds them). In each part the keys are cut
-    out, the punctuation turned to spaces, and numpy parses what is left in one pass."""
-    import numpy as np
+    """Columns of concatenated JSON objects (`{..}{..}`) with numeric or boolean values, as
+    float arrays, parsed by Arrow's C++ JSON reader (pyarrow comes with rerun-sdk): it turns a
+    500 s run's 500 000 /control messages into columns in about a second, where Python-level
+    decoding would take ten."""
+    import io
 
-    keys = [b'"' + name.encode() + b'":' for name in fields]
-    tables = []
-    for text in parts:
-        for key in keys:
-            text = text.replace(key, b" ")
-        if b"t" in text or b"f" in text or b"n" in text:
-            text = text.replace(b"true", b"1").replace(b"false", b"0").replace(b"null", b"nan")
-        values = np.fromstring(text.translate(_PUNCTUATION), dtype=float, sep=" ")
-        if values.size % len(fields):
-            raise ValueError("payloads do not all have the fields asked for")
-        tables.append(values.reshape(-1, len(fields)))
-    table = np.concatenate(tables) if tables else np.empty((0, len(fields)))
-    return {name: table[:, i] for i, name in enumerate(fields)}
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.json as pj
+
+    text = b"\n".join(p.replace(b"}{", b"}\n{") for p in parts if p)
+    if not text:
+        return {name: np.empty(0) for name in fields}
+    # Types are inferred: orjson writes every float with a decimal point and every integer
+    # without, so a column keeps one type throughout; booleans become 0/1 below.
+    try:
+        table = pj.read_json(io.BytesIO(text), read_options=pj.ReadOptions(block_size=1 << 24))
+        return {
+            name: np.asarray(table.column(name).to_numpy(zero_copy_only=False), dtype=float)
+            for name in fields
+        }
+    except (pa.ArrowInvalid, KeyError) as exc:
+        raise ValueError(f"payloads do not parse as columns {fields}: {exc}") from None
 
 
 _PUNCTUATION = bytes.maketrans(b"{},", b"   ")

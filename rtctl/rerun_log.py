@@ -3,7 +3,8 @@ recorder process) and `rtctl replay` (from an MCAP file), so what you see live a
 cannot drift apart.
 
 Sinks (`--rerun MODE` or `log.rerun`): `off`; `spawn` (start a local viewer); `connect[:URL]`
-(a running viewer, 127.0.0.1 by default); `save:PATH.rrd`.
+(a running viewer, 127.0.0.1 by default); `save:PATH.rrd`; `serve[:PORT]` (a gRPC server on
+127.0.0.1 that viewers connect to, `rerun rerun+http://127.0.0.1:PORT/proxy`).
 
 Each batch is sent with `send_columns`, a call per entity per batch rather than per sample
 (`rr.log` costs about 0.2 ms a sample, a fifth of the period).
@@ -16,7 +17,8 @@ from typing import Any
 import numpy as np
 
 DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
-MODES = ("off", "spawn", "connect", "save")
+MODES = ("off", "spawn", "connect", "save", "serve")
+DEFAULT_SERVE_PORT = 9876
 
 
 def parse_mode(mode: str) -> tuple[str, str | None]:
@@ -25,13 +27,52 @@ def parse_mode(mode: str) -> tuple[str, str | None]:
     kind, sep, arg = mode.partition(":")
     if kind not in MODES:
         raise ValueError(
-            f"--rerun: expected one of off | spawn | connect[:URL] | save:PATH, found {mode!r}"
+            "--rerun: expected one of off | spawn | connect[:URL] | save:PATH | serve[:PORT], "
+            f"found {mode!r}"
         )
     if kind == "save" and not arg:
         raise ValueError("--rerun: save needs a path, as in save:run.rrd")
     if kind in ("off", "spawn") and sep:
         raise ValueError(f"--rerun: {kind} takes no argument, found {mode!r}")
+    if kind == "serve" and arg and not (arg.isdigit() and 0 < int(arg) < 65536):
+        raise ValueError(f"--rerun: serve takes a port number, found {arg!r}")
     return kind, (arg or None)
+
+
+def start_server(port: int, timeout_s: float = 30.0) -> tuple[Any, str]:
+    """A Rerun gRPC server bound to 127.0.0.1 (never to every interface), left running after
+    the run so viewers can still connect; returns the process and the URL to connect to."""
+    import socket
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    rerun = Path(sys.executable).with_name("rerun")
+    proc = subprocess.Popen(
+        [
+            str(rerun) if rerun.exists() else "rerun",
+            "--serve-grpc",
+            "--bind",
+            "127.0.0.1",
+            "--port",
+            str(port),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+                break
+        except OSError:
+            if proc.poll() is not None or time.monotonic() > deadline:
+                proc.kill()
+                raise RuntimeError(f"the Rerun server did not start on 127.0.0.1:{port}") from None
+            time.sleep(0.1)
+    return proc, f"rerun+http://127.0.0.1:{port}/proxy"
 
 
 def blueprint() -> Any:
@@ -70,6 +111,8 @@ class RerunLogger:
             rr.spawn(default_blueprint=bp)
         elif kind == "connect":
             rr.connect_grpc(arg or DEFAULT_CONNECT_URL, default_blueprint=bp)
+        elif kind == "serve":
+            raise ValueError("serve is turned into connect by the caller (see start_server)")
         else:
             assert arg is not None
             rr.save(arg, default_blueprint=bp)

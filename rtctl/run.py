@@ -16,6 +16,7 @@ from rtctl import __version__, realtime
 from rtctl.clocks import LockstepClock, LoopClock, RealtimeClock
 from rtctl.config import RunConfig, config_to_yaml
 from rtctl.control import PIController
+from rtctl.errors import RecorderError
 from rtctl.hal import Backend, LinkCounters, backend_factory
 from rtctl.loop import ControlLoop, LoopStats
 from rtctl.observers import make_observer
@@ -35,6 +36,8 @@ class RunResult:
     extras: dict[str, object] = field(default_factory=dict)
     drain_s: float = 0.0  # after the loop: the recorder finishing what was still in the rings
     realtime_report: list[str] = field(default_factory=list)  # what each realtime.* did
+    rerun_url: str | None = None  # where viewers connect, with --rerun serve
+    rerun_server: object | None = None  # the server process started for --rerun serve
 
     @property
     def simulated_s(self) -> float:
@@ -100,7 +103,22 @@ class _Signals:
             signal.signal(sig, handler)  # type: ignore[arg-type]
 
 
-def _make_recorder(config: RunConfig, out: Path, lockstep: bool) -> Recorder:
+def _rerun_sink(config: RunConfig) -> tuple[str, object | None, str | None]:
+    """The recorder's Rerun mode; `serve` starts the loopback server first and becomes a
+    connection to it."""
+    from rtctl.rerun_log import DEFAULT_SERVE_PORT, parse_mode, start_server
+
+    kind, arg = parse_mode(config.log.rerun)
+    if kind != "serve":
+        return config.log.rerun, None, None
+    try:
+        proc, url = start_server(int(arg) if arg else DEFAULT_SERVE_PORT)
+    except RuntimeError as exc:
+        raise RecorderError(str(exc)) from None
+    return f"connect:{url}", proc, url
+
+
+def _make_recorder(config: RunConfig, out: Path, lockstep: bool, rerun: str) -> Recorder:
     capacity = _recorder_capacity(config)
     return Recorder(
         out,
@@ -110,7 +128,7 @@ def _make_recorder(config: RunConfig, out: Path, lockstep: bool) -> Recorder:
         with_plant=config.backend != "can",
         with_can=config.log.can_frames,
         time_base_ns=0 if lockstep else time.time_ns(),
-        rerun=config.log.rerun,
+        rerun=rerun,
         recording_name=out.stem,
     )
 
@@ -126,9 +144,12 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
     clock: LoopClock = LockstepClock() if lockstep else RealtimeClock(config.realtime.spin_s)
     with _Signals() as signals:
         recorder: Recorder | None = None
+        rerun_url: str | None = None
+        rerun_server: object | None = None
         if record:
             assert out is not None
-            recorder = _make_recorder(config, out, lockstep)
+            rerun_mode, rerun_server, rerun_url = _rerun_sink(config)
+            recorder = _make_recorder(config, out, lockstep, rerun_mode)
             recorder.start()
         backend: Backend | None = None
         interrupted = False
@@ -217,4 +238,9 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
                 except StopRequested:
                     recorder.abort()  # a second signal while draining: stop at once
                 drain = time.perf_counter() - drain0
-    return RunResult(config, stats, link, out, wall, rec_stats, interrupted, extras, drain, report)
+    result = RunResult(
+        config, stats, link, out, wall, rec_stats, interrupted, extras, drain, report
+    )
+    result.rerun_url = rerun_url
+    result.rerun_server = rerun_server
+    return result

@@ -51,7 +51,8 @@ def test_modes() -> None:
     assert parse_mode("connect") == ("connect", None)
     assert parse_mode("connect:rerun+http://127.0.0.1:9999/proxy")[1].endswith("/proxy")
     assert parse_mode("save:x.rrd") == ("save", "x.rrd")
-    for bad in ("save", "spawn:1", "serve:0.0.0.0", "bogus"):
+    assert parse_mode("serve") == ("serve", None) and parse_mode("serve:9000")[1] == "9000"
+    for bad in ("save", "spawn:1", "serve:0.0.0.0", "serve:99999", "bogus"):
         with pytest.raises(ValueError):
             parse_mode(bad)
 
@@ -65,8 +66,8 @@ def test_bad_mode_stops_before_the_run(tmp_path: Path) -> None:
     )
     assert proc.returncode == 2
     assert proc.stderr.strip() == (
-        "rtctl: config: log.rerun: expected off | spawn | "
-        "connect[:URL] | save:PATH.rrd, found 'sav:x'"
+        "rtctl: config: log.rerun: expected off | spawn | connect[:URL] | save:PATH.rrd | "
+        "serve[:PORT], found 'sav:x'"
     )
 
 
@@ -163,3 +164,29 @@ def test_viewer_shows_the_plots_headless(tmp_path: Path) -> None:
         xvfb.terminate()
         viewer.wait(timeout=10)
         xvfb.wait(timeout=10)
+
+
+def _listening_addresses(port: int) -> set[str]:
+    """Local addresses with a socket listening on `port` (from /proc/net/tcp and tcp6)."""
+    found = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in Path(table).read_text().splitlines()[1:]:
+            local, _remote, state = line.split()[1:4]
+            address, hex_port = local.split(":")
+            if int(hex_port, 16) == port and state == "0A":  # LISTEN
+                found.add(address)
+    return found
+
+
+def test_serve_binds_loopback_only(tmp_path: Path) -> None:
+    port = _free_port()
+    result = run(tmp_path, "duration_s=1", f"log.rerun=serve:{port}")
+    server = result.rerun_server
+    try:
+        assert result.rerun_url == f"rerun+http://127.0.0.1:{port}/proxy"
+        assert result.stats.stop_reason == "completed"
+        assert _listening_addresses(port) == {"0100007F"}  # 127.0.0.1, nothing else
+    finally:
+        if server is not None:
+            server.kill()  # type: ignore[attr-defined]
+            server.wait()  # type: ignore[attr-defined]
