@@ -109,18 +109,27 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from rtctl.rerun_log import parse_mode, replay
+    from rtctl.rerun_log import DEFAULT_SERVE_PORT, parse_mode, replay, start_server
 
     try:
-        parse_mode(args.rerun)
+        kind, arg = parse_mode(args.rerun)
     except ValueError as exc:
         print(f"rtctl: {exc}", file=sys.stderr)
         return 2
     if not Path(args.run).is_file():
         print(f"rtctl: replay: no such file {args.run}", file=sys.stderr)
         return 2
-    counts = replay(Path(args.run), args.rerun)
-    print(f"replayed {counts['cycles']} cycles and {counts['events']} events to {args.rerun}")
+    mode = args.rerun
+    if kind == "serve":
+        try:
+            proc, url = start_server(int(arg) if arg else DEFAULT_SERVE_PORT)
+        except RuntimeError as exc:
+            print(f"rtctl: {exc}", file=sys.stderr)
+            return 1
+        print(f"rerun: serving on 127.0.0.1; view with `rerun {url}` (pid {proc.pid})")
+        mode = f"connect:{url}"
+    counts = replay(Path(args.run), mode)
+    print(f"replayed {counts['cycles']} cycles and {counts['events']} events to {mode}")
     return 0
 
 
@@ -186,7 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--rerun",
         default="spawn",
         metavar="MODE",
-        help="spawn (default) | connect[:URL] | save:PATH.rrd",
+        help="spawn (default) | connect[:URL] | save:PATH.rrd | serve[:PORT]",
     )
     rep.set_defaults(func=cmd_replay)
 
