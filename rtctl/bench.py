@@ -158,9 +158,10 @@ def lockstep_speed(seconds: float, repeats: int) -> dict[str, float]:
     }
 
 
-def logger_headroom(cycles: int = 100_000) -> dict[str, float]:
+def logger_headroom(cycles: int = 100_000, rerun: bool = False) -> dict[str, float]:
     """Push a run's worth of records (a cycle row, a plant row and four frames per cycle) as
-    fast as the producer can into a live recorder, and time until all is on disk."""
+    fast as the producer can into a live recorder, and time until all is on disk; with
+    `rerun`, the recorder also streams to a Rerun recording file."""
     with tempfile.TemporaryDirectory() as tmp:
         rec = Recorder(
             Path(tmp) / "headroom.mcap",
@@ -170,6 +171,7 @@ def logger_headroom(cycles: int = 100_000) -> dict[str, float]:
             with_plant=True,
             with_can=True,
             time_base_ns=0,
+            rerun=f"save:{Path(tmp) / 'headroom.rrd'}" if rerun else "off",
         )
         rec.start()
         cycle_row = (0.0,) * len(topics.CYCLE_FIELDS)
@@ -188,6 +190,7 @@ def logger_headroom(cycles: int = 100_000) -> dict[str, float]:
     per_cycle = messages / cycles
     return {
         "messages_per_s": messages / elapsed,
+        "rerun_dropped_rows": float(stats.rerun_dropped),
         "cycles_per_s": cycles / elapsed,
         "multiple_of_1khz": cycles / elapsed / 1000.0,
         "messages_per_cycle": per_cycle,
@@ -248,6 +251,7 @@ def run_bench(seconds: float, repeats: int, out: Path, with_stress: bool) -> dic
     results["cycle_budget"] = budget
     results["lockstep"] = lockstep_speed(min(seconds, 20.0), repeats)
     results["logger"] = logger_headroom()
+    results["logger_with_rerun"] = logger_headroom(rerun=True)
     config = RunConfig()
     results["bus_load"] = {
         f"{rate:g} Hz": {
@@ -290,13 +294,14 @@ def print_table(r: dict[str, Any]) -> None:
         f"no CAN (floor) {ls['floor_no_can']:.1f}x: the CAN path is "
         f"{ls['can_path_vs_floor']:.1f}x slower than the floor"
     )
-    lg = r["logger"]
-    print("\n4. logger headroom (MCAP; Rerun streaming is not part of this build)")
-    print(
-        f"  {lg['messages_per_s']:.0f} messages/s = {lg['cycles_per_s']:.0f} cycles/s = "
-        f"{lg['multiple_of_1khz']:.1f}x what 1 kHz needs ({lg['messages_per_cycle']:.0f} "
-        f"messages a cycle); dropped {lg['dropped']:.0f}"
-    )
+    print("\n4. logger headroom")
+    for name, key in (("MCAP", "logger"), ("MCAP + Rerun", "logger_with_rerun")):
+        lg = r[key]
+        print(
+            f"  {name:<13} {lg['messages_per_s']:.0f} messages/s = {lg['cycles_per_s']:.0f} "
+            f"cycles/s = {lg['multiple_of_1khz']:.1f}x what 1 kHz needs; dropped "
+            f"{lg['dropped']:.0f}, rows not streamed to Rerun {lg['rerun_dropped_rows']:.0f}"
+        )
     print("\n5. CAN bus load at 1 Mbit/s (nominal / worst-case bit stuffing)")
     for rate, load in r["bus_load"].items():
         if isinstance(load, dict):
