@@ -18,11 +18,11 @@ import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
 
 import can
 
 from rtctl.config import FaultsConfig
+from rtctl.hal import RowSink
 from rtctl.protocol import (
     AMP_DISABLED,
     AMP_ENABLED,
@@ -40,10 +40,6 @@ from sim.plant import Plant
 HEARTBEAT_PERIOD_S = 0.1
 _WRAP = 1 << 24
 _HALF = 1 << 23
-
-
-class RowSink(Protocol):
-    def push(self, *values: Any) -> object: ...
 
 
 @dataclass
