@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from rtctl.mcapio import read_topic
 
 
@@ -75,3 +77,14 @@ def test_paper_runs_four_schemes_and_writes_a_summary(tmp_path: Path) -> None:
     assert all(r["cycles"] == 2000 for r in summary["runs"])
     assert len(list((tmp_path / "p").glob("*.mcap"))) == 4
     assert "PI + GMS observer" in proc.stdout and "[4/4]" in proc.stdout
+
+
+@pytest.mark.skipif(Path("/sys/class/net/can0").exists(), reason="a real can0 is present")
+def test_rig_config_without_its_bus_fails_with_one_line(tmp_path: Path) -> None:
+    from rtctl.protocol import config_dir
+
+    proc = rtctl(tmp_path, "run", "--config", str(config_dir() / "rig.yaml"), "--duration", "1",
+                 "--out", "rig.mcap")
+    assert proc.returncode == 1
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rtctl: cannot open CAN bus socketcan:can0")
