@@ -83,8 +83,16 @@ def test_paper_runs_four_schemes_and_writes_a_summary(tmp_path: Path) -> None:
 def test_rig_config_without_its_bus_fails_with_one_line(tmp_path: Path) -> None:
     from rtctl.protocol import config_dir
 
-    proc = rtctl(tmp_path, "run", "--config", str(config_dir() / "rig.yaml"), "--duration", "1",
-                 "--out", "rig.mcap")
+    proc = rtctl(
+        tmp_path,
+        "run",
+        "--config",
+        str(config_dir() / "rig.yaml"),
+        "--duration",
+        "1",
+        "--out",
+        "rig.mcap",
+    )
     assert proc.returncode == 1
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("rtctl: cannot open CAN bus socketcan:can0")
