@@ -59,11 +59,12 @@ def test_a_signal_stops_the_run_like_a_completed_one(tmp_path: Path, sig: int) -
     _, err = proc.communicate(timeout=120)
     name = signal.Signals(sig).name
     assert proc.returncode == 0, err
-    assert f"stopped by {name}" in err and "Traceback" not in err
-    assert out.read_bytes().endswith(MAGIC)  # finalised
+    assert f"stopped by {name}" in err and "Traceback" not in err, err
+    assert out.read_bytes().endswith(MAGIC), err  # finalised
     assert contiguous_cycles(out) > 1000
     events = read_topic(out, topics.EVENTS)
-    assert events[-1]["kind"] == "stop" and events[-1]["message"] == f"stopped by {name}"
+    assert events[-1]["kind"] == "stop", events[-3:]
+    assert events[-1]["message"] == f"stopped by {name}", events[-3:]
     assert last_command(out) == (0, 0.0)  # the amplifier was disabled
 
 
