@@ -341,7 +341,7 @@ def replay(path: Any, mode: str, batch: int = 5000) -> dict[str, int]:
     c = numeric_columns(raw[topics.CONTROL], topics.CONTROL_FIELDS)
     p = numeric_columns(raw[topics.PLANT], topics.PLANT_FIELDS)
     tm = numeric_columns(raw[topics.TIMING], topics.TIMING_FIELDS)
-    frame_t = can_frame_times(raw[topics.CAN])
+    frame_t = numeric_columns(raw[topics.CAN], ("t",))["t"]
     for start in range(0, c["t"].size, batch):
         sl = slice(start, start + batch)
         logger.control({k: v[sl] for k, v in c.items()})
@@ -353,11 +353,3 @@ def replay(path: Any, mode: str, batch: int = 5000) -> dict[str, int]:
     logger.events(events)
     logger.close()
     return {"cycles": int(c["t"].size), "events": len(events)}
-
-
-def can_frame_times(parts: list[bytes]) -> np.ndarray:
-    """The times of CAN frames (their "t" field), without decoding the rest of each frame."""
-    import re
-
-    times = [float(m) for part in parts for m in re.findall(rb'\{"t":([^,]+),', part)]
-    return np.asarray(times, dtype=float)

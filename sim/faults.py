@@ -63,8 +63,8 @@ class FaultInjector:
             return True
         return False
 
-    def encoder(self, t: float, counts: int, velocity: float) -> tuple[int, float, int]:
-        """The encoder reading as reported, and the offset a jump adds from now on."""
+    def encoder(self, t: float, counts: int, velocity: float) -> tuple[int, float]:
+        """The encoder reading as reported (a jump's offset added, or frozen)."""
         cfg = self.cfg
         offset = 0
         if cfg.encoder_jump_at_s is not None and t >= cfg.encoder_jump_at_s:
@@ -76,9 +76,8 @@ class FaultInjector:
             if self._frozen is None:
                 self._frozen = (counts + offset, velocity)
             self.counts.frozen_cycles += 1
-            frozen_counts, frozen_velocity = self._frozen
-            return frozen_counts, frozen_velocity, 0
-        return counts + offset, velocity, offset
+            return self._frozen
+        return counts + offset, velocity
 
     def drop(self) -> bool:
         if self._chance(0, self.cfg.drop_feedback):

@@ -86,7 +86,6 @@ class SimRigDevice:
         self.faults = FaultInjector(settings.faults)
         self.state = AMP_DISABLED
         self.fault_code = FAULT_NONE
-        self.command = 0.0  # as received
         self.applied = 0.0  # after enable and saturation
         self.saturated = False
         self._last_command_counter: int | None = None
@@ -162,7 +161,6 @@ class SimRigDevice:
         self._last_command_counter = counter
         self._last_command_time = self.now()
         self.counters.commands += 1
-        self.command = command
         if self.state != AMP_ENABLED and command != 0.0:
             self.counters.unsafe_commands += 1
         if self.state == AMP_FAULT:
@@ -218,7 +216,7 @@ class SimRigDevice:
         self._last_counts = counts
         if faults.silent(t):
             return
-        counts, velocity, _ = faults.encoder(t, counts, velocity)
+        counts, velocity = faults.encoder(t, counts, velocity)
         wrapped = (counts + _HALF) % _WRAP - _HALF
         p = self.protocol
         send = self.bus.send
