@@ -27,6 +27,14 @@ WARN_INTERVAL_S = 1.0  # at most one warning of a kind per second
 
 
 @dataclass
+class StopFlag:
+    """Set from a signal handler, read by the loop once a cycle. A handler that raised instead
+    could fire anywhere, e.g. inside a queue's lock in python-can, and leave it held."""
+
+    reason: str = ""
+
+
+@dataclass
 class LoopStats:
     cycles: int = 0
     overruns: int = 0
@@ -36,6 +44,7 @@ class LoopStats:
     max_abs_error: float = 0.0
     stop_reason: str = ""
     safe_stop: bool = False  # the run ended because a safety check tripped
+    interrupted: bool = False  # the run ended because it was asked to (a signal)
     wake_latency: LatencyHistogram = field(default_factory=LatencyHistogram)
     compute: LatencyHistogram = field(default_factory=LatencyHistogram)
     sync_to_feedback: LatencyHistogram = field(default_factory=LatencyHistogram)
@@ -61,6 +70,7 @@ class ControlLoop:
         rad_per_count: float = 1e-6,
         should_stop: Callable[[], str | None] | None = None,
         max_consecutive_overruns: int = 0,
+        stop_flag: StopFlag | None = None,
     ) -> None:
         self.hw = hardware
         self.pi = controller
@@ -74,6 +84,7 @@ class ControlLoop:
         self.supervisor = Supervisor(self.safety, period_s, rad_per_count)
         self.should_stop = should_stop
         self.max_consecutive_overruns = max_consecutive_overruns
+        self.stop_flag = stop_flag or StopFlag()
         self.stats = LoopStats()
         self._next_warning: dict[str, float] = {}
 
@@ -130,11 +141,16 @@ class ControlLoop:
         slew_seen = 0
         overruns_in_row = 0
         max_overruns = self.max_consecutive_overruns
+        stop_flag = self.stop_flag
         k = 0
         clock.restart()
         while k < cycles:
             deadline = k * period
             woke = clock.wait_until(deadline)
+            if stop_flag.reason:
+                stats.stop_reason = stop_flag.reason
+                stats.interrupted = True
+                break
             t_wake = perf()
             status = hw.read()
             reference = next_reference()
@@ -148,10 +164,7 @@ class ControlLoop:
             if status == ok:
                 velocity = measurement.velocity
                 error = reference - velocity
-                if running:
-                    u_comp = observer.step(velocity, reference, period)
-                    u = pi.step(error, period, u_comp)
-                elif measurement.amplifier_state == AMP_ENABLED:
+                if not running and measurement.amplifier_state == AMP_ENABLED:
                     # Activation starts from the measured state: no integrator carried over,
                     # the observer's copy where the plant is.
                     running = True
@@ -159,6 +172,7 @@ class ControlLoop:
                     observer.reset(velocity)
                     supervisor.reset_command()
                     self.events(woke, "info", "enabled", f"amplifier enabled at cycle {k}")
+                if running:
                     u_comp = observer.step(velocity, reference, period)
                     u = pi.step(error, period, u_comp)
                 else:

@@ -12,6 +12,7 @@ import multiprocessing as mp
 import os
 import signal
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -98,16 +99,6 @@ class Recorder:
             self._failure = str(reply.get("error", "recorder: unexpected message"))
         return self._failure
 
-    def abort(self) -> None:
-        """Stop now, without draining: the file keeps what was flushed (once a second)."""
-        if self._closed:
-            return
-        self._closed = True
-        if self._process.is_alive():
-            self._process.kill()
-            self._process.join(timeout=5.0)
-        self._release()
-
     def _release(self) -> None:
         for ring in (self.cycle, self.plant, self.can):
             if ring is not None:
@@ -140,8 +131,12 @@ class Recorder:
                 )
             )
 
-    def close(self) -> RecorderStats:
-        """Drain everything, finish the file, and stop the process."""
+    def close(
+        self, abort_if: Callable[[], bool] | None = None, timeout_s: float = 120.0
+    ) -> RecorderStats:
+        """Drain everything, finish the file, and stop the process; if `abort_if` turns true
+        while waiting (a second Ctrl-C), stop it at once instead: the file keeps what was
+        flushed."""
         stats = RecorderStats(str(self.path))
         if self._closed:
             return stats
@@ -150,7 +145,13 @@ class Recorder:
             if self._process.is_alive():
                 try:
                     self._conn.send_bytes(orjson.dumps({"op": "stop"}))
-                    while self._conn.poll(120.0):
+                    deadline = time.monotonic() + timeout_s
+                    while time.monotonic() < deadline:
+                        if abort_if is not None and abort_if():
+                            self._process.kill()
+                            break
+                        if not self._conn.poll(0.1):
+                            continue
                         reply = orjson.loads(self._conn.recv_bytes())
                         if "messages" in reply:
                             stats.messages = reply["messages"]

@@ -18,7 +18,7 @@ from rtctl.config import RunConfig, config_to_yaml
 from rtctl.control import PIController
 from rtctl.errors import RecorderError
 from rtctl.hal import Backend, LinkCounters, backend_factory
-from rtctl.loop import ControlLoop, LoopStats
+from rtctl.loop import ControlLoop, LoopStats, StopFlag
 from rtctl.observers import make_observer
 from rtctl.recorder import Recorder, RecorderStats
 from rtctl.references import make_reference
@@ -71,26 +71,21 @@ def _recorder_capacity(config: RunConfig) -> int:
     return max(1024, round(config.log.ring_seconds * config.rate_hz))
 
 
-class StopRequested(Exception):  # noqa: N818 (a request, not an error)
-    """Raised in the main thread by SIGINT or SIGTERM: the user asked the run to stop."""
-
-
 class _Signals:
-    """SIGINT/SIGTERM handling for a run. The first signal stops the loop; while the amplifier
-    is being disabled signals only count (that must finish); a second signal skips draining
-    the recorder (what it flushed stays on disk)."""
+    """SIGINT/SIGTERM handling for a run. The handler only records the request: the loop sees
+    it at its next cycle and stops there, and everything after (disabling the amplifier first)
+    runs as for a completed run. A second signal makes the recorder stop without draining
+    (what it flushed stays on disk)."""
 
     def __init__(self) -> None:
         self.count = 0
-        self.name = ""
-        self.critical = False
+        self.flag = StopFlag()
         self._previous: dict[int, object] = {}
 
     def _handle(self, signum: int, frame: object) -> None:
         self.count += 1
-        self.name = signal.Signals(signum).name
-        if not self.critical:
-            raise StopRequested(self.name)
+        if not self.flag.reason:
+            self.flag.reason = f"stopped by {signal.Signals(signum).name}"
 
     def __enter__(self) -> _Signals:
         if threading.current_thread() is threading.main_thread():
@@ -187,6 +182,7 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
                 rad_per_count=2.0 * math.pi / config.encoder.counts_per_rev,
                 should_stop=recorder.failure if recorder else None,
                 max_consecutive_overruns=config.realtime.max_consecutive_overruns,
+                stop_flag=signals.flag,
             )
             if recorder:
                 recorder.event(
@@ -204,11 +200,9 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
                     recorder.event(0.0, "info", "realtime", line)
             try:
                 loop.run(config.cycles)
-            except StopRequested as stop:
-                interrupted = True
-                stats.stop_reason = f"stopped by {stop}"
             finally:
                 restore()
+            interrupted = stats.interrupted
             wall = time.perf_counter() - wall0
             link = hw.counters
             if recorder:
@@ -218,26 +212,15 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
                 )
                 recorder.event(clock.now(), level, "stop", stats.stop_reason)
             extras = backend.extras
-        except StopRequested as stop:  # before the loop started: nothing moved yet
-            interrupted = True
-            stats.stop_reason = f"stopped by {stop} before the run started"
         finally:
-            signals.critical = True  # disabling the amplifier must not be interrupted
             try:
                 if backend is not None:
                     backend.close()  # disables the amplifier first
             finally:
-                signals.critical = False
-            if recorder is not None:
-                drain0 = time.perf_counter()
-                try:
-                    if signals.count >= 2:
-                        recorder.abort()
-                    else:
-                        rec_stats = recorder.close()
-                except StopRequested:
-                    recorder.abort()  # a second signal while draining: stop at once
-                drain = time.perf_counter() - drain0
+                if recorder is not None:
+                    drain0 = time.perf_counter()
+                    rec_stats = recorder.close(abort_if=lambda: signals.count >= 2)
+                    drain = time.perf_counter() - drain0
     result = RunResult(
         config, stats, link, out, wall, rec_stats, interrupted, extras, drain, report
     )

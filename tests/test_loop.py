@@ -153,3 +153,21 @@ def test_latency_histogram_percentiles() -> None:
     assert hist.percentile(50) == pytest.approx(500, abs=1)
     assert hist.percentile(99) == pytest.approx(990, abs=2)
     assert hist.max == 50000.0 and hist.percentile(100) == 50000.0
+
+
+def test_a_stop_request_ends_the_loop_at_the_next_cycle() -> None:
+    from rtctl.loop import StopFlag
+
+    flag = StopFlag()
+    hw = EchoHardware(velocity=0.5)
+
+    def request(k: int) -> None:
+        if k == 4:
+            flag.reason = "stopped by SIGINT"  # as the signal handler does, mid-cycle
+
+    hw.on_read = request
+    loop, _ = _loop(hw, stop_flag=flag)
+    stats = loop.run(100)
+    assert stats.cycles == 5 and len(hw.writes) == 5  # cycle 4 finishes; none starts after
+    assert stats.interrupted and not stats.safe_stop
+    assert stats.stop_reason == "stopped by SIGINT"

@@ -110,3 +110,15 @@ def test_full_disk_during_the_run_is_a_safe_stop(tmp_path: Path) -> None:
     )
     assert lines[1].startswith("rtctl: safe stop: recorder: cannot write /dev/full")
     assert "Traceback" not in proc.stderr
+
+
+def test_a_second_signal_stops_at_once_and_keeps_what_was_flushed(tmp_path: Path) -> None:
+    out = tmp_path / "run.mcap"
+    proc = start(out)
+    wait_for_data(out, proc)
+    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert "stopped by SIGINT" in err and "Traceback" not in err, err
+    assert contiguous_cycles(out) > 1000  # every flushed chunk still reads back
