@@ -186,9 +186,16 @@ def test_different_seeds_give_different_runs() -> None:
 
 
 def test_realtime_clock_runs_the_same_stack() -> None:
-    # This machine is shared: a stall of the host must not fail the test, so the feedback
-    # watchdog is relaxed; timing figures come from `rtctl bench`, not from tests.
-    result = run(None, "duration_s=0.5", "clock=realtime", "safety.max_lost_feedback=100000")
+    # This machine is shared: a stall of the host must not fail the test, so every watchdog a
+    # stall can trip is relaxed; timing figures come from `rtctl bench`, not from tests.
+    result = run(
+        None,
+        "duration_s=0.5",
+        "clock=realtime",
+        "safety.max_lost_feedback=100000",
+        "safety.heartbeat_timeout_s=1000",
+        "sim.amplifier.command_timeout_s=10",
+    )
     assert result.stats.stop_reason == "completed"
     assert result.stats.cycles + result.stats.skipped == 500
     assert result.link.feedback >= result.stats.cycles - result.stats.lost_feedback
