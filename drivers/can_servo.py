@@ -1,5 +1,5 @@
 """The servo driver on CAN: the same lines run against the rig (socketcan) and the simulated
-rig device (python-can's virtual bus).
+rig device (the lockstep wire or python-can's virtual bus).
 
 Each `read` sends SYNC and waits, against a deadline, for the encoder feedback and amplifier
 status whose counter matches it. Anything else that arrives is sorted and counted: stale

@@ -128,6 +128,10 @@ class SimConfig:
     amplifier: AmplifierConfig = setting(AmplifierConfig())
     encoder: SimEncoderConfig = setting(SimEncoderConfig())
     substeps: int = setting(10, ge=1, le=1000)  # plant integration steps per control period
+    # The bus between driver and simulated rig when can.interface is `virtual`. auto: in
+    # lockstep rtctl's one-thread wire (sim/wire.py, same frames at a fraction of the cost),
+    # in real time python-can's virtual bus; virtual: python-can's virtual bus always.
+    wire: Literal["auto", "virtual"] = "auto"
     faults: FaultsConfig = setting(FaultsConfig())
 
 
@@ -269,6 +273,12 @@ class RunConfig:
     def check(self, path: str) -> None:
         from rtctl.busload import bus_load  # late: busload needs nothing of config
 
+        if self.can.interface == "lockstep" and self.clock != "lockstep":
+            raise ConfigError(
+                "can.interface",
+                "an interface that works across threads with clock: realtime (e.g. virtual)",
+                self.can.interface,
+            )
         load = bus_load(self.rate_hz, self.can.bitrate)
         if load.worst_case > 1.0:
             raise ConfigError(

@@ -133,10 +133,11 @@ class FrameLayout:
 
 
 def set_payload(frame: can.Message, payload: bytes) -> None:
-    """Give a frame an immutable payload. python-can's virtual bus deep-copies each frame it
-    delivers; deepcopy takes bytes by reference but copies a bytearray through the generic
-    reduce machinery (about 4 µs a frame, a third of a lockstep cycle). python-can's
-    interfaces read `data` as any bytes-like, though it is annotated as bytearray."""
+    """Give a frame an immutable payload: a frame is refilled by swapping its payload, never
+    by writing into it. python-can's virtual bus (real-time simulation) deep-copies each frame
+    it delivers; deepcopy takes bytes by reference but copies a bytearray through the generic
+    reduce machinery (about 4 µs a frame). python-can's interfaces read `data` as any
+    bytes-like, though it is annotated as bytearray."""
     frame.data = payload  # type: ignore[assignment]
 
 

@@ -11,13 +11,26 @@ time between SYNCs.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from collections.abc import Callable
 
 from rtctl.canbus import open_bus
-from rtctl.config import RunConfig
+from rtctl.config import CanConfig, RunConfig
 from rtctl.hal import Backend, FrameSink, RowSink
+
+
+def simulated_bus(config: RunConfig) -> CanConfig:
+    """The bus the driver and the simulated rig share: python-can's `virtual` interface is
+    swapped for the lockstep wire when the run is in lockstep and `sim.wire` is auto."""
+    if (
+        config.can.interface == "virtual"
+        and config.clock == "lockstep"
+        and config.sim.wire == "auto"
+    ):
+        return dataclasses.replace(config.can, interface="lockstep")
+    return config.can
 
 
 def open_sim_backend(
@@ -31,9 +44,10 @@ def open_sim_backend(
     from sim.device import make_rig_device
 
     lockstep = config.clock == "lockstep"
-    device_bus = open_bus(config.can)
+    can_config = simulated_bus(config)
+    device_bus = open_bus(can_config)
     try:
-        driver_bus = open_bus(config.can)
+        driver_bus = open_bus(can_config)
     except Exception:
         device_bus.shutdown()
         raise

@@ -1,4 +1,4 @@
-"""Shared helpers: short runs of the real stack on the virtual bus, each on its own channel."""
+"""Shared helpers: short runs of the real stack on the simulated bus, each on its own channel."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The whole stack in lockstep over python-can's virtual bus: the paper's result in miniature,
+"""The whole stack in lockstep over the simulated bus: the paper's result in miniature,
 what the MCAP file holds, and bit-identical logs from identical runs."""
 
 from __future__ import annotations

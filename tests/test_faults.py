@@ -1,6 +1,6 @@
 """Each injected fault and what the controller does: ridden through and counted when within
 tolerance, a safe stop within the configured cycles when beyond it. The whole stack runs in
-lockstep over the virtual bus, so every outcome is exact and reproducible."""
+lockstep over the simulated bus, so every outcome is exact and reproducible."""
 
 from __future__ import annotations
 

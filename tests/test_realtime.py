@@ -94,7 +94,7 @@ def test_a_rate_the_bus_cannot_carry_is_refused() -> None:
 
 
 def test_the_hot_loop_does_not_grow_memory() -> None:
-    """Run the full stack (driver, virtual bus, rig device, loop) and measure net growth
+    """Run the full stack (driver, simulated bus, rig device, loop) and measure net growth
     between two points well into the run: buffers are built at configure time, so what the
     cycle allocates it frees again."""
     from rtctl.run import execute

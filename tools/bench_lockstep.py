@@ -1,6 +1,7 @@
 """Lockstep speed of the paper scenario: simulated seconds per wall second.
 
-Runs with logging on and off alternate, so both see the same machine load; the figures are
+Runs with logging on, off, and the floor (backend direct: the loop against the plant, no CAN)
+alternate, so both see the same machine load; the figures are
 medians over the repeats. "loop" is the loop's own wall time; "end to end" adds the recorder
 draining what was still in its rings when the loop ended (the recorder's start-up is not
 counted: it overlaps nothing and is paid once per run).
@@ -22,8 +23,8 @@ from rtctl.config import load_config
 from rtctl.run import execute
 
 
-def one(duration: float, record: bool, out: Path) -> tuple[float, float]:
-    config = load_config(None, [f"duration_s={duration}"])
+def one(duration: float, record: bool, out: Path, *sets: str) -> tuple[float, float]:
+    config = load_config(None, [f"duration_s={duration}", *sets])
     result = execute(config, out if record else None, record=record)
     sim = result.simulated_s
     return sim / result.wall_s, sim / (result.wall_s + result.drain_s)
@@ -81,7 +82,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--profile", action="store_true")
     args = parser.parse_args()
-    on_loop, on_end, off_loop = [], [], []
+    on_loop, on_end, off_loop, floor = [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "bench.mcap"
         for _ in range(args.repeats):
@@ -89,13 +90,16 @@ def main() -> None:
             on_loop.append(loop)
             on_end.append(end)
             off_loop.append(one(args.duration, False, out)[0])
+            floor.append(one(args.duration, False, out, "backend=direct")[0])
     med = statistics.median
     print(f"paper scenario, lockstep, {args.duration:g} s simulated, median of {args.repeats}:")
     print(f"  logging on : {med(on_loop):5.1f}x real time (loop), {med(on_end):5.1f}x (end to end)")
     print(f"  logging off: {med(off_loop):5.1f}x real time")
+    print(f"  floor      : {med(floor):5.1f}x real time (backend direct: no CAN, logging off)")
+    print(f"  CAN path   : {med(floor) / med(off_loop):5.2f}x slower than the floor")
     print(
-        f"  per cycle  : {1e6 / 1000 / med(on_loop):.0f} µs with logging, "
-        f"{1e6 / 1000 / med(off_loop):.0f} µs without"
+        f"  per cycle  : {1e3 / med(on_loop):.0f} µs with logging, "
+        f"{1e3 / med(off_loop):.0f} µs without, {1e3 / med(floor):.0f} µs floor"
     )
     if args.profile:
         profile(args.duration)

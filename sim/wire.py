@@ -1,0 +1,98 @@
+"""A CAN wire for lockstep simulation: a python-can interface (`interface="lockstep"`) that
+joins buses in one process and one thread.
+
+Why not python-can's `virtual` interface: it is built for threads. Each delivered frame is
+deep-copied (about 4 µs) and passes through a locked `queue.Queue`, and each `recv` goes
+through BusABC's timed retry loop: about 7 µs a frame, four frames a cycle, which made the
+bus the largest single cost of a lockstep cycle. In lockstep the driver and the simulated rig
+take turns on one thread (the driver's pump), so none of that protection is needed.
+
+This wire keeps the semantics the driver relies on: every other bus on the channel receives
+its own snapshot of each frame (a new `can.Message` sharing nothing mutable with the sender's,
+which reuses its frames), frames arrive in order, `receive_own_messages` and receive filters
+behave as on any python-can bus, and a closed bus raises `CanOperationError`.
+
+What it does not do: wait. Nothing can arrive while its only thread is blocked in `recv`, so
+an empty wire returns None at once whatever the timeout, and it must not be shared between
+threads (the real-time simulation uses python-can's `virtual` bus, which is thread-safe).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from typing import Any
+
+import can
+from can.bus import BusABC
+
+# channel -> the receive queues of the buses joined to it
+_channels: dict[Any, list[deque[can.Message]]] = {}
+
+
+class LockstepBus(BusABC):
+    def __init__(
+        self,
+        channel: Any = "lockstep",
+        receive_own_messages: bool = False,
+        rx_queue_size: int = 0,
+        **kwargs: Any,
+    ) -> None:
+        kwargs.pop("bitrate", None)  # a wire in memory has no bit timing
+        super().__init__(channel=channel, **kwargs)
+        self.channel_id = channel
+        self.channel_info = f"lockstep wire {channel!r}"
+        self.receive_own_messages = receive_own_messages
+        # A bounded queue drops its oldest frames when full, as a controller's receive FIFO
+        # (and python-can's virtual bus) does.
+        self._queue: deque[can.Message] = deque(maxlen=rx_queue_size or None)
+        self._peers = _channels.setdefault(channel, [])
+        self._peers.append(self._queue)
+        self._open = True
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if not self._open:
+            raise can.CanOperationError("Cannot operate on a closed bus")
+        timestamp = time.time()
+        own = self._queue
+        for queue in self._peers:
+            if queue is own and not self.receive_own_messages:
+                continue
+            queue.append(
+                can.Message(
+                    timestamp=timestamp,
+                    arbitration_id=msg.arbitration_id,
+                    is_extended_id=msg.is_extended_id,
+                    is_remote_frame=msg.is_remote_frame,
+                    is_error_frame=msg.is_error_frame,
+                    channel=self.channel_id,
+                    dlc=msg.dlc,
+                    data=bytearray(msg.data),  # a copy: senders reuse and refill their frames
+                    is_fd=msg.is_fd,
+                    is_rx=queue is not own,
+                    bitrate_switch=msg.bitrate_switch,
+                    error_state_indicator=msg.error_state_indicator,
+                )
+            )
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """The next frame that passes the filters, or None at once if there is none."""
+        if not self._open:
+            raise can.CanOperationError("Cannot operate on a closed bus")
+        queue = self._queue
+        while queue:
+            msg = queue.popleft()
+            if self._filters is None or self._matches_filters(msg):
+                return msg
+        return None
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return self.recv(timeout), True
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        if self._open:
+            self._open = False
+            self._peers.remove(self._queue)
+            if not self._peers:
+                _channels.pop(self.channel_id, None)
