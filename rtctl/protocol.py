@@ -19,7 +19,7 @@ from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rtctl.crc import TABLE
+from rtctl.crc import TABLE, chunk_tables, register_after_zeros
 from rtctl.errors import ProtocolError
 
 if TYPE_CHECKING:
@@ -90,6 +90,19 @@ class FrameLayout:
             crc = TABLE[crc ^ b]
         return crc ^ 0xFF
 
+    def _crc_expression(self, namespace: dict[str, Any]) -> str:
+        """The frame's CRC from `word` (its bytes as a little-endian integer) as one
+        expression of table lookups (rtctl.crc.chunk_tables); the tables go into `namespace`."""
+        nbytes = self.length - 1
+        constant = register_after_zeros(self._id_crc, nbytes) ^ 0xFF
+        terms = [str(constant)]
+        for j, table in enumerate(chunk_tables(nbytes)):
+            namespace[f"crc{j}"] = table
+            mask = 0xFFFF if 2 * j + 1 < nbytes else 0xFF
+            shift = f"(word >> {16 * j})" if j else "word"
+            terms.append(f"crc{j}[{shift} & {mask}]")
+        return " ^ ".join(terms)
+
     def _compile(
         self,
     ) -> tuple[Callable[..., bytes], Callable[[bytes | bytearray], tuple[Any, ...] | None]]:
@@ -101,16 +114,22 @@ class FrameLayout:
         args = [f"v{i}" for i in range(len(self.signals))]
         pack = [f"def pack({', '.join(args)}):", "    word = 0"]
         unpack = ["def unpack(data):", f"    if len(data) != {self.length}:", "        return None"]
-        if self.has_checksum:
-            unpack += ["    if data[-1] != checksum(data):", "        return None"]
         unpack.append("    word = int.from_bytes(data, 'little')")
+        namespace: dict[str, Any] = {}
+        if self.has_checksum:
+            crc = self._crc_expression(namespace)
+            top = 8 * (self.length - 1)
+            unpack += [f"    if word >> {top} != {crc}:", "        return None"]
         outs = []
         for i, sig in enumerate(self.signals):
             mask = (1 << sig.length) - 1
+            # As cantools encodes: (value - offset) / scale, rounded; a zero offset is left out
+            # (x - 0.0 is x, and x + 0.0 differs from x only in the sign of a zero).
+            shifted = f"(v{i} - {sig.offset!r})" if sig.offset else f"v{i}"
             if sig.integer:
                 pack.append(f"    r = round(v{i})")
             else:
-                pack.append(f"    r = round((v{i} - {sig.offset!r}) / {sig.scale!r})")
+                pack.append(f"    r = round({shifted} / {sig.scale!r})")
             pack += [
                 f"    r = {sig.raw_min} if r < {sig.raw_min} else "
                 f"({sig.raw_max} if r > {sig.raw_max} else r)",
@@ -119,14 +138,14 @@ class FrameLayout:
             unpack.append(f"    r{i} = (word >> {sig.start}) & {mask}")
             if sig.signed:
                 unpack.append(f"    if r{i} >= {1 << (sig.length - 1)}: r{i} -= {1 << sig.length}")
-            outs.append(f"r{i}" if sig.integer else f"r{i} * {sig.scale!r} + {sig.offset!r}")
-        pack.append(f"    data = word.to_bytes({self.length}, 'little')")
+            if sig.integer:
+                outs.append(f"r{i}")
+            else:
+                outs.append(f"r{i} * {sig.scale!r}" + (f" + {sig.offset!r}" if sig.offset else ""))
         if self.has_checksum:
-            pack.append("    return data[:-1] + bytes((checksum(data),))")
-        else:
-            pack.append("    return data")
+            pack.append(f"    word |= ({crc}) << {top}")
+        pack.append(f"    return word.to_bytes({self.length}, 'little')")
         unpack.append(f"    return ({', '.join(outs)},)")
-        namespace: dict[str, Any] = {"checksum": self.checksum}
         source = "\n".join(pack) + "\n\n" + "\n".join(unpack)
         exec(compile(source, f"<rtctl/protocol.py codec {self.name}>", "exec"), namespace)
         return namespace["pack"], namespace["unpack"]

@@ -24,6 +24,7 @@ from collections import deque
 from typing import Any
 
 import can
+from can import Message
 from can.bus import BusABC
 
 # channel -> the receive queues of the buses joined to it
@@ -58,20 +59,21 @@ class LockstepBus(BusABC):
         for queue in self._peers:
             if queue is own and not self.receive_own_messages:
                 continue
+            # Positional: python-can's constructor with twelve keywords costs twice as much.
             queue.append(
-                can.Message(
-                    timestamp=timestamp,
-                    arbitration_id=msg.arbitration_id,
-                    is_extended_id=msg.is_extended_id,
-                    is_remote_frame=msg.is_remote_frame,
-                    is_error_frame=msg.is_error_frame,
-                    channel=self.channel_id,
-                    dlc=msg.dlc,
-                    data=bytearray(msg.data),  # a copy: senders reuse and refill their frames
-                    is_fd=msg.is_fd,
-                    is_rx=queue is not own,
-                    bitrate_switch=msg.bitrate_switch,
-                    error_state_indicator=msg.error_state_indicator,
+                Message(
+                    timestamp,
+                    msg.arbitration_id,
+                    msg.is_extended_id,
+                    msg.is_remote_frame,
+                    msg.is_error_frame,
+                    self.channel_id,
+                    msg.dlc,
+                    bytearray(msg.data),  # a copy: senders reuse and refill their frames
+                    msg.is_fd,
+                    queue is not own,  # is_rx
+                    msg.bitrate_switch,
+                    msg.error_state_indicator,
                 )
             )
 

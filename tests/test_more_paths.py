@@ -87,7 +87,6 @@ def test_bench_pieces_report_sane_figures() -> None:
     speed = lockstep_speed(0.5, 1)
     assert set(speed) == {"logging_on", "logging_off", "floor_no_can", "can_path_vs_floor"}
     assert all(math.isfinite(v) and v > 0 for v in speed.values())
-    assert speed["can_path_vs_floor"] == pytest.approx(
-        speed["floor_no_can"] / speed["logging_off"])
+    assert speed["can_path_vs_floor"] == pytest.approx(speed["floor_no_can"] / speed["logging_off"])
     logger = logger_headroom(cycles=2000)
     assert logger["dropped"] == 0 and logger["messages_per_cycle"] == pytest.approx(7, abs=0.1)

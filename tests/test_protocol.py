@@ -58,6 +58,50 @@ def test_agrees_with_cantools(frame: FrameLayout, data: st.DataObject) -> None:
 
 
 @pytest.mark.parametrize("frame", [f for f in FRAMES if f.has_checksum], ids=lambda f: f.name)
+@given(data=st.data())
+def test_table_checksum_is_crc8_over_id_and_payload(
+    frame: FrameLayout, data: st.DataObject
+) -> None:
+    """The codecs compute the CRC from the packed integer with chunk tables; it must be the
+    plain byte-by-byte CRC-8/SAE-J1850 over the id (low, high) and the payload."""
+    packed = frame.pack(*data.draw(_values(frame)))
+    fid = frame.frame_id
+    assert packed[-1] == crc8_j1850(bytes((fid & 0xFF, fid >> 8)) + packed[:-1])
+
+
+OFFSET_DBC = """VERSION ""
+BU_: A B
+BO_ 291 Odd: 5 A
+ SG_ Temperature : 0|10@1- (0.5,-40) [-296|215.5] "degC" B
+ SG_ Level : 10|14@1+ (0.01,2.5) [2.5|166.33] "" B
+ SG_ Mode : 24|3@1+ (1,0) [0|7] "" B
+ SG_ Checksum : 32|8@1+ (1,0) [0|255] "" B
+"""
+
+
+@given(data=st.data())
+def test_offsets_and_odd_lengths_agree_with_cantools(data: st.DataObject) -> None:
+    """The shipped DBC has no offsets and only 8-byte checked frames; a 5-byte frame with
+    offset signals exercises the other branches of the code generator."""
+    from rtctl.protocol import _layout_from_cantools
+
+    db = cantools.database.load_string(OFFSET_DBC, database_format="dbc")
+    msg = db.get_message_by_name("Odd")
+    frame = _layout_from_cantools(msg)
+    values = data.draw(_values(frame))
+    ours = frame.pack(*values)
+    assert ours[-1] == crc8_j1850(bytes((291 & 0xFF, 291 >> 8)) + ours[:-1])
+    decoded = db.decode_message(msg.frame_id, ours, scaling=True, decode_choices=False)
+    unpacked = frame.unpack(ours)
+    assert unpacked is not None
+    for name, value in zip(frame.names, unpacked, strict=True):
+        assert decoded[name] == pytest.approx(value, abs=1e-9), name
+    assert db.encode_message(msg.frame_id, dict(decoded), scaling=True) == ours
+    for v, d, sig in zip(values, unpacked, frame.signals, strict=True):
+        assert abs(d - v) <= sig.scale / 2 * (1 + 1e-9), sig.name
+
+
+@pytest.mark.parametrize("frame", [f for f in FRAMES if f.has_checksum], ids=lambda f: f.name)
 def test_every_single_bit_error_is_caught(frame: FrameLayout) -> None:
     good = frame.pack(*[1] * len(frame.signals))
     assert frame.unpack(good) is not None
