@@ -7,6 +7,7 @@ the loop's back; the driver and the simulated device are handed `now`.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Protocol
 
 
@@ -20,10 +21,17 @@ class LoopClock(Protocol):
 
 
 class LockstepClock:
-    """Virtual time: waiting is instant, and time is exactly the deadline waited for."""
+    """Virtual time: waiting is instant, and time is exactly the deadline waited for.
 
-    def __init__(self) -> None:
+    `pace`, if given, is what keeps a lockstep run from outrunning its logger: it blocks
+    until the logger has room and returns how many more cycles may run before it must be
+    asked again (see Recorder.wait_for_room). Virtual time may wait; a record may not be lost.
+    """
+
+    def __init__(self, pace: Callable[[], int] | None = None) -> None:
         self.t = 0.0
+        self.pace = pace
+        self._cycles_allowed = 0
 
     def restart(self) -> None:
         self.t = 0.0
@@ -32,6 +40,10 @@ class LockstepClock:
         return self.t
 
     def wait_until(self, deadline: float) -> float:
+        if self.pace is not None:
+            if self._cycles_allowed <= 0:
+                self._cycles_allowed = self.pace()
+            self._cycles_allowed -= 1
         if deadline > self.t:
             self.t = deadline
         return self.t

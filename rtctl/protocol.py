@@ -109,8 +109,9 @@ class FrameLayout:
         """Build `pack(v0, v1, ...)` and `unpack(data)` as straight-line code with this
         frame's shifts, masks and scales as constants, as moteus builds its codecs once at
         import: the generic loop over signals costs twice as much, three frames a cycle.
-        `pack` saturates each value to its signal's raw range; `unpack` returns None when the
-        length or the checksum is wrong."""
+        `pack` saturates each value to its signal's raw range; integer signals (scale 1,
+        offset 0: counters, states, flags) take an int or a bool as it is. `unpack` returns
+        None when the length or the checksum is wrong."""
         args = [f"v{i}" for i in range(len(self.signals))]
         pack = [f"def pack({', '.join(args)}):", "    word = 0"]
         unpack = ["def unpack(data):", f"    if len(data) != {self.length}:", "        return None"]
@@ -127,7 +128,7 @@ class FrameLayout:
             # (x - 0.0 is x, and x + 0.0 differs from x only in the sign of a zero).
             shifted = f"(v{i} - {sig.offset!r})" if sig.offset else f"v{i}"
             if sig.integer:
-                pack.append(f"    r = round(v{i})")
+                pack.append(f"    r = v{i}")  # counters, states, flags: int or bool
             else:
                 pack.append(f"    r = round({shifted} / {sig.scale!r})")
             pack += [

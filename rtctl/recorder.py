@@ -1,8 +1,10 @@
 """The recorder: a separate process that drains the rings into an MCAP file.
 
-The loop never waits on it: rows go through shared-memory rings (see ring.py) and the rare
-events through a pipe. MCAP encoding, JSON and zstd compression all happen here, on the other
-core, away from the loop's GIL.
+In real time the loop never waits on it: rows go through shared-memory rings (see ring.py)
+and the rare events through a pipe; a full ring drops and counts. In lockstep, where time is
+virtual and may wait, the loop waits for room instead (`wait_for_room`), so nothing is lost
+however far the loop outruns the writer. MCAP encoding, JSON and zstd compression all happen
+here, on the other core, away from the loop's GIL.
 """
 
 from __future__ import annotations
@@ -25,6 +27,11 @@ from rtctl.errors import RecorderError
 from rtctl.ring import RingSpec, ShmRing
 
 BATCH_ROWS = 512  # rows taken from one ring before looking at the others
+# Frames one cycle can log, at most: SYNC, command and heartbeat sent; feedback, a duplicate,
+# a delayed one, status, heartbeat and an error frame received. Lockstep pacing keeps room
+# for this many per cycle.
+FRAMES_PER_CYCLE = 16
+PACE_SLEEP_S = 0.0005
 IDLE_SLEEP_S = 0.002
 # The file is flushed (chunk closed, written, OS buffers flushed) at least this often, so a
 # process killed outright leaves everything up to the last flush readable.
@@ -98,6 +105,33 @@ class Recorder:
                 reply = {"error": "recorder: the recorder process died"}
             self._failure = str(reply.get("error", "recorder: unexpected message"))
         return self._failure
+
+    def room(self) -> int:
+        """Cycles the loop can run before some ring could fill (a cycle writes one cycle row,
+        one plant row and at most FRAMES_PER_CYCLE frames)."""
+        free = self.cycle.capacity - self.cycle.pending()
+        if self.plant is not None:
+            free = min(free, self.plant.capacity - self.plant.pending())
+        if self.can is not None:
+            free = min(free, (self.can.capacity - self.can.pending()) // FRAMES_PER_CYCLE)
+        return free
+
+    def wait_for_room(self) -> int:
+        """Lockstep's pace (LockstepClock): return at once while the rings have room, else
+        wait until the recorder has freed a quarter of them, so that a loop faster than its
+        logger runs in bursts instead of polling every cycle. Returns the cycles that may run
+        before asking again. A failed or dead recorder is not waited for: the loop learns of
+        the failure from `failure()` and stops."""
+        room = self.room()
+        if room > 1:
+            return room - 1
+        wanted = max(2, self.cycle.capacity // 4)
+        while room < wanted:
+            if self.failure() is not None or not self._process.is_alive():
+                return max(room - 1, 1)
+            time.sleep(PACE_SLEEP_S)
+            room = self.room()
+        return room - 1
 
     def _release(self) -> None:
         for ring in (self.cycle, self.plant, self.can):

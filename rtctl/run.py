@@ -20,7 +20,7 @@ from rtctl.errors import RecorderError
 from rtctl.hal import Backend, LinkCounters, backend_factory
 from rtctl.loop import ControlLoop, LoopStats, StopFlag
 from rtctl.observers import make_observer
-from rtctl.recorder import Recorder, RecorderStats
+from rtctl.recorder import FRAMES_PER_CYCLE, Recorder, RecorderStats
 from rtctl.references import make_reference
 
 
@@ -119,7 +119,7 @@ def _make_recorder(config: RunConfig, out: Path, lockstep: bool, rerun: str) -> 
         out,
         {"config": config_to_yaml(config), "version": __version__},
         cycle_capacity=capacity,
-        can_capacity=8 * capacity,
+        can_capacity=FRAMES_PER_CYCLE * capacity,
         with_plant=config.backend != "can",
         with_can=config.log.can_frames,
         time_base_ns=0 if lockstep else time.time_ns(),
@@ -146,6 +146,8 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
             rerun_mode, rerun_server, rerun_url = _rerun_sink(config)
             recorder = _make_recorder(config, out, lockstep, rerun_mode)
             recorder.start()
+            if isinstance(clock, LockstepClock):
+                clock.pace = recorder.wait_for_room
         backend: Backend | None = None
         interrupted = False
         wall0 = time.perf_counter()

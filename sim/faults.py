@@ -44,6 +44,18 @@ class FaultInjector:
             )
         )
 
+        # Timed faults (silence, amplifier fault, encoder jump or freeze): the device asks
+        # about them each cycle only when one is configured.
+        self.any_timed = any(
+            at is not None
+            for at in (
+                cfg.silent_at_s,
+                cfg.amplifier_fault_at_s,
+                cfg.encoder_jump_at_s,
+                cfg.freeze_encoder_at_s,
+            )
+        )
+
     def _chance(self, stream: int, p: float) -> bool:
         return p > 0.0 and self._streams[stream].random() < p
 

@@ -197,7 +197,8 @@ class SimRigDevice:
         if self.state == AMP_ENABLED and t - self._last_command_time > s.command_timeout_s:
             self.counters.watchdog_trips += 1
             self._fault(FAULT_COMMAND_TIMEOUT)
-        if faults.amplifier_fault(t):
+        timed = faults.any_timed
+        if timed and faults.amplifier_fault(t):
             self._fault(FAULT_OVERCURRENT)
         plant = self.plant
         if dt > 0.0:
@@ -214,9 +215,10 @@ class SimRigDevice:
         else:
             velocity = (counts - self._last_counts) / self._counts_per_rad / dt
         self._last_counts = counts
-        if faults.silent(t):
-            return
-        counts, velocity = faults.encoder(t, counts, velocity)
+        if timed:
+            if faults.silent(t):
+                return
+            counts, velocity = faults.encoder(t, counts, velocity)
         wrapped = (counts + _HALF) % _WRAP - _HALF
         p = self.protocol
         send = self.bus.send
