@@ -90,17 +90,21 @@ def read_config(path: str | Path) -> dict[str, Any]:
 # decompressed once and the payloads of the wanted channels are gathered with numpy by those
 # offsets, with no Python step per message; their JSON is then turned into numbers by C-level
 # byte operations (see `numeric_columns`). It reads only the record framing and the fields of
-# Channel, Chunk and MessageIndex records, and stops quietly at a truncated tail, keeping every
-# complete chunk.
+# Channel, Chunk, MessageIndex and Footer records, and stops quietly at a truncated tail,
+# keeping every complete chunk.
 
 _MAGIC = b"\x89MCAP0\r\n"
 _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_MESSAGE_INDEX = 0x04, 0x05, 0x06, 0x07
 _OP_METADATA = 0x0C
+_OP_FOOTER = 0x02
 _MESSAGE_HEADER = 22  # channel id u16, sequence u32, log time u64, publish time u64
 
 
-def _channels_in(records: memoryview, channels: dict[int, str]) -> None:
-    """Channel records at the head of a chunk (they precede its first message)."""
+def _channels_in(records: memoryview, channels: dict[int, str], until: int | None = None) -> None:
+    """Collect the Channel records among `records` (a chunk's, or the summary section's),
+    stopping once channel `until` is known. A writer may put a channel's record anywhere
+    before its first message: at the head of the first chunk, or in the chunk where the
+    channel is first used; it is found early there, so the scan is short."""
     import struct
 
     pos = 0
@@ -110,9 +114,22 @@ def _channels_in(records: memoryview, channels: dict[int, str]) -> None:
         if op == _OP_CHANNEL:
             cid, _schema, tlen = struct.unpack_from("<HHI", records, pos + 9)
             channels[cid] = bytes(records[pos + 17 : pos + 17 + tlen]).decode()
-        elif op == _OP_MESSAGE:
-            return
+            if cid == until:
+                return
         pos += 9 + length
+
+
+def _summary_channels(data: memoryview, channels: dict[int, str]) -> None:
+    """The channels listed in a finished file's summary section; nothing for a file cut
+    short (no footer)."""
+    import struct
+
+    footer = len(data) - 8 - 29  # Footer record (opcode, length, 20 bytes), then magic
+    if footer < 8 or bytes(data[-8:]) != _MAGIC or data[footer] != _OP_FOOTER:
+        return
+    (summary_start,) = struct.unpack_from("<Q", data, footer + 9)
+    if 8 <= summary_start < footer:
+        _channels_in(data[summary_start:footer], channels)
 
 
 def _gather(records: Any, offsets: Any) -> bytes:
@@ -155,6 +172,7 @@ def read_topic_bytes(
     if bytes(data[:8]) != _MAGIC:
         raise ValueError(f"{path} is not an MCAP file")
     channels: dict[int, str] = {}
+    _summary_channels(data, channels)
     records: Any = None
     base: int | None = None
     lo = -1 if t_from is None else round(t_from * 1e9)
@@ -179,13 +197,13 @@ def read_topic_bytes(
                 )
             elif compression:
                 raise ValueError(f"unsupported chunk compression {compression!r}")
-            if not channels:
-                _channels_in(raw, channels)
             if base is None:
                 (base,) = struct.unpack_from("<Q", data, body)  # its first message's time
             records = np.frombuffer(raw, dtype=np.uint8)
         elif op == _OP_MESSAGE_INDEX and records is not None:
             (cid,) = struct.unpack_from("<H", data, body)
+            if cid not in channels:
+                _channels_in(memoryview(records), channels, until=cid)
             topic = channels.get(cid)
             if topic in wanted:
                 (nbytes,) = struct.unpack_from("<I", data, body + 2)

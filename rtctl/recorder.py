@@ -10,6 +10,8 @@ here, on the other core, away from the loop's GIL.
 from __future__ import annotations
 
 import contextlib
+import io
+import logging
 import multiprocessing as mp
 import os
 import signal
@@ -36,6 +38,7 @@ IDLE_SLEEP_S = 0.002
 # The file is flushed (chunk closed, written, OS buffers flushed) at least this often, so a
 # process killed outright leaves everything up to the last flush readable.
 FLUSH_INTERVAL_S = 0.5
+CHUNK_BYTES = 1 << 20  # uncompressed, as the mcap libraries default
 
 
 @dataclass
@@ -109,11 +112,11 @@ class Recorder:
     def room(self) -> int:
         """Cycles the loop can run before some ring could fill (a cycle writes one cycle row,
         one plant row and at most FRAMES_PER_CYCLE frames)."""
-        free = self.cycle.capacity - self.cycle.pending()
+        free = self.cycle.free()
         if self.plant is not None:
-            free = min(free, self.plant.capacity - self.plant.pending())
+            free = min(free, self.plant.free())
         if self.can is not None:
-            free = min(free, (self.can.capacity - self.can.pending()) // FRAMES_PER_CYCLE)
+            free = min(free, self.can.free() // FRAMES_PER_CYCLE)
         return free
 
     def wait_for_room(self) -> int:
@@ -211,38 +214,137 @@ class Recorder:
 # -- the recorder process ------------------------------------------------------------------------
 
 
-class _McapSink:
-    def __init__(self, path: str, metadata: dict[str, str], time_base_ns: int) -> None:
-        from mcap.writer import CompressionType, Writer
+class _GuardedFile(io.RawIOBase):
+    """The file the MCAP writer writes through, keeping the first OSError it met: the writer
+    reports a failed write only as "a write method failed", and the reason a user needs
+    ("No space left on device") would be lost."""
 
-        self._file = open(path, "wb")  # noqa: SIM115 (closed in finish)
-        self.writer = Writer(self._file, compression=CompressionType.ZSTD)
-        self.writer.start(profile="", library="rtctl")
-        self.channels: dict[str, int] = {}
+    def __init__(self, path: str) -> None:
+        super().__init__()
+        self._file = open(path, "wb")  # noqa: SIM115 (closed in close)
+        self.error: OSError | None = None
+
+    def _guard(self, call: Callable[..., Any], *args: Any) -> Any:
+        try:
+            return call(*args)
+        except OSError as exc:
+            if self.error is None:
+                self.error = exc
+            raise
+
+    def write(self, data: Any) -> int:
+        written: int = self._guard(self._file.write, data)
+        return written
+
+    def seek(self, offset: int, whence: int = os.SEEK_SET) -> int:
+        position: int = self._guard(self._file.seek, offset, whence)
+        return position
+
+    def tell(self) -> int:
+        position: int = self._guard(self._file.tell)
+        return position
+
+    def flush(self) -> None:
+        if not self._file.closed:  # RawIOBase.close flushes, after ours has closed the file
+            self._guard(self._file.flush)
+
+    def writable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):  # the error, if any, is already kept
+            self._file.close()
+        super().close()
+
+
+class _WriterErrors(logging.Handler):
+    """The MCAP writer logs, rather than raises, a write that fails while logging a message;
+    keep the first such report for the failure message and print nothing."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.first: str | None = None
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if self.first is None:
+            self.first = record.getMessage()
+
+
+class _McapSink:
+    """MCAP through the Foxglove SDK's writer (Rust): about 1 µs a message, where the mcap
+    package's pure-Python writer takes about 6 µs, and a lockstep run writes 7 messages a
+    cycle at 20 000 cycles a second. A chunk closes at CHUNK_BYTES or at the next `flush`
+    (every FLUSH_INTERVAL_S), whichever comes first: what a killed process can lose.
+
+    The writer logs, rather than raises, a write that fails inside `write`; `error()` tells,
+    and the recorder asks after each block."""
+
+    def __init__(self, path: str, metadata: dict[str, str], time_base_ns: int) -> None:
+        import foxglove
+        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
+        self._errors = _WriterErrors()
+        log = logging.getLogger("foxglove")
+        log.addHandler(self._errors)
+        log.propagate = False
+        self.path = path
+        self._file = _GuardedFile(path)
+        self._context = foxglove.Context()
+        self.channels: dict[str, Callable[..., None]] = {}
         self.counts: dict[str, int] = {}
-        for topic, (name, schema) in topics.SCHEMAS.items():
-            sid = self.writer.register_schema(name=name, encoding="jsonschema", data=schema)
-            self.channels[topic] = self.writer.register_channel(
-                topic=topic, message_encoding="json", schema_id=sid
+        try:
+            self.writer = foxglove.open_mcap(
+                self._file,
+                context=self._context,
+                writer_options=MCAPWriteOptions(
+                    compression=MCAPCompression.Zstd,
+                    chunk_size=CHUNK_BYTES,
+                    compression_threads=0,  # this process is the logger's one core
+                ),
             )
-            self.counts[topic] = 0
-        self.writer.add_metadata("rtctl", metadata)
+            for topic, (name, schema) in topics.SCHEMAS.items():
+                channel = foxglove.Channel(
+                    topic,
+                    schema=foxglove.Schema(name=name, encoding="jsonschema", data=schema),
+                    message_encoding="json",
+                    context=self._context,
+                )
+                self.channels[topic] = channel.base.log  # bytes in, no JSON re-encoding
+                self.counts[topic] = 0
+            self.writer.write_metadata("rtctl", metadata)
+        except RuntimeError as exc:  # FoxgloveError: the start of the file could not be written
+            raise OSError(self.error() or str(exc)) from None
         self.time_base_ns = time_base_ns
 
     def write(self, topic: str, t: float, payload: bytes) -> None:
-        seq = self.counts[topic]
-        self.counts[topic] = seq + 1
-        stamp = self.time_base_ns + round(t * 1e9)
-        self.writer.add_message(self.channels[topic], stamp, payload, stamp, seq)
+        self.counts[topic] += 1
+        self.channels[topic](payload, self.time_base_ns + round(t * 1e9))
+
+    def error(self) -> str | None:
+        """Why writing failed, if it did: the OS's reason when there is one."""
+        if self._file.error is not None:
+            return self._file.error.strerror or str(self._file.error)
+        return self._errors.first
 
     def flush(self) -> None:
-        self.writer.flush()  # type: ignore[no-untyped-call]
-        self._file.flush()
+        try:
+            self.writer.flush()
+        except RuntimeError as exc:  # FoxgloveError
+            raise OSError(self.error() or str(exc)) from None
+        if self.error() is not None:
+            raise OSError(self.error())
 
     def finish(self) -> int:
-        self.writer.finish()  # type: ignore[no-untyped-call]
-        self._file.close()
-        return os.path.getsize(self._file.name)
+        try:
+            self.writer.close()
+        except RuntimeError as exc:
+            raise OSError(self.error() or str(exc)) from None
+        finally:
+            self._file.close()
+        return os.path.getsize(self.path)
 
 
 def _write_cycles(sink: _McapSink, block: Any) -> None:
@@ -354,12 +456,22 @@ def _recorder_main(
             )
             if (spec := specs[key]) is not None
         ]
+    except OSError as exc:  # the file: refused before the run starts
+        reason = exc.strerror or str(exc)
+        conn.send_bytes(orjson.dumps({"error": f"recorder: cannot write {path}: {reason}"}))
+        return
     except Exception as exc:  # report, don't die silently: the parent is waiting
         conn.send_bytes(orjson.dumps({"error": f"recorder: {exc}"}))
         return
     conn.send_bytes(orjson.dumps({"ok": True}))
     stopping = False
     failed = False
+
+    def fail(reason: str) -> None:
+        nonlocal failed
+        failed = True  # keep draining the rings so the loop never sees them full
+        conn.send_bytes(orjson.dumps({"error": f"recorder: cannot write {path}: {reason}"}))
+
     next_flush = time.monotonic() + FLUSH_INTERVAL_S
     while True:
         moved = 0
@@ -368,13 +480,9 @@ def _recorder_main(
             if len(block) and stream is not None:
                 _to_rerun(stream, writer, block)
             if len(block) and not failed:
-                try:
-                    writer(sink, block)
-                except OSError as exc:
-                    failed = True  # keep draining the rings so the loop never sees them full
-                    conn.send_bytes(
-                        orjson.dumps({"error": f"recorder: cannot write {path}: {exc.strerror}"})
-                    )
+                writer(sink, block)
+                if (problem := sink.error()) is not None:
+                    fail(problem)
             moved += len(block)
         try:
             while conn.poll():
@@ -399,10 +507,7 @@ def _recorder_main(
             try:
                 sink.flush()
             except OSError as exc:
-                failed = True
-                conn.send_bytes(
-                    orjson.dumps({"error": f"recorder: cannot write {path}: {exc.strerror}"})
-                )
+                fail(str(exc))
         if not moved:
             if stopping:
                 break

@@ -4,10 +4,16 @@ The producer pushes a record with one `struct.pack_into` and a counter store: no
 allocation beyond the argument tuple, never a wait. When the ring is full the record is dropped
 and counted; the consumer (the recorder process) reads whole blocks as numpy arrays.
 
-Layout: a 64-byte header of uint64 counters (written, read, dropped), then capacity records.
-The producer writes the record before it publishes the new write count, and the consumer
-copies records out before it publishes the new read count; aligned 8-byte stores are atomic on
-the platforms this runs on, so neither side ever sees a half-published counter.
+Layout: a header of uint64 counters (written, read, dropped), each on its own 64-byte cache
+line, then capacity records. The producer writes the record before it publishes the new write
+count, and the consumer copies records out before it publishes the new read count; aligned
+8-byte stores are atomic on the platforms this runs on, so neither side ever sees a
+half-published counter.
+
+The producer keeps its own copy of the write count and of the last read count it saw, and
+reads the consumer's count only when its copy says the ring is full: every read of a line the
+other core has just written is a cache miss, and the counters once shared one line, so each
+push and each take bounced it between the cores.
 """
 
 from __future__ import annotations
@@ -19,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
-HEADER_BYTES = 64
-WRITTEN, READ, DROPPED = 0, 1, 2
+HEADER_BYTES = 192
+WRITTEN, READ, DROPPED = 0, 8, 16  # uint64 indexes: one 64-byte line each
 
 
 @dataclass(frozen=True)
@@ -65,6 +71,11 @@ class ShmRing:
         self._records = np.ndarray(
             (capacity,), dtype=np.dtype(layout.dtype), buffer=buf, offset=HEADER_BYTES
         )
+        # Each side's own copies (see the module's docstring); a ring object is either the
+        # producer's or the consumer's.
+        self._written = int(self._header[WRITTEN])
+        self._read_seen = int(self._header[READ])
+        self._dropped = int(self._header[DROPPED])
 
     @classmethod
     def create(cls, layout: RecordLayout, capacity: int) -> ShmRing:
@@ -92,14 +103,23 @@ class ShmRing:
 
     # -- producer ----------------------------------------------------------------------------
     def push(self, *values: Any) -> bool:
-        header = self._header
-        written = header[WRITTEN]
-        if written - header[READ] >= self.capacity:
-            header[DROPPED] += 1
-            return False
-        self._pack_into(self._buf, HEADER_BYTES + (written % self.capacity) * self._size, *values)
-        header[WRITTEN] = written + 1
+        written = self._written
+        capacity = self.capacity
+        if written - self._read_seen >= capacity:
+            self._read_seen = self._header[READ]
+            if written - self._read_seen >= capacity:
+                self._dropped += 1
+                self._header[DROPPED] = self._dropped
+                return False
+        self._pack_into(self._buf, HEADER_BYTES + (written % capacity) * self._size, *values)
+        self._written = written = written + 1
+        self._header[WRITTEN] = written
         return True
+
+    def free(self) -> int:
+        """Records the producer can push before the ring is full."""
+        self._read_seen = self._header[READ]
+        return self.capacity - (self._written - self._read_seen)
 
     # -- consumer ----------------------------------------------------------------------------
     def pending(self) -> int:
@@ -108,7 +128,7 @@ class ShmRing:
     def take(self, limit: int | None = None) -> np.ndarray:
         """Copy out up to `limit` waiting records, oldest first, and release them."""
         header = self._header
-        read = header[READ]
+        read = self._read_seen  # the consumer's own count: it alone writes READ
         count = header[WRITTEN] - read
         if limit is not None:
             count = min(count, limit)
@@ -118,6 +138,7 @@ class ShmRing:
             block = self._records[start:end].copy()
         else:
             block = np.concatenate((self._records[start:], self._records[: end - self.capacity]))
+        self._read_seen = read + count
         header[READ] = read + count
         return block
 

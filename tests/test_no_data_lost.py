@@ -85,7 +85,7 @@ def test_killed_controller_leaves_a_finished_file(tmp_path: Path) -> None:
 def test_killed_process_group_leaves_everything_up_to_the_last_flush(tmp_path: Path) -> None:
     out = tmp_path / "run.mcap"
     proc = start(out)
-    wait_for_data(out, proc, size=400_000)
+    wait_for_data(out, proc, size=3_000_000)  # several chunks, each closed by a flush
     os.killpg(proc.pid, signal.SIGKILL)  # controller and recorder at once
     proc.wait(timeout=30)
     time.sleep(0.5)
@@ -95,7 +95,7 @@ def test_killed_process_group_leaves_everything_up_to_the_last_flush(tmp_path: P
     assert recovered > 1000  # ...yet every flushed chunk reads back, in order
 
 
-def test_full_disk_during_the_run_is_a_safe_stop(tmp_path: Path) -> None:
+def test_an_unwritable_file_is_refused_before_anything_moves() -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "rtctl", "run", "--duration", "30", "--out", "/dev/full"],
         capture_output=True,
@@ -103,13 +103,37 @@ def test_full_disk_during_the_run_is_a_safe_stop(tmp_path: Path) -> None:
         timeout=120,
     )
     assert proc.returncode == 1
+    assert proc.stderr.strip() == "rtctl: recorder: cannot write /dev/full: No space left on device"
+    assert proc.stdout == ""
+
+
+def _file_size_limit(limit: int) -> None:
+    # Writes past the limit then fail with EFBIG (Python ignores SIGXFSZ, and so does the
+    # recorder it spawns, which inherits the limit): a disk that fills mid-run.
+    import resource
+
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+
+def test_a_disk_that_fills_during_the_run_is_a_safe_stop(tmp_path: Path) -> None:
+    out = tmp_path / "run.mcap"
+    proc = subprocess.run(
+        [sys.executable, "-m", "rtctl", "run", "--duration", "600", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        preexec_fn=lambda: _file_size_limit(3_000_000),
+    )
+    assert proc.returncode == 1, proc.stderr
     lines = proc.stderr.strip().splitlines()
-    assert (
-        lines[0] == "rtctl: recorder: cannot write /dev/full: No space left on device; "
+    assert lines[0] == (
+        f"rtctl: recorder: cannot write {out}: File too large; "
         "the file keeps what was written before"
     )
-    assert lines[1].startswith("rtctl: safe stop: recorder: cannot write /dev/full")
+    assert lines[1].startswith(f"rtctl: safe stop: recorder: cannot write {out}")
     assert "Traceback" not in proc.stderr
+    assert 0 < out.stat().st_size <= 3_000_000
+    assert contiguous_cycles(out) > 1000  # what was written before the disk filled reads back
 
 
 def test_a_second_signal_stops_at_once_and_keeps_what_was_flushed(tmp_path: Path) -> None:
