@@ -27,8 +27,8 @@ import can
 from can import Message
 from can.bus import BusABC
 
-# channel -> the receive queues of the buses joined to it
-_channels: dict[Any, list[deque[can.Message]]] = {}
+# channel -> the buses joined to it
+_channels: dict[Any, list[LockstepBus]] = {}
 
 
 class LockstepBus(BusABC):
@@ -47,18 +47,19 @@ class LockstepBus(BusABC):
         # A bounded queue drops its oldest frames when full, as a controller's receive FIFO
         # (and python-can's virtual bus) does.
         self._queue: deque[can.Message] = deque(maxlen=rx_queue_size or None)
-        self._peers = _channels.setdefault(channel, [])
-        self._peers.append(self._queue)
+        # Where this bus's frames go, (queue, is_rx), kept current as buses join and leave so
+        # that a send does not sort the channel's members each time.
+        self._targets: list[tuple[deque[can.Message], bool]] = []
+        self._members = _channels.setdefault(channel, [])
+        self._members.append(self)
+        _route(self._members)
         self._open = True
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if not self._open:
             raise can.CanOperationError("Cannot operate on a closed bus")
         timestamp = time.time()
-        own = self._queue
-        for queue in self._peers:
-            if queue is own and not self.receive_own_messages:
-                continue
+        for queue, is_rx in self._targets:
             # Positional: python-can's constructor with twelve keywords costs twice as much.
             queue.append(
                 Message(
@@ -71,7 +72,7 @@ class LockstepBus(BusABC):
                     msg.dlc,
                     bytearray(msg.data),  # a copy: senders reuse and refill their frames
                     msg.is_fd,
-                    queue is not own,  # is_rx
+                    is_rx,
                     msg.bitrate_switch,
                     msg.error_state_indicator,
                 )
@@ -95,6 +96,16 @@ class LockstepBus(BusABC):
         super().shutdown()
         if self._open:
             self._open = False
-            self._peers.remove(self._queue)
-            if not self._peers:
+            self._members.remove(self)
+            _route(self._members)
+            if not self._members:
                 _channels.pop(self.channel_id, None)
+
+
+def _route(members: list[LockstepBus]) -> None:
+    for bus in members:
+        bus._targets = [
+            (other._queue, other is not bus)
+            for other in members
+            if other is not bus or bus.receive_own_messages
+        ]
