@@ -27,6 +27,13 @@ from rtctl.protocol import (
     set_payload,
 )
 
+# Module constants: an enum member is an attribute lookup on its class at each return.
+_OK, _NO_FEEDBACK, _INACTIVE, _BUS_ERROR = (
+    Status.OK,
+    Status.NO_FEEDBACK,
+    Status.INACTIVE,
+    Status.BUS_ERROR,
+)
 _WRAP = 1 << 24
 _HALF = 1 << 23
 HEARTBEAT_PERIOD_S = 0.1
@@ -129,11 +136,11 @@ class CanServoDriver:
     # -- cycle -------------------------------------------------------------------------------
     def read(self) -> Status:
         if not self._configured:
-            return Status.INACTIVE
+            return _INACTIVE
         self._sync_counter = counter = (self._sync_counter + 1) & 0xFF
         set_payload(self._sync, self._sync_payloads[counter])
         if not self._send(self._sync):
-            return Status.BUS_ERROR
+            return _BUS_ERROR
         self.counters.syncs += 1
         t_sync = time.monotonic()
         if self.pump is not None:
@@ -162,9 +169,9 @@ class CanServoDriver:
                 got_status = self._status_fresh = True
         if not got_feedback:
             self.counters.lost_feedback += 1
-            return Status.NO_FEEDBACK
+            return _NO_FEEDBACK
         self.counters.feedback += 1
-        return Status.OK
+        return _OK
 
     def request_fault_reset(self) -> None:
         self._fault_reset_requested = True
@@ -177,7 +184,7 @@ class CanServoDriver:
         for."""
         if not self._active:
             self.counters.refused_commands += 1
-            return Status.INACTIVE
+            return _INACTIVE
         if not math.isfinite(command):
             command = 0.0
         state = self.measurement.amplifier_state
@@ -194,7 +201,7 @@ class CanServoDriver:
             # On a fixed schedule: t + period would drift by up to a cycle per beat.
             self._next_heartbeat = max(self._next_heartbeat + HEARTBEAT_PERIOD_S, t)
             self._send_heartbeat(NODE_OPERATIONAL)
-        return Status.OK if ok else Status.BUS_ERROR
+        return _OK if ok else _BUS_ERROR
 
     # -- frames ------------------------------------------------------------------------------
     def _accept(self, msg: can.Message, counter: int) -> int:

@@ -96,6 +96,7 @@ class SimRigDevice:
         self._heartbeat_counter = 0
         self._held: list[can.Message] = []  # delayed feedback, sent at the next SYNC
         self._counts_per_rad = settings.counts_per_rev / (2.0 * math.pi)
+        self._ideal_velocity = settings.velocity_mode == "ideal"
         p = protocol
 
         def frame(layout_id: int, length: int) -> can.Message:
@@ -115,9 +116,10 @@ class SimRigDevice:
     def service(self) -> None:
         """Handle every frame already waiting (lockstep: called by the driver's pump)."""
         recv = self.bus.recv
+        handle = self.handle
         msg = recv(0.0)
         while msg is not None:
-            self.handle(msg)
+            handle(msg)
             msg = recv(0.0)
 
     def serve_forever(self, stop: threading.Event, poll_s: float = 0.05) -> None:
@@ -185,11 +187,12 @@ class SimRigDevice:
     def _on_sync(self, counter: int) -> None:
         s = self.settings
         faults = self.faults
+        lockstep = s.lockstep
         self.counters.syncs += 1
         t = self.now()
         if self._last_sync_time is None:
             dt = 0.0
-        elif s.lockstep:
+        elif lockstep:
             dt = s.period_s
         else:
             dt = t - self._last_sync_time
@@ -203,14 +206,14 @@ class SimRigDevice:
         plant = self.plant
         if dt > 0.0:
             # In real time a late SYNC means a longer step; keep each sub-step near nominal.
-            n = s.substeps if s.lockstep else max(1, round(s.substeps * dt / s.period_s))
+            n = s.substeps if lockstep else max(1, round(s.substeps * dt / s.period_s))
             plant.advance(self.applied, dt, n)
         if self.plant_sink is not None:
             self.plant_sink.push(
                 t, plant.velocity, plant.friction_force, self.applied, plant.position
             )
         counts = round(plant.position * self._counts_per_rad)
-        if s.velocity_mode == "ideal" or dt <= 0.0:
+        if self._ideal_velocity or dt <= 0.0:
             velocity = plant.velocity
         else:
             velocity = (counts - self._last_counts) / self._counts_per_rad / dt
