@@ -18,6 +18,8 @@ def iter_records(
     path: str | Path, topics: Iterable[str] | None = None
 ) -> Iterator[tuple[str, int, bytes]]:
     """(topic, log_time_ns, payload) for each message, in file order."""
+    import struct
+
     from mcap.exceptions import McapError
     from mcap.records import Channel, Message
     from mcap.stream_reader import StreamReader
@@ -34,8 +36,8 @@ def iter_records(
                     topic = channels.get(record.channel_id, "")
                     if wanted is None or topic in wanted:
                         yield topic, record.log_time, record.data
-        except (McapError, EOFError, ValueError):
-            return  # a truncated tail: keep what was read
+        except (McapError, EOFError, ValueError, struct.error):
+            return  # a truncated tail (mcap's reader meets it as any of these): keep what was read
 
 
 def read_topic(path: str | Path, topic: str) -> list[dict[str, Any]]:

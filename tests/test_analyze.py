@@ -126,6 +126,23 @@ def test_a_truncated_file_gives_what_it_holds(tmp_path: Path) -> None:
     assert result["stop"].startswith("not recorded")
 
 
+def test_a_file_cut_anywhere_reads_as_a_contiguous_prefix(tmp_path: Path) -> None:
+    """A killed writer can stop mid-record at any byte; both readers keep what is whole."""
+    data = GOLDEN.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    seen = []
+    for k in range(1, 41):
+        cut.write_bytes(data[: len(data) * k // 41 + k])  # odd offsets, inside records
+        slow = [r["cycle"] for r in read_topic(cut, topics.CONTROL)]
+        fast = numeric_columns(
+            read_topic_bytes(cut, [topics.CONTROL])[topics.CONTROL], topics.CONTROL_FIELDS
+        )["cycle"].tolist()
+        assert slow == list(range(len(slow)))
+        assert fast == slow[: len(fast)]
+        seen.append(len(slow))
+    assert seen == sorted(seen) and seen[-1] > seen[0]
+
+
 @pytest.mark.parametrize("suffix", [".asc", ".blf", ".log", ".csv"])
 def test_export_round_trips_through_python_cans_readers(tmp_path: Path, suffix: str) -> None:
     out = tmp_path / f"frames{suffix}"

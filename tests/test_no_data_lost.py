@@ -29,7 +29,8 @@ def start(out: Path, *args: str) -> subprocess.Popen[str]:
     )
 
 
-def wait_for_data(out: Path, proc: subprocess.Popen[str], size: int = 200_000) -> None:
+def wait_for_data(out: Path, proc: subprocess.Popen[str], size: int = 1_000_000) -> None:
+    """Until the file holds several chunks (a chunk is ~1 MB before compression)."""
     deadline = time.monotonic() + 60
     while not (out.exists() and out.stat().st_size > size):
         assert proc.poll() is None, proc.communicate()
