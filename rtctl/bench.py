@@ -292,7 +292,7 @@ def print_table(r: dict[str, Any]) -> None:
     print(
         f"  logging on {ls['logging_on']:.1f}x, logging off {ls['logging_off']:.1f}x, "
         f"no CAN (floor) {ls['floor_no_can']:.1f}x: the CAN path is "
-        f"{ls['can_path_vs_floor']:.1f}x slower than the floor"
+        f"{ls['can_path_vs_floor']:.2f}x slower than the floor"
     )
     print("\n4. logger headroom")
     for name, key in (("MCAP", "logger"), ("MCAP + Rerun", "logger_with_rerun")):
