@@ -37,6 +37,7 @@ from rtctl.run import RunResult, execute
 from rtctl.timing import LatencyHistogram
 
 SPIN_S = 0.0003
+PERIOD_US = 1000  # the benchmark runs at 1 kHz
 
 
 def _percentiles(hist: LatencyHistogram) -> dict[str, float]:
@@ -46,6 +47,9 @@ def _percentiles(hist: LatencyHistogram) -> dict[str, float]:
         "p99.9": hist.percentile(99.9),
         "max": hist.max,
         "samples": hist.n,
+        # Wakes a whole period late or worse: at 1 kHz each one is a missed deadline for any
+        # loop, the OS's own count of overruns it would force.
+        "late_by_a_period": hist.at_least(PERIOD_US),
     }
 
 
@@ -277,9 +281,12 @@ def print_table(r: dict[str, Any]) -> None:
         print(_row(f"rtctl,      {name}", w["rtctl"]))
         ratio = w["p99_ratio"]
         ratio_text = f"{ratio:.2f}" if ratio is not None else "n/a"
+        ref = w["cyclictest"]
+        forced = f"{ref['late_by_a_period']:.0f}" if ref else "n/a"
         print(
             f"  {'':<44} rtctl p99 / cyclictest p99 = {ratio_text}; "
-            f"overruns {w['overruns']} in {w['cycles']} cycles; log drops {w['log_drops']}"
+            f"overruns {w['overruns']} in {w['cycles']} cycles; log drops {w['log_drops']}\n"
+            f"  {'':<44} cyclictest woke a period (1 ms) late or worse {forced} times"
         )
     print("\n2. cycle budget (p99 as a share of the 1 ms period)")
     for name, b in r["cycle_budget"].items():

@@ -36,6 +36,10 @@ class LatencyHistogram:
                 return min(float(i + 1), self.max) if i < BINS else self.max
         return self.max
 
+    def at_least(self, microseconds: int) -> int:
+        """Samples of `microseconds` or more (whole µs: bins are 1 µs wide)."""
+        return sum(self.counts[min(microseconds, BINS) :])
+
     def summary(self) -> str:
         return (
             f"p50 {self.percentile(50):.0f} / p99 {self.percentile(99):.0f} / "

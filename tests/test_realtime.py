@@ -139,3 +139,5 @@ def test_cyclictest_histogram_parses_like_ours() -> None:
     assert hist.n == 102
     assert hist.percentile(50) == pytest.approx(52, abs=1)
     assert hist.max == 45000.0 and hist.percentile(100) == 45000.0
+    assert hist.at_least(1000) == 2  # the two overflows: later than any 1 kHz deadline
+    assert hist.at_least(50) == 52 and hist.at_least(0) == 102
