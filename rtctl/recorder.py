@@ -312,7 +312,8 @@ class _McapSink:
                     message_encoding="json",
                     context=self._context,
                 )
-                self.channels[topic] = channel.base.log  # bytes in, no JSON re-encoding
+                # The base channel takes bytes as they are; Channel.log type-checks each call.
+                self.channels[topic] = channel.base.log
                 self.counts[topic] = 0
             self.writer.write_metadata("rtctl", metadata)
         except RuntimeError as exc:  # FoxgloveError: the start of the file could not be written
