@@ -62,7 +62,7 @@ sim:
   encoder:
     velocity: ideal        # ideal (true velocity) | difference (counts over the period)
   substeps: 10             # plant integration steps per control period
-  wire: auto               # with can.interface virtual: auto (lockstep: rtctl's one-thread wire) | virtual
+  wire: auto               # auto (lockstep: sim/wire.py, one thread) | virtual (python-can's, always)
   faults:                  # injected faults, all off; reproducible from seed
     seed: 0
     drop_feedback: 0.0       # share of SYNC answers not sent
