@@ -28,6 +28,7 @@ from rtctl.mcapio import (
     read_topic,
     read_topic_bytes,
 )
+from tests.conftest import run
 
 DATA = Path(__file__).parent / "data"
 GOLDEN = DATA / "golden-sine-pi-friction.mcap"
@@ -78,13 +79,37 @@ def test_figures_agree_with_a_plain_reading_of_the_file() -> None:
     assert result["can"]["frames"] == len(frames)
 
 
-def test_fast_reader_matches_mcaps_reader() -> None:
-    ours = read_topic_bytes(GOLDEN, list(topics.SCHEMAS))
+def _readers_agree(path: Path) -> None:
+    ours = read_topic_bytes(path, list(topics.SCHEMAS))
     for topic in topics.SCHEMAS:
-        theirs = [orjson.loads(d) for t, _, d in iter_records(GOLDEN, [topic])]
+        theirs = [orjson.loads(d) for t, _, d in iter_records(path, [topic])]
+        assert theirs, topic
         braces = topic == topics.EVENTS
         assert json_objects(ours[topic], braces_in_strings=braces) == theirs, topic
-    assert read_metadata(GOLDEN)["rtctl"]["version"]
+    assert read_metadata(path)["rtctl"]["version"]
+
+
+def test_fast_reader_matches_mcaps_reader() -> None:
+    """On the golden file (written by the mcap package's writer) ..."""
+    _readers_agree(GOLDEN)
+
+
+def test_fast_reader_matches_mcaps_reader_on_a_fresh_run(tmp_path: Path) -> None:
+    """... and on a file the recorder writes now (the Foxglove SDK's writer, which puts each
+    channel's record in the chunk of its first message), finished and cut short. A run of
+    several chunks, with events (a fault and a stop) late in the file."""
+    result = run(tmp_path, "duration_s=6", "sim.faults.encoder_jump_at_s=5.5")
+    assert result.stats.safe_stop
+    path = tmp_path / "run.mcap"
+    _readers_agree(path)
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    ours = read_topic_bytes(cut, [topics.CONTROL, topics.CAN])
+    for topic in (topics.CONTROL, topics.CAN):
+        theirs = [orjson.loads(d) for t, _, d in iter_records(cut, [topic])]
+        mine = json_objects(ours[topic])
+        assert mine and mine == theirs[: len(mine)], topic
 
 
 @given(
