@@ -295,7 +295,7 @@ def print_table(r: dict[str, Any]) -> None:
             f"SYNC to feedback {100 * b['sync_to_feedback_p99_share']:5.1f} %"
         )
     ls = r["lockstep"]
-    print("\n3. lockstep speed (simulated s per wall s, medians)")
+    print("\n3. lockstep speed (simulated s per wall s, end to end, medians)")
     print(
         f"  logging on {ls['logging_on']:.1f}x, logging off {ls['logging_off']:.1f}x, "
         f"no CAN (floor) {ls['floor_no_can']:.1f}x: the CAN path is "
