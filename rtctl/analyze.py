@@ -161,6 +161,12 @@ def _can(parts: list[bytes], duration: float, bitrate: int) -> dict[str, Any]:
     }
 
 
+def _cell(value: float, width: int, spec: str) -> str:
+    """A figure, or "-" where there was nothing to measure (no sample near zero velocity in
+    a short run, no plant truth on the rig)."""
+    return f"{'-':>{width}}" if math.isnan(value) else f"{value:>{width}{spec}}"
+
+
 def format_rows(results: list[dict[str, Any]]) -> str:
     """One row per run, side by side like the paper's Table II."""
     head = (
@@ -172,10 +178,13 @@ def format_rows(results: list[dict[str, Any]]) -> str:
         tr = r["tracking"]
         fric = r.get("friction", {}).get("true_minus_estimated_rms", math.nan)
         lines.append(
-            f"{Path(r['file']).name[:31]:<32}{tr['overall']['mse']:>11.4g}"
-            f"{tr['overall']['max_abs']:>10.4g}{tr['near_zero_velocity']['mse']:>11.4g}"
-            f"{tr['around_reversals']['mse']:>11.4g}{fric:>10.4g}{r['effort']['u_rms']:>8.3g}"
-            f"{r['timing_us']['wake_latency']['p99']:>10.0f}{r['timing_us']['overruns']:>9d}"
+            f"{Path(r['file']).name[:31]:<32}{_cell(tr['overall']['mse'], 11, '.4g')}"
+            f"{_cell(tr['overall']['max_abs'], 10, '.4g')}"
+            f"{_cell(tr['near_zero_velocity']['mse'], 11, '.4g')}"
+            f"{_cell(tr['around_reversals']['mse'], 11, '.4g')}{_cell(fric, 10, '.4g')}"
+            f"{_cell(r['effort']['u_rms'], 8, '.3g')}"
+            f"{_cell(r['timing_us']['wake_latency']['p99'], 10, '.0f')}"
+            f"{r['timing_us']['overruns']:>9d}"
             f"{100 * r['can']['bus_load_nominal']:>6.1f}%"
         )
     return "\n".join(lines)

@@ -213,3 +213,16 @@ def test_cli_export(tmp_path: Path) -> None:
     proc = rtctl("export", str(GOLDEN), "--can", "out.blf", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith("wrote 10052 frames to out.blf")
+
+
+def test_the_table_shows_a_dash_where_nothing_was_measured() -> None:
+    from rtctl.analyze import format_rows
+
+    whole = analyze(GOLDEN)
+    empty = json.loads(json.dumps(whole))
+    empty["file"] = "short.mcap"
+    empty["tracking"]["near_zero_velocity"]["mse"] = math.nan  # a run that never neared zero
+    head, full, short = format_rows([whole, empty]).splitlines()
+    assert len(full) == len(short) == len(head)
+    assert short.split()[3] == "-" and full.split()[3] != "-"
+    assert short.split()[1:3] == full.split()[1:3] and "nan" not in short
