@@ -22,15 +22,7 @@ def _table() -> tuple[int, ...]:
 TABLE = _table()
 
 
-def crc8_j1850(data: bytes | bytearray | memoryview, start: int = 0xFF) -> int:
-    crc = start
-    table = TABLE
-    for b in data:
-        crc = table[crc ^ b]
-    return crc ^ 0xFF
-
-
-def _register(start: int, data: bytes) -> int:
+def register(start: int, data: bytes | bytearray | memoryview) -> int:
     """The CRC register after `data`, from `start`, before the final xor."""
     crc = start
     for b in data:
@@ -38,8 +30,12 @@ def _register(start: int, data: bytes) -> int:
     return crc
 
 
+def crc8_j1850(data: bytes | bytearray | memoryview, start: int = 0xFF) -> int:
+    return register(start, data) ^ 0xFF
+
+
 def register_after_zeros(start: int, nbytes: int) -> int:
-    return _register(start, bytes(nbytes))
+    return register(start, bytes(nbytes))
 
 
 @functools.lru_cache(maxsize=4)
@@ -53,7 +49,7 @@ def chunk_tables(nbytes: int) -> tuple[bytes, ...]:
     singles = []
     for position in range(nbytes):
         tail = bytes(nbytes - position - 1)
-        singles.append([_register(0, bytes((b,)) + tail) for b in range(256)])
+        singles.append([register(0, bytes((b,)) + tail) for b in range(256)])
     tables = []
     for position in range(0, nbytes, 2):
         low = singles[position]

@@ -19,7 +19,7 @@ from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rtctl.crc import TABLE, chunk_tables, register_after_zeros
+from rtctl.crc import chunk_tables, register, register_after_zeros
 from rtctl.errors import ProtocolError
 
 if TYPE_CHECKING:
@@ -73,22 +73,13 @@ class FrameLayout:
             if c.length != 8 or c.start != 8 * (length - 1) or c.signed:
                 raise ProtocolError(f"{name}: Checksum must be the unsigned last byte")
         # CRC of the frame id, computed once: the per-frame CRC continues from it.
-        crc = 0xFF
-        for b in (frame_id & 0xFF, (frame_id >> 8) & 0xFF):
-            crc = TABLE[crc ^ b]
-        self._id_crc = crc
+        self._id_crc = register(0xFF, bytes((frame_id & 0xFF, (frame_id >> 8) & 0xFF)))
         self.pack: Callable[..., bytes]
         self.unpack: Callable[[bytes | bytearray], tuple[Any, ...] | None]
         self.pack, self.unpack = self._compile()
 
     def index(self, name: str) -> int:
         return self.names.index(name)
-
-    def checksum(self, data: bytes | bytearray) -> int:
-        crc = self._id_crc
-        for b in data[: self.length - 1]:
-            crc = TABLE[crc ^ b]
-        return crc ^ 0xFF
 
     def _crc_expression(self, namespace: dict[str, Any]) -> str:
         """The frame's CRC from `word` (its bytes as a little-endian integer) as one

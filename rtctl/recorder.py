@@ -335,8 +335,8 @@ class _McapSink:
             self.writer.flush()
         except RuntimeError as exc:  # FoxgloveError
             raise OSError(self.error() or str(exc)) from None
-        if self.error() is not None:
-            raise OSError(self.error())
+        if (problem := self.error()) is not None:
+            raise OSError(problem)
 
     def finish(self) -> int:
         try:

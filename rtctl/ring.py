@@ -75,7 +75,6 @@ class ShmRing:
         # producer's or the consumer's.
         self._written = int(self._header[WRITTEN])
         self._read_seen = int(self._header[READ])
-        self._dropped = int(self._header[DROPPED])
 
     @classmethod
     def create(cls, layout: RecordLayout, capacity: int) -> ShmRing:
@@ -108,8 +107,7 @@ class ShmRing:
         if written - self._read_seen >= capacity:
             self._read_seen = self._header[READ]
             if written - self._read_seen >= capacity:
-                self._dropped += 1
-                self._header[DROPPED] = self._dropped
+                self._header[DROPPED] += 1  # the producer alone writes it; drops are rare
                 return False
         self._pack_into(self._buf, HEADER_BYTES + (written % capacity) * self._size, *values)
         self._written = written = written + 1

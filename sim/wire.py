@@ -89,9 +89,6 @@ class LockstepBus(BusABC):
                 return msg
         return None
 
-    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        return self.recv(timeout), True
-
     def shutdown(self) -> None:
         super().shutdown()
         if self._open:
