@@ -9,10 +9,10 @@ from collections.abc import Callable
 import can
 
 from drivers.can_servo import CanServoDriver
-from rtctl.canbus import open_bus
 from rtctl.config import RunConfig
-from rtctl.hal import Backend, FrameSink, RowSink
-from rtctl.protocol import load_protocol
+from rtctl.core.hal import Backend, FrameSink, RowSink
+from rtctl.protocol.bus import open_bus
+from rtctl.protocol.codec import load_protocol
 
 
 def make_driver(

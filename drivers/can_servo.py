@@ -5,7 +5,7 @@ Each `read` sends SYNC and waits, against a deadline, for the encoder feedback a
 status whose counter matches it. Anything else that arrives is sorted and counted: stale
 counters, wrong lengths and bad checksums, unknown ids, error frames. Nothing that arrives can
 raise out of the driver. Frames are built once and reused. Payloads are immutable bytes
-(see `rtctl.protocol.set_payload`).
+(see `rtctl.protocol.codec.set_payload`).
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ from collections.abc import Callable
 
 import can
 
+from rtctl.core.hal import FrameSink, LinkCounters, Measurement, Status
 from rtctl.errors import HardwareError
-from rtctl.hal import FrameSink, LinkCounters, Measurement, Status
-from rtctl.protocol import (
+from rtctl.protocol.codec import (
     AMP_ENABLED,
     AMP_FAULT,
     NODE_OPERATIONAL,

@@ -1,5 +1,5 @@
 import sys
 
-from rtctl.cli import main
+from rtctl.app.cli import main
 
 sys.exit(main())

@@ -7,9 +7,9 @@ from collections.abc import Callable
 import can
 
 from rtctl.config import RunConfig
-from rtctl.friction import make_friction
-from rtctl.hal import RowSink
-from rtctl.protocol import load_protocol
+from rtctl.core.hal import RowSink
+from rtctl.friction.models import make_friction
+from rtctl.protocol.codec import load_protocol
 from sim.plant import Plant, plant_parameters
 from sim.rig_device import DeviceSettings, SimRigDevice
 

@@ -10,9 +10,9 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from rtctl.config import RunConfig
-from rtctl.friction import make_friction
-from rtctl.hal import Backend, FrameSink, LinkCounters, Measurement, RowSink, Status
-from rtctl.protocol import AMP_ENABLED
+from rtctl.core.hal import Backend, FrameSink, LinkCounters, Measurement, RowSink, Status
+from rtctl.friction.models import make_friction
+from rtctl.protocol.codec import AMP_ENABLED
 from sim.plant import Plant, plant_parameters
 
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from rtctl.config import PlantConfig
-from rtctl.friction import FrictionModel
+from rtctl.friction.models import FrictionModel
 
 
 @dataclass(frozen=True)

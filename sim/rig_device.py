@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 import can
 
 from rtctl.config import FaultsConfig
-from rtctl.hal import RowSink
-from rtctl.protocol import (
+from rtctl.core.hal import RowSink
+from rtctl.protocol.codec import (
     AMP_DISABLED,
     AMP_ENABLED,
     AMP_FAULT,

@@ -5,8 +5,8 @@ from __future__ import annotations
 import uuid
 from pathlib import Path
 
+from rtctl.app.run import RunResult, execute
 from rtctl.config import RunConfig, load_config
-from rtctl.run import RunResult, execute
 
 
 def config(*overrides: str) -> RunConfig:

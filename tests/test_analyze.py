@@ -17,10 +17,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rtctl import topics
-from rtctl.analyze import NEAR_ZERO_RAD_S, analyze
-from rtctl.export import export_can
-from rtctl.mcapio import (
+from rtctl.offline.analyze import NEAR_ZERO_RAD_S, analyze
+from rtctl.offline.export import export_can
+from rtctl.telemetry import topics
+from rtctl.telemetry.mcap_read import (
     iter_records,
     json_objects,
     numeric_columns,
@@ -216,7 +216,7 @@ def test_cli_export(tmp_path: Path) -> None:
 
 
 def test_the_table_shows_a_dash_where_nothing_was_measured() -> None:
-    from rtctl.analyze import format_rows
+    from rtctl.offline.analyze import format_rows
 
     whole = analyze(GOLDEN)
     empty = json.loads(json.dumps(whole))

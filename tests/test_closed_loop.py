@@ -9,9 +9,10 @@ import jsonschema
 import orjson
 import pytest
 
-from rtctl import topics
-from rtctl.config import RunConfig, from_mapping
-from rtctl.mcapio import iter_records, read_config, read_topic
+from rtctl.config import RunConfig
+from rtctl.config.schema import from_mapping
+from rtctl.telemetry import topics
+from rtctl.telemetry.mcap_read import iter_records, read_config, read_topic
 from tests.conftest import run
 
 SCHEMES = {

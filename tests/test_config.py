@@ -11,9 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rtctl.config import RunConfig, config_to_yaml, load_config, parse_override
+from rtctl.config.schema import from_mapping
 from rtctl.errors import ConfigError, ConfigFileError, UnknownKeyError
-from rtctl.protocol import config_dir
-from rtctl.schema import from_mapping
+from rtctl.protocol.codec import config_dir
 
 CONFIG = config_dir()
 

@@ -7,8 +7,8 @@ import pytest
 from scipy import signal
 
 from rtctl.config import PlantConfig
-from rtctl.control import PIController
-from rtctl.friction import NoFriction
+from rtctl.core.controllers import PIController
+from rtctl.friction.models import NoFriction
 from sim.plant import Plant, plant_parameters
 
 J, KP, KI = 0.63, 4.0, 16.0

@@ -17,10 +17,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from drivers.can_servo import CanServoDriver
-from rtctl.canbus import bus_arguments, open_bus
 from rtctl.config import CanConfig
-from rtctl.hal import Status
-from rtctl.protocol import load_protocol
+from rtctl.core.hal import Status
+from rtctl.protocol.bus import bus_arguments, open_bus
+from rtctl.protocol.codec import load_protocol
 
 P = load_protocol()
 
@@ -273,8 +273,8 @@ REAL_BUS = os.environ.get("RTCTL_TEST_CAN_CHANNEL")
 def test_driver_and_sim_device_over_socketcan() -> None:
     """The same closed loop as on the virtual bus, on a SocketCAN channel (vcan0 or a real
     bus with nothing else answering), with the device in its own thread."""
+    from rtctl.app.run import execute
     from rtctl.config import load_config
-    from rtctl.run import execute
 
     config = load_config(
         overrides=[

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from rtctl import topics
-from rtctl.mcapio import read_topic
-from rtctl.protocol import load_protocol
-from rtctl.run import RunResult
+from rtctl.app.run import RunResult
+from rtctl.protocol.codec import load_protocol
+from rtctl.telemetry import topics
+from rtctl.telemetry.mcap_read import read_topic
 from sim.rig_device import SimRigDevice
 from tests.conftest import run
 

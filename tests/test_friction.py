@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rtctl.config import FrictionConfig, FrictionParams, PlantConfig
-from rtctl.friction import (
+from rtctl.friction.models import (
     GmsFriction,
     LuGreFriction,
     StaticFriction,

@@ -6,13 +6,13 @@ from dataclasses import dataclass, field
 
 import pytest
 
-from rtctl.clocks import LockstepClock
 from rtctl.config import SafetyConfig
-from rtctl.control import PIController
-from rtctl.hal import LinkCounters, Measurement, Status
-from rtctl.loop import ControlLoop
-from rtctl.observers import NoObserver
-from rtctl.references import Constant
+from rtctl.core.clocks import LockstepClock
+from rtctl.core.controllers import PIController
+from rtctl.core.hal import LinkCounters, Measurement, Status
+from rtctl.core.loop import ControlLoop
+from rtctl.core.observers import NoObserver
+from rtctl.core.references import Constant
 
 
 @dataclass
@@ -144,7 +144,7 @@ def test_anti_windup_holds_the_integrator_in_saturation() -> None:
 
 
 def test_latency_histogram_percentiles() -> None:
-    from rtctl.timing import LatencyHistogram
+    from rtctl.core.timing import LatencyHistogram
 
     hist = LatencyHistogram()
     for us in range(1000):  # 0.5, 1.5, ... 999.5 µs: uniform
@@ -156,7 +156,7 @@ def test_latency_histogram_percentiles() -> None:
 
 
 def test_a_stop_request_ends_the_loop_at_the_next_cycle() -> None:
-    from rtctl.loop import StopFlag
+    from rtctl.core.loop import StopFlag
 
     flag = StopFlag()
     hw = EchoHardware(velocity=0.5)

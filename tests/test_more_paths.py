@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rtctl import topics
-from rtctl.mcapio import read_topic
+from rtctl.telemetry import topics
+from rtctl.telemetry.mcap_read import read_topic
 from tests.conftest import run
 
 GOLDEN = Path(__file__).parent / "data" / "golden-sine-pi-friction.mcap"
@@ -81,7 +81,7 @@ def test_replay_command_line(tmp_path: Path) -> None:
 
 
 def test_bench_pieces_report_sane_figures() -> None:
-    from rtctl.bench import lockstep_speed, logger_headroom
+    from rtctl.app.bench import lockstep_speed, logger_headroom
 
     # Which is faster is the bench's to report, not a test's to assert (wall clock).
     speed = lockstep_speed(0.5, 1)

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from rtctl import topics
-from rtctl.mcapio import read_topic
-from rtctl.protocol import load_protocol
+from rtctl.protocol.codec import load_protocol
+from rtctl.telemetry import topics
+from rtctl.telemetry.mcap_read import read_topic
 
 MAGIC = b"\x89MCAP0\r\n"
 

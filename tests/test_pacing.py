@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from rtctl import topics
-from rtctl.clocks import LockstepClock
-from rtctl.recorder import FRAMES_PER_CYCLE, Recorder
+from rtctl.core.clocks import LockstepClock
+from rtctl.telemetry import topics
+from rtctl.telemetry.recorder import FRAMES_PER_CYCLE, Recorder
 from tests.conftest import run
 
 CYCLE_ROW = (0.0,) * (len(topics.CYCLE_FIELDS) - 2)

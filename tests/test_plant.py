@@ -7,7 +7,7 @@ import math
 import pytest
 
 from rtctl.config import PlantConfig, Srv02Params
-from rtctl.friction import NoFriction
+from rtctl.friction.models import NoFriction
 from sim.plant import Plant, plant_parameters
 
 

@@ -9,10 +9,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rtctl.busload import bus_load, frame_bits
-from rtctl.crc import crc8_j1850
 from rtctl.errors import ProtocolError
-from rtctl.protocol import FrameLayout, SignalLayout, default_dbc_path, load_protocol
+from rtctl.protocol.busload import bus_load, frame_bits
+from rtctl.protocol.codec import FrameLayout, SignalLayout, default_dbc_path, load_protocol
+from rtctl.protocol.crc import crc8_j1850
 
 PROTOCOL = load_protocol()
 DB = cantools.database.load_file(str(default_dbc_path()))
@@ -83,7 +83,7 @@ BO_ 291 Odd: 5 A
 def test_offsets_and_odd_lengths_agree_with_cantools(data: st.DataObject) -> None:
     """The shipped DBC has no offsets and only 8-byte checked frames; a 5-byte frame with
     offset signals exercises the other branches of the code generator."""
-    from rtctl.protocol import _layout_from_cantools
+    from rtctl.protocol.codec import _layout_from_cantools
 
     db = cantools.database.load_string(OFFSET_DBC, database_format="dbc")
     msg = db.get_message_by_name("Odd")

@@ -9,9 +9,9 @@ import tracemalloc
 
 import pytest
 
-from rtctl import realtime
-from rtctl.clocks import LockstepClock
+from rtctl.app import realtime
 from rtctl.config import RealtimeConfig, load_config
+from rtctl.core.clocks import LockstepClock
 from rtctl.errors import ConfigError
 from tests.conftest import config, run
 from tests.test_loop import EchoHardware, _loop
@@ -97,12 +97,12 @@ def test_the_hot_loop_does_not_grow_memory() -> None:
     """Run the full stack (driver, simulated bus, rig device, loop) and measure net growth
     between two points well into the run: buffers are built at configure time, so what the
     cycle allocates it frees again."""
-    from rtctl.run import execute
+    from rtctl.app.run import execute
 
     cfg = config("duration_s=30")
     tracemalloc.start()
     growth: list[int] = []
-    import rtctl.loop as loop_module
+    import rtctl.core.loop as loop_module
 
     original = loop_module.ControlLoop.run
 
@@ -125,7 +125,7 @@ def test_the_hot_loop_does_not_grow_memory() -> None:
 
 
 def test_cyclictest_histogram_parses_like_ours() -> None:
-    from rtctl.bench import parse_cyclictest_histogram
+    from rtctl.app.bench import parse_cyclictest_histogram
 
     lines = ["# Histogram"] + [f"{b:06d} {1 if b < 100 else 0:06d}" for b in range(200)]
     lines += [

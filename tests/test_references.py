@@ -9,7 +9,7 @@ import pytest
 from scipy import integrate, linalg, signal
 
 from rtctl.config import ReferenceConfig
-from rtctl.references import (
+from rtctl.core.references import (
     NOISE_POLE,
     FilteredNoise,
     cascade_model,

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rtctl.rerun_log import parse_mode, replay
+from rtctl.telemetry.rerun_stream import parse_mode, replay
 from tests.conftest import run
 
 DATA = Path(__file__).parent / "data"

@@ -8,10 +8,10 @@ from collections.abc import Iterator
 import can
 import pytest
 
-from rtctl.canbus import open_bus
 from rtctl.config import CanConfig, FaultsConfig, PlantConfig
-from rtctl.friction import NoFriction
-from rtctl.protocol import (
+from rtctl.friction.models import NoFriction
+from rtctl.protocol.bus import open_bus
+from rtctl.protocol.codec import (
     AMP_DISABLED,
     AMP_ENABLED,
     AMP_FAULT,

@@ -7,8 +7,8 @@ import multiprocessing as mp
 import numpy as np
 import pytest
 
-from rtctl import topics
-from rtctl.ring import RecordLayout, RingSpec, ShmRing
+from rtctl.telemetry import topics
+from rtctl.telemetry.ring import RecordLayout, RingSpec, ShmRing
 
 
 def test_rows_come_out_in_order_across_the_wrap() -> None:

@@ -10,11 +10,11 @@ from pathlib import Path
 import can
 import pytest
 
-from rtctl import topics
+from rtctl.app.backends import simulated_bus
 from rtctl.config import load_config
 from rtctl.errors import ConfigError
-from rtctl.mcapio import iter_records
-from rtctl.sim_backend import simulated_bus
+from rtctl.telemetry import topics
+from rtctl.telemetry.mcap_read import iter_records
 from sim.wire import LockstepBus
 from tests.conftest import run
 

@@ -19,8 +19,8 @@ import tempfile
 from collections import defaultdict
 from pathlib import Path
 
+from rtctl.app.run import execute
 from rtctl.config import load_config
-from rtctl.run import execute
 
 
 def one(duration: float, record: bool, out: Path, *sets: str) -> tuple[float, float]:
@@ -32,7 +32,7 @@ def one(duration: float, record: bool, out: Path, *sets: str) -> tuple[float, fl
 
 def profile(duration: float) -> None:
     """Where the loop spends its time, by package (logging off; the loop only, not set-up)."""
-    import rtctl.loop as loop_module
+    import rtctl.core.loop as loop_module
 
     config = load_config(None, [f"duration_s={duration}"])
     prof = cProfile.Profile()
@@ -59,7 +59,7 @@ def profile(duration: float) -> None:
             owner = "python-can (stdlib it calls: queue, threading, copy)"
         elif filename == "~":
             owner = "Python built-ins (math, int and bytes, time)"
-        elif "rtctl/protocol.py codec" in filename:
+        elif "rtctl/protocol/codec.py codec" in filename:
             owner = "rtctl: protocol (generated codecs)"
         elif "/rtctl/" in filename:
             owner = "rtctl: " + Path(filename).stem

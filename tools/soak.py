@@ -18,8 +18,8 @@ import tempfile
 from dataclasses import asdict
 from pathlib import Path
 
+from rtctl.app.run import execute
 from rtctl.config import load_config
-from rtctl.run import execute
 from sim.rig_device import SimRigDevice
 
 FAULTS = [

@@ -18,7 +18,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 from rtctl.config import load_config
-from rtctl.protocol import config_dir
+from rtctl.protocol.codec import config_dir
 
 # (name, config file, the paper's mse ×1e-6, the paper's max |error| ×1e-4)
 SCHEMES = (
@@ -38,7 +38,7 @@ class Job:
 
 
 def _run_job(job: Job) -> dict[str, object]:
-    from rtctl.run import execute
+    from rtctl.app.run import execute
 
     path = config_dir() / "paper" / f"{job.scheme}.yaml"
     config = load_config(path, [f"reference.seed={job.seed}", f"duration_s={job.duration_s}"])

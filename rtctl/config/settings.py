@@ -1,21 +1,18 @@
 """The run's settings as frozen dataclasses; the defaults are the paper scenario (config/sim.yaml).
 
-YAML is read with the safe loader, merged with `--set KEY=VALUE` overrides, and validated once,
-before anything moves. Units: SI, velocities in rad/s at the load, commands in the plant's input
-unit (N·m for the `paper` plant, volts for `srv02`).
+Every field carries its range and unit (`setting`), checked once by `rtctl.config.schema`.
+Units: SI, velocities in rad/s at the load, commands in the plant's input unit (N·m for the
+`paper` plant, volts for `srv02`).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
-import yaml
-
-from rtctl.errors import ConfigError, ConfigFileError
-from rtctl.schema import from_mapping, set_dotted, setting, to_plain
+from rtctl.config.schema import setting
+from rtctl.errors import ConfigError
 
 FrictionKind = Literal["none", "stribeck", "lugre", "gms"]
 ObserverKind = Literal["none", "lugre", "gms"]
@@ -234,7 +231,7 @@ class LogConfig:
     rerun: str = "off"
 
     def check(self, path: str) -> None:
-        from rtctl.rerun_log import parse_mode  # late: imports nothing heavy
+        from rtctl.telemetry.rerun_stream import parse_mode  # late: imports nothing heavy
 
         try:
             parse_mode(self.rerun)
@@ -271,7 +268,7 @@ class RunConfig:
         return max(1, round(self.duration_s * self.rate_hz))
 
     def check(self, path: str) -> None:
-        from rtctl.busload import bus_load  # late: busload needs nothing of config
+        from rtctl.protocol.busload import bus_load  # late: busload needs nothing of config
 
         if self.can.interface == "lockstep" and self.clock != "lockstep":
             raise ConfigError(
@@ -287,45 +284,3 @@ class RunConfig:
                 f"(at most {math.floor(load.max_rate_hz)} Hz)",
                 self.rate_hz,
             )
-
-
-def parse_override(text: str) -> tuple[str, Any]:
-    """`a.b=VALUE` into the key and the YAML value (so 0.5 is a number and true a bool)."""
-    key, sep, value = text.partition("=")
-    if not sep or not key.strip():
-        raise ConfigError("--set", "KEY=VALUE", text)
-    try:
-        parsed = yaml.safe_load(value) if value.strip() else ""
-    except yaml.YAMLError:
-        parsed = value
-    return key.strip(), parsed
-
-
-def load_config(
-    path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()
-) -> RunConfig:
-    """Read `path` (or the defaults), apply `KEY=VALUE` overrides, and validate everything."""
-    raw: Any = {}
-    if path is not None:
-        try:
-            text = Path(path).read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ConfigFileError(f"config: cannot read {path}: {exc.strerror}") from None
-        try:
-            raw = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            where = f" at line {mark.line + 1}" if mark is not None else ""
-            raise ConfigFileError(f"config: {path} is not valid YAML{where}") from None
-        if raw is None:
-            raw = {}
-        if not isinstance(raw, dict):
-            raise ConfigError("(top level)", "a mapping of keys to values", raw)
-    for item in overrides:
-        key, value = parse_override(item)
-        set_dotted(raw, key, value)
-    return from_mapping(RunConfig, raw)
-
-
-def config_to_yaml(config: RunConfig) -> str:
-    return yaml.safe_dump(to_plain(config), sort_keys=False)

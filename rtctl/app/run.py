@@ -12,16 +12,18 @@ from pathlib import Path
 
 import orjson
 
-from rtctl import __version__, realtime
-from rtctl.clocks import LockstepClock, LoopClock, RealtimeClock
+from rtctl import __version__
+from rtctl.app import realtime
+from rtctl.app.backends import backend_factory
 from rtctl.config import RunConfig, config_to_yaml
-from rtctl.control import PIController
+from rtctl.core.clocks import LockstepClock, LoopClock, RealtimeClock
+from rtctl.core.controllers import PIController
+from rtctl.core.hal import Backend, LinkCounters
+from rtctl.core.loop import ControlLoop, LoopStats, StopFlag
+from rtctl.core.observers import make_observer
+from rtctl.core.references import make_reference
 from rtctl.errors import RecorderError
-from rtctl.hal import Backend, LinkCounters, backend_factory
-from rtctl.loop import ControlLoop, LoopStats, StopFlag
-from rtctl.observers import make_observer
-from rtctl.recorder import FRAMES_PER_CYCLE, Recorder, RecorderStats
-from rtctl.references import make_reference
+from rtctl.telemetry.recorder import FRAMES_PER_CYCLE, Recorder, RecorderStats
 
 
 @dataclass
@@ -101,7 +103,7 @@ class _Signals:
 def _rerun_sink(config: RunConfig) -> tuple[str, object | None, str | None]:
     """The recorder's Rerun mode; `serve` starts the loopback server first and becomes a
     connection to it."""
-    from rtctl.rerun_log import DEFAULT_SERVE_PORT, parse_mode, start_server
+    from rtctl.telemetry.rerun_stream import DEFAULT_SERVE_PORT, parse_mode, start_server
 
     kind, arg = parse_mode(config.log.rerun)
     if kind != "serve":

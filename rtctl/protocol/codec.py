@@ -19,8 +19,8 @@ from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rtctl.crc import chunk_tables, register, register_after_zeros
 from rtctl.errors import ProtocolError
+from rtctl.protocol.crc import chunk_tables, register, register_after_zeros
 
 if TYPE_CHECKING:
     import can
@@ -31,7 +31,7 @@ def config_dir() -> Path:
     packaged = Path(str(resources.files("rtctl"))) / "_config"
     if packaged.is_dir():
         return packaged
-    return Path(__file__).resolve().parent.parent / "config"
+    return Path(__file__).resolve().parents[2] / "config"
 
 
 def default_dbc_path() -> Path:
@@ -83,7 +83,8 @@ class FrameLayout:
 
     def _crc_expression(self, namespace: dict[str, Any]) -> str:
         """The frame's CRC from `word` (its bytes as a little-endian integer) as one
-        expression of table lookups (rtctl.crc.chunk_tables); the tables go into `namespace`."""
+        expression of table lookups (rtctl.protocol.crc.chunk_tables); the tables go into
+        `namespace`."""
         nbytes = self.length - 1
         constant = register_after_zeros(self._id_crc, nbytes) ^ 0xFF
         terms = [str(constant)]
@@ -139,7 +140,7 @@ class FrameLayout:
         pack.append(f"    return word.to_bytes({self.length}, 'little')")
         unpack.append(f"    return ({', '.join(outs)},)")
         source = "\n".join(pack) + "\n\n" + "\n".join(unpack)
-        exec(compile(source, f"<rtctl/protocol.py codec {self.name}>", "exec"), namespace)
+        exec(compile(source, f"<rtctl/protocol/codec.py codec {self.name}>", "exec"), namespace)
         return namespace["pack"], namespace["unpack"]
 
 

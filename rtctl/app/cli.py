@@ -21,7 +21,7 @@ def _config_from_args(args: argparse.Namespace) -> RunConfig:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from rtctl.run import default_out_path, execute
+    from rtctl.app.run import default_out_path, execute
 
     config = _config_from_args(args)
     out = (
@@ -59,7 +59,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
-    from rtctl.paper import run_paper
+    from rtctl.app.paper import run_paper
 
     return run_paper(
         seeds=args.seeds,
@@ -71,7 +71,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from rtctl.bench import run_bench
+    from rtctl.app.bench import run_bench
 
     run_bench(args.seconds, args.repeats, Path(args.json), with_stress=not args.no_stress)
     return 0
@@ -80,7 +80,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def cmd_analyze(args: argparse.Namespace) -> int:
     import json
 
-    from rtctl.analyze import analyze, format_rows
+    from rtctl.offline.analyze import analyze, format_rows
 
     paths = [Path(p) for p in args.runs]
     for p in paths:
@@ -97,7 +97,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     else:
         print(format_rows(results))
     if args.plot:
-        from rtctl.plots import plot_comparison, plot_run
+        from rtctl.offline.plots import plot_comparison, plot_run
 
         out = Path(args.plot)
         written = [plot_run(p, out, args.t_from, args.t_to) for p in paths]
@@ -109,7 +109,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from rtctl.rerun_log import DEFAULT_SERVE_PORT, parse_mode, replay, start_server
+    from rtctl.telemetry.rerun_stream import DEFAULT_SERVE_PORT, parse_mode, replay, start_server
 
     try:
         kind, arg = parse_mode(args.rerun)
@@ -134,7 +134,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from rtctl.export import export_can
+    from rtctl.offline.export import export_can
 
     try:
         n = export_can(Path(args.run), Path(args.can))

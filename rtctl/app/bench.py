@@ -29,12 +29,12 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from rtctl import topics
-from rtctl.busload import bus_load
+from rtctl.app.run import RunResult, execute
 from rtctl.config import RunConfig, load_config
-from rtctl.recorder import Recorder
-from rtctl.run import RunResult, execute
-from rtctl.timing import LatencyHistogram
+from rtctl.core.timing import LatencyHistogram
+from rtctl.protocol.busload import bus_load
+from rtctl.telemetry import topics
+from rtctl.telemetry.recorder import Recorder
 
 SPIN_S = 0.0003
 PERIOD_US = 1000  # the benchmark runs at 1 kHz

@@ -7,7 +7,7 @@ from typing import Any
 
 import orjson
 
-from rtctl.ring import RecordLayout
+from rtctl.telemetry.ring import RecordLayout
 
 # Fields of the MCAP messages the loop's cycle row becomes.
 CONTROL_FIELDS = (

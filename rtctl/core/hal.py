@@ -3,19 +3,16 @@
 Lifecycle as in ros2_control: configure → activate → (read / write)* → deactivate → shutdown.
 Inactive hardware can be read but refuses commands. read and write return a Status rather than
 raising, so a lost frame sends the loop to its safe path instead of unwinding the hot path.
-Backends are named here and imported on demand, so rtctl never imports drivers or sim itself.
+Backends are named and imported on demand by rtctl.app.backends, the composition root.
 """
 
 from __future__ import annotations
 
-import importlib
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import TYPE_CHECKING, Any, Protocol
-
-from rtctl.errors import HardwareError
 
 if TYPE_CHECKING:
     from rtctl.config import RunConfig
@@ -112,21 +109,3 @@ class BackendFactory(Protocol):
         plant_sink: RowSink | None,
         initial_velocity: float,
     ) -> Backend: ...
-
-
-# name -> "module:function", imported on demand (python-can's interface registry does this).
-BACKENDS = {
-    "sim": "rtctl.sim_backend:open_sim_backend",
-    "can": "drivers.backend:open_can_backend",
-    "direct": "sim.direct:open_direct_backend",  # no bus: the benchmarks' floor
-}
-
-
-def backend_factory(name: str) -> BackendFactory:
-    try:
-        target = BACKENDS[name]
-    except KeyError:
-        raise HardwareError(f"no backend named {name!r}; known: {', '.join(BACKENDS)}") from None
-    module_name, _, attr = target.partition(":")
-    factory: BackendFactory = getattr(importlib.import_module(module_name), attr)
-    return factory

@@ -10,8 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from rtctl.config import SafetyConfig
-from rtctl.hal import Measurement, Status
-from rtctl.protocol import AMP_ENABLED, AMP_FAULT, FAULT_NAMES
+from rtctl.core.hal import Measurement, Status
+from rtctl.protocol.codec import AMP_ENABLED, AMP_FAULT, FAULT_NAMES
 
 
 @dataclass

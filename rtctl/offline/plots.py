@@ -6,8 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from rtctl import topics
-from rtctl.mcapio import numeric_columns, read_topic_bytes
+from rtctl.telemetry import topics
+from rtctl.telemetry.mcap_read import numeric_columns, read_topic_bytes
 
 
 def _load(path: Path, t_from: float | None, t_to: float | None) -> dict[str, Any]:

@@ -1,12 +1,17 @@
-"""The `sim` backend: the very driver the rig uses, on a bus where a simulated rig answers.
+"""The composition root: the backends a run can drive, by name, and the one module of rtctl that
+names drivers/ and sim/. It imports them on demand, when a backend is chosen (python-can's
+interface registry does the same), so the rest of rtctl never knows which backend runs, and
+drivers/ and sim/ never import each other.
 
-It lives in rtctl because it is the one place that joins the two sides: drivers/ and sim/ never
-import each other, and rtctl imports both only here, on demand, when this backend is chosen.
+- `can`: the driver on a real bus (the rig), nothing simulated.
+- `sim`: the very driver the rig uses, on a bus where a simulated rig device answers.
+- `direct`: the loop against the plant with no bus at all, the benchmarks' floor.
 
-Lockstep: the device runs in the driver's thread and answers each SYNC synchronously (the
-driver's pump), so a run is deterministic and as fast as the CPU allows. Real time: the device
-runs in its own thread, blocking on the bus, and advances its plant by the elapsed monotonic
-time between SYNCs.
+The `sim` backend, in lockstep: the device runs in the driver's thread and answers each SYNC
+synchronously (the driver's pump), so a run is deterministic and as fast as the CPU allows. In
+real time the device runs in its own thread, blocking on the bus, and advances its plant by the
+elapsed monotonic time between SYNCs.
+
 """
 
 from __future__ import annotations
@@ -16,9 +21,10 @@ import threading
 import time
 from collections.abc import Callable
 
-from rtctl.canbus import open_bus
 from rtctl.config import CanConfig, RunConfig
-from rtctl.hal import Backend, FrameSink, RowSink
+from rtctl.core.hal import Backend, BackendFactory, FrameSink, RowSink
+from rtctl.errors import HardwareError
+from rtctl.protocol.bus import open_bus
 
 
 def simulated_bus(config: RunConfig) -> CanConfig:
@@ -83,3 +89,41 @@ def open_sim_backend(
         extras={"device": device, "plant": device.plant},
         threads=(thread,) if thread is not None else (),
     )
+
+
+def open_can_backend(
+    config: RunConfig,
+    now: Callable[[], float],
+    frame_sink: FrameSink | None,
+    plant_sink: RowSink | None,
+    initial_velocity: float,
+) -> Backend:
+    from drivers.backend import open_can_backend as open_driver_backend
+
+    return open_driver_backend(config, now, frame_sink, plant_sink, initial_velocity)
+
+
+def open_direct_backend(
+    config: RunConfig,
+    now: Callable[[], float],
+    frame_sink: FrameSink | None,
+    plant_sink: RowSink | None,
+    initial_velocity: float,
+) -> Backend:
+    from sim.direct import open_direct_backend as open_plant_backend
+
+    return open_plant_backend(config, now, frame_sink, plant_sink, initial_velocity)
+
+
+BACKENDS: dict[str, BackendFactory] = {
+    "sim": open_sim_backend,
+    "can": open_can_backend,
+    "direct": open_direct_backend,
+}
+
+
+def backend_factory(name: str) -> BackendFactory:
+    try:
+        return BACKENDS[name]
+    except KeyError:
+        raise HardwareError(f"no backend named {name!r}; known: {', '.join(BACKENDS)}") from None

@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Protocol
 
 from rtctl.config import ObserverConfig
-from rtctl.friction import FrictionModel, GmsFriction, LuGreFriction
+from rtctl.friction.models import FrictionModel, GmsFriction, LuGreFriction
 
 
 class FrictionObserver(Protocol):

@@ -20,9 +20,9 @@ import numpy as np
 import orjson
 import yaml
 
-from rtctl import topics
-from rtctl.busload import frame_bits
-from rtctl.mcapio import json_objects, numeric_columns, read_metadata, read_topic_bytes
+from rtctl.protocol.busload import frame_bits
+from rtctl.telemetry import topics
+from rtctl.telemetry.mcap_read import json_objects, numeric_columns, read_metadata, read_topic_bytes
 
 NEAR_ZERO_RAD_S = 0.01
 REVERSAL_WINDOW_S = 0.25

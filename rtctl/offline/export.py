@@ -7,8 +7,8 @@ from pathlib import Path
 
 import can
 
-from rtctl import topics
-from rtctl.mcapio import json_objects, read_topic_bytes
+from rtctl.telemetry import topics
+from rtctl.telemetry.mcap_read import json_objects, read_topic_bytes
 
 
 def export_can(mcap: Path, out: Path) -> int:

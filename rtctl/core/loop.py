@@ -12,15 +12,15 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from rtctl.clocks import LoopClock
 from rtctl.config import SafetyConfig
-from rtctl.control import PIController
-from rtctl.hal import RowSink, ServoHardware, Status
-from rtctl.observers import FrictionObserver
-from rtctl.protocol import AMP_ENABLED, AMP_FAULT
-from rtctl.references import Reference
-from rtctl.safety import Supervisor
-from rtctl.timing import LatencyHistogram
+from rtctl.core.clocks import LoopClock
+from rtctl.core.controllers import PIController
+from rtctl.core.hal import RowSink, ServoHardware, Status
+from rtctl.core.observers import FrictionObserver
+from rtctl.core.references import Reference
+from rtctl.core.safety import Supervisor
+from rtctl.core.timing import LatencyHistogram
+from rtctl.protocol.codec import AMP_ENABLED, AMP_FAULT
 
 EventSink = Callable[[float, str, str, str], None]
 WARN_INTERVAL_S = 1.0  # at most one warning of a kind per second

@@ -24,9 +24,9 @@ from typing import Any
 
 import orjson
 
-from rtctl import topics
 from rtctl.errors import RecorderError
-from rtctl.ring import RingSpec, ShmRing
+from rtctl.telemetry import topics
+from rtctl.telemetry.ring import RingSpec, ShmRing
 
 BATCH_ROWS = 512  # rows taken from one ring before looking at the others
 # Frames one cycle can log, at most: SYNC, command and heartbeat sent; feedback, a duplicate,
@@ -445,7 +445,7 @@ def _recorder_main(
     try:
         sink = _McapSink(path, metadata, time_base_ns)
         if rerun != "off":
-            from rtctl.rerun_log import RerunStream
+            from rtctl.telemetry.rerun_stream import RerunStream
 
             stream = RerunStream(rerun, recording_name)
         rings = [

@@ -330,8 +330,8 @@ def replay(path: Any, mode: str, batch: int = 5000) -> dict[str, int]:
     """Feed an MCAP file (finished or not) to Rerun through the live run's logging code."""
     from pathlib import Path
 
-    from rtctl import topics
-    from rtctl.mcapio import json_objects, numeric_columns, read_topic_bytes
+    from rtctl.telemetry import topics
+    from rtctl.telemetry.mcap_read import json_objects, numeric_columns, read_topic_bytes
 
     path = Path(path)
     raw = read_topic_bytes(

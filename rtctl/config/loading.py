@@ -1,0 +1,55 @@
+"""Reading a run's config: YAML with the safe loader, `--set KEY=VALUE` overrides on top, and
+one validation pass before anything moves."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from rtctl.config.schema import from_mapping, set_dotted, to_plain
+from rtctl.config.settings import RunConfig
+from rtctl.errors import ConfigError, ConfigFileError
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """`a.b=VALUE` into the key and the YAML value (so 0.5 is a number and true a bool)."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError("--set", "KEY=VALUE", text)
+    try:
+        parsed = yaml.safe_load(value) if value.strip() else ""
+    except yaml.YAMLError:
+        parsed = value
+    return key.strip(), parsed
+
+
+def load_config(
+    path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()
+) -> RunConfig:
+    """Read `path` (or the defaults), apply `KEY=VALUE` overrides, and validate everything."""
+    raw: Any = {}
+    if path is not None:
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ConfigFileError(f"config: cannot read {path}: {exc.strerror}") from None
+        try:
+            raw = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            where = f" at line {mark.line + 1}" if mark is not None else ""
+            raise ConfigFileError(f"config: {path} is not valid YAML{where}") from None
+        if raw is None:
+            raw = {}
+        if not isinstance(raw, dict):
+            raise ConfigError("(top level)", "a mapping of keys to values", raw)
+    for item in overrides:
+        key, value = parse_override(item)
+        set_dotted(raw, key, value)
+    return from_mapping(RunConfig, raw)
+
+
+def config_to_yaml(config: RunConfig) -> str:
+    return yaml.safe_dump(to_plain(config), sort_keys=False)
