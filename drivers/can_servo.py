@@ -126,13 +126,6 @@ class CanServoDriver:
             self._closed = True
             self._configured = False
 
-    def __enter__(self) -> CanServoDriver:
-        self.configure()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.shutdown()
-
     # -- cycle -------------------------------------------------------------------------------
     def read(self) -> Status:
         if not self._configured:
@@ -168,8 +161,7 @@ class CanServoDriver:
             elif kind == 2:
                 got_status = self._status_fresh = True
         if not got_feedback:
-            self.counters.lost_feedback += 1
-            return _NO_FEEDBACK
+            return _NO_FEEDBACK  # counted once, by the loop that acts on it
         self.counters.feedback += 1
         return _OK
 
@@ -244,8 +236,6 @@ class CanServoDriver:
             m = self.measurement
             m.amplifier_state = status[1]
             m.fault_code = status[2]
-            m.applied = status[3]
-            m.saturated = bool(status[4])
             return 2
         if fid == self._servo_heartbeat_id:
             if p.servo_heartbeat.unpack(msg.data) is None:
@@ -271,7 +261,6 @@ class CanServoDriver:
             m.velocity = delta * self.rad_per_count / self.period_s
         else:
             m.velocity = device_velocity
-        m.counter = self._sync_counter
 
     def _send_command(self, command: float, enable: bool, fault_reset: bool = False) -> bool:
         self._command_counter = (self._command_counter + 1) & 0xFF

@@ -206,7 +206,9 @@ def test_cli_analyze_rows_json_and_plots(tmp_path: Path) -> None:
 
 def test_cli_analyze_missing_file_is_exit_2(tmp_path: Path) -> None:
     proc = rtctl("analyze", "nope.mcap", cwd=tmp_path)
-    assert proc.returncode == 2 and proc.stderr.strip() == "rtctl: analyze: no such file nope.mcap"
+    assert proc.returncode == 2 and proc.stderr.strip() == (
+        "rtctl: analyze: cannot read nope.mcap: No such file or directory"
+    )
 
 
 def test_cli_export(tmp_path: Path) -> None:

@@ -59,8 +59,8 @@ def test_unwritable_output_stops_before_the_run(tmp_path: Path) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("")
     proc = rtctl(tmp_path, "run", "--duration", "0.1", "--out", str(blocker / "run.mcap"))
-    assert proc.returncode == 1
-    assert proc.stderr.startswith("rtctl: cannot write")
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("rtctl: run: cannot write")
     assert "Traceback" not in proc.stderr
 
 
@@ -96,3 +96,70 @@ def test_rig_config_without_its_bus_fails_with_one_line(tmp_path: Path) -> None:
     assert proc.returncode == 1
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("rtctl: cannot open CAN bus socketcan:can0")
+
+
+GOLDEN = Path(__file__).resolve().parent / "data" / "golden-sine-pi-friction.mcap"
+UNWRITABLE = "/proc/rtctl-no-such-dir/x"  # /proc refuses new entries, even to root
+
+BAD_ARGUMENTS = [
+    (["run", "--duration", "0"], "rtctl: run: argument --duration: expected a number > 0"),
+    (["run", "--duration", "nan"], "rtctl: run: argument --duration: expected a number > 0"),
+    (["run", "--duration", "soon"], "rtctl: run: argument --duration: expected a number > 0"),
+    (["run", "--out", f"{UNWRITABLE}/run.mcap"], "rtctl: run: cannot write"),
+    (["run", "--config", "no-such.yaml"], "rtctl: config: cannot read no-such.yaml"),
+    (["run", "--rerun", "9876"], "rtctl: run: argument --rerun: expected off | spawn"),
+    (["run", "--set", "log.rerun=sav:x"], "rtctl: config: log.rerun: expected off | spawn"),
+    (["paper", "--seeds", "0"], "rtctl: paper: argument --seeds: expected an integer >= 1"),
+    (["paper", "--seeds", "1.5"], "rtctl: paper: argument --seeds: expected an integer >= 1"),
+    (["paper", "--duration", "0"], "rtctl: paper: argument --duration: expected a number > 0"),
+    (["paper", "--jobs", "-1"], "rtctl: paper: argument --jobs: expected an integer >= 0"),
+    (["paper", "--first-seed", "-1"], "rtctl: paper: argument --first-seed: expected an integer"),
+    (["paper", "--out", UNWRITABLE], "rtctl: paper: cannot write into"),
+    (["bench", "--seconds", "0"], "rtctl: bench: argument --seconds: expected a number >= 1"),
+    (["bench", "--repeats", "0"], "rtctl: bench: argument --repeats: expected an integer >= 1"),
+    (["bench", "--json", f"{UNWRITABLE}/b.json"], "rtctl: bench: cannot write"),
+    (["analyze", "nope.mcap"], "rtctl: analyze: cannot read nope.mcap"),
+    (["analyze", "notes.txt"], "rtctl: analyze: notes.txt is not an MCAP file"),
+    (["analyze", "."], "rtctl: analyze: . is a folder, not an MCAP file"),
+    (["analyze", str(GOLDEN), "--from", "5", "--to", "2"], "rtctl: analyze: --from 5 must be"),
+    (["analyze", str(GOLDEN), "--from", "-1"], "rtctl: analyze: argument --from: expected a"),
+    (["analyze", str(GOLDEN), "--plot", UNWRITABLE], "rtctl: analyze: cannot write into"),
+    (["replay", "notes.txt"], "rtctl: replay: notes.txt is not an MCAP file"),
+    (["replay", "nope.mcap"], "rtctl: replay: cannot read nope.mcap"),
+    (["replay", str(GOLDEN), "--rerun", "bogus"], "rtctl: replay: argument --rerun: expected"),
+    (["replay", str(GOLDEN), "--rerun", "save:"], "rtctl: replay: argument --rerun: save needs"),
+    (
+        ["replay", str(GOLDEN), "--rerun", f"save:{UNWRITABLE}/a.rrd"],
+        "rtctl: replay: argument --rerun: cannot write",
+    ),
+    (["export", "notes.txt", "--can", "out.asc"], "rtctl: export: notes.txt is not an MCAP file"),
+    (["export", str(GOLDEN), "--can", "out.xyz"], "rtctl: export: --can: expected a file ending"),
+    (["export", str(GOLDEN), "--can", f"{UNWRITABLE}/a.asc"], "rtctl: export: cannot write"),
+    (["export", str(GOLDEN)], "rtctl: export: the following arguments are required: --can"),
+    (["fly"], "rtctl: argument command: invalid choice: 'fly'"),
+    ([], "rtctl: the following arguments are required: command"),
+]
+
+
+@pytest.mark.parametrize(
+    ("argv", "start"), BAD_ARGUMENTS, ids=[" ".join(a) or "(none)" for a, _ in BAD_ARGUMENTS]
+)
+def test_bad_arguments_exit_2_with_one_line_before_any_work(
+    argv: list[str],
+    start: str,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from rtctl.app.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "notes.txt").write_text("not a recording\n")
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse's own refusals
+        code = int(exc.code or 0)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.count("\n") == 1 and err.startswith(start), err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]  # nothing ran or wrote

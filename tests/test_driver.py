@@ -120,26 +120,27 @@ def test_matched_feedback_fills_the_measurement(link: tuple[CanServoDriver, Scri
     assert m.velocity == pytest.approx(0.125)
     assert m.position == pytest.approx(1000 * 2 * math.pi / 4096)
     assert m.amplifier_state == 1
-    assert driver.counters.feedback == 1 and driver.counters.lost_feedback == 0
+    assert driver.counters.syncs == driver.counters.feedback == 1
 
 
 @pytest.mark.parametrize(
     ("mode", "counter"),
     [
-        ("silent", "lost_feedback"),
+        ("silent", None),
         ("stale", "stale_frames"),
         ("garbled", "malformed_frames"),
         ("short", "malformed_frames"),
     ],
 )
 def test_bad_feedback_is_a_status_and_a_count(
-    link: tuple[CanServoDriver, ScriptedServo], mode: str, counter: str
+    link: tuple[CanServoDriver, ScriptedServo], mode: str, counter: str | None
 ) -> None:
     driver, servo = link
     servo.mode = mode
     assert driver.read() == Status.NO_FEEDBACK
-    assert getattr(driver.counters, counter) >= 1
-    assert driver.counters.lost_feedback == 1
+    if counter is not None:
+        assert getattr(driver.counters, counter) >= 1
+    assert driver.counters.syncs - driver.counters.feedback == 1  # one SYNC went unanswered
     servo.mode = "good"
     assert driver.read() == Status.OK  # and it recovers on the next good frame
 

@@ -35,7 +35,8 @@ def test_dropped_feedback_within_tolerance_is_ridden_through() -> None:
     dropped = device(result).faults.counts.dropped
     assert result.stats.stop_reason == "completed"
     assert 50 < dropped < 150
-    assert result.stats.lost_feedback == result.link.lost_feedback == dropped
+    assert result.stats.lost_feedback == dropped
+    assert result.link.syncs - result.link.feedback == dropped  # each drop a SYNC unanswered
     assert_safe(result)
 
 

@@ -121,4 +121,3 @@ def test_config_keys_are_not_mistaken_for_modules(tmp_path: Path) -> None:
     module = tmp_path / "probe.py"
     module.write_text("OVERRIDES = ['sim.faults.seed=7', 'sim.wire']\n")
     assert not tops(named_modules(module, "probe")) & {"drivers", "sim"}
-

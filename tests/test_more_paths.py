@@ -77,7 +77,11 @@ def test_replay_command_line(tmp_path: Path) -> None:
         capture_output=True,
         text=True,
     )
-    assert bad.returncode == 2 and "expected one of off | spawn" in bad.stderr
+    assert bad.returncode == 2
+    assert bad.stderr == (
+        "rtctl: replay: argument --rerun: expected off | spawn | connect[:URL] | "
+        "save:PATH.rrd | serve[:PORT], found 'nope'\n"
+    )
 
 
 def test_bench_pieces_report_sane_figures() -> None:

@@ -14,7 +14,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rtctl.telemetry.rerun_stream import parse_mode, replay
+from rtctl.telemetry.rerun_mode import (
+    Connect,
+    Off,
+    Save,
+    Serve,
+    Spawn,
+    mode_text,
+    parse_rerun_mode,
+)
+from rtctl.telemetry.rerun_stream import replay
 from tests.conftest import run
 
 DATA = Path(__file__).parent / "data"
@@ -46,15 +55,26 @@ def entities(rrd: Path) -> set[str]:
 
 
 def test_modes() -> None:
-    assert parse_mode("off") == ("off", None)
-    assert parse_mode("spawn") == ("spawn", None)
-    assert parse_mode("connect") == ("connect", None)
-    assert parse_mode("connect:rerun+http://127.0.0.1:9999/proxy")[1].endswith("/proxy")
-    assert parse_mode("save:x.rrd") == ("save", "x.rrd")
-    assert parse_mode("serve") == ("serve", None) and parse_mode("serve:9000")[1] == "9000"
-    for bad in ("save", "spawn:1", "serve:0.0.0.0", "serve:99999", "bogus"):
+    assert parse_rerun_mode("off") == Off()
+    assert parse_rerun_mode("spawn") == Spawn()
+    assert parse_rerun_mode("connect") == Connect("rerun+http://127.0.0.1:9876/proxy")
+    url = "rerun+http://127.0.0.1:9999/proxy"
+    assert parse_rerun_mode(f"connect:{url}") == Connect(url)
+    assert parse_rerun_mode("save:x.rrd") == Save("x.rrd")
+    assert parse_rerun_mode("serve") == Serve(9876) and parse_rerun_mode("serve:9000") == Serve(
+        9000
+    )
+    # A port, a near-miss spelling or a bare word never falls through to writing a file.
+    for bad in ("save", "spawn:1", "serve:0.0.0.0", "serve:99999", "bogus", "9876", "sav:x"):
         with pytest.raises(ValueError):
-            parse_mode(bad)
+            parse_rerun_mode(bad)
+
+
+@pytest.mark.parametrize(
+    "text", ["off", "spawn", "connect:rerun+http://h:1/proxy", "save:a.rrd", "serve:7"]
+)
+def test_mode_text_round_trips(text: str) -> None:
+    assert mode_text(parse_rerun_mode(text)) == text
 
 
 def test_bad_mode_stops_before_the_run(tmp_path: Path) -> None:
@@ -66,7 +86,7 @@ def test_bad_mode_stops_before_the_run(tmp_path: Path) -> None:
     )
     assert proc.returncode == 2
     assert proc.stderr.strip() == (
-        "rtctl: config: log.rerun: expected off | spawn | connect[:URL] | save:PATH.rrd | "
+        "rtctl: run: argument --rerun: expected off | spawn | connect[:URL] | save:PATH.rrd | "
         "serve[:PORT], found 'sav:x'"
     )
 
@@ -81,7 +101,7 @@ def test_live_run_streams_every_view(tmp_path: Path) -> None:
 
 def test_replay_shows_the_same_views_as_live(tmp_path: Path) -> None:
     rrd = tmp_path / "replay.rrd"
-    counts = replay(GOLDEN, f"save:{rrd}")
+    counts = replay(GOLDEN, Save(str(rrd)))
     assert counts == {"cycles": 2500, "events": 4}
     assert entities(rrd) >= ENTITIES
 
@@ -90,7 +110,7 @@ def test_replay_of_a_truncated_file(tmp_path: Path) -> None:
     cut = tmp_path / "cut.mcap"
     data = GOLDEN.read_bytes()
     cut.write_bytes(data[: len(data) // 2])
-    counts = replay(cut, f"save:{tmp_path / 'cut.rrd'}")
+    counts = replay(cut, Save(str(tmp_path / "cut.rrd")))
     assert 0 < counts["cycles"] < 2500
 
 
@@ -148,7 +168,7 @@ def test_viewer_shows_the_plots_headless(tmp_path: Path) -> None:
             except OSError:
                 assert time.monotonic() < deadline, "the viewer did not start"
                 time.sleep(0.5)
-        replay(GOLDEN, f"connect:{url}")
+        replay(GOLDEN, Connect(url))
         time.sleep(3)
         png = rx.ViewerClient(url).take_screenshot()
         shot = tmp_path / "viewer.png"

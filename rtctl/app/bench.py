@@ -35,6 +35,7 @@ from rtctl.core.timing import LatencyHistogram
 from rtctl.protocol.busload import bus_load
 from rtctl.telemetry import topics
 from rtctl.telemetry.recorder import Recorder
+from rtctl.telemetry.rerun_mode import Off, Save
 
 SPIN_S = 0.0003
 PERIOD_US = 1000  # the benchmark runs at 1 kHz
@@ -175,7 +176,7 @@ def logger_headroom(cycles: int = 100_000, rerun: bool = False) -> dict[str, flo
             with_plant=True,
             with_can=True,
             time_base_ns=0,
-            rerun=f"save:{Path(tmp) / 'headroom.rrd'}" if rerun else "off",
+            rerun=Save(str(Path(tmp) / "headroom.rrd")) if rerun else Off(),
         )
         rec.start()
         cycle_row = (0.0,) * len(topics.CYCLE_FIELDS)

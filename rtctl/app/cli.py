@@ -1,4 +1,4 @@
-"""The `rtctl` command: run, paper."""
+"""The `rtctl` command: run, paper, bench, analyze, replay, export."""
 
 from __future__ import annotations
 
@@ -7,8 +7,19 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from rtctl.app.arguments import (
+    ArgumentError,
+    OneLineParser,
+    check_mcap_file,
+    check_output_dir,
+    check_output_file,
+    number,
+    refuse,
+    rerun_mode,
+)
 from rtctl.config import RunConfig, load_config
 from rtctl.errors import ConfigError, ConfigFileError, RtctlError
+from rtctl.telemetry.rerun_mode import Spawn, mode_text
 
 
 def _config_from_args(args: argparse.Namespace) -> RunConfig:
@@ -16,7 +27,7 @@ def _config_from_args(args: argparse.Namespace) -> RunConfig:
     if getattr(args, "duration", None) is not None:
         overrides.append(f"duration_s={args.duration}")
     if getattr(args, "rerun", None) is not None:
-        overrides.append(f"log.rerun={args.rerun}")
+        overrides.append(f"log.rerun={mode_text(args.rerun)}")
     return load_config(args.config, overrides)
 
 
@@ -24,7 +35,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from rtctl.app.run import default_out_path, execute
 
     config = _config_from_args(args)
-    out = (
+    out = check_output_file(
         Path(args.out)
         if args.out
         else (Path(config.log.out) if config.log.out else default_out_path())
@@ -54,7 +65,6 @@ def cmd_run(args: argparse.Namespace) -> int:
         return 1
     if result.interrupted:
         print(f"rtctl: {result.stats.stop_reason}", file=sys.stderr)
-        return 0
     return 0
 
 
@@ -64,7 +74,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
     return run_paper(
         seeds=args.seeds,
         duration_s=args.duration,
-        out_dir=Path(args.out),
+        out_dir=check_output_dir(Path(args.out)),
         jobs=args.jobs,
         first_seed=args.first_seed,
     )
@@ -73,7 +83,8 @@ def cmd_paper(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from rtctl.app.bench import run_bench
 
-    run_bench(args.seconds, args.repeats, Path(args.json), with_stress=not args.no_stress)
+    out = check_output_file(Path(args.json))
+    run_bench(args.seconds, args.repeats, out, with_stress=not args.no_stress)
     return 0
 
 
@@ -82,11 +93,10 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
     from rtctl.offline.analyze import analyze, format_rows
 
-    paths = [Path(p) for p in args.runs]
-    for p in paths:
-        if not p.is_file():
-            print(f"rtctl: analyze: no such file {p}", file=sys.stderr)
-            return 2
+    paths = [check_mcap_file(Path(p)) for p in args.runs]
+    if args.t_from is not None and args.t_to is not None and not args.t_from < args.t_to:
+        return refuse("analyze", f"--from {args.t_from:g} must be before --to {args.t_to:g}")
+    plot_dir = check_output_dir(Path(args.plot)) if args.plot else None
     try:
         results = [analyze(p, args.t_from, args.t_to) for p in paths]
     except ValueError as exc:
@@ -96,10 +106,10 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         print(json.dumps(results if len(results) > 1 else results[0], indent=2))
     else:
         print(format_rows(results))
-    if args.plot:
+    if plot_dir is not None:
         from rtctl.offline.plots import plot_comparison, plot_run
 
-        out = Path(args.plot)
+        out = plot_dir
         written = [plot_run(p, out, args.t_from, args.t_to) for p in paths]
         if len(paths) > 1:
             written.append(plot_comparison(paths, results, out, args.t_from, args.t_to))
@@ -109,35 +119,37 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from rtctl.telemetry.rerun_stream import DEFAULT_SERVE_PORT, parse_mode, replay, start_server
+    from rtctl.telemetry.rerun_mode import Connect, Serve
+    from rtctl.telemetry.rerun_stream import replay, start_server
 
-    try:
-        kind, arg = parse_mode(args.rerun)
-    except ValueError as exc:
-        print(f"rtctl: {exc}", file=sys.stderr)
-        return 2
-    if not Path(args.run).is_file():
-        print(f"rtctl: replay: no such file {args.run}", file=sys.stderr)
-        return 2
+    check_mcap_file(Path(args.run))
     mode = args.rerun
-    if kind == "serve":
+    if isinstance(mode, Serve):
         try:
-            proc, url = start_server(int(arg) if arg else DEFAULT_SERVE_PORT)
+            proc, url = start_server(mode.port)
         except RuntimeError as exc:
             print(f"rtctl: {exc}", file=sys.stderr)
             return 1
         print(f"rerun: serving on 127.0.0.1; view with `rerun {url}` (pid {proc.pid})")
-        mode = f"connect:{url}"
+        mode = Connect(url)
     counts = replay(Path(args.run), mode)
-    print(f"replayed {counts['cycles']} cycles and {counts['events']} events to {mode}")
+    print(f"replayed {counts['cycles']} cycles and {counts['events']} events to {mode_text(mode)}")
     return 0
 
 
 def cmd_export(args: argparse.Namespace) -> int:
+    from can.io.logger import MESSAGE_WRITERS  # the formats python-can writes, by suffix
+
     from rtctl.offline.export import export_can
 
+    run = check_mcap_file(Path(args.run))
+    out = Path(args.can)
+    if out.suffix.lower() not in MESSAGE_WRITERS:
+        formats = " | ".join(MESSAGE_WRITERS)
+        return refuse("export", f"--can: expected a file ending {formats}, found {out}")
+    check_output_file(out)
     try:
-        n = export_can(Path(args.run), Path(args.can))
+        n = export_can(run, out)
     except (ValueError, OSError) as exc:
         print(f"rtctl: export: {exc}", file=sys.stderr)
         return 2
@@ -146,8 +158,10 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="rtctl", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = OneLineParser(prog="rtctl", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
+    positive = number(float, gt=0.0)
+    seconds = number(float, ge=0.0)
 
     run = sub.add_parser("run", help="run the loop (the simulated rig by default)")
     run.add_argument("--config", help="YAML config (default: the embedded sim scenario)")
@@ -157,26 +171,33 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override a config key, e.g. --set observer.kind=gms",
     )
-    run.add_argument("--duration", type=float, help="seconds to run (sets duration_s)")
+    run.add_argument("--duration", type=positive, help="seconds to run (sets duration_s)")
     run.add_argument("--out", help="MCAP file to write (default runs/rtctl-<time>.mcap)")
     run.add_argument(
         "--rerun",
+        type=rerun_mode,
         metavar="MODE",
         help="live view: off | spawn | connect[:URL] | save:PATH.rrd | serve[:PORT]",
     )
     run.set_defaults(func=cmd_run)
 
     paper = sub.add_parser("paper", help="reproduce the paper's Table II over several seeds")
-    paper.add_argument("--seeds", type=int, default=4)
-    paper.add_argument("--first-seed", type=int, default=1)
-    paper.add_argument("--duration", type=float, default=300.0)
-    paper.add_argument("--out", default="runs/paper")
-    paper.add_argument("--jobs", type=int, default=0, help="worker processes (0: one per core)")
+    paper.add_argument("--seeds", type=number(int, ge=1), default=4, help="seeds to run (>= 1)")
+    paper.add_argument("--first-seed", type=number(int, ge=0), default=1)
+    paper.add_argument("--duration", type=positive, default=300.0, help="seconds a run (> 0)")
+    paper.add_argument("--out", default="runs/paper", help="folder for the MCAPs and summary")
+    paper.add_argument(
+        "--jobs", type=number(int, ge=0), default=0, help="worker processes (0: one per core)"
+    )
     paper.set_defaults(func=cmd_paper)
 
     bench = sub.add_parser("bench", help="timing and speed figures, side by side with cyclictest")
-    bench.add_argument("--seconds", type=float, default=60.0, help="length of each latency run")
-    bench.add_argument("--repeats", type=int, default=3, help="repeats of the lockstep runs")
+    bench.add_argument(
+        "--seconds", type=number(float, ge=1.0), default=60.0, help="each latency run (>= 1 s)"
+    )
+    bench.add_argument(
+        "--repeats", type=number(int, ge=1), default=3, help="repeats of the lockstep runs"
+    )
     bench.add_argument("--json", default="bench.json", help="where to write the figures")
     bench.add_argument("--no-stress", action="store_true", help="skip the rows under load")
     bench.set_defaults(func=cmd_bench)
@@ -185,15 +206,16 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument("runs", nargs="+", metavar="RUN.mcap")
     ana.add_argument("--json", action="store_true", help="print the figures as JSON")
     ana.add_argument("--plot", metavar="DIR", help="write PNG figures into DIR")
-    ana.add_argument("--from", dest="t_from", type=float, metavar="S", help="window start, s")
-    ana.add_argument("--to", dest="t_to", type=float, metavar="S", help="window end, s")
+    ana.add_argument("--from", dest="t_from", type=seconds, metavar="S", help="window start, s")
+    ana.add_argument("--to", dest="t_to", type=seconds, metavar="S", help="window end, s")
     ana.set_defaults(func=cmd_analyze)
 
     rep = sub.add_parser("replay", help="show a recorded run in Rerun, as it looked live")
     rep.add_argument("run", metavar="RUN.mcap")
     rep.add_argument(
         "--rerun",
-        default="spawn",
+        default=Spawn(),
+        type=rerun_mode,
         metavar="MODE",
         help="spawn (default) | connect[:URL] | save:PATH.rrd | serve[:PORT]",
     )
@@ -216,6 +238,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ConfigError, ConfigFileError) as exc:
         print(f"rtctl: {exc}", file=sys.stderr)
         return 2
+    except ArgumentError as exc:
+        return refuse(args.command, str(exc))
     except RtctlError as exc:
         print(f"rtctl: {exc}", file=sys.stderr)
         return 1

@@ -24,6 +24,7 @@ from rtctl.core.observers import make_observer
 from rtctl.core.references import make_reference
 from rtctl.errors import RecorderError
 from rtctl.telemetry.recorder import FRAMES_PER_CYCLE, Recorder, RecorderStats
+from rtctl.telemetry.rerun_mode import Connect, RerunMode, Serve
 
 
 @dataclass
@@ -100,22 +101,22 @@ class _Signals:
             signal.signal(sig, handler)  # type: ignore[arg-type]
 
 
-def _rerun_sink(config: RunConfig) -> tuple[str, object | None, str | None]:
+def _rerun_sink(config: RunConfig) -> tuple[RerunMode, object | None, str | None]:
     """The recorder's Rerun mode; `serve` starts the loopback server first and becomes a
     connection to it."""
-    from rtctl.telemetry.rerun_stream import DEFAULT_SERVE_PORT, parse_mode, start_server
+    mode = config.log.rerun_mode
+    if not isinstance(mode, Serve):
+        return mode, None, None
+    from rtctl.telemetry.rerun_stream import start_server
 
-    kind, arg = parse_mode(config.log.rerun)
-    if kind != "serve":
-        return config.log.rerun, None, None
     try:
-        proc, url = start_server(int(arg) if arg else DEFAULT_SERVE_PORT)
+        proc, url = start_server(mode.port)
     except RuntimeError as exc:
         raise RecorderError(str(exc)) from None
-    return f"connect:{url}", proc, url
+    return Connect(url), proc, url
 
 
-def _make_recorder(config: RunConfig, out: Path, lockstep: bool, rerun: str) -> Recorder:
+def _make_recorder(config: RunConfig, out: Path, lockstep: bool, rerun: RerunMode) -> Recorder:
     capacity = _recorder_capacity(config)
     return Recorder(
         out,

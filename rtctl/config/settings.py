@@ -13,6 +13,7 @@ from typing import Literal
 
 from rtctl.config.schema import setting
 from rtctl.errors import ConfigError
+from rtctl.telemetry.rerun_mode import MODES_TEXT, RerunMode, parse_rerun_mode
 
 FrictionKind = Literal["none", "stribeck", "lugre", "gms"]
 ObserverKind = Literal["none", "lugre", "gms"]
@@ -230,16 +231,16 @@ class LogConfig:
     # recorder process; serve binds 127.0.0.1 only)
     rerun: str = "off"
 
-    def check(self, path: str) -> None:
-        from rtctl.telemetry.rerun_stream import parse_mode  # late: imports nothing heavy
+    @property
+    def rerun_mode(self) -> RerunMode:
+        return parse_rerun_mode(self.rerun)
 
+    def check(self, path: str) -> None:
         try:
-            parse_mode(self.rerun)
+            parse_rerun_mode(self.rerun)
         except ValueError:
             raise ConfigError(
-                f"{path}.rerun" if path else "rerun",
-                "off | spawn | connect[:URL] | save:PATH.rrd | serve[:PORT]",
-                self.rerun,
+                f"{path}.rerun" if path else "rerun", MODES_TEXT, self.rerun
             ) from None
 
 

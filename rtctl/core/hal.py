@@ -33,9 +33,6 @@ class Measurement:
     velocity: float = 0.0  # rad/s at the load
     amplifier_state: int = 0
     fault_code: int = 0
-    applied: float = 0.0  # the command the amplifier reports it applies
-    saturated: bool = False
-    counter: int = 0  # SYNC counter this feedback answers
     sync_to_feedback_s: float = 0.0  # on the monotonic clock, SYNC sent to feedback matched
     heartbeat_t: float = 0.0  # loop time of the servo's last valid heartbeat
 
@@ -44,7 +41,6 @@ class Measurement:
 class LinkCounters:
     syncs: int = 0
     feedback: int = 0
-    lost_feedback: int = 0
     stale_frames: int = 0  # a counter from an earlier cycle
     duplicate_frames: int = 0  # the counter of feedback already taken
     malformed_frames: int = 0  # wrong length or checksum

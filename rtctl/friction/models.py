@@ -72,19 +72,16 @@ class StaticFriction:
 
     def __init__(self, p: FrictionParams) -> None:
         self.fs, self.fc, self.vs, self.sigma2 = p.fs, p.fc, p.vs, p.sigma2
-        self.stuck = False
 
     def reset(self, velocity: float) -> None:
-        self.stuck = velocity == 0.0
+        pass  # no state: whether it sticks is decided afresh each step
 
     def step(self, v: float, h: float, stop_force: float, injection: float = 0.0) -> float:
         sliding = _sign(v) * stribeck(v, self.fs, self.fc, self.vs) + self.sigma2 * v
         # Sticking when at rest, or when the sliding force would carry v through zero.
         crossing = v == 0.0 or (stop_force - sliding) * v < 0.0
         if crossing and abs(stop_force) <= self.fs:
-            self.stuck = True
             return stop_force
-        self.stuck = False
         if v == 0.0:
             return math.copysign(self.fs, stop_force)  # breakaway
         return sliding

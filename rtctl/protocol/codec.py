@@ -172,7 +172,7 @@ FAULT_NAMES = {
     FAULT_OVERCURRENT: "overcurrent",
 }
 # Heartbeat states.
-NODE_BOOT, NODE_OPERATIONAL, NODE_STOPPED = 0, 1, 2
+NODE_OPERATIONAL, NODE_STOPPED = 1, 2
 
 
 class TestbedProtocol:
@@ -186,7 +186,6 @@ class TestbedProtocol:
         self.command = frames["AmplifierCommand"]
         self.controller_heartbeat = frames["ControllerHeartbeat"]
         self.servo_heartbeat = frames["ServoHeartbeat"]
-        self.by_id = {f.frame_id: f for f in frames.values()}
 
 
 def _layout_from_cantools(msg: Any) -> FrameLayout:

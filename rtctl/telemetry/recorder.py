@@ -26,7 +26,10 @@ import orjson
 
 from rtctl.errors import RecorderError
 from rtctl.telemetry import topics
+from rtctl.telemetry.rerun_mode import Off, RerunMode
 from rtctl.telemetry.ring import RingSpec, ShmRing
+
+OFF = Off()
 
 BATCH_ROWS = 512  # rows taken from one ring before looking at the others
 # Frames one cycle can log, at most: SYNC, command and heartbeat sent; feedback, a duplicate,
@@ -46,7 +49,6 @@ class RecorderStats:
     path: str
     messages: dict[str, int] = field(default_factory=dict)
     dropped: dict[str, int] = field(default_factory=dict)
-    bytes: int = 0
     failure: str | None = None
     rerun_dropped: int = 0  # rows not streamed to Rerun (slow or absent viewer); MCAP has all
 
@@ -74,7 +76,7 @@ class Recorder:
         with_plant: bool,
         with_can: bool,
         time_base_ns: int,
-        rerun: str = "off",
+        rerun: RerunMode = OFF,
         recording_name: str = "rtctl",
     ) -> None:
         check_writable(path)
@@ -192,7 +194,6 @@ class Recorder:
                         reply = orjson.loads(self._conn.recv_bytes())
                         if "messages" in reply:
                             stats.messages = reply["messages"]
-                            stats.bytes = reply["bytes"]
                             stats.rerun_dropped = reply.get("rerun_dropped", 0)
                             break
                         self._failure = self._failure or reply.get("error")
@@ -338,14 +339,13 @@ class _McapSink:
         if (problem := self.error()) is not None:
             raise OSError(problem)
 
-    def finish(self) -> int:
+    def finish(self) -> None:
         try:
             self.writer.close()
         except RuntimeError as exc:
             raise OSError(self.error() or str(exc)) from None
         finally:
             self._file.close()
-        return os.path.getsize(self.path)
 
 
 def _write_cycles(sink: _McapSink, block: Any) -> None:
@@ -436,7 +436,7 @@ def _recorder_main(
     specs: dict[str, RingSpec | None],
     time_base_ns: int,
     conn: Connection,
-    rerun: str = "off",
+    rerun: RerunMode = OFF,
     recording_name: str = "rtctl",
 ) -> None:
     # Ctrl-C reaches the whole process group; the parent decides when this process stops.
@@ -444,7 +444,7 @@ def _recorder_main(
     stream = None
     try:
         sink = _McapSink(path, metadata, time_base_ns)
-        if rerun != "off":
+        if not isinstance(rerun, Off):
             from rtctl.telemetry.rerun_stream import RerunStream
 
             stream = RerunStream(rerun, recording_name)
@@ -513,14 +513,13 @@ def _recorder_main(
             if stopping:
                 break
             time.sleep(IDLE_SLEEP_S)
-    size = 0
     if not failed:
         with contextlib.suppress(OSError):  # a disk that filled at the very end
-            size = sink.finish()
+            sink.finish()
     for ring, _ in rings:
         ring.close()
     rerun_dropped = stream.close() if stream is not None else 0
     with contextlib.suppress(OSError):
         conn.send_bytes(
-            orjson.dumps({"messages": sink.counts, "bytes": size, "rerun_dropped": rerun_dropped})
+            orjson.dumps({"messages": sink.counts, "rerun_dropped": rerun_dropped})
         )

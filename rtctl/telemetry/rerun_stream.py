@@ -2,9 +2,8 @@
 recorder process) and `rtctl replay` (from an MCAP file), so what you see live and in replay
 cannot drift apart.
 
-Sinks (`--rerun MODE` or `log.rerun`): `off`; `spawn` (start a local viewer); `connect[:URL]`
-(a running viewer, 127.0.0.1 by default); `save:PATH.rrd`; `serve[:PORT]` (a gRPC server on
-127.0.0.1 that viewers connect to, `rerun rerun+http://127.0.0.1:PORT/proxy`).
+Sinks are the typed modes of `rtctl.telemetry.rerun_mode`; `serve` is turned into a connection
+to a loopback server (`start_server`) by whoever starts the run or the replay.
 
 Each batch is sent with `send_columns`, a call per entity per batch rather than per sample
 (`rr.log` costs about 0.2 ms a sample, a fifth of the period).
@@ -12,31 +11,11 @@ Each batch is sent with `send_columns`, a call per entity per batch rather than 
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, assert_never
 
 import numpy as np
 
-DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
-MODES = ("off", "spawn", "connect", "save", "serve")
-DEFAULT_SERVE_PORT = 9876
-
-
-def parse_mode(mode: str) -> tuple[str, str | None]:
-    """`connect:URL` → ("connect", URL); `save:PATH` → ("save", PATH); plain names as they are.
-    ValueError for anything else."""
-    kind, sep, arg = mode.partition(":")
-    if kind not in MODES:
-        raise ValueError(
-            "--rerun: expected one of off | spawn | connect[:URL] | save:PATH | serve[:PORT], "
-            f"found {mode!r}"
-        )
-    if kind == "save" and not arg:
-        raise ValueError("--rerun: save needs a path, as in save:run.rrd")
-    if kind in ("off", "spawn") and sep:
-        raise ValueError(f"--rerun: {kind} takes no argument, found {mode!r}")
-    if kind == "serve" and arg and not (arg.isdigit() and 0 < int(arg) < 65536):
-        raise ValueError(f"--rerun: serve takes a port number, found {arg!r}")
-    return kind, (arg or None)
+from rtctl.telemetry.rerun_mode import Connect, Off, RerunMode, Save, Serve, Spawn
 
 
 def start_server(port: int, timeout_s: float = 30.0) -> tuple[Any, str]:
@@ -97,29 +76,30 @@ def blueprint() -> Any:
 
 
 class RerunLogger:
-    def __init__(self, mode: str, recording_name: str) -> None:
+    def __init__(self, mode: RerunMode, recording_name: str) -> None:
         import rerun as rr
 
         self.rr = rr
-        kind, arg = parse_mode(mode)
-        self.kind = kind
-        if kind == "off":
+        self.mode = mode
+        if isinstance(mode, Off):
             return
         rr.init("rtctl", recording_id=recording_name, spawn=False)
         bp = blueprint()
-        if kind == "spawn":
-            rr.spawn(default_blueprint=bp)
-        elif kind == "connect":
-            rr.connect_grpc(arg or DEFAULT_CONNECT_URL, default_blueprint=bp)
-        elif kind == "serve":
-            raise ValueError("serve is turned into connect by the caller (see start_server)")
-        else:
-            assert arg is not None
-            rr.save(arg, default_blueprint=bp)
+        match mode:
+            case Spawn():
+                rr.spawn(default_blueprint=bp)
+            case Connect(url):
+                rr.connect_grpc(url, default_blueprint=bp)
+            case Save(path):
+                rr.save(path, default_blueprint=bp)
+            case Serve():
+                raise ValueError("serve is turned into connect by the caller (see start_server)")
+            case _:
+                assert_never(mode)
 
     @property
     def enabled(self) -> bool:
-        return self.kind != "off"
+        return not isinstance(self.mode, Off)
 
     def _send(self, path: str, t: np.ndarray, cycle: np.ndarray | None, values: Any) -> None:
         rr = self.rr
@@ -208,7 +188,7 @@ class RerunStream:
     file (nor, through it, the loop). When the queue is full a batch is dropped and its rows
     counted."""
 
-    def __init__(self, mode: str, recording_name: str, depth: int = 256) -> None:
+    def __init__(self, mode: RerunMode, recording_name: str, depth: int = 256) -> None:
         import queue
         import threading
 
@@ -326,7 +306,7 @@ class RerunStream:
         return self.dropped
 
 
-def replay(path: Any, mode: str, batch: int = 5000) -> dict[str, int]:
+def replay(path: Any, mode: RerunMode, batch: int = 5000) -> dict[str, int]:
     """Feed an MCAP file (finished or not) to Rerun through the live run's logging code."""
     from pathlib import Path
 

@@ -141,10 +141,6 @@ class ShmRing:
         return block
 
     @property
-    def written(self) -> int:
-        return int(self._header[WRITTEN])
-
-    @property
     def dropped(self) -> int:
         return int(self._header[DROPPED])
 
