@@ -16,9 +16,11 @@ reference:
   period_s: 10.0           # steps: time between level changes
 
 controller:
-  kp: 4.0
+  kind: pi                 # or a class of yours, "package.module:ClassName" (see README)
+  kp: 4.0                  # the PI's gains
   ki: 16.0
-  output_limit: 10.0       # on the total command
+  output_limit: 10.0       # on the total command (controller + friction compensation)
+  params: {}               # handed as it is to your class
 
 observer:
   kind: lugre              # none | lugre | gms

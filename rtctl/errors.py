@@ -18,6 +18,13 @@ class ConfigError(RtctlError, ValueError):
         super().__init__(f"config: {key}: expected {expected}, found {found!r}")
 
 
+class Described(str):
+    """A `found` that is a description rather than a value: shown as it is, without quotes."""
+
+    def __repr__(self) -> str:
+        return str(self)
+
+
 class UnknownKeyError(ConfigError):
     """A key the schema does not have, usually a typo."""
 

@@ -19,13 +19,13 @@ def sampled_step_response(rate_hz: float, seconds: float) -> tuple[np.ndarray, n
     h = 1.0 / rate_hz
     plant = Plant(plant_parameters(PlantConfig(inertia=J)), NoFriction())
     plant.reset(0.0)
-    pi = PIController(KP, KI, 100.0)
+    pi = PIController({"kp": KP, "ki": KI, "output_limit": 100.0})
     n = round(seconds * rate_hz)
     t = np.arange(n) * h
     w = np.empty(n)
     for k in range(n):
         w[k] = plant.velocity
-        plant.advance(pi.step(1.0 - plant.velocity, h), h, 1)
+        plant.advance(pi.update(1.0, plant.velocity, h), h, 1)
     return t, w
 
 
@@ -45,14 +45,19 @@ def test_pi_converges_to_the_continuous_closed_loop() -> None:
     assert w2[-1] == pytest.approx(1.0, abs=5e-3)  # the integrator removes the offset
 
 
-def test_output_limit_applies_to_the_total_command() -> None:
-    pi = PIController(1.0, 0.0, 2.0)
-    assert pi.step(1.5, 0.01, feedforward=1.0) == 2.0
-    assert pi.u_pi == 1.5 and pi.saturated
-    assert pi.step(-5.0, 0.01) == -2.0
+def test_anti_windup_holds_the_integrator_while_the_output_is_at_its_limit() -> None:
+    pi = PIController({"kp": 1.0, "ki": 100.0, "output_limit": 1.0})
+    for _ in range(100):
+        u = pi.update(10.0, 0.0, 0.01)
+    assert u == 10.0 and pi.saturated and pi.integral == pytest.approx(0.0)
+    # the error reverses: the output leaves saturation at once, no wound-up integral to undo
+    assert pi.update(0.0, 0.5, 0.01) == pytest.approx(-0.5)
+    assert not pi.saturated
 
 
-def test_reset_sets_the_integrator() -> None:
-    pi = PIController(0.0, 1.0, 10.0)
-    pi.reset(0.7)
-    assert pi.step(0.0, 0.01) == pytest.approx(0.7)
+def test_integrator_is_first_order_hold_of_ki_times_error() -> None:
+    pi = PIController({"kp": 0.0, "ki": 2.0, "output_limit": 10.0})
+    outputs = [pi.update(0.5, 0.0, 0.1) for _ in range(4)]
+    assert outputs == pytest.approx([0.0, 0.1, 0.2, 0.3])  # x_k = Σ ki·e·dt before sample k
+    pi.reset(0.0)
+    assert pi.update(0.0, 0.0, 0.1) == 0.0  # activation clears the integrator

@@ -17,7 +17,7 @@ from rtctl.app import realtime
 from rtctl.app.backends import backend_factory
 from rtctl.config import RunConfig, config_to_yaml
 from rtctl.core.clocks import LockstepClock, LoopClock, RealtimeClock
-from rtctl.core.controllers import PIController
+from rtctl.core.controllers import make_controller
 from rtctl.core.hal import Backend, LinkCounters
 from rtctl.core.loop import ControlLoop, LoopStats, StopFlag
 from rtctl.core.observers import make_observer
@@ -137,6 +137,7 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
     However the run ends (completed, a safe stop, a signal, an exception), the amplifier is
     disabled first and the recorder then finishes the file."""
     dt = config.period_s
+    controller = make_controller(config.controller)  # a bad class stops before anything moves
     reference = make_reference(config.reference, dt)
     lockstep = config.clock == "lockstep"
     clock: LoopClock = LockstepClock() if lockstep else RealtimeClock(config.realtime.spin_s)
@@ -174,13 +175,13 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
             hw.activate()
             loop = ControlLoop(
                 hw,
-                PIController(
-                    config.controller.kp, config.controller.ki, config.controller.output_limit
-                ),
+                controller,
                 make_observer(config.observer),
                 reference,
                 clock,
                 dt,
+                output_limit=config.controller.output_limit,
+                controller_name=config.controller.kind,
                 cycle_sink=recorder.cycle if recorder else None,
                 events=recorder.event if recorder else None,
                 safety=config.safety,

@@ -82,6 +82,11 @@ def _convert(key: str, tp: Any, raw: Any, meta: Mapping[str, Any]) -> Any:
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_convert(f"{key}[{i}]", args[0], v, meta) for i, v in enumerate(raw))
         raise TypeError(f"unsupported tuple at {key}")
+    if origin is dict:
+        # A free-form section (a user's controller parameters): plain YAML values, string keys.
+        if not isinstance(raw, Mapping) or not all(isinstance(k, str) for k in raw):
+            raise ConfigError(key, "a mapping of names to values", raw)
+        return dict(raw)
     if tp is bool:
         if not isinstance(raw, bool):
             raise ConfigError(key, "true or false", raw)

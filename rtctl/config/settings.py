@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 from rtctl.config.schema import setting
 from rtctl.errors import ConfigError
@@ -151,9 +151,22 @@ class EncoderConfig:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    kp: float = setting(4.0, ge=0.0)
+    # "pi", or a user's class as "package.module:ClassName" (see rtctl.core.controllers)
+    kind: str = "pi"
+    kp: float = setting(4.0, ge=0.0)  # the built-in PI's gains
     ki: float = setting(16.0, ge=0.0)
     output_limit: float = setting(10.0, gt=0.0)  # on the total command, in command units
+    params: dict[str, Any] = setting({})  # handed as it is to a user's class
+
+    def check(self, path: str) -> None:
+        if self.kind != "pi" and ":" not in self.kind:
+            raise ConfigError(f"{path}.kind", "pi or 'package.module:ClassName'", self.kind)
+        if self.kind == "pi" and self.params:
+            raise ConfigError(
+                f"{path}.params",
+                "nothing for kind pi (its gains are controller.kp and controller.ki)",
+                self.params,
+            )
 
 
 @dataclass(frozen=True)

@@ -1,43 +1,111 @@
-"""PI velocity control with an output limit and conditional-integration anti-windup.
+"""Velocity controllers behind one protocol, and loading the one a config names.
 
-u_pi = kp·e + x, u = clamp(u_pi + feedforward, ±limit), and x advances by ki·e·dt except when
-the output is saturated and the error would push it further in (then x holds). The state `x`
-is the caller's to inspect, save or set (bumpless re-activation sets it from the measured
-state).
+A controller is any class of this shape (the built-in PI is one, not a special case):
+
+    class MyController:
+        def __init__(self, params: Mapping[str, Any]) -> None: ...
+        def reset(self, velocity: float) -> None: ...        # at activation
+        def update(self, reference: float, velocity: float, dt: float) -> float: ...
+
+`update` returns the controller's own command (logged as `u_pi`); the loop adds the friction
+observer's compensation (`u_comp`) and then applies the limits. State is the controller's own,
+explicit and inspectable; the loop owns time and passes dt.
+
+`controller.kind` is `pi` or `package.module:ClassName`; a user's class gets
+`controller.params` as it is. A class that cannot be imported, lacks a method, or raises in
+`__init__` is a config error, found before anything moves.
 """
 
 from __future__ import annotations
 
+import importlib
+from collections.abc import Mapping
+from typing import Any, Protocol
+
+from rtctl.config import ControllerConfig
+from rtctl.errors import ConfigError, Described
+
+METHODS = ("reset", "update")
+
+
+class Controller(Protocol):
+    def reset(self, velocity: float) -> None: ...
+
+    def update(self, reference: float, velocity: float, dt: float) -> float: ...
+
 
 class PIController:
-    def __init__(self, kp: float, ki: float, limit: float) -> None:
-        self.kp = kp
-        self.ki = ki
-        self.limit = limit
+    """PI on the velocity error with conditional-integration anti-windup.
+
+    u_pi = kp·e + x, and x advances by ki·e·dt except when |u_pi| is at the output limit and the
+    error would push it further (then x holds). The integrator `x` is the caller's to inspect,
+    save or set.
+    """
+
+    def __init__(self, params: Mapping[str, Any]) -> None:
+        self.kp = float(params["kp"])
+        self.ki = float(params["ki"])
+        self.limit = float(params["output_limit"])
         self.integral = 0.0
-        self.u_pi = 0.0  # the PI's own part of the last command
         self.saturated = False
 
-    def reset(self, integral: float = 0.0) -> None:
-        self.integral = integral
-        self.u_pi = 0.0
+    def reset(self, velocity: float) -> None:
+        """Activation starts from the measured state: no integrator carried over."""
+        del velocity  # a PI on the error needs nothing of the plant's state
+        self.integral = 0.0
         self.saturated = False
 
-    def step(self, error: float, dt: float, feedforward: float = 0.0) -> float:
-        """The total command for this sample; the integrator advances for the next one."""
+    def update(self, reference: float, velocity: float, dt: float) -> float:
+        """This sample's command; the integrator advances for the next one."""
+        error = reference - velocity
         u_pi = self.kp * error + self.integral
-        u = u_pi + feedforward
         limit = self.limit
-        if u > limit:
-            u, self.saturated = limit, True
+        if u_pi > limit:
+            self.saturated = True
             winding = error > 0.0
-        elif u < -limit:
-            u, self.saturated = -limit, True
+        elif u_pi < -limit:
+            self.saturated = True
             winding = error < 0.0
         else:
             self.saturated = False
             winding = False
         if not winding:
             self.integral += self.ki * error * dt
-        self.u_pi = u_pi
-        return u
+        return u_pi
+
+
+def _user_class(kind: str) -> type[Any]:
+    module_name, _, class_name = kind.partition(":")
+    wanted = "pi or an importable 'package.module:ClassName'"
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as exc:  # an ImportError, or whatever the module raises while importing
+        found = Described(f"{kind!r} ({type(exc).__name__}: {exc})")
+        raise ConfigError("controller.kind", wanted, found) from None
+    cls = getattr(module, class_name, None)
+    if not isinstance(cls, type):
+        raise ConfigError("controller.kind", wanted, Described(f"{kind!r} (no class {class_name})"))
+    missing = [m for m in METHODS if not callable(getattr(cls, m, None))]
+    if missing:
+        raise ConfigError(
+            "controller.kind",
+            "a class with reset(velocity) and update(reference, velocity, dt)",
+            Described(f"{kind!r} (no method {', '.join(missing)})"),
+        )
+    return cls
+
+
+def make_controller(cfg: ControllerConfig) -> Controller:
+    """The controller the config names, built: a ConfigError if it cannot be."""
+    if cfg.kind == "pi":
+        return PIController({"kp": cfg.kp, "ki": cfg.ki, "output_limit": cfg.output_limit})
+    cls = _user_class(cfg.kind)
+    try:
+        controller: Controller = cls(dict(cfg.params))
+    except Exception as exc:  # whatever the user's __init__ raises
+        raise ConfigError(
+            "controller.params",
+            f"parameters that {cfg.kind} accepts",
+            Described(f"{cfg.params} ({type(exc).__name__}: {exc})"),
+        ) from None
+    return controller

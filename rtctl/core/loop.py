@@ -1,8 +1,12 @@
-"""The fixed-rate control loop: read, control, write, record; the loop owns time.
+"""The fixed-rate control loop: read → update → write → record, each cycle; the loop owns time.
 
 Deadlines are absolute (k·period from the start), so lateness never accumulates. A missed
 deadline counts as an overrun; if the loop falls a whole period behind, it skips the deadlines it
 missed (the reference skips with it) rather than running a burst of late cycles.
+
+The command is the controller's (`u_pi`) plus the friction observer's compensation (`u_comp`),
+clamped to the output limit, then slew-limited. Until the amplifier reports enabled it is zero;
+while feedback is missing the last command is held.
 """
 
 from __future__ import annotations
@@ -13,14 +17,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from rtctl.config import SafetyConfig
+from rtctl.core.amplifier import AmplifierHandshake, Phase
 from rtctl.core.clocks import LoopClock
-from rtctl.core.controllers import PIController
+from rtctl.core.controllers import Controller
 from rtctl.core.hal import RowSink, ServoHardware, Status
 from rtctl.core.observers import FrictionObserver
 from rtctl.core.references import Reference
-from rtctl.core.safety import Supervisor
+from rtctl.core.safety import SlewLimiter, Supervisor
 from rtctl.core.timing import LatencyHistogram
-from rtctl.protocol.codec import AMP_ENABLED, AMP_FAULT
+from rtctl.telemetry.topics import CYCLE_RECORD, keyword_packer
 
 EventSink = Callable[[float, str, str, str], None]
 WARN_INTERVAL_S = 1.0  # at most one warning of a kind per second
@@ -40,6 +45,7 @@ class LoopStats:
     overruns: int = 0
     skipped: int = 0
     lost_feedback: int = 0
+    failed_writes: int = 0  # commands the bus refused
     sum_sq_error: float = 0.0
     max_abs_error: float = 0.0
     stop_reason: str = ""
@@ -58,12 +64,14 @@ class ControlLoop:
     def __init__(
         self,
         hardware: ServoHardware,
-        controller: PIController,
+        controller: Controller,
         observer: FrictionObserver,
         reference: Reference,
         clock: LoopClock,
         period_s: float,
         *,
+        output_limit: float = math.inf,
+        controller_name: str = "pi",
         cycle_sink: RowSink | None = None,
         events: EventSink | None = None,
         safety: SafetyConfig | None = None,
@@ -73,20 +81,206 @@ class ControlLoop:
         stop_flag: StopFlag | None = None,
     ) -> None:
         self.hw = hardware
-        self.pi = controller
+        self.measurement = hardware.measurement
+        self.controller = controller
+        self.controller_name = controller_name
         self.observer = observer
         self.reference = reference
         self.clock = clock
         self.period = period_s
-        self.cycle_sink = cycle_sink
+        self.output_limit = output_limit
         self.events = events or (lambda t, level, kind, message: None)
         self.safety = safety or SafetyConfig()
         self.supervisor = Supervisor(self.safety, period_s, rad_per_count)
+        self.amplifier = AmplifierHandshake(self.safety, self._ask_fault_reset)
+        self.slew = SlewLimiter(self.safety.slew_limit, period_s)
         self.should_stop = should_stop
         self.max_consecutive_overruns = max_consecutive_overruns
         self.stop_flag = stop_flag or StopFlag()
         self.stats = LoopStats()
+        # The record is packed by field name, in the order topics.CYCLE_RECORD gives.
+        self.record_row = keyword_packer(CYCLE_RECORD, cycle_sink.push) if cycle_sink else None
         self._next_warning: dict[str, float] = {}
+        # The cycle's values, kept from one cycle to the next (held on lost feedback).
+        self.velocity = self.measurement.velocity
+        self.error = 0.0
+        self.u_pi = 0.0
+        self.u_comp = 0.0
+        self.command = 0.0
+        self.failed_writes_in_row = 0
+        self.overruns_in_row = 0
+        self._cycles = 0
+
+    # -- the cycle -------------------------------------------------------------------------------
+    def run(self, cycles: int) -> LoopStats:
+        read, write = self.hw.read, self.hw.write
+        update, written, record = self.update, self.written, self.record
+        next_reference = self.reference.next
+        wait_until, period, perf = self.clock.wait_until, self.period, time.perf_counter
+        stop_flag, stats = self.stop_flag, self.stats
+        k = 0
+        self._cycles = cycles
+        self.clock.restart()
+        while k < cycles:
+            deadline = k * period
+            woke = wait_until(deadline)
+            if stop_flag.reason:
+                stats.stop_reason, stats.interrupted = stop_flag.reason, True
+                break
+            t_wake = perf()
+            status = read()
+            reference = next_reference()
+            t_feedback = perf()
+            reason = update(woke, k, status, reference)
+            if reason is None:
+                reason = written(woke, write(self.command))
+            if reason is not None:
+                self._stop(woke, reason)
+                break
+            t_sent = perf()
+            k = record(k, deadline, woke, status, reference, t_wake, t_feedback, t_sent)
+            if k < 0:
+                break
+        if not stats.stop_reason:
+            stats.stop_reason = "completed"
+        return stats
+
+    def update(self, t: float, k: int, status: Status, reference: float) -> str | None:
+        """This cycle's command into `self.command`, or the reason to stop."""
+        m = self.measurement
+        reason = self.supervisor.check(t, status, m)
+        if reason is None and self.should_stop is not None and k % 64 == 0:
+            reason = self.should_stop()
+        if reason is not None:
+            return reason
+        if status != Status.OK:
+            # Hold the last command for this cycle; the supervisor stops the run if feedback
+            # stays away.
+            self.stats.lost_feedback += 1
+            self.error = reference - self.velocity
+            self._warn(t, "lost_feedback", f"no valid feedback ({status.name})")
+            return None
+        velocity = self.velocity = m.velocity
+        self.error = reference - velocity
+        phase = self.amplifier.observe(t, m)
+        if phase == Phase.WAITING:
+            self.command = 0.0
+            return None
+        if phase == Phase.STOP:
+            return self.amplifier.reason
+        if phase == Phase.ENABLED:
+            # Activation starts from the measured state: the controller afresh, the observer's
+            # copy where the plant is, the slew limit from zero.
+            self.controller.reset(velocity)
+            self.observer.reset(velocity)
+            self.slew.reset()
+            self.events(t, "info", "enabled", f"amplifier enabled at cycle {k}")
+        period = self.period
+        u_comp = self.u_comp = self.observer.step(velocity, reference, period)
+        try:
+            u_pi = self.controller.update(reference, velocity, period)
+        except Exception as exc:  # a user's controller: any exception is a safe stop
+            return f"controller {self.controller_name} raised {type(exc).__name__}: {exc}"
+        if not math.isfinite(u_pi):
+            return f"controller {self.controller_name} returned {u_pi}"
+        self.u_pi = u_pi
+        u = u_pi + u_comp
+        limit = self.output_limit
+        u = limit if u > limit else (-limit if u < -limit else u)
+        command = self.command = self.slew.limit(u)
+        if command != u:
+            self._warn(t, "limit", "slew limit acting on the command")
+        return None
+
+    def written(self, t: float, status: Status) -> str | None:
+        """Act on what `write` returned: a refused command stops at once; commands the bus
+        would not take are tolerated as long as lost feedback is."""
+        if status == Status.OK:
+            self.failed_writes_in_row = 0
+            return None
+        if status == Status.INACTIVE:
+            return "the hardware refused the command: not active"
+        self.stats.failed_writes += 1
+        self.failed_writes_in_row += 1
+        limit = self.safety.max_lost_feedback
+        if self.failed_writes_in_row > limit:
+            return f"command not sent for {self.failed_writes_in_row} cycles (limit {limit})"
+        self._warn(t, "send_error", f"command not sent ({status.name})")
+        return None
+
+    def record(
+        self,
+        k: int,
+        deadline: float,
+        woke: float,
+        status: Status,
+        reference: float,
+        t_wake: float,
+        t_feedback: float,
+        t_sent: float,
+    ) -> int:
+        """Count the cycle, hand its record to the sink, and pace: the next cycle's index, or
+        -1 when consecutive overruns stop the run."""
+        stats = self.stats
+        period = self.period
+        after = self.clock.now()
+        overrun = after > deadline + period
+        error = self.error
+        stats.cycles += 1
+        wake_us = (woke - deadline) * 1e6
+        compute_us = (t_sent - t_feedback) * 1e6
+        s2f_us = self.measurement.sync_to_feedback_s * 1e6
+        stats.wake_latency.add(wake_us)
+        stats.compute.add(compute_us)
+        stats.sync_to_feedback.add(s2f_us)
+        stats.sum_sq_error += error * error
+        if abs(error) > stats.max_abs_error:
+            stats.max_abs_error = abs(error)
+        if self.record_row is not None:
+            self.record_row(
+                t=woke,
+                cycle=k,
+                reference=reference,
+                velocity=self.velocity,
+                error=error,
+                u=self.command,
+                u_pi=self.u_pi,
+                u_comp=self.u_comp,
+                position=self.measurement.position,
+                status=status,
+                wake_latency_us=wake_us,
+                sync_to_feedback_us=s2f_us,
+                compute_us=compute_us,
+                command_sent_us=wake_us + (t_sent - t_wake) * 1e6,
+                overrun=1.0 if overrun else 0.0,
+            )
+        k += 1
+        if not overrun:
+            self.overruns_in_row = 0
+            return k
+        stats.overruns += 1
+        self.overruns_in_row += 1
+        most = self.max_consecutive_overruns
+        if most and self.overruns_in_row >= most:
+            self._stop(after, f"{self.overruns_in_row} consecutive overruns (limit {most})")
+            return -1
+        behind = int((after - deadline) / period)  # whole periods already gone
+        if behind > 1:
+            skip = min(behind - 1, self._cycles_left(k))
+            for _ in range(skip):
+                self.reference.next()
+            k += skip
+            stats.skipped += skip
+        self._warn(after, "overrun", f"cycle {k - 1} overran its period")
+        return k
+
+    # -- helpers ---------------------------------------------------------------------------------
+    def _cycles_left(self, k: int) -> int:
+        return self._cycles - k
+
+    def _ask_fault_reset(self, t: float) -> None:
+        self.hw.request_fault_reset()
+        self.events(t, "info", "fault_reset", "asked the amplifier to clear its fault")
 
     def _warn(self, t: float, kind: str, message: str) -> None:
         if t >= self._next_warning.get(kind, -math.inf):
@@ -97,154 +291,3 @@ class ControlLoop:
         self.stats.stop_reason = reason
         self.stats.safe_stop = True
         self.events(t, "error", "safe_stop", reason)
-
-    def _starting(self, t: float, state: int, reset_asked: bool) -> tuple[str | None, bool]:
-        """While waiting for the amplifier to enable: a stop reason, and whether a fault reset
-        has now been asked for."""
-        if state == AMP_FAULT:
-            if not self.safety.reset_fault_at_start:
-                return (
-                    "amplifier in fault at start (set safety.reset_fault_at_start to clear it)"
-                ), reset_asked
-            if not reset_asked:
-                self.hw.request_fault_reset()
-                self.events(t, "info", "fault_reset", "asked the amplifier to clear its fault")
-                return None, True
-        if t > self.safety.enable_timeout_s:
-            return (
-                f"amplifier did not enable within {self.safety.enable_timeout_s:g} s",
-                reset_asked,
-            )
-        return None, reset_asked
-
-    def run(self, cycles: int) -> LoopStats:
-        hw, pi, observer, clock = self.hw, self.pi, self.observer, self.clock
-        supervisor = self.supervisor
-        check = supervisor.check
-        limit = supervisor.limit
-        next_reference = self.reference.next
-        measurement = hw.measurement
-        period = self.period
-        sink = self.cycle_sink.push if self.cycle_sink is not None else None
-        should_stop = self.should_stop
-        perf = time.perf_counter
-        stats = self.stats
-        ok = Status.OK
-        add_wake = stats.wake_latency.add
-        add_compute = stats.compute.add
-        add_s2f = stats.sync_to_feedback.add
-        running = False  # the amplifier has been seen enabled: closed-loop control is on
-        reset_asked = False
-        u = 0.0
-        u_comp = 0.0
-        velocity = measurement.velocity
-        slew_seen = 0
-        overruns_in_row = 0
-        max_overruns = self.max_consecutive_overruns
-        stop_flag = self.stop_flag
-        k = 0
-        clock.restart()
-        while k < cycles:
-            deadline = k * period
-            woke = clock.wait_until(deadline)
-            if stop_flag.reason:
-                stats.stop_reason = stop_flag.reason
-                stats.interrupted = True
-                break
-            t_wake = perf()
-            status = hw.read()
-            reference = next_reference()
-            t_feedback = perf()
-            reason = check(woke, status, measurement, running)
-            if reason is None and should_stop is not None and k % 64 == 0:
-                reason = should_stop()
-            if reason is not None:
-                self._stop(woke, reason)
-                break
-            if status == ok:
-                velocity = measurement.velocity
-                error = reference - velocity
-                if not running and measurement.amplifier_state == AMP_ENABLED:
-                    # Activation starts from the measured state: no integrator carried over,
-                    # the observer's copy where the plant is.
-                    running = True
-                    pi.reset()
-                    observer.reset(velocity)
-                    supervisor.reset_command()
-                    self.events(woke, "info", "enabled", f"amplifier enabled at cycle {k}")
-                if running:
-                    u_comp = observer.step(velocity, reference, period)
-                    u = pi.step(error, period, u_comp)
-                else:
-                    u = 0.0
-                    reason, reset_asked = self._starting(
-                        woke, measurement.amplifier_state, reset_asked
-                    )
-                    if reason is not None:
-                        self._stop(woke, reason)
-                        break
-            else:
-                # Hold the last command for this cycle; the supervisor stops the run if
-                # feedback stays away.
-                stats.lost_feedback += 1
-                error = reference - velocity
-                self._warn(woke, "lost_feedback", f"no valid feedback ({status.name})")
-            u = limit(u)
-            if supervisor.counts.slew_limited != slew_seen:
-                slew_seen = supervisor.counts.slew_limited
-                self._warn(woke, "limit", "slew limit acting on the command")
-            hw.write(u)
-            t_sent = perf()
-            wake_latency = woke - deadline
-            after = clock.now()
-            overrun = after > deadline + period
-            stats.cycles += 1
-            wake_us = wake_latency * 1e6
-            compute_us = (t_sent - t_feedback) * 1e6
-            s2f_us = measurement.sync_to_feedback_s * 1e6
-            add_wake(wake_us)
-            add_compute(compute_us)
-            add_s2f(s2f_us)
-            stats.sum_sq_error += error * error
-            if abs(error) > stats.max_abs_error:
-                stats.max_abs_error = abs(error)
-            if sink is not None:
-                sink(
-                    woke,
-                    k,
-                    reference,
-                    velocity,
-                    error,
-                    u,
-                    pi.u_pi,
-                    u_comp,
-                    measurement.position,
-                    status,
-                    wake_us,
-                    s2f_us,
-                    compute_us,
-                    wake_us + (t_sent - t_wake) * 1e6,
-                    1.0 if overrun else 0.0,
-                )
-            k += 1
-            if not overrun:
-                overruns_in_row = 0
-            else:
-                stats.overruns += 1
-                overruns_in_row += 1
-                if max_overruns and overruns_in_row >= max_overruns:
-                    self._stop(
-                        after, f"{overruns_in_row} consecutive overruns (limit {max_overruns})"
-                    )
-                    break
-                behind = int((after - deadline) / period)  # whole periods already gone
-                if behind > 1:
-                    skip = min(behind - 1, cycles - k)
-                    for _ in range(skip):
-                        next_reference()
-                    k += skip
-                    stats.skipped += skip
-                self._warn(after, "overrun", f"cycle {k - 1} overran its period")
-        if not stats.stop_reason:
-            stats.stop_reason = "completed"
-        return stats

@@ -1,22 +1,15 @@
-"""What the controller watches each cycle, and the limits it applies to its command.
+"""What the controller watches each cycle, and the slew limit it applies to its command.
 
-`check` returns the reason for a safe stop, or None. The loop then commands zero, the backend
-disables the amplifier, and the reason is logged and shown. Limits that merely act (slew) are
-counted and reported as events at a limited rate by the loop.
+`Supervisor.check` returns the reason for a safe stop, or None. The loop then commands zero, the
+backend disables the amplifier, and the reason is logged and shown. The amplifier's own
+lifecycle is watched by rtctl.core.amplifier. A limit that merely acts (slew) returns a changed
+command, and the loop reports it as an event at a limited rate.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 from rtctl.config import SafetyConfig
 from rtctl.core.hal import Measurement, Status
-from rtctl.protocol.codec import AMP_ENABLED, AMP_FAULT, FAULT_NAMES
-
-
-@dataclass
-class LimitCounts:
-    slew_limited: int = 0
 
 
 class Supervisor:
@@ -24,17 +17,12 @@ class Supervisor:
         self.cfg = cfg
         self.period = period_s
         self.rad_per_count = rad_per_count
-        self.counts = LimitCounts()
         self.lost_in_row = 0
         self._last_position: float | None = None
         self._still_cycles = 0
         self._still_travel = 0.0  # travel the reported velocity claims while the count stood
-        self._last_command = 0.0
 
-    def reset_command(self, command: float = 0.0) -> None:
-        self._last_command = command
-
-    def check(self, t: float, status: Status, m: Measurement, running: bool) -> str | None:
+    def check(self, t: float, status: Status, m: Measurement) -> str | None:
         cfg = self.cfg
         if status != Status.OK:
             self.lost_in_row += 1
@@ -50,11 +38,6 @@ class Supervisor:
                 f"servo heartbeat lost: none for {t - m.heartbeat_t:.3f} s "
                 f"(limit {cfg.heartbeat_timeout_s:g} s)"
             )
-        if running and m.amplifier_state != AMP_ENABLED:
-            if m.amplifier_state == AMP_FAULT:
-                name = FAULT_NAMES.get(m.fault_code, f"code {m.fault_code}")
-                return f"amplifier fault: {name}"
-            return "amplifier disabled itself"
         if status != Status.OK:
             return None
         velocity = m.velocity
@@ -95,17 +78,25 @@ class Supervisor:
             self._still_travel = 0.0
         return None
 
+
+class SlewLimiter:
+    """The command may change by at most `rate` per second (0: free). `limit` returns the
+    command it lets through; one that differs from what was asked is the limit acting."""
+
+    def __init__(self, rate: float, period_s: float) -> None:
+        self.step = rate * period_s
+        self.last = 0.0
+
+    def reset(self, command: float = 0.0) -> None:
+        self.last = command
+
     def limit(self, command: float) -> float:
-        """Apply the slew limit (the output limit is the controller's)."""
-        rate = self.cfg.slew_limit
-        if rate > 0.0:
-            step = rate * self.period
-            last = self._last_command
+        step = self.step
+        if step > 0.0:
+            last = self.last
             if command > last + step:
                 command = last + step
-                self.counts.slew_limited += 1
             elif command < last - step:
                 command = last - step
-                self.counts.slew_limited += 1
-        self._last_command = command
+        self.last = command
         return command

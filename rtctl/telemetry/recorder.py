@@ -348,56 +348,25 @@ class _McapSink:
             self._file.close()
 
 
+_ENCODE_CONTROL = topics.json_encoder(topics.CYCLE_RECORD, topics.CONTROL)
+_ENCODE_TIMING = topics.json_encoder(topics.CYCLE_RECORD, topics.TIMING)
+_ENCODE_PLANT = topics.json_encoder(topics.PLANT_RECORD, topics.PLANT)
+
+
 def _write_cycles(sink: _McapSink, block: Any) -> None:
-    dumps = orjson.dumps
     write = sink.write
+    control, timing = _ENCODE_CONTROL, _ENCODE_TIMING
     for r in block.tolist():
         t = r[0]
-        write(
-            topics.CONTROL,
-            t,
-            dumps(
-                {
-                    "t": t,
-                    "cycle": int(r[1]),
-                    "reference": r[2],
-                    "velocity": r[3],
-                    "error": r[4],
-                    "u": r[5],
-                    "u_pi": r[6],
-                    "u_comp": r[7],
-                    "position": r[8],
-                    "status": int(r[9]),
-                }
-            ),
-        )
-        write(
-            topics.TIMING,
-            t,
-            dumps(
-                {
-                    "t": t,
-                    "cycle": int(r[1]),
-                    "wake_latency_us": r[10],
-                    "sync_to_feedback_us": r[11],
-                    "compute_us": r[12],
-                    "command_sent_us": r[13],
-                    "overrun": r[14] != 0.0,
-                }
-            ),
-        )
+        write(topics.CONTROL, t, control(r))
+        write(topics.TIMING, t, timing(r))
 
 
 def _write_plant(sink: _McapSink, block: Any) -> None:
-    dumps = orjson.dumps
+    write = sink.write
+    plant = _ENCODE_PLANT
     for r in block.tolist():
-        sink.write(
-            topics.PLANT,
-            r[0],
-            dumps(
-                {"t": r[0], "velocity": r[1], "friction": r[2], "command": r[3], "position": r[4]}
-            ),
-        )
+        write(topics.PLANT, r[0], plant(r))
 
 
 def _write_can(sink: _McapSink, block: Any) -> None:
@@ -520,6 +489,4 @@ def _recorder_main(
         ring.close()
     rerun_dropped = stream.close() if stream is not None else 0
     with contextlib.suppress(OSError):
-        conn.send_bytes(
-            orjson.dumps({"messages": sink.counts, "rerun_dropped": rerun_dropped})
-        )
+        conn.send_bytes(orjson.dumps({"messages": sink.counts, "rerun_dropped": rerun_dropped}))

@@ -3,38 +3,105 @@ schemas the recorder turns them into. One definition, so producer and consumer a
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import orjson
 
 from rtctl.telemetry.ring import RecordLayout
 
-# Fields of the MCAP messages the loop's cycle row becomes.
-CONTROL_FIELDS = (
-    "t",
-    "cycle",
-    "reference",
-    "velocity",
-    "error",
-    "u",
-    "u_pi",
-    "u_comp",
-    "position",
-    "status",
+CONTROL = "/control"
+TIMING = "/timing"
+PLANT = "/sim/plant"
+CAN = "/can"
+EVENTS = "/events"
+
+
+@dataclass(frozen=True)
+class RecordField:
+    """One value of a ring row: its name, how it is written to JSON, and the topics it
+    appears in."""
+
+    name: str
+    kind: type[float] | type[int] | type[bool] = float
+    topics: tuple[str, ...] = (CONTROL,)
+
+
+BOTH = (CONTROL, TIMING)
+# The loop's cycle record: the one list that the loop's packer, the recorder's JSON encoders
+# and every reader take their order from.
+CYCLE_RECORD = (
+    RecordField("t", float, BOTH),
+    RecordField("cycle", int, BOTH),
+    RecordField("reference"),
+    RecordField("velocity"),
+    RecordField("error"),
+    RecordField("u"),
+    RecordField("u_pi"),
+    RecordField("u_comp"),
+    RecordField("position"),
+    RecordField("status", int),
+    RecordField("wake_latency_us", float, (TIMING,)),
+    RecordField("sync_to_feedback_us", float, (TIMING,)),
+    RecordField("compute_us", float, (TIMING,)),
+    RecordField("command_sent_us", float, (TIMING,)),
+    RecordField("overrun", bool, (TIMING,)),
 )
-TIMING_FIELDS = (
-    "t",
-    "cycle",
-    "wake_latency_us",
-    "sync_to_feedback_us",
-    "compute_us",
-    "command_sent_us",
-    "overrun",
+PLANT_RECORD = (
+    RecordField("t", float, (PLANT,)),
+    RecordField("velocity", float, (PLANT,)),
+    RecordField("friction", float, (PLANT,)),
+    RecordField("command", float, (PLANT,)),
+    RecordField("position", float, (PLANT,)),
 )
-# Row layouts in the shared-memory rings. The cycle row is both messages, "t" and "cycle" once.
-CYCLE_FIELDS = CONTROL_FIELDS + TIMING_FIELDS[2:]
-PLANT_FIELDS = ("t", "velocity", "friction", "command", "position")
+
+
+def fields_of(record: tuple[RecordField, ...], topic: str) -> tuple[str, ...]:
+    return tuple(f.name for f in record if topic in f.topics)
+
+
+CYCLE_FIELDS = tuple(f.name for f in CYCLE_RECORD)
+CONTROL_FIELDS = fields_of(CYCLE_RECORD, CONTROL)
+TIMING_FIELDS = fields_of(CYCLE_RECORD, TIMING)
+PLANT_FIELDS = tuple(f.name for f in PLANT_RECORD)
 CAN_FIELDS = ("t", "id", "dlc", "rx", "data")
+
+
+def keyword_packer(
+    record: tuple[RecordField, ...], push: Callable[..., object]
+) -> Callable[..., object]:
+    """`pack(*, name=value, ...)`: calls push(values...) in the record's order. Generated
+    with the names as keyword-only parameters, so a caller cannot put a value in the wrong
+    place, and a keyword call costs what a positional one does."""
+    names = ", ".join(f.name for f in record)
+    source = f"def pack(*, {names}):\n    return push({names})\n"
+    namespace: dict[str, Any] = {"push": push}
+    exec(compile(source, "<rtctl.telemetry.topics packer>", "exec"), namespace)
+    packer: Callable[..., object] = namespace["pack"]
+    return packer
+
+
+def json_encoder(record: tuple[RecordField, ...], topic: str) -> Callable[[Sequence[float]], bytes]:
+    """`encode(row)`: one topic's JSON object from a ring row (a sequence of floats in the
+    record's order), with ints and booleans restored. Generated straight-line, as the codecs
+    are: this runs for every message of a run."""
+    items = []
+    for index, f in enumerate(record):
+        if topic not in f.topics:
+            continue
+        value = f"r[{index}]"
+        if f.kind is int:
+            value = f"int({value})"
+        elif f.kind is bool:
+            value = f"{value} != 0.0"
+        items.append(f"{f.name!r}: {value}")
+    source = f"def encode(r):\n    return dumps({{{', '.join(items)}}})\n"
+    namespace: dict[str, Any] = {"dumps": orjson.dumps}
+    exec(compile(source, f"<rtctl.telemetry.topics {topic} encoder>", "exec"), namespace)
+    encoder: Callable[[Sequence[float]], bytes] = namespace["encode"]
+    return encoder
+
 
 CYCLE_LAYOUT = RecordLayout.floats(len(CYCLE_FIELDS))
 PLANT_LAYOUT = RecordLayout.floats(len(PLANT_FIELDS))
@@ -43,12 +110,6 @@ CAN_LAYOUT = RecordLayout(
     "<dIBB2x8s",
     [("t", "<f8"), ("id", "<u4"), ("dlc", "u1"), ("rx", "u1"), ("pad", "V2"), ("data", "S8")],
 )
-
-CONTROL = "/control"
-TIMING = "/timing"
-PLANT = "/sim/plant"
-CAN = "/can"
-EVENTS = "/events"
 
 _NUMBER = {"type": "number"}
 _INT = {"type": "integer"}
@@ -86,23 +147,21 @@ def _object(title: str, props: dict[str, Any]) -> bytes:
     return orjson.dumps(schema)
 
 
-def _numbers(fields: tuple[str, ...], ints: tuple[str, ...] = ()) -> dict[str, Any]:
-    return {f: dict(_INT if f in ints else _NUMBER) for f in fields}
+def _properties(record: tuple[RecordField, ...], topic: str) -> dict[str, Any]:
+    types = {float: "number", int: "integer", bool: "boolean"}
+    return {f.name: {"type": types[f.kind]} for f in record if topic in f.topics}
 
 
 SCHEMAS: dict[str, tuple[str, bytes]] = {
     CONTROL: (
         "rtctl.Control",
-        _object("rtctl.Control", _numbers(CONTROL_FIELDS, ("cycle", "status"))),
+        _object("rtctl.Control", _properties(CYCLE_RECORD, CONTROL)),
     ),
     TIMING: (
         "rtctl.Timing",
-        _object(
-            "rtctl.Timing",
-            {**_numbers(TIMING_FIELDS[:-1], ("cycle",)), "overrun": {"type": "boolean"}},
-        ),
+        _object("rtctl.Timing", _properties(CYCLE_RECORD, TIMING)),
     ),
-    PLANT: ("rtctl.SimPlant", _object("rtctl.SimPlant", _numbers(PLANT_FIELDS))),
+    PLANT: ("rtctl.SimPlant", _object("rtctl.SimPlant", _properties(PLANT_RECORD, PLANT))),
     CAN: (
         "rtctl.CanFrame",
         _object(
