@@ -34,9 +34,6 @@ _OK, _NO_FEEDBACK, _INACTIVE, _BUS_ERROR = (
     Status.INACTIVE,
     Status.BUS_ERROR,
 )
-_WRAP = 1 << 24
-_HALF = 1 << 23
-HEARTBEAT_PERIOD_S = 0.1
 
 
 class CanServoDriver:
@@ -102,6 +99,7 @@ class CanServoDriver:
         self._feedback_id = p.feedback.frame_id
         self._status_id = p.status.frame_id
         self._servo_heartbeat_id = p.servo_heartbeat.frame_id
+        self._heartbeat_period = p.heartbeat_period_s
         self._configured = True
 
     def activate(self) -> None:
@@ -191,7 +189,7 @@ class CanServoDriver:
         t = self.now()
         if t >= self._next_heartbeat:
             # On a fixed schedule: t + period would drift by up to a cycle per beat.
-            self._next_heartbeat = max(self._next_heartbeat + HEARTBEAT_PERIOD_S, t)
+            self._next_heartbeat = max(self._next_heartbeat + self._heartbeat_period, t)
             self._send_heartbeat(NODE_OPERATIONAL)
         return _OK if ok else _BUS_ERROR
 
@@ -253,7 +251,7 @@ class CanServoDriver:
             delta = 0
             self._counts = raw_counts
         else:
-            delta = (raw_counts - self._raw_counts + _HALF) % _WRAP - _HALF
+            delta = self.protocol.unwrap(raw_counts, self._raw_counts)
             self._counts += delta
         self._raw_counts = raw_counts
         m.position = self._counts * self.rad_per_count

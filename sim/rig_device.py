@@ -37,10 +37,6 @@ from rtctl.protocol.codec import (
 from sim.faults import FaultInjector
 from sim.plant import Plant
 
-HEARTBEAT_PERIOD_S = 0.1
-_WRAP = 1 << 24
-_HALF = 1 << 23
-
 
 @dataclass
 class DeviceCounters:
@@ -222,7 +218,7 @@ class SimRigDevice:
             if faults.silent(t):
                 return
             counts, velocity = faults.encoder(t, counts, velocity)
-        wrapped = (counts + _HALF) % _WRAP - _HALF
+        wrapped = self.protocol.wrap(counts)
         p = self.protocol
         send = self.bus.send
         if faults.any_random:
@@ -233,7 +229,7 @@ class SimRigDevice:
             self._send_status(counter)
         if t >= self._next_heartbeat:
             # On a fixed schedule: t + period would drift by up to a cycle per beat.
-            self._next_heartbeat = max(self._next_heartbeat + HEARTBEAT_PERIOD_S, t)
+            self._next_heartbeat = max(self._next_heartbeat + self.protocol.heartbeat_period_s, t)
             self._heartbeat_counter = (self._heartbeat_counter + 1) & 0xFF
             set_payload(
                 self._heartbeat, p.servo_heartbeat.pack(NODE_OPERATIONAL, self._heartbeat_counter)

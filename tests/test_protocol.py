@@ -186,7 +186,43 @@ def test_frame_bits_closed_form() -> None:
 def test_bus_load_scales_with_rate() -> None:
     one = bus_load(1000.0, 1_000_000)
     two = bus_load(2000.0, 1_000_000)
-    # per cycle: three 8-byte frames and a 1-byte SYNC, plus 10 Hz heartbeats
-    assert one.nominal == pytest.approx((1000 * (3 * 111 + 55) + 10 * 2 * 63) / 1e6)
+    # per cycle: three 8-byte frames and a 1-byte SYNC, plus two 2-byte heartbeats every
+    # heartbeat period (the DBC's 100 ms)
+    p = load_protocol()
+    beats_per_s = 2 / p.heartbeat_period_s
+    assert one.nominal == pytest.approx((1000 * (3 * 111 + 55) + beats_per_s * 63) / 1e6)
     assert two.worst_case > one.worst_case
     assert bus_load(one.max_rate_hz, 1_000_000).worst_case == pytest.approx(1.0)
+
+
+def test_the_protocols_constants_come_from_the_dbc() -> None:
+    """What the driver, the rig device, the bus load and the analysis share, read once from
+    the DBC: the position wrap from the Position signal's width, the heartbeat period from
+    GenMsgCycleTime, the frame lengths from the messages."""
+    db = cantools.database.load_file(str(default_dbc_path()))
+    p = load_protocol()
+    position = db.get_message_by_name("EncoderFeedback").get_signal_by_name("Position")
+    assert p.position_wrap == 2**position.length
+    assert p.heartbeat_period_s == db.get_message_by_name("ServoHeartbeat").cycle_time / 1000
+    assert p.lengths == {m.frame_id: m.length for m in db.messages}
+    assert [f.name for f in p.cycle_frames] == [
+        "Sync",
+        "EncoderFeedback",
+        "AmplifierStatus",
+        "AmplifierCommand",
+    ]
+
+
+def test_a_dbc_without_the_heartbeat_period_is_refused(tmp_path: Path) -> None:
+    path = _edited_dbc(tmp_path, 'BA_ "GenMsgCycleTime" BO_ 1794 100;', "")
+    with pytest.raises(ProtocolError, match="ServoHeartbeat has no GenMsgCycleTime"):
+        load_protocol(path)
+
+
+@given(st.integers(-(2**40), 2**40), st.integers(-(2**22), 2**22))
+def test_wrap_and_unwrap_recover_any_step_under_half_the_wrap(counts: int, step: int) -> None:
+    p = load_protocol()
+    before, after = p.wrap(counts), p.wrap(counts + step)
+    half = p.position_wrap // 2
+    assert -half <= before < half  # what the signed Position signal can carry
+    assert p.unwrap(after, before) == step

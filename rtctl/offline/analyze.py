@@ -21,13 +21,12 @@ import orjson
 import yaml
 
 from rtctl.protocol.busload import frame_bits
+from rtctl.protocol.codec import load_protocol
 from rtctl.telemetry import topics
 from rtctl.telemetry.mcap_read import json_objects, numeric_columns, read_metadata, read_topic_bytes
 
 NEAR_ZERO_RAD_S = 0.01
 REVERSAL_WINDOW_S = 0.25
-# payload bytes of the protocol's frames, for the bus load (others count as 8)
-_DLC = {0x080: 1, 0x181: 8, 0x182: 8, 0x201: 8, 0x701: 2, 0x702: 2}
 
 
 def _tracking(error: np.ndarray) -> dict[str, float]:
@@ -143,12 +142,13 @@ def _bitrate(path: Path) -> int:
 def _can(parts: list[bytes], duration: float, bitrate: int) -> dict[str, Any]:
     """Frames per second by id and the bus load, counted straight from the JSON bytes (two
     million frames in a 500 s run: parsing each would dominate the analysis)."""
-    ids = {fid: sum(p.count(b'"id":%d,' % fid) for p in parts) for fid in _DLC}
+    lengths = load_protocol().lengths  # payload bytes by id, for the bus load (others: 8)
+    ids = {fid: sum(p.count(b'"id":%d,' % fid) for p in parts) for fid in lengths}
     other = sum(p.count(b'"id":') for p in parts) - sum(ids.values())
     if other:
         ids[-1] = other  # ids the protocol does not have
     seconds = duration if duration > 0 else math.nan
-    bits = sum(n * frame_bits(_DLC.get(fid, 8), worst_case=False) for fid, n in ids.items())
+    bits = sum(n * frame_bits(lengths.get(fid, 8), worst_case=False) for fid, n in ids.items())
     return {
         "frames": sum(ids.values()),
         "frames_per_s": {

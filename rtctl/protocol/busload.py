@@ -1,14 +1,11 @@
-"""CAN bus load of the protocol at a loop rate, from frame sizes (classic CAN, 11-bit ids)."""
+"""CAN bus load of the protocol at a loop rate, from the DBC's frame sizes and heartbeat
+period (classic CAN, 11-bit ids)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-# Frames per control cycle: SYNC (1 byte), encoder feedback, amplifier status, command (8 each).
-CYCLE_PAYLOADS = (1, 8, 8, 8)
-# Heartbeats: two 2-byte frames (controller and device) at this rate, whatever the loop rate.
-HEARTBEAT_HZ = 10.0
-HEARTBEAT_PAYLOADS = (2, 2)
+from rtctl.protocol.codec import TestbedProtocol, load_protocol
 
 
 def frame_bits(payload: int, worst_case: bool) -> int:
@@ -30,14 +27,20 @@ class BusLoad:
     max_rate_hz: float  # highest loop rate whose worst case fits the bus
 
 
-def bus_load(rate_hz: float, bitrate: int) -> BusLoad:
-    def bits_per_s(rate: float, worst: bool) -> float:
-        cycle = sum(frame_bits(n, worst) for n in CYCLE_PAYLOADS)
-        beats = sum(frame_bits(n, worst) for n in HEARTBEAT_PAYLOADS)
-        return rate * cycle + HEARTBEAT_HZ * beats
+def bus_load(rate_hz: float, bitrate: int, protocol: TestbedProtocol | None = None) -> BusLoad:
+    p = protocol or load_protocol()
+    # Every cycle's frames at the loop rate; each heartbeat at its own period, whatever the rate.
+    cycle_payloads = [f.length for f in p.cycle_frames]
+    beat_payloads = [f.length for f in p.heartbeats]
+    beat_hz = 1.0 / p.heartbeat_period_s
 
-    cycle_worst = sum(frame_bits(n, True) for n in CYCLE_PAYLOADS)
-    beats_worst = HEARTBEAT_HZ * sum(frame_bits(n, True) for n in HEARTBEAT_PAYLOADS)
+    def bits_per_s(rate: float, worst: bool) -> float:
+        cycle = sum(frame_bits(n, worst) for n in cycle_payloads)
+        beats = sum(frame_bits(n, worst) for n in beat_payloads)
+        return rate * cycle + beat_hz * beats
+
+    cycle_worst = sum(frame_bits(n, True) for n in cycle_payloads)
+    beats_worst = beat_hz * sum(frame_bits(n, True) for n in beat_payloads)
     return BusLoad(
         nominal=bits_per_s(rate_hz, False) / bitrate,
         worst_case=bits_per_s(rate_hz, True) / bitrate,

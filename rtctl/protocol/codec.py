@@ -60,8 +60,16 @@ class SignalLayout:
 class FrameLayout:
     """One DBC message as a pure codec. `pack` saturates values to each signal's raw range."""
 
-    def __init__(self, name: str, frame_id: int, length: int, signals: list[SignalLayout]):
+    def __init__(
+        self,
+        name: str,
+        frame_id: int,
+        length: int,
+        signals: list[SignalLayout],
+        cycle_time_s: float | None = None,
+    ):
         self.name = name
+        self.cycle_time_s = cycle_time_s  # the DBC's GenMsgCycleTime, for periodic frames
         self.frame_id = frame_id
         self.length = length
         self.signals = tuple(s for s in signals if s.name != "Checksum")
@@ -80,6 +88,9 @@ class FrameLayout:
 
     def index(self, name: str) -> int:
         return self.names.index(name)
+
+    def signal(self, name: str) -> SignalLayout:
+        return self.signals[self.index(name)]
 
     def _crc_expression(self, namespace: dict[str, Any]) -> str:
         """The frame's CRC from `word` (its bytes as a little-endian integer) as one
@@ -176,7 +187,8 @@ NODE_OPERATIONAL, NODE_STOPPED = 1, 2
 
 
 class TestbedProtocol:
-    """All frames of the test-bed, by role. Signals are in the order REQUIRED lists them."""
+    """All frames of the test-bed, by role, and the constants both ends derive from the DBC.
+    Signals are in the order REQUIRED lists them."""
 
     def __init__(self, frames: dict[str, FrameLayout]):
         self.frames = frames
@@ -186,6 +198,28 @@ class TestbedProtocol:
         self.command = frames["AmplifierCommand"]
         self.controller_heartbeat = frames["ControllerHeartbeat"]
         self.servo_heartbeat = frames["ServoHeartbeat"]
+        # The encoder position is sent modulo this many counts (its signal's width).
+        self.position_wrap = 1 << self.feedback.signal("Position").length
+        # Frames sent once per control cycle, in the order a cycle sends them.
+        self.cycle_frames = (self.sync, self.feedback, self.status, self.command)
+        self.heartbeats = (self.controller_heartbeat, self.servo_heartbeat)
+        self.lengths = {f.frame_id: f.length for f in frames.values()}
+
+    @property
+    def heartbeat_period_s(self) -> float:
+        period = self.servo_heartbeat.cycle_time_s
+        assert period is not None  # load_protocol refuses a DBC without it
+        return period
+
+    def unwrap(self, raw_counts: int, last_raw: int) -> int:
+        """The signed count change from `last_raw` to `raw_counts` across the wrap."""
+        half = self.position_wrap >> 1
+        return (raw_counts - last_raw + half) % self.position_wrap - half
+
+    def wrap(self, counts: int) -> int:
+        """A count as the Position signal carries it (signed, modulo the wrap)."""
+        half = self.position_wrap >> 1
+        return (counts + half) % self.position_wrap - half
 
 
 def _layout_from_cantools(msg: Any) -> FrameLayout:
@@ -205,7 +239,8 @@ def _layout_from_cantools(msg: Any) -> FrameLayout:
                 scale == 1.0 and offset == 0.0,
             )
         )
-    return FrameLayout(msg.name, msg.frame_id, msg.length, signals)
+    cycle_time = msg.cycle_time / 1000.0 if msg.cycle_time else None
+    return FrameLayout(msg.name, msg.frame_id, msg.length, signals, cycle_time)
 
 
 @functools.lru_cache(maxsize=8)
@@ -231,4 +266,7 @@ def load_protocol(path: str | None = None) -> TestbedProtocol:
         if layout.names != wanted:
             raise ProtocolError(f"{dbc}: {name} signals are {layout.names}, expected {wanted}")
         frames[name] = layout
+    for name in ("ControllerHeartbeat", "ServoHeartbeat"):
+        if frames[name].cycle_time_s is None:
+            raise ProtocolError(f"{dbc}: {name} has no GenMsgCycleTime (its period)")
     return TestbedProtocol(frames)
