@@ -11,6 +11,7 @@ import pytest
 
 from rtctl.config import RunConfig
 from rtctl.config.schema import from_mapping
+from rtctl.protocol.codec import load_protocol
 from rtctl.telemetry import topics
 from rtctl.telemetry.mcap_read import iter_records, read_config, read_topic
 from tests.conftest import run
@@ -115,17 +116,22 @@ def test_plant_applies_the_command_sent(recorded: tuple[Path, RunConfig, int]) -
 
 
 def test_can_topic_carries_every_frame(recorded: tuple[Path, RunConfig, int]) -> None:
-    path, _, cycles = recorded
+    path, config, cycles = recorded
     frames = read_topic(path, topics.CAN)
     by_id: dict[tuple[int, str], int] = {}
     for f in frames:
         by_id[(f["id"], f["dir"])] = by_id.get((f["id"], f["dir"]), 0) + 1
-    assert by_id[(0x080, "tx")] == cycles  # SYNC
-    assert by_id[(0x181, "rx")] == cycles  # feedback
-    assert by_id[(0x182, "rx")] == cycles  # status
-    assert by_id[(0x201, "tx")] == cycles + 1  # commands, and the disabling one at the end
-    assert by_id[(0x702, "rx")] >= 19  # device heartbeat at 10 Hz
-    first_sync = next(f for f in frames if f["id"] == 0x080)
+    p = load_protocol()
+    assert by_id[(p.sync.frame_id, "tx")] == cycles
+    assert by_id[(p.feedback.frame_id, "rx")] == cycles
+    assert by_id[(p.status.frame_id, "rx")] == cycles
+    # the commands, and the disabling one at the end
+    assert by_id[(p.command.frame_id, "tx")] == cycles + 1
+    # the device's heartbeat, one every period of the DBC's (the first at t = 0)
+    run_s = cycles * config.period_s
+    beats = by_id[(p.servo_heartbeat.frame_id, "rx")]
+    assert beats == pytest.approx(run_s / p.heartbeat_period_s, abs=1)
+    first_sync = next(f for f in frames if f["id"] == p.sync.frame_id)
     assert first_sync["data"] == "01"
 
 

@@ -1,5 +1,10 @@
-"""The CAN servo driver against a scripted device on python-can's virtual bus: matching,
-lost, late, stale and garbled frames, the lifecycle, and random traffic that must not crash it."""
+"""The CAN servo driver's contract, against a scripted device: matching, lost, late, stale and
+garbled frames, the lifecycle, and random traffic that must not crash it.
+
+As python-can re-runs its back-to-back tests on each interface, the contract runs over every
+wire the driver meets: python-can's `virtual` bus, the lockstep wire (sim/wire.py) and, when
+RTCTL_TEST_CAN_CHANNEL names one, a SocketCAN channel (vcan0 or a real bus with nothing else
+answering)."""
 
 from __future__ import annotations
 
@@ -23,6 +28,19 @@ from rtctl.protocol.bus import bus_arguments, open_bus
 from rtctl.protocol.codec import load_protocol
 
 P = load_protocol()
+REAL_BUS = os.environ.get("RTCTL_TEST_CAN_CHANNEL")
+WIRES = [
+    pytest.param(("virtual", None), id="virtual"),
+    pytest.param(("lockstep", None), id="lockstep"),
+    pytest.param(
+        ("socketcan", REAL_BUS),
+        id="socketcan",
+        marks=[
+            pytest.mark.realbus,
+            pytest.mark.skipif(not REAL_BUS, reason="set RTCTL_TEST_CAN_CHANNEL (e.g. vcan0)"),
+        ],
+    ),
+]
 
 
 @dataclass
@@ -36,9 +54,10 @@ class ScriptedServo:
     extra: list[can.Message] = field(default_factory=list)  # sent before the answer
     commands: list[tuple[int, int, int, float]] = field(default_factory=list)
     held: list[can.Message] = field(default_factory=list)  # "late": sent one cycle later
+    first_wait_s: float = 0.0  # a real bus delivers through the kernel: wait for the SYNC
 
     def respond(self) -> None:
-        msg = self.bus.recv(0.0)
+        msg = self.bus.recv(self.first_wait_s)
         while msg is not None:
             if msg.arbitration_id == P.sync.frame_id:
                 self._answer(msg.data[0])
@@ -81,13 +100,16 @@ class ScriptedServo:
 
 @contextlib.contextmanager
 def scripted_link(
-    velocity_source: str = "device", pumped: bool = True
+    velocity_source: str = "device",
+    pumped: bool = True,
+    wire: tuple[str, str | None] = ("virtual", None),
 ) -> Iterator[tuple[CanServoDriver, ScriptedServo]]:
-    """A driver and a scripted servo on a fresh virtual channel; without `pumped` the servo
-    never answers and the driver waits out its real deadline."""
-    cfg = CanConfig(channel=f"test-{uuid.uuid4()}")
+    """A driver and a scripted servo on a fresh channel of `wire` (interface, channel); without
+    `pumped` the servo never answers and the driver waits out its real deadline."""
+    interface, channel = wire
+    cfg = CanConfig(interface=interface, channel=channel or f"test-{uuid.uuid4()}")
     driver_bus, device_bus = open_bus(cfg), open_bus(cfg)
-    servo = ScriptedServo(device_bus)
+    servo = ScriptedServo(device_bus, first_wait_s=0.05 if interface == "socketcan" else 0.0)
     driver = CanServoDriver(
         driver_bus,
         P,
@@ -107,9 +129,9 @@ def scripted_link(
         device_bus.shutdown()
 
 
-@pytest.fixture
-def link() -> Iterator[tuple[CanServoDriver, ScriptedServo]]:
-    with scripted_link() as pair:
+@pytest.fixture(params=WIRES)
+def link(request: pytest.FixtureRequest) -> Iterator[tuple[CanServoDriver, ScriptedServo]]:
+    with scripted_link(wire=request.param) as pair:
         yield pair
 
 
@@ -264,9 +286,6 @@ def test_user_can_config_does_not_leak_in(monkeypatch: pytest.MonkeyPatch) -> No
         assert bus.channel_info.startswith("Virtual bus channel")  # not socketcan can9
     finally:
         bus.shutdown()
-
-
-REAL_BUS = os.environ.get("RTCTL_TEST_CAN_CHANNEL")
 
 
 @pytest.mark.realbus

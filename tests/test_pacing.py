@@ -13,13 +13,14 @@ from pathlib import Path
 import pytest
 
 from rtctl.core.clocks import LockstepClock
+from rtctl.protocol.codec import load_protocol
 from rtctl.telemetry import topics
 from rtctl.telemetry.recorder import FRAMES_PER_CYCLE, Recorder
 from tests.conftest import run
 
 CYCLE_ROW = (0.0,) * (len(topics.CYCLE_FIELDS) - 2)
 PLANT_ROW = (0.0,) * (len(topics.PLANT_FIELDS) - 1)
-FRAMES = (0x080, 0x181, 0x182, 0x201)
+FRAMES = tuple(f.frame_id for f in load_protocol().cycle_frames)
 
 
 def test_the_clock_asks_for_pace_only_when_its_allowance_is_spent() -> None:

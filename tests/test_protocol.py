@@ -178,9 +178,13 @@ def test_unreadable_dbc_is_a_protocol_error(tmp_path: Path) -> None:
 
 
 def test_frame_bits_closed_form() -> None:
+    # Davis et al. (2007), "CAN schedulability analysis refuted, revisited and revised": a
+    # base frame of n bytes is 47 + 8n bits, and worst-case stuffing makes it
+    # 47 + 8n + floor((34 + 8n - 1) / 4): 111 and 135 bits for 8 bytes, 47 and 55 for none.
     assert frame_bits(8, worst_case=False) == 111
     assert frame_bits(8, worst_case=True) == 135
-    assert frame_bits(0, worst_case=True) == 47 + 8
+    assert frame_bits(0, worst_case=False) == 47
+    assert frame_bits(0, worst_case=True) == 55
 
 
 def test_bus_load_scales_with_rate() -> None:
