@@ -29,6 +29,7 @@ class EchoHardware:
     writes: list[float] = field(default_factory=list)
     reads: int = 0
     on_read: object = None
+    refuse_writes: set[int] = field(default_factory=set)  # cycles whose command the bus refuses
 
     @property
     def active(self) -> bool:
@@ -52,7 +53,7 @@ class EchoHardware:
 
     def write(self, command: float) -> Status:
         self.writes.append(command)
-        return Status.OK
+        return Status.BUS_ERROR if len(self.writes) - 1 in self.refuse_writes else Status.OK
 
 
 class Rows:
@@ -163,3 +164,23 @@ def test_a_stop_request_ends_the_loop_at_the_next_cycle() -> None:
     assert stats.cycles == 5 and len(hw.writes) == 5  # cycle 4 finishes; none starts after
     assert stats.interrupted and not stats.safe_stop
     assert stats.stop_reason == "stopped by SIGINT"
+
+
+def test_commands_the_bus_refuses_are_tolerated_then_stop() -> None:
+    hw = EchoHardware(velocity=0.5, refuse_writes={2, 5, 6, 7})
+    loop, _ = _loop(hw, safety=SafetyConfig(max_lost_feedback=3))
+    assert loop.run(20).stop_reason == "completed" and loop.stats.failed_writes == 4
+    hw = EchoHardware(velocity=0.5, refuse_writes=set(range(3, 100)))
+    loop, _ = _loop(hw, safety=SafetyConfig(max_lost_feedback=3))
+    stats = loop.run(20)
+    assert stats.safe_stop and stats.stop_reason == "command not sent for 4 cycles (limit 3)"
+    assert len(hw.writes) == 7  # cycles 3, 4, 5 tolerated; the 4th refusal in a row stops it
+
+
+def test_the_slew_limit_acts_and_says_so() -> None:
+    hw = EchoHardware(velocity=0.0)
+    loop, _ = _loop(hw, safety=SafetyConfig(slew_limit=10.0))  # 0.1 per 10 ms cycle
+    loop.run(5)
+    assert hw.writes == pytest.approx([0.1, 0.2, 0.3, 0.4, 0.5])  # PI asks for 2.0 and more
+    limits = [e for e in loop.events_seen if e[2] == "limit"]  # type: ignore[attr-defined]
+    assert len(limits) == 1  # rate-limited warning
