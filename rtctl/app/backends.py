@@ -91,39 +91,29 @@ def open_sim_backend(
     )
 
 
-def open_can_backend(
-    config: RunConfig,
-    now: Callable[[], float],
-    frame_sink: FrameSink | None,
-    plant_sink: RowSink | None,
-    initial_velocity: float,
-) -> Backend:
-    from drivers.backend import open_can_backend as open_driver_backend
+# Each backend's factory, imported when the backend is chosen (not when rtctl is imported).
+def _can() -> BackendFactory:
+    from drivers.backend import open_can_backend
 
-    return open_driver_backend(config, now, frame_sink, plant_sink, initial_velocity)
+    return open_can_backend
 
 
-def open_direct_backend(
-    config: RunConfig,
-    now: Callable[[], float],
-    frame_sink: FrameSink | None,
-    plant_sink: RowSink | None,
-    initial_velocity: float,
-) -> Backend:
-    from sim.direct import open_direct_backend as open_plant_backend
+def _direct() -> BackendFactory:
+    from sim.direct import open_direct_backend
 
-    return open_plant_backend(config, now, frame_sink, plant_sink, initial_velocity)
+    return open_direct_backend
 
 
-BACKENDS: dict[str, BackendFactory] = {
-    "sim": open_sim_backend,
-    "can": open_can_backend,
-    "direct": open_direct_backend,
-}
+def _sim() -> BackendFactory:
+    return open_sim_backend
+
+
+BACKENDS: dict[str, Callable[[], BackendFactory]] = {"sim": _sim, "can": _can, "direct": _direct}
 
 
 def backend_factory(name: str) -> BackendFactory:
     try:
-        return BACKENDS[name]
+        load = BACKENDS[name]
     except KeyError:
         raise HardwareError(f"no backend named {name!r}; known: {', '.join(BACKENDS)}") from None
+    return load()
