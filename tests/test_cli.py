@@ -81,7 +81,7 @@ def test_paper_runs_four_schemes_and_writes_a_summary(tmp_path: Path) -> None:
 
 @pytest.mark.skipif(Path("/sys/class/net/can0").exists(), reason="a real can0 is present")
 def test_rig_config_without_its_bus_fails_with_one_line(tmp_path: Path) -> None:
-    from rtctl.protocol.codec import config_dir
+    from rtctl.config.shipped import config_dir
 
     proc = rtctl(
         tmp_path,

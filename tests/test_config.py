@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 
 from rtctl.config import RunConfig, config_to_yaml, load_config, parse_override
 from rtctl.config.schema import from_mapping
+from rtctl.config.shipped import config_dir
 from rtctl.errors import ConfigError, ConfigFileError, UnknownKeyError
-from rtctl.protocol.codec import config_dir
 
 CONFIG = config_dir()
 

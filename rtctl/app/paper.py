@@ -18,7 +18,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 from rtctl.config import load_config
-from rtctl.protocol.codec import config_dir
+from rtctl.config.shipped import config_dir
 
 # (name, config file, the paper's mse ×1e-6, the paper's max |error| ×1e-4)
 SCHEMES = (

@@ -15,23 +15,15 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from rtctl.config.shipped import config_dir
 from rtctl.errors import ProtocolError
 from rtctl.protocol.crc import chunk_tables, register, register_after_zeros
 
 if TYPE_CHECKING:
     import can
-
-
-def config_dir() -> Path:
-    """The folder of shipped configs: inside the installed package, else the source tree."""
-    packaged = Path(str(resources.files("rtctl"))) / "_config"
-    if packaged.is_dir():
-        return packaged
-    return Path(__file__).resolve().parents[2] / "config"
 
 
 def default_dbc_path() -> Path:
