@@ -25,9 +25,12 @@ from rtctl.core.observers import FrictionObserver
 from rtctl.core.references import Reference
 from rtctl.core.safety import SlewLimiter, Supervisor
 from rtctl.core.timing import LatencyHistogram
+from rtctl.protocol.codec import AMP_ENABLED
 from rtctl.telemetry.topics import CYCLE_RECORD, keyword_packer
 
 EventSink = Callable[[float, str, str, str], None]
+# Module constants: an enum member is an attribute lookup on its class at each use.
+_OK, _RUNNING, _WAITING, _STOP = Status.OK, Phase.RUNNING, Phase.WAITING, Phase.STOP
 WARN_INTERVAL_S = 1.0  # at most one warning of a kind per second
 
 
@@ -98,6 +101,9 @@ class ControlLoop:
         self.max_consecutive_overruns = max_consecutive_overruns
         self.stop_flag = stop_flag or StopFlag()
         self.stats = LoopStats()
+        self._add_wake = self.stats.wake_latency.add
+        self._add_compute = self.stats.compute.add
+        self._add_s2f = self.stats.sync_to_feedback.add
         # The record is packed by field name, in the order topics.CYCLE_RECORD gives.
         self.record_row = keyword_packer(CYCLE_RECORD, cycle_sink.push) if cycle_sink else None
         self._next_warning: dict[str, float] = {}
@@ -133,7 +139,9 @@ class ControlLoop:
             t_feedback = perf()
             reason = update(woke, k, status, reference)
             if reason is None:
-                reason = written(woke, write(self.command))
+                sent = write(self.command)
+                if sent is not _OK or self.failed_writes_in_row:
+                    reason = written(woke, sent)
             if reason is not None:
                 self._stop(woke, reason)
                 break
@@ -153,7 +161,7 @@ class ControlLoop:
             reason = self.should_stop()
         if reason is not None:
             return reason
-        if status != Status.OK:
+        if status is not _OK:
             # Hold the last command for this cycle; the supervisor stops the run if feedback
             # stays away.
             self.stats.lost_feedback += 1
@@ -162,13 +170,16 @@ class ControlLoop:
             return None
         velocity = self.velocity = m.velocity
         self.error = reference - velocity
-        phase = self.amplifier.observe(t, m)
-        if phase == Phase.WAITING:
-            self.command = 0.0
-            return None
-        if phase == Phase.STOP:
-            return self.amplifier.reason
-        if phase == Phase.ENABLED:
+        amplifier = self.amplifier
+        # Running and still enabled needs no transition: the handshake is asked only otherwise.
+        if amplifier.phase is not _RUNNING or m.amplifier_state != AMP_ENABLED:
+            phase = amplifier.observe(t, m)
+            if phase is _WAITING:
+                self.command = 0.0
+                return None
+            if phase is _STOP:
+                return amplifier.reason
+        if amplifier.phase is Phase.ENABLED:
             # Activation starts from the measured state: the controller afresh, the observer's
             # copy where the plant is, the slew limit from zero.
             self.controller.reset(velocity)
@@ -230,9 +241,9 @@ class ControlLoop:
         wake_us = (woke - deadline) * 1e6
         compute_us = (t_sent - t_feedback) * 1e6
         s2f_us = self.measurement.sync_to_feedback_s * 1e6
-        stats.wake_latency.add(wake_us)
-        stats.compute.add(compute_us)
-        stats.sync_to_feedback.add(s2f_us)
+        self._add_wake(wake_us)
+        self._add_compute(compute_us)
+        self._add_s2f(s2f_us)
         stats.sum_sq_error += error * error
         if abs(error) > stats.max_abs_error:
             stats.max_abs_error = abs(error)
