@@ -55,7 +55,6 @@ def number(
             raise argparse.ArgumentTypeError(f"expected {wanted}, found {text!r}")
         return value
 
-    parse.__name__ = kind.__name__  # argparse names the type in its messages
     return parse
 
 

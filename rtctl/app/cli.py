@@ -119,19 +119,12 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from rtctl.telemetry.rerun_mode import Connect, Serve
-    from rtctl.telemetry.rerun_stream import replay, start_server
+    from rtctl.telemetry.rerun_stream import replay, serve_on_loopback
 
     check_mcap_file(Path(args.run))
-    mode = args.rerun
-    if isinstance(mode, Serve):
-        try:
-            proc, url = start_server(mode.port)
-        except RuntimeError as exc:
-            print(f"rtctl: {exc}", file=sys.stderr)
-            return 1
-        print(f"rerun: serving on 127.0.0.1; view with `rerun {url}` (pid {proc.pid})")
-        mode = Connect(url)
+    mode, server, url = serve_on_loopback(args.rerun)
+    if server is not None:
+        print(f"rerun: serving on 127.0.0.1; view with `rerun {url}` (pid {server.pid})")
     counts = replay(Path(args.run), mode)
     print(f"replayed {counts['cycles']} cycles and {counts['events']} events to {mode_text(mode)}")
     return 0

@@ -22,9 +22,8 @@ from rtctl.core.hal import Backend, LinkCounters
 from rtctl.core.loop import ControlLoop, LoopStats, StopFlag
 from rtctl.core.observers import make_observer
 from rtctl.core.references import make_reference
-from rtctl.errors import RecorderError
 from rtctl.telemetry.recorder import FRAMES_PER_CYCLE, Recorder, RecorderStats
-from rtctl.telemetry.rerun_mode import Connect, RerunMode, Serve
+from rtctl.telemetry.rerun_mode import RerunMode
 
 
 @dataclass
@@ -101,21 +100,6 @@ class _Signals:
             signal.signal(sig, handler)  # type: ignore[arg-type]
 
 
-def _rerun_sink(config: RunConfig) -> tuple[RerunMode, object | None, str | None]:
-    """The recorder's Rerun mode; `serve` starts the loopback server first and becomes a
-    connection to it."""
-    mode = config.log.rerun_mode
-    if not isinstance(mode, Serve):
-        return mode, None, None
-    from rtctl.telemetry.rerun_stream import start_server
-
-    try:
-        proc, url = start_server(mode.port)
-    except RuntimeError as exc:
-        raise RecorderError(str(exc)) from None
-    return Connect(url), proc, url
-
-
 def _make_recorder(config: RunConfig, out: Path, lockstep: bool, rerun: RerunMode) -> Recorder:
     capacity = _recorder_capacity(config)
     return Recorder(
@@ -147,7 +131,9 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
         rerun_server: object | None = None
         if record:
             assert out is not None
-            rerun_mode, rerun_server, rerun_url = _rerun_sink(config)
+            from rtctl.telemetry.rerun_stream import serve_on_loopback
+
+            rerun_mode, rerun_server, rerun_url = serve_on_loopback(config.log.rerun_mode)
             recorder = _make_recorder(config, out, lockstep, rerun_mode)
             recorder.start()
             if isinstance(clock, LockstepClock):

@@ -277,7 +277,7 @@ class ControlLoop:
             return -1
         behind = int((after - deadline) / period)  # whole periods already gone
         if behind > 1:
-            skip = min(behind - 1, self._cycles_left(k))
+            skip = min(behind - 1, self._cycles - k)
             for _ in range(skip):
                 self.reference.next()
             k += skip
@@ -286,9 +286,6 @@ class ControlLoop:
         return k
 
     # -- helpers ---------------------------------------------------------------------------------
-    def _cycles_left(self, k: int) -> int:
-        return self._cycles - k
-
     def _ask_fault_reset(self, t: float) -> None:
         self.hw.request_fault_reset()
         self.events(t, "info", "fault_reset", "asked the amplifier to clear its fault")

@@ -15,6 +15,7 @@ from typing import Any, assert_never
 
 import numpy as np
 
+from rtctl.errors import RecorderError
 from rtctl.telemetry.rerun_mode import Connect, Off, RerunMode, Save, Serve, Spawn
 
 
@@ -52,6 +53,19 @@ def start_server(port: int, timeout_s: float = 30.0) -> tuple[Any, str]:
                 raise RuntimeError(f"the Rerun server did not start on 127.0.0.1:{port}") from None
             time.sleep(0.1)
     return proc, f"rerun+http://127.0.0.1:{port}/proxy"
+
+
+def serve_on_loopback(mode: RerunMode) -> tuple[RerunMode, Any | None, str | None]:
+    """`serve`: start the loopback server and give back a connection to it, the server
+    process and the URL viewers use; any other mode as it is, with neither. A server that
+    will not start is a RecorderError."""
+    if not isinstance(mode, Serve):
+        return mode, None, None
+    try:
+        proc, url = start_server(mode.port)
+    except RuntimeError as exc:
+        raise RecorderError(str(exc)) from None
+    return Connect(url), proc, url
 
 
 def blueprint() -> Any:
