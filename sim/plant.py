@@ -1,8 +1,5 @@
-"""Rigid-body plants with friction: J·ω̇ = b·u − B·ω − F(ω, state).
-
-`paper` is the paper's normalised servo (u a torque, b = 1, B = 0); `srv02` the Table I
-DC servo seen at the load (u the armature voltage, b = A·Km/Ra, B = A²·Km·Kb/Ra, J = J_l +
-A²·J_m), armature inductance neglected as in the paper's eq. 1.
+"""Rigid-body plants with friction: J·ω̇ = b·u − B·ω − F(ω, state), with the parameters of
+rtctl.core.plant_model (armature inductance neglected as in the paper's eq. 1).
 
 Each sub-step treats the linear damping (back-EMF plus the friction model's stiff bristle
 damping) implicitly and the rest explicitly, so the step stays stable for the srv02's 17 ms
@@ -11,28 +8,8 @@ time constant and for LuGre's σ1 at any sub-step the user picks.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-from rtctl.config import PlantConfig
+from rtctl.core.plant_model import PlantParameters
 from rtctl.friction.models import FrictionModel
-
-
-@dataclass(frozen=True)
-class PlantParameters:
-    inertia: float  # J, kg·m² at the load
-    input_gain: float  # b: torque per unit command
-    damping: float  # B: linear damping not counted as friction (back-EMF)
-
-
-def plant_parameters(cfg: PlantConfig) -> PlantParameters:
-    if cfg.kind == "paper":
-        return PlantParameters(cfg.inertia, 1.0, 0.0)
-    p = cfg.srv02
-    return PlantParameters(
-        inertia=p.j_load + p.gear**2 * p.j_motor,
-        input_gain=p.gear * p.km / p.ra,
-        damping=p.gear**2 * p.km * p.kb / p.ra,
-    )
 
 
 class Plant:

@@ -9,6 +9,7 @@ import can
 import pytest
 
 from rtctl.config import CanConfig, FaultsConfig, PlantConfig
+from rtctl.core.plant_model import plant_parameters
 from rtctl.friction.models import NoFriction
 from rtctl.protocol.bus import open_bus
 from rtctl.protocol.codec import (
@@ -18,7 +19,7 @@ from rtctl.protocol.codec import (
     FAULT_COMMAND_TIMEOUT,
     load_protocol,
 )
-from sim.plant import Plant, plant_parameters
+from sim.plant import Plant
 from sim.rig_device import DeviceSettings, SimRigDevice
 
 P = load_protocol()
