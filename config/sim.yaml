@@ -42,7 +42,12 @@ can:
 
 encoder:
   counts_per_rev: 1048576  # 2^20: fine enough to be ideal for the paper scenario
-  velocity_source: device  # device (the drive's velocity) | position (counts differenced)
+  # device (the drive's velocity) | difference (alias position: counts over the drive's
+  # sample interval) | pll (a tracking loop) | model (an observer on the plant model)
+  velocity_source: device
+  estimator:
+    bandwidth_hz: null     # null: derived from counts_per_rev, rate_hz and the estimator
+    disturbance_ratio: 0.3 # model: the disturbance pole as a share of the bandwidth
 
 sim:
   plant:
@@ -62,7 +67,10 @@ sim:
     limit: 10.0            # saturation (ideal for the paper scenario: never reached)
     command_timeout_s: 0.05  # no valid command this long while enabled: amplifier faults
   encoder:
-    velocity: ideal        # ideal (true velocity) | difference (counts over the period)
+    counts_per_rev: null   # null: encoder.counts_per_rev
+    velocity: ideal        # ideal (true velocity, an idealisation) | difference | tracking
+    tracking_bandwidth_hz: 50.0  # the drive's tracking loop, for velocity: tracking
+    latency_s: 0.0         # the drive latches the encoder this long before answering
   substeps: 10             # plant integration steps per control period
   wire: auto               # auto (lockstep: sim/wire.py, one thread) | virtual (python-can's, always)
   faults:                  # injected faults, all off; reproducible from seed

@@ -26,8 +26,6 @@ def make_driver(
         bus,
         load_protocol(),
         counts_per_rev=config.encoder.counts_per_rev,
-        velocity_source=config.encoder.velocity_source,
-        period_s=config.period_s,
         feedback_timeout_s=config.can.feedback_timeout_s,
         now=now,
         frame_sink=frame_sink,

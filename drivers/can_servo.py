@@ -43,8 +43,6 @@ class CanServoDriver:
         protocol: TestbedProtocol,
         *,
         counts_per_rev: int,
-        velocity_source: str,
-        period_s: float,
         feedback_timeout_s: float,
         now: Callable[[], float],
         frame_sink: FrameSink | None = None,
@@ -56,8 +54,6 @@ class CanServoDriver:
         self.bus = bus
         self.protocol = protocol
         self.rad_per_count = 2.0 * math.pi / counts_per_rev
-        self.use_position_velocity = velocity_source == "position"
-        self.period_s = period_s
         self.feedback_timeout_s = feedback_timeout_s
         self.now = now
         self.frame_sink = frame_sink
@@ -73,6 +69,10 @@ class CanServoDriver:
         self._next_heartbeat = 0.0
         self._raw_counts: int | None = None
         self._counts = 0
+        self._sync_t = 0.0  # controller time of this cycle's SYNC
+        self._sample_stamp = 0  # the drive's SampleTime in this cycle's status
+        self._last_sample_sync_t: float | None = None  # the last valid sample's SYNC time
+        self._last_sample_stamp: int | None = None  # ... and its SampleTime, if it had one
         self._last_feedback_counter = -1
         self._fault_reset_requested = False
         self._status_fresh = False  # this cycle's amplifier status (matching counter) arrived
@@ -133,6 +133,7 @@ class CanServoDriver:
         if not self._send(self._sync):
             return _BUS_ERROR
         self.counters.syncs += 1
+        self._sync_t = self.now()
         t_sync = time.monotonic()
         if self.pump is not None:
             self.pump()
@@ -161,7 +162,22 @@ class CanServoDriver:
         if not got_feedback:
             return _NO_FEEDBACK  # counted once, by the loop that acts on it
         self.counters.feedback += 1
+        self._time_sample(got_status)
         return _OK
+
+    def _time_sample(self, stamped: bool) -> None:
+        """The interval since the last valid sample: from the drive's stamps when both samples
+        have one, else from the controller's SYNC times (a status frame was lost)."""
+        stamp = self._sample_stamp if stamped else None
+        last_stamp, last_t = self._last_sample_stamp, self._last_sample_sync_t
+        if last_t is None:
+            interval = 0.0
+        elif stamp is not None and last_stamp is not None:
+            interval = self.protocol.sample_interval_s(stamp, last_stamp)
+        else:
+            interval = self._sync_t - last_t
+        self.measurement.sample_interval_s = interval
+        self._last_sample_stamp, self._last_sample_sync_t = stamp, self._sync_t
 
     def request_fault_reset(self) -> None:
         self._fault_reset_requested = True
@@ -234,6 +250,7 @@ class CanServoDriver:
             m = self.measurement
             m.amplifier_state = status[1]
             m.fault_code = status[2]
+            self._sample_stamp = status[6]
             return 2
         if fid == self._servo_heartbeat_id:
             if p.servo_heartbeat.unpack(msg.data) is None:
@@ -248,17 +265,13 @@ class CanServoDriver:
     def _take_feedback(self, raw_counts: int, device_velocity: float) -> None:
         m = self.measurement
         if self._raw_counts is None:
-            delta = 0
             self._counts = raw_counts
         else:
-            delta = self.protocol.unwrap(raw_counts, self._raw_counts)
-            self._counts += delta
+            self._counts += self.protocol.unwrap(raw_counts, self._raw_counts)
         self._raw_counts = raw_counts
+        m.counts = self._counts
         m.position = self._counts * self.rad_per_count
-        if self.use_position_velocity:
-            m.velocity = delta * self.rad_per_count / self.period_s
-        else:
-            m.velocity = device_velocity
+        m.velocity = device_velocity
 
     def _send_command(self, command: float, enable: bool, fault_reset: bool = False) -> bool:
         self._command_counter = (self._command_counter + 1) & 0xFF

@@ -29,8 +29,10 @@ def make_rig_device(
         substeps=config.sim.substeps,
         amplifier_limit=config.sim.amplifier.limit,
         command_timeout_s=config.sim.amplifier.command_timeout_s,
-        counts_per_rev=config.encoder.counts_per_rev,
+        counts_per_rev=config.sim.encoder.counts_per_rev or config.encoder.counts_per_rev,
         velocity_mode=config.sim.encoder.velocity,
+        tracking_bandwidth_hz=config.sim.encoder.tracking_bandwidth_hz,
+        latency_s=config.sim.encoder.latency_s,
         lockstep=config.clock == "lockstep",
         faults=config.sim.faults,
     )

@@ -88,4 +88,4 @@ def open_direct_backend(
     hw = DirectPlantHardware(
         plant, config.period_s, config.sim.substeps, config.sim.amplifier.limit, now, plant_sink
     )
-    return Backend(hardware=hw, extras={"plant": plant})
+    return Backend(hardware=hw, extras={"plant": plant}, true_velocity=lambda: plant.velocity)

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import can
 
 from rtctl.config import FaultsConfig
+from rtctl.core.estimators import PllEstimator
 from rtctl.core.hal import RowSink
 from rtctl.protocol.codec import (
     AMP_DISABLED,
@@ -57,9 +58,11 @@ class DeviceSettings:
     amplifier_limit: float
     command_timeout_s: float
     counts_per_rev: int
-    velocity_mode: str  # "ideal" | "difference"
+    velocity_mode: str  # "ideal" | "difference" | "tracking"
     lockstep: bool
     faults: FaultsConfig = field(default_factory=FaultsConfig)
+    tracking_bandwidth_hz: float = 50.0
+    latency_s: float = 0.0
 
 
 class SimRigDevice:
@@ -88,11 +91,20 @@ class SimRigDevice:
         self._last_command_time = 0.0
         self._last_sync_time: float | None = None
         self._last_counts = 0
+        self._sample_stamp = 0
         self._next_heartbeat = 0.0
         self._heartbeat_counter = 0
         self._held: list[can.Message] = []  # delayed feedback, sent at the next SYNC
         self._counts_per_rad = settings.counts_per_rev / (2.0 * math.pi)
         self._ideal_velocity = settings.velocity_mode == "ideal"
+        self._tracker = (
+            PllEstimator(1.0 / self._counts_per_rad, 2.0 * math.pi * settings.tracking_bandwidth_hz)
+            if settings.velocity_mode == "tracking"
+            else None
+        )
+        self._tracking = False
+        # The state at the previous SYNC, to sample `latency_s` back by interpolation.
+        self._previous = (0.0, 0.0, 0.0)  # t, position, velocity
         p = protocol
 
         def frame(layout_id: int, length: int) -> can.Message:
@@ -193,6 +205,7 @@ class SimRigDevice:
         else:
             dt = t - self._last_sync_time
         self._last_sync_time = t
+        self._sample_stamp = self.protocol.sample_stamp(t)  # when this SYNC's sample is taken
         if self.state == AMP_ENABLED and t - self._last_command_time > s.command_timeout_s:
             self.counters.watchdog_trips += 1
             self._fault(FAULT_COMMAND_TIMEOUT)
@@ -208,9 +221,15 @@ class SimRigDevice:
             self.plant_sink.push(
                 t, plant.velocity, plant.friction_force, self.applied, plant.position
             )
-        counts = round(plant.position * self._counts_per_rad)
+        position, true_velocity = self._sample(t, plant.position, plant.velocity)
+        counts = round(position * self._counts_per_rad)
         if self._ideal_velocity or dt <= 0.0:
-            velocity = plant.velocity
+            velocity = true_velocity
+        elif self._tracker is not None:
+            if not self._tracking:
+                self._tracker.reset(counts, true_velocity)
+                self._tracking = True
+            velocity = self._tracker.update(counts, dt, 0.0, 0.0)
         else:
             velocity = (counts - self._last_counts) / self._counts_per_rad / dt
         self._last_counts = counts
@@ -236,6 +255,20 @@ class SimRigDevice:
             )
             send(self._heartbeat)
 
+    def _sample(self, t: float, position: float, velocity: float) -> tuple[float, float]:
+        """Position and velocity as latched `latency_s` before `t`: interpolated between the
+        previous SYNC and this one (a latency beyond one interval holds the previous state)."""
+        latency = self.settings.latency_s
+        previous = self._previous
+        self._previous = (t, position, velocity)
+        if latency <= 0.0 or t <= previous[0]:
+            return position, velocity
+        share = max(0.0, 1.0 - latency / (t - previous[0]))
+        return (
+            previous[1] + share * (position - previous[1]),
+            previous[2] + share * (velocity - previous[2]),
+        )
+
     def _send_status(self, counter: int) -> None:
         set_payload(
             self._status,
@@ -246,6 +279,7 @@ class SimRigDevice:
                 self.applied,
                 self.saturated,
                 self.fault_code == FAULT_COMMAND_TIMEOUT,
+                self._sample_stamp,
             ),
         )
         self.bus.send(self._status)

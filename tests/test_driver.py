@@ -13,7 +13,7 @@ import itertools
 import math
 import os
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import can
@@ -55,6 +55,8 @@ class ScriptedServo:
     commands: list[tuple[int, int, int, float]] = field(default_factory=list)
     held: list[can.Message] = field(default_factory=list)  # "late": sent one cycle later
     first_wait_s: float = 0.0  # a real bus delivers through the kernel: wait for the SYNC
+    stamp_us: int = 0  # the drive's clock, SampleTime
+    stamp_step_us: int = 1000  # how far it advances per SYNC
 
     def respond(self) -> None:
         msg = self.bus.recv(self.first_wait_s)
@@ -74,7 +76,8 @@ class ScriptedServo:
         for m in self.extra:
             self.bus.send(m)
         fb = P.feedback.pack(counter, self.counts, self.velocity)
-        st_ = P.status.pack(counter, 1, 0, 0.0, 0, 0)
+        self.stamp_us += self.stamp_step_us
+        st_ = P.status.pack(counter, 1, 0, 0.0, 0, 0, P.sample_stamp(self.stamp_us * 1e-6))
         if self.mode == "good":
             self._send(P.feedback.frame_id, fb)
             self._send(P.status.frame_id, st_)
@@ -100,7 +103,7 @@ class ScriptedServo:
 
 @contextlib.contextmanager
 def scripted_link(
-    velocity_source: str = "device",
+    now: Callable[[], float] = lambda: 0.0,
     pumped: bool = True,
     wire: tuple[str, str | None] = ("virtual", None),
 ) -> Iterator[tuple[CanServoDriver, ScriptedServo]]:
@@ -114,10 +117,8 @@ def scripted_link(
         driver_bus,
         P,
         counts_per_rev=4096,
-        velocity_source=velocity_source,
-        period_s=1e-3,
         feedback_timeout_s=0.002,
-        now=lambda: 0.0,
+        now=now,
         pump=servo.respond if pumped else None,
     )
     driver.configure()
@@ -250,13 +251,29 @@ def test_position_unwraps_across_the_24_bit_wrap(
     assert steps == pytest.approx([99 * rad, 51 * rad, 350 * rad])
 
 
-def test_velocity_from_position_differences() -> None:
-    with scripted_link(velocity_source="position") as (driver, servo):
-        servo.velocity = 99.0  # what the device reports is not used
-        driver.read()
+def test_counts_and_the_interval_between_samples_on_the_drives_clock() -> None:
+    clock = [0.0]
+    with scripted_link(now=lambda: clock[0]) as (driver, servo):
+        m = driver.measurement
+        servo.stamp_step_us = 1250  # the drive's clock, not the controller's, times a sample
+        assert driver.read() == Status.OK and m.sample_interval_s == 0.0  # the first
         servo.counts += 3
+        clock[0] = 0.001
         driver.read()
-        assert driver.measurement.velocity == pytest.approx(3 * 2 * math.pi / 4096 / 1e-3)
+        assert m.counts == 1003 and m.sample_interval_s == pytest.approx(1.25e-3)
+        servo.stamp_us = (1 << 22) - 1300  # the next two stamps straddle the wrap (4.19 s)
+        driver.read()
+        clock[0] = 0.002
+        driver.read()
+        assert m.sample_interval_s == pytest.approx(1.25e-3)
+        servo.mode = "feedback-only"  # no status, no stamp: the SYNCs' interval stands in
+        clock[0] = 0.0035
+        driver.read()
+        assert m.sample_interval_s == pytest.approx(0.0015)
+        servo.mode = "good"
+        clock[0] = 0.0045
+        driver.read()
+        assert m.sample_interval_s == pytest.approx(0.001)  # one stamp missing: SYNCs again
 
 
 def test_shutdown_is_idempotent(link: tuple[CanServoDriver, ScriptedServo]) -> None:

@@ -88,6 +88,7 @@ def open_sim_backend(
         close=close,
         extras={"device": device, "plant": device.plant},
         threads=(thread,) if thread is not None else (),
+        true_velocity=lambda: device.plant.velocity,
     )
 
 

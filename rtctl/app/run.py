@@ -18,9 +18,11 @@ from rtctl.app.backends import backend_factory
 from rtctl.config import RunConfig, config_to_yaml
 from rtctl.core.clocks import LockstepClock, LoopClock, RealtimeClock
 from rtctl.core.controllers import make_controller
+from rtctl.core.estimators import make_estimator
 from rtctl.core.hal import Backend, LinkCounters
 from rtctl.core.loop import ControlLoop, LoopStats, StopFlag
 from rtctl.core.observers import make_observer
+from rtctl.core.plant_model import plant_parameters
 from rtctl.core.references import make_reference
 from rtctl.telemetry.recorder import FRAMES_PER_CYCLE, Recorder, RecorderStats
 from rtctl.telemetry.rerun_mode import RerunMode
@@ -49,8 +51,17 @@ class RunResult:
         s = self.stats
         speed = self.simulated_s / self.wall_s if self.wall_s > 0 else float("nan")
         drops = sum(self.recorder.dropped.values()) if self.recorder else 0
+        if math.isnan(s.true_mse):
+            tracking = (
+                f"mse {s.mse:.4g}  max|error| {s.max_abs_error:.4g} (measured: no truth on a rig)"
+            )
+        else:
+            tracking = (
+                f"mse {s.true_mse:.4g}  max|error| {s.max_abs_true_error:.4g} (true velocity; "
+                f"measured: mse {s.mse:.4g}, max {s.max_abs_error:.4g})"
+            )
         return (
-            f"mse {s.mse:.4g}  max|error| {s.max_abs_error:.4g}  cycles {s.cycles}  "
+            f"{tracking}  cycles {s.cycles}  "
             f"overruns {s.overruns}  lost feedback {s.lost_feedback}  "
             f"log drops {drops}  ({self.config.clock}, {self.wall_s:.2f} s wall, "
             f"{speed:.1f}x real time); stop: {s.stop_reason}"
@@ -166,6 +177,15 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
                 reference,
                 clock,
                 dt,
+                estimator=make_estimator(
+                    config.encoder.velocity_source,
+                    config.encoder.estimator.bandwidth_hz,
+                    2.0 * math.pi / config.encoder.counts_per_rev,
+                    dt,
+                    plant_parameters(config.sim.plant),
+                    config.encoder.estimator.disturbance_ratio,
+                ),
+                true_velocity=backend.true_velocity,
                 output_limit=config.controller.output_limit,
                 controller_name=config.controller.kind,
                 cycle_sink=recorder.cycle if recorder else None,

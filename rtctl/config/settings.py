@@ -114,9 +114,18 @@ class FaultsConfig:
 
 @dataclass(frozen=True)
 class SimEncoderConfig:
-    # "ideal": the device reports the true velocity (to the protocol's resolution);
-    # "difference": counts differenced over the period, as a simple drive would.
-    velocity: Literal["ideal", "difference"] = "ideal"
+    """The simulated drive's encoder and its own velocity estimate."""
+
+    # Counts per revolution at the load; null: encoder.counts_per_rev (what the controller
+    # is told), so a mismatch can be simulated on purpose.
+    counts_per_rev: int | None = setting(None, ge=4, le=1 << 22)
+    # The velocity the drive reports: "ideal" the plant's true velocity (an idealisation, to
+    # the protocol's 1e-5 rad/s); "difference" counts differenced over the drive's sample
+    # interval; "tracking" a critically damped tracking loop at the SYNC rate, as drives run.
+    velocity: Literal["ideal", "difference", "tracking"] = "ideal"
+    tracking_bandwidth_hz: float = setting(50.0, gt=0.0, unit="Hz")
+    # The drive latches the encoder this long before it answers a SYNC (0 to 10 periods).
+    latency_s: float = setting(0.0, ge=0.0, le=0.01, unit="s")
 
 
 @dataclass(frozen=True)
@@ -143,10 +152,30 @@ class CanConfig:
 
 
 @dataclass(frozen=True)
+class EstimatorConfig:
+    # The estimator's bandwidth; null: derived from counts_per_rev, the rate and the estimator
+    # (rtctl.core.estimators.default_bandwidth).
+    bandwidth_hz: float | None = None
+    # model: the disturbance state's pole, as a share of the bandwidth (a slower disturbance
+    # estimate averages more counts; the model carries the fast part).
+    disturbance_ratio: float = setting(0.3, gt=0.0, le=10.0)
+
+    def check(self, path: str) -> None:
+        if self.bandwidth_hz is not None and not self.bandwidth_hz > 0.0:
+            raise ConfigError(f"{path}.bandwidth_hz", "a number > 0 Hz or null", self.bandwidth_hz)
+
+
+VelocitySource = Literal["device", "difference", "position", "pll", "model"]
+
+
+@dataclass(frozen=True)
 class EncoderConfig:
     counts_per_rev: int = setting(1 << 20, ge=4, le=1 << 22)
-    # "device": the velocity the drive reports; "position": counts differenced by the driver.
-    velocity_source: Literal["device", "position"] = "device"
+    # "device": the velocity the drive reports; "difference" (alias "position"): counts
+    # differenced over the drive's sample interval; "pll": a tracking loop; "model": an
+    # observer on the plant model (sim.plant) fed the command and the friction estimate.
+    velocity_source: VelocitySource = "device"
+    estimator: EstimatorConfig = setting(EstimatorConfig())
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,11 @@ class Measurement:
     """Filled in place by `read` each cycle (no allocation per cycle)."""
 
     position: float = 0.0  # rad at the load, unwrapped
-    velocity: float = 0.0  # rad/s at the load
+    counts: int = 0  # the same, in encoder counts (what estimators difference or track)
+    velocity: float = 0.0  # rad/s at the load, as the drive reports it
+    # Seconds between this sample and the previous valid one, on the drive's clock when both
+    # carried its SampleTime, else between their SYNCs on the controller's; 0 for the first.
+    sample_interval_s: float = 0.0
     amplifier_state: int = 0
     fault_code: int = 0
     sync_to_feedback_s: float = 0.0  # on the monotonic clock, SYNC sent to feedback matched
@@ -94,6 +98,8 @@ class Backend:
     close: Callable[[], None] = lambda: None
     extras: dict[str, object] = field(default_factory=dict)
     threads: tuple[threading.Thread, ...] = ()  # threads the backend runs (sim device)
+    # The plant's true velocity now, where the backend simulates one; None on a rig.
+    true_velocity: Callable[[], float] | None = None
 
 
 class BackendFactory(Protocol):

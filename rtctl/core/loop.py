@@ -20,6 +20,7 @@ from rtctl.config import SafetyConfig
 from rtctl.core.amplifier import AmplifierHandshake, Phase
 from rtctl.core.clocks import LoopClock
 from rtctl.core.controllers import Controller
+from rtctl.core.estimators import VelocityEstimator
 from rtctl.core.hal import RowSink, ServoHardware, Status
 from rtctl.core.observers import FrictionObserver
 from rtctl.core.references import Reference
@@ -30,7 +31,8 @@ from rtctl.telemetry.topics import CYCLE_RECORD, keyword_packer
 
 EventSink = Callable[[float, str, str, str], None]
 # Module constants: an enum member is an attribute lookup on its class at each use.
-_OK, _RUNNING, _WAITING, _STOP = Status.OK, Phase.RUNNING, Phase.WAITING, Phase.STOP
+_OK, _ENABLED, _RUNNING = Status.OK, Phase.ENABLED, Phase.RUNNING
+_WAITING, _STOP = Phase.WAITING, Phase.STOP
 WARN_INTERVAL_S = 1.0  # at most one warning of a kind per second
 
 
@@ -49,8 +51,13 @@ class LoopStats:
     skipped: int = 0
     lost_feedback: int = 0
     failed_writes: int = 0  # commands the bus refused
-    sum_sq_error: float = 0.0
+    # Tracking counts from the cycle the amplifier is enabled: before it nothing is controlled.
+    enabled_cycles: int = 0
+    sum_sq_error: float = 0.0  # against the measured velocity
     max_abs_error: float = 0.0
+    # Against the plant's true velocity, where the backend knows it (simulation); else nan.
+    sum_sq_true_error: float = math.nan
+    max_abs_true_error: float = math.nan
     stop_reason: str = ""
     safe_stop: bool = False  # the run ended because a safety check tripped
     interrupted: bool = False  # the run ended because it was asked to (a signal)
@@ -60,7 +67,12 @@ class LoopStats:
 
     @property
     def mse(self) -> float:
-        return self.sum_sq_error / self.cycles if self.cycles else math.nan
+        return self.sum_sq_error / self.enabled_cycles if self.enabled_cycles else math.nan
+
+    @property
+    def true_mse(self) -> float:
+        n = self.enabled_cycles
+        return self.sum_sq_true_error / n if n else math.nan
 
 
 class ControlLoop:
@@ -73,6 +85,8 @@ class ControlLoop:
         clock: LoopClock,
         period_s: float,
         *,
+        estimator: VelocityEstimator | None = None,
+        true_velocity: Callable[[], float] | None = None,
         output_limit: float = math.inf,
         controller_name: str = "pi",
         cycle_sink: RowSink | None = None,
@@ -88,13 +102,16 @@ class ControlLoop:
         self.controller = controller
         self.controller_name = controller_name
         self.observer = observer
+        self.estimator = estimator
+        self.estimating = False  # the estimator has been reset from a first valid reading
+        self.true_velocity = true_velocity
         self.reference = reference
         self.clock = clock
         self.period = period_s
         self.output_limit = output_limit
         self.events = events or (lambda t, level, kind, message: None)
         self.safety = safety or SafetyConfig()
-        self.supervisor = Supervisor(self.safety, period_s, rad_per_count)
+        self.supervisor = Supervisor(self.safety, rad_per_count)
         self.amplifier = AmplifierHandshake(self.safety, self._ask_fault_reset)
         self.slew = SlewLimiter(self.safety.slew_limit, period_s)
         self.should_stop = should_stop
@@ -104,6 +121,8 @@ class ControlLoop:
         self._add_wake = self.stats.wake_latency.add
         self._add_compute = self.stats.compute.add
         self._add_s2f = self.stats.sync_to_feedback.add
+        if true_velocity is not None:
+            self.stats.sum_sq_true_error = self.stats.max_abs_true_error = 0.0
         # The record is packed by field name, in the order topics.CYCLE_RECORD gives.
         self.record_row = keyword_packer(CYCLE_RECORD, cycle_sink.push) if cycle_sink else None
         self._next_warning: dict[str, float] = {}
@@ -168,7 +187,17 @@ class ControlLoop:
             self.error = reference - self.velocity
             self._warn(t, "lost_feedback", f"no valid feedback ({status.name})")
             return None
-        velocity = self.velocity = m.velocity
+        estimator = self.estimator
+        if estimator is None:
+            velocity = m.velocity
+        elif self.estimating:
+            # The command and the friction estimate applied over the interval just ended.
+            velocity = estimator.update(m.counts, m.sample_interval_s, self.command, self.u_comp)
+        else:
+            estimator.reset(m.counts, m.velocity)
+            self.estimating = True
+            velocity = m.velocity
+        self.velocity = velocity
         self.error = reference - velocity
         amplifier = self.amplifier
         # Running and still enabled needs no transition: the handshake is asked only otherwise.
@@ -179,7 +208,7 @@ class ControlLoop:
                 return None
             if phase is _STOP:
                 return amplifier.reason
-        if amplifier.phase is Phase.ENABLED:
+        if amplifier.phase is _ENABLED:
             # Activation starts from the measured state: the controller afresh, the observer's
             # copy where the plant is, the slew limit from zero.
             self.controller.reset(velocity)
@@ -244,9 +273,16 @@ class ControlLoop:
         self._add_wake(wake_us)
         self._add_compute(compute_us)
         self._add_s2f(s2f_us)
-        stats.sum_sq_error += error * error
-        if abs(error) > stats.max_abs_error:
-            stats.max_abs_error = abs(error)
+        if self.amplifier.phase >= _ENABLED:  # controlling (a stop never reaches here)
+            stats.enabled_cycles += 1
+            stats.sum_sq_error += error * error
+            if abs(error) > stats.max_abs_error:
+                stats.max_abs_error = abs(error)
+            if self.true_velocity is not None:
+                true_error = reference - self.true_velocity()
+                stats.sum_sq_true_error += true_error * true_error
+                if abs(true_error) > stats.max_abs_true_error:
+                    stats.max_abs_true_error = abs(true_error)
         if self.record_row is not None:
             self.record_row(
                 t=woke,

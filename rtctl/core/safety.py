@@ -13,9 +13,8 @@ from rtctl.core.hal import Measurement, Status
 
 
 class Supervisor:
-    def __init__(self, cfg: SafetyConfig, period_s: float, rad_per_count: float) -> None:
+    def __init__(self, cfg: SafetyConfig, rad_per_count: float) -> None:
         self.cfg = cfg
-        self.period = period_s
         self.rad_per_count = rad_per_count
         self.lost_in_row = 0
         self._last_position: float | None = None
@@ -51,20 +50,23 @@ class Supervisor:
         return self._check_encoder(m)
 
     def _check_encoder(self, m: Measurement) -> str | None:
+        """Position and velocity must agree over the interval between the two samples compared
+        (the drive's, so a stall or lost frames between them are no jump)."""
         last = self._last_position
         self._last_position = m.position
         if last is None:
             return None
         step = m.position - last
-        unexplained = abs(step - m.velocity * self.period)
+        interval = m.sample_interval_s
+        unexplained = abs(step - m.velocity * interval)
         if unexplained > self.cfg.max_position_step:
             return (
-                f"encoder jump: position moved {step:.4g} rad in one cycle, "
+                f"encoder jump: position moved {step:.4g} rad in {interval * 1e3:.4g} ms, "
                 f"{unexplained:.4g} rad more than the velocity explains"
             )
         if step == 0.0:
             self._still_cycles += 1
-            self._still_travel += abs(m.velocity) * self.period
+            self._still_travel += abs(m.velocity) * interval
             if (
                 self._still_cycles >= self.cfg.frozen_encoder_cycles
                 and self._still_travel > 8 * self.rad_per_count

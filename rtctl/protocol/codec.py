@@ -159,7 +159,15 @@ def set_payload(frame: can.Message, payload: bytes) -> None:
 REQUIRED = {
     "Sync": ("Counter",),
     "EncoderFeedback": ("Counter", "Position", "Velocity"),
-    "AmplifierStatus": ("Counter", "State", "FaultCode", "Applied", "Saturated", "WatchdogTripped"),
+    "AmplifierStatus": (
+        "Counter",
+        "State",
+        "FaultCode",
+        "Applied",
+        "Saturated",
+        "WatchdogTripped",
+        "SampleTime",
+    ),
     "AmplifierCommand": ("Counter", "Enable", "FaultReset", "Command"),
     "ControllerHeartbeat": ("State", "Counter"),
     "ServoHeartbeat": ("State", "Counter"),
@@ -196,6 +204,8 @@ class TestbedProtocol:
         self.cycle_frames = (self.sync, self.feedback, self.status, self.command)
         self.heartbeats = (self.controller_heartbeat, self.servo_heartbeat)
         self.lengths = {f.frame_id: f.length for f in frames.values()}
+        sample_time = self.status.signal("SampleTime")
+        self.sample_time_wrap_us = 1 << sample_time.length
 
     @property
     def heartbeat_period_s(self) -> float:
@@ -207,6 +217,15 @@ class TestbedProtocol:
         """The signed count change from `last_raw` to `raw_counts` across the wrap."""
         half = self.position_wrap >> 1
         return (raw_counts - last_raw + half) % self.position_wrap - half
+
+    def sample_interval_s(self, stamp_us: int, last_stamp_us: int) -> float:
+        """Seconds between two of the drive's SampleTime stamps, across the wrap (intervals
+        shorter than the wrap, 4.19 s, are exact; the watchdogs stop a run long before)."""
+        return ((stamp_us - last_stamp_us) % self.sample_time_wrap_us) * 1e-6
+
+    def sample_stamp(self, t: float) -> int:
+        """A drive's clock reading `t` (s) as the SampleTime signal carries it."""
+        return round(t * 1e6) % self.sample_time_wrap_us
 
     def wrap(self, counts: int) -> int:
         """A count as the Position signal carries it (signed, modulo the wrap)."""

@@ -1,0 +1,187 @@
+"""Velocity estimators for an encoder read once a cycle, behind one protocol.
+
+Each is a small class with explicit state, stepped by the loop with the measured position in
+counts (unwrapped), the interval since the previous sample (the drive's, so a stall or lost
+frames are accounted for), the command applied over that interval and the friction the
+observer estimated for it (both in command units):
+
+    reset(counts, velocity)                    # from the first valid reading
+    update(counts, dt, command, friction) -> velocity
+
+- `difference`: counts differenced over the interval. Exact for a constant velocity; its noise
+  is one count per interval, 1.53 rad/s at 4 096 counts/rev and 1 kHz.
+- `pll`: a critically damped tracking loop, θ̂' = v̂ + 2ω(θ − θ̂), v̂' = ω²(θ − θ̂) (ODrive's
+  form, kp = 2ω, ki = ω²). Zero steady-state error at constant velocity; a ramp of the velocity
+  (acceleration a) lags by 2a/ω.
+- `model`: a Luenberger observer of (θ, v, d) on the plant J·v' = b·(u − F̂) − B·v − J·d, with d
+  the acceleration the model misses (friction error, load), its three poles at −ω. The command
+  and the friction estimate carry what the model knows, so the estimate does not lag it; only
+  what the model misses is paid for in bandwidth. Same closed forms as the PLL (type 2).
+
+The bandwidth ω is a setting; by default it is derived from the resolution, the rate and the
+estimator (`default_bandwidth`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import numpy as np
+from scipy.linalg import expm
+
+from rtctl.core.plant_model import PlantParameters
+
+
+class VelocityEstimator(Protocol):
+    def reset(self, counts: int, velocity: float) -> None: ...
+
+    def update(self, counts: int, dt: float, command: float, friction: float) -> float: ...
+
+
+class DifferenceEstimator:
+    def __init__(self, rad_per_count: float) -> None:
+        self.rad_per_count = rad_per_count
+        self.counts = 0
+        self.velocity = 0.0
+
+    def reset(self, counts: int, velocity: float) -> None:
+        self.counts, self.velocity = counts, velocity
+
+    def update(self, counts: int, dt: float, command: float, friction: float) -> float:
+        if dt > 0.0:
+            self.velocity = (counts - self.counts) * self.rad_per_count / dt
+        self.counts = counts
+        return self.velocity
+
+
+class PllEstimator:
+    """Discretised as the drives do it: predict over dt, then correct by the position error.
+    Counts are kept as an integer offset from the reset so the position stays exact."""
+
+    def __init__(self, rad_per_count: float, bandwidth: float) -> None:
+        self.rad_per_count = rad_per_count
+        self.kp = 2.0 * bandwidth
+        self.ki = bandwidth * bandwidth
+        self.origin = 0
+        self.position = 0.0  # rad from the origin
+        self.velocity = 0.0
+
+    def reset(self, counts: int, velocity: float) -> None:
+        self.origin, self.position, self.velocity = counts, 0.0, velocity
+
+    def update(self, counts: int, dt: float, command: float, friction: float) -> float:
+        position = self.position + dt * self.velocity
+        error = (counts - self.origin) * self.rad_per_count - position
+        self.position = position + dt * self.kp * error
+        self.velocity += dt * self.ki * error
+        return self.velocity
+
+
+def _discrete(plant: PlantParameters, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation of x = (θ, v, d) with input b·(u − F̂)."""
+    j = plant.inertia
+    a = np.array([[0.0, 1.0, 0.0], [0.0, -plant.damping / j, -1.0], [0.0, 0.0, 0.0]])
+    b = np.array([0.0, plant.input_gain / j, 0.0])
+    block = np.zeros((4, 4))
+    block[:3, :3], block[:3, 3] = a, b
+    phi = expm(block * h)
+    return phi[:3, :3], phi[:3, 3]
+
+
+def _observer_gain(a: np.ndarray, pole: float, disturbance_pole: float | None = None) -> np.ndarray:
+    """Gain L of the current estimator x⁺ = x⁻ + L·(θ − C·x⁻), x⁻ = A·x + B·u, that puts the
+    three poles of its error dynamics, (I − L·C)·A, at `pole` (Ackermann's formula on the
+    pair (A, C·A))."""
+    c = np.array([[1.0, 0.0, 0.0]])
+    ca = c @ a
+    observability = np.vstack([ca, ca @ a, ca @ a @ a])
+    eye = np.eye(3)
+    dpole = pole if disturbance_pole is None else disturbance_pole
+    characteristic = (a - pole * eye) @ (a - pole * eye) @ (a - dpole * eye)
+    gain: np.ndarray = characteristic @ np.linalg.solve(observability, eye[:, 2])
+    return gain
+
+
+class ModelEstimator:
+    def __init__(
+        self,
+        rad_per_count: float,
+        bandwidth: float,
+        plant: PlantParameters,
+        period_s: float,
+        disturbance_ratio: float = 1.0,
+    ) -> None:
+        self.rad_per_count = rad_per_count
+        self.period = period_s
+        a, b = _discrete(plant, period_s)
+        gain = _observer_gain(
+            a,
+            math.exp(-bandwidth * period_s),
+            math.exp(-bandwidth * disturbance_ratio * period_s),
+        )
+        # Straight-line coefficients: this runs every cycle.
+        (self.a00, self.a01, self.a02), (_, self.a11, self.a12), _ = a.tolist()
+        self.b0, self.b1, _ = b.tolist()
+        self.l0, self.l1, self.l2 = gain.tolist()
+        self.origin = 0
+        self.position = 0.0
+        self.velocity = 0.0
+        self.disturbance = 0.0
+
+    def reset(self, counts: int, velocity: float) -> None:
+        self.origin, self.position, self.velocity, self.disturbance = counts, 0.0, velocity, 0.0
+
+    def update(self, counts: int, dt: float, command: float, friction: float) -> float:
+        u = command - friction
+        # Predict over the interval in whole periods (a stall or lost samples are several).
+        steps = max(1, round(dt / self.period)) if dt > 0.0 else 0
+        x, v, d = self.position, self.velocity, self.disturbance
+        for _ in range(steps):
+            x, v = (
+                x + self.a01 * v + self.a02 * d + self.b0 * u,
+                self.a11 * v + self.a12 * d + self.b1 * u,
+            )
+        error = (counts - self.origin) * self.rad_per_count - x
+        self.position = x + self.l0 * error
+        self.velocity = v + self.l1 * error
+        self.disturbance = d + self.l2 * error
+        return self.velocity
+
+
+# Bandwidths that cost about one count of noise: the velocity noise of a second-order tracker
+# of bandwidth ω, fed one count q of quantisation (variance q²/12) each period T, is about
+# q·ω^1.5·√T; holding it to RESOLUTION_SHARE of a count per period gives the rule below.
+RESOLUTION_SHARE = {"pll": 0.004, "model": 0.004}
+MAX_BANDWIDTH_PERIODS = 0.25  # ω·T at most: the discretisation stays well inside stability
+
+
+def default_bandwidth(kind: str, rad_per_count: float, period_s: float) -> float:
+    """ω (rad/s) for an estimator at a resolution and rate, when the config names none."""
+    share = RESOLUTION_SHARE[kind]
+    # q·ω^1.5·√T = share·q/T  →  ω = (share / T^1.5)^(2/3) = share^(2/3) / T
+    omega = share ** (2.0 / 3.0) / period_s * (1.0 / (rad_per_count * 1e3)) ** (2.0 / 3.0)
+    return float(min(omega, MAX_BANDWIDTH_PERIODS / period_s))
+
+
+def make_estimator(
+    source: str,
+    bandwidth_hz: float | None,
+    rad_per_count: float,
+    period_s: float,
+    plant: PlantParameters,
+    disturbance_ratio: float = 1.0,
+) -> VelocityEstimator | None:
+    """The estimator `encoder.velocity_source` names; None for the drive's own velocity."""
+    if source == "device":
+        return None
+    if source in ("difference", "position"):
+        return DifferenceEstimator(rad_per_count)
+    omega = (
+        2.0 * math.pi * bandwidth_hz
+        if bandwidth_hz is not None
+        else default_bandwidth(source, rad_per_count, period_s)
+    )
+    if source == "pll":
+        return PllEstimator(rad_per_count, omega)
+    return ModelEstimator(rad_per_count, omega, plant, period_s, disturbance_ratio)
