@@ -33,8 +33,12 @@ can:
 
 encoder:
   counts_per_rev: 4096      # 1024-line quadrature encoder at the load
-  velocity_source: device
+  # 1.53 rad/s a count a cycle: a tracking loop on the counts, its bandwidth derived from the
+  # resolution, the rate and the loop (3x the loop's crossover, capped at 40 Hz at 1 kHz)
+  velocity_source: pll
 
 sim:
   plant: {kind: srv02}
+  # A drive as drives are: its own velocity from a tracking loop on the same coarse counts.
+  encoder: {velocity: tracking, tracking_bandwidth_hz: 50.0}
   amplifier: {limit: 10.0}

@@ -85,6 +85,7 @@ sim:
     encoder_jump_counts: 100000
     amplifier_fault_at_s: null # then the amplifier reports an overcurrent fault
     silent_at_s: null          # from then the device sends nothing
+    silent_for_s: null         # ... for this long (null: for good), as a stall would
 
 safety:
   max_lost_feedback: 10    # consecutive cycles without valid feedback before a safe stop

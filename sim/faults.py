@@ -60,8 +60,8 @@ class FaultInjector:
         return p > 0.0 and self._streams[stream].random() < p
 
     def silent(self, t: float) -> bool:
-        at = self.cfg.silent_at_s
-        if at is not None and t >= at:
+        at, lasting = self.cfg.silent_at_s, self.cfg.silent_for_s
+        if at is not None and t >= at and (lasting is None or t < at + lasting):
             self.counts.silent_cycles += 1
             return True
         return False

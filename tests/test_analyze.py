@@ -59,7 +59,8 @@ def _close(got: object, expected: object) -> bool:
 
 def test_figures_agree_with_a_plain_reading_of_the_file() -> None:
     """The same figures computed the slow, obvious way, through mcap's own reader."""
-    control = read_topic(GOLDEN, topics.CONTROL)
+    enabled = next(e["t"] for e in read_topic(GOLDEN, topics.EVENTS) if e["kind"] == "enabled")
+    control = [c for c in read_topic(GOLDEN, topics.CONTROL) if c["t"] >= enabled]
     errors = np.array([c["error"] for c in control])
     reference = np.array([c["reference"] for c in control])
     result = analyze(GOLDEN)
@@ -70,6 +71,11 @@ def test_figures_agree_with_a_plain_reading_of_the_file() -> None:
         np.mean(errors[near] ** 2), rel=1e-12
     )
     plant = read_topic(GOLDEN, topics.PLANT)
+    truth = {p["t"]: p["velocity"] for p in plant}  # the device samples at each SYNC's time
+    true_errors = np.array([c["reference"] - truth[c["t"]] for c in control])
+    assert result["true_tracking"]["overall"]["mse"] == pytest.approx(
+        np.mean(true_errors**2), rel=1e-12
+    )
     # no observer: the whole true friction is the estimation error
     friction = np.array([p["friction"] for p in plant[1:]])
     assert result["friction"]["true_minus_estimated_rms"] == pytest.approx(
@@ -193,7 +199,7 @@ def test_cli_analyze_rows_json_and_plots(tmp_path: Path) -> None:
     proc = rtctl("analyze", str(GOLDEN), str(other), "--plot", "figs", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
-    assert lines[0].split()[:3] == ["run", "mse", "max|e|"]
+    assert lines[0].split()[:4] == ["run", "truth", "mse", "max|e|"]
     assert lines[1].startswith("golden-sine-pi-friction") and lines[2].startswith("second")
     for name in ("golden-sine-pi-friction.png", "second.png", "comparison.png"):
         png = (tmp_path / "figs" / name).read_bytes()
@@ -223,8 +229,12 @@ def test_the_table_shows_a_dash_where_nothing_was_measured() -> None:
     whole = analyze(GOLDEN)
     empty = json.loads(json.dumps(whole))
     empty["file"] = "short.mcap"
-    empty["tracking"]["near_zero_velocity"]["mse"] = math.nan  # a run that never neared zero
+    # a run that never neared zero velocity
+    empty["true_tracking"]["near_zero_velocity"]["mse"] = math.nan
     head, full, short = format_rows([whole, empty]).splitlines()
     assert len(full) == len(short) == len(head)
-    assert short.split()[3] == "-" and full.split()[3] != "-"
-    assert short.split()[1:3] == full.split()[1:3] and "nan" not in short
+    assert short.split()[4] == "-" and full.split()[4] != "-"
+    assert short.split()[1:4] == full.split()[1:4] and "nan" not in short
+    rig = json.loads(json.dumps(whole))
+    del rig["true_tracking"]  # a rig: only the measured tracking exists, and the row says so
+    assert format_rows([rig]).splitlines()[1].split()[1] == "meas"

@@ -5,11 +5,14 @@ lockstep over the simulated bus, so every outcome is exact and reproducible."""
 from __future__ import annotations
 
 import itertools
+import uuid
 from pathlib import Path
 
 import pytest
 
-from rtctl.app.run import RunResult
+from rtctl.app.run import RunResult, execute
+from rtctl.config import load_config
+from rtctl.config.shipped import config_dir
 from rtctl.protocol.codec import load_protocol
 from rtctl.telemetry import topics
 from rtctl.telemetry.mcap_read import read_topic
@@ -197,3 +200,28 @@ def test_the_last_command_of_every_run_disables_the_amplifier(tmp_path: Path) ->
     assert values is not None
     _counter, enable, _reset, command = values
     assert enable == 0 and command == 0.0
+
+
+def test_a_stall_of_lost_cycles_is_no_encoder_jump() -> None:
+    """The rig config simulated at 10 rad/s: the drive goes silent for 8 cycles (a stall),
+    then answers again. Eight cycles of travel (80 mrad) against one period of velocity
+    looked like a jump beyond safety.max_position_step (50 mrad); against the interval
+    between the two samples, on the drive's clock, it is what the velocity explains."""
+    config = load_config(
+        config_dir() / "rig.yaml",
+        [
+            "backend=sim",
+            "clock=lockstep",
+            "can.interface=virtual",
+            f"can.channel=test-{uuid.uuid4()}",
+            "duration_s=3",
+            "reference.kind=constant",
+            "reference.value=10",
+            "sim.faults.silent_at_s=2.0",
+            "sim.faults.silent_for_s=0.008",
+        ],
+    )
+    result = execute(config, None, record=False)
+    assert device(result).faults.counts.silent_cycles == 8
+    assert result.stats.lost_feedback == 8
+    assert result.stats.stop_reason == "completed", result.stats.stop_reason

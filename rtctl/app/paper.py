@@ -47,8 +47,11 @@ def _run_job(job: Job) -> dict[str, object]:
         "scheme": job.scheme,
         "seed": job.seed,
         "duration_s": job.duration_s,
-        "mse": result.stats.mse,
-        "max_abs_error": result.stats.max_abs_error,
+        # Against the plant's true velocity (the headline), and as the controller measured it.
+        "mse": result.stats.true_mse,
+        "max_abs_error": result.stats.max_abs_true_error,
+        "measured_mse": result.stats.mse,
+        "measured_max_abs_error": result.stats.max_abs_error,
         "cycles": result.stats.cycles,
         "stop_reason": result.stats.stop_reason,
         "lost_feedback": result.stats.lost_feedback,
@@ -65,21 +68,25 @@ def _mean_sd(values: list[float]) -> tuple[float, float]:
 
 
 def format_table(runs: list[dict[str, object]]) -> str:
+    """Table II: ours against the plant's true velocity, the measured mse beside it."""
     lines = [
         f"{'scheme':<22}{'mse ×1e-6 (paper)':>19}{'mse ×1e-6 (ours)':>22}"
-        f"{'max ×1e-4 (paper)':>19}{'max ×1e-4 (ours)':>20}{'mse / PI no fr.':>17}",
+        f"{'max ×1e-4 (paper)':>19}{'max ×1e-4 (ours)':>20}{'mse / PI no fr.':>17}"
+        f"{'measured mse ×1e-6':>20}",
     ]
     base = None
     for name, scheme, paper_mse, paper_max in SCHEMES:
         mine = [r for r in runs if r["scheme"] == scheme]
         mse_m, mse_sd = _mean_sd([float(str(r["mse"])) * 1e6 for r in mine])
         max_m, max_sd = _mean_sd([float(str(r["max_abs_error"])) * 1e4 for r in mine])
+        measured, _ = _mean_sd([float(str(r["measured_mse"])) * 1e6 for r in mine])
         if base is None:
             base = mse_m
         ratio = mse_m / base if base else math.nan
         lines.append(
             f"{name:<22}{paper_mse:>19.4g}{f'{mse_m:.4g} ± {mse_sd:.2g}':>22}"
             f"{paper_max:>19.0f}{f'{max_m:.3g} ± {max_sd:.2g}':>20}{ratio:>17.2f}"
+            f"{measured:>20.4g}"
         )
     return "\n".join(lines)
 

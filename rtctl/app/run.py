@@ -18,7 +18,7 @@ from rtctl.app.backends import backend_factory
 from rtctl.config import RunConfig, config_to_yaml
 from rtctl.core.clocks import LockstepClock, LoopClock, RealtimeClock
 from rtctl.core.controllers import make_controller
-from rtctl.core.estimators import make_estimator
+from rtctl.core.estimators import loop_bandwidth, make_estimator
 from rtctl.core.hal import Backend, LinkCounters
 from rtctl.core.loop import ControlLoop, LoopStats, StopFlag
 from rtctl.core.observers import make_observer
@@ -184,6 +184,7 @@ def execute(config: RunConfig, out: Path | None, *, record: bool = True) -> RunR
                     dt,
                     plant_parameters(config.sim.plant),
                     config.encoder.estimator.disturbance_ratio,
+                    loop_bandwidth(plant_parameters(config.sim.plant), config.controller.kp),
                 ),
                 true_velocity=backend.true_velocity,
                 output_limit=config.controller.output_limit,

@@ -110,6 +110,7 @@ class FaultsConfig:
     encoder_jump_counts: int = setting(100000, ge=-(1 << 22), le=1 << 22)
     amplifier_fault_at_s: float | None = None  # the amplifier reports an overcurrent fault
     silent_at_s: float | None = None  # the device sends nothing at all from then
+    silent_for_s: float | None = None  # ... for this long (null: for good): a stall
 
 
 @dataclass(frozen=True)

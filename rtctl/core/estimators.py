@@ -11,15 +11,16 @@ observer estimated for it (both in command units):
 - `difference`: counts differenced over the interval. Exact for a constant velocity; its noise
   is one count per interval, 1.53 rad/s at 4 096 counts/rev and 1 kHz.
 - `pll`: a critically damped tracking loop, θ̂' = v̂ + 2ω(θ − θ̂), v̂' = ω²(θ − θ̂) (ODrive's
-  form, kp = 2ω, ki = ω²). Zero steady-state error at constant velocity; a ramp of the velocity
-  (acceleration a) lags by 2a/ω.
+  form, kp = 2ω, ki = ω²): the estimate is the true velocity through ω²/(s + ω)². Zero
+  steady-state error at constant velocity; a ramp of the velocity (acceleration a) lags by
+  2a/ω; at ω the gain is 1/2.
 - `model`: a Luenberger observer of (θ, v, d) on the plant J·v' = b·(u − F̂) − B·v − J·d, with d
   the acceleration the model misses (friction error, load), its three poles at −ω. The command
   and the friction estimate carry what the model knows, so the estimate does not lag it; only
   what the model misses is paid for in bandwidth. Same closed forms as the PLL (type 2).
 
 The bandwidth ω is a setting; by default it is derived from the resolution, the rate and the
-estimator (`default_bandwidth`).
+plant (`default_bandwidth`).
 """
 
 from __future__ import annotations
@@ -149,19 +150,33 @@ class ModelEstimator:
         return self.velocity
 
 
-# Bandwidths that cost about one count of noise: the velocity noise of a second-order tracker
-# of bandwidth ω, fed one count q of quantisation (variance q²/12) each period T, is about
-# q·ω^1.5·√T; holding it to RESOLUTION_SHARE of a count per period gives the rule below.
-RESOLUTION_SHARE = {"pll": 0.004, "model": 0.004}
-MAX_BANDWIDTH_PERIODS = 0.25  # ω·T at most: the discretisation stays well inside stability
+# The default bandwidth, from the resolution, the rate and the plant:
+# - noise: a second-order tracker of bandwidth ω fed quantisation noise of variance q²/12 each
+#   period T passes a velocity noise of about q·ω^1.5·√T; holding that to NOISE_SHARE of one
+#   count per period (q/T) gives ω = (NOISE_SHARE·q/T / (q·√T))^(2/3) scaled per count size
+#   below. Finer encoders and faster rates afford faster estimates.
+# - the loop: an estimate slower than the loop it feeds adds lag the loop pays for in phase;
+#   the estimate is kept LOOP_MARGIN times faster than the loop's crossover or more,
+#   (b·kp + B)/J for a PI on the plant J·v' = b·u − B·v.
+# - the rate: ω·T stays at or below MAX_BANDWIDTH_PERIODS, well inside discrete stability.
+# NOISE_SHARE, per estimator, was chosen by sweeping the bandwidth in the paper scenario at
+# 4 096 and 65 536 counts (the model carries what it knows, so it needs less bandwidth for
+# the same lag; the PLL pays its lag in full and wants more).
+NOISE_SHARE = {"pll": 0.017, "model": 0.0022}
+LOOP_MARGIN = {"pll": 3.0, "model": 2.0}  # the model's prediction needs less lead
+MAX_BANDWIDTH_PERIODS = 0.25
 
 
-def default_bandwidth(kind: str, rad_per_count: float, period_s: float) -> float:
-    """ω (rad/s) for an estimator at a resolution and rate, when the config names none."""
-    share = RESOLUTION_SHARE[kind]
-    # q·ω^1.5·√T = share·q/T  →  ω = (share / T^1.5)^(2/3) = share^(2/3) / T
-    omega = share ** (2.0 / 3.0) / period_s * (1.0 / (rad_per_count * 1e3)) ** (2.0 / 3.0)
-    return float(min(omega, MAX_BANDWIDTH_PERIODS / period_s))
+def loop_bandwidth(plant: PlantParameters, kp: float) -> float:
+    """The crossover of a proportional velocity loop on the plant, rad/s."""
+    return (plant.input_gain * kp + plant.damping) / plant.inertia
+
+
+def default_bandwidth(kind: str, rad_per_count: float, period_s: float, loop: float = 0.0) -> float:
+    """ω (rad/s) for an estimator when the config names none; `loop` the loop's crossover."""
+    # ω^1.5 = NOISE_SHARE / (T^1.5 · q_mrad): q in mrad, so one rule spans 4 096 to 2^22.
+    noise = (NOISE_SHARE[kind] / (rad_per_count * 1e3)) ** (2.0 / 3.0) / period_s
+    return float(min(max(noise, LOOP_MARGIN[kind] * loop), MAX_BANDWIDTH_PERIODS / period_s))
 
 
 def make_estimator(
@@ -171,6 +186,7 @@ def make_estimator(
     period_s: float,
     plant: PlantParameters,
     disturbance_ratio: float = 1.0,
+    loop: float = 0.0,
 ) -> VelocityEstimator | None:
     """The estimator `encoder.velocity_source` names; None for the drive's own velocity."""
     if source == "device":
@@ -180,7 +196,7 @@ def make_estimator(
     omega = (
         2.0 * math.pi * bandwidth_hz
         if bandwidth_hz is not None
-        else default_bandwidth(source, rad_per_count, period_s)
+        else default_bandwidth(source, rad_per_count, period_s, loop)
     )
     if source == "pll":
         return PllEstimator(rad_per_count, omega)

@@ -83,19 +83,28 @@ def analyze(
         return {k: v[keep] for k, v in cols.items()}
 
     c, p, tm = window(control), window(plant), window(timing)
+    # Tracking counts from the cycle the amplifier was enabled: before it nothing is controlled.
+    enabled = [e["t"] for e in events if e["kind"] == "enabled"]
+    controlled = c["t"] >= enabled[0] if enabled else np.ones(c["t"].size, dtype=bool)
     t = c["t"]
     duration = float(t[-1] - t[0]) + (float(t[1] - t[0]) if t.size > 1 else 0.0) if t.size else 0.0
-    near_zero = np.abs(c["reference"]) < NEAR_ZERO_RAD_S
-    reversal = _near_reversal(t, c["reference"])
+    near_zero = (np.abs(c["reference"]) < NEAR_ZERO_RAD_S) & controlled
+    reversal = _near_reversal(t, c["reference"]) & controlled
+
+    def tracking(error: np.ndarray) -> dict[str, dict[str, float]]:
+        return {
+            "overall": _tracking(error[controlled]),
+            "near_zero_velocity": _tracking(error[near_zero]),
+            "around_reversals": _tracking(error[reversal]),
+        }
+
     result: dict[str, Any] = {
         "file": str(path),
         "window_s": [float(t[0]), float(t[-1])] if t.size else [math.nan, math.nan],
         "cycles": int(t.size),
-        "tracking": {
-            "overall": _tracking(c["error"]),
-            "near_zero_velocity": _tracking(c["error"][near_zero]),
-            "around_reversals": _tracking(c["error"][reversal]),
-        },
+        # Against the measured velocity: what the controller saw. With a coarse encoder it is
+        # mostly quantisation noise; "true_tracking" (simulation only) is the headline then.
+        "tracking": tracking(c["error"]),
         "effort": {
             "u_rms": _rms(c["u"]),
             "u_pi_rms": _rms(c["u_pi"]),
@@ -104,6 +113,9 @@ def analyze(
         "lost_feedback_cycles": int(np.count_nonzero(c["status"] != 0)),
     }
     if p["t"].size and t.size:
+        # The plant's state as the device sampled it for each cycle's SYNC (same time stamp).
+        at = np.clip(np.searchsorted(p["t"], t, side="right") - 1, 0, p["t"].size - 1)
+        result["true_tracking"] = tracking(c["reference"] - p["velocity"][at])
         # the estimate applied during a plant step is the compensation of the cycle before
         k = np.searchsorted(t, p["t"], side="left") - 1
         ok = k >= 0
@@ -168,20 +180,24 @@ def _cell(value: float, width: int, spec: str) -> str:
 
 
 def format_rows(results: list[dict[str, Any]]) -> str:
-    """One row per run, side by side like the paper's Table II."""
+    """One row per run, side by side like the paper's Table II. Tracking is against the true
+    velocity where the run was simulated, with the measured mse beside it; on a rig only the
+    measured exists, and the column says so ("meas")."""
     head = (
-        f"{'run':<32}{'mse':>11}{'max|e|':>10}{'mse@v≈0':>11}{'mse@rev':>11}"
-        f"{'fric rms':>10}{'u rms':>8}{'wake p99':>10}{'overruns':>9}{'bus':>7}"
+        f"{'run':<32}{'truth':>6}{'mse':>11}{'max|e|':>10}{'mse@v≈0':>11}{'mse@rev':>11}"
+        f"{'mse meas':>11}{'fric rms':>10}{'u rms':>8}{'wake p99':>10}{'overruns':>9}{'bus':>7}"
     )
     lines = [head]
     for r in results:
-        tr = r["tracking"]
+        tr = r.get("true_tracking", r["tracking"])
         fric = r.get("friction", {}).get("true_minus_estimated_rms", math.nan)
         lines.append(
-            f"{Path(r['file']).name[:31]:<32}{_cell(tr['overall']['mse'], 11, '.4g')}"
+            f"{Path(r['file']).name[:31]:<32}{'true' if 'true_tracking' in r else 'meas':>6}"
+            f"{_cell(tr['overall']['mse'], 11, '.4g')}"
             f"{_cell(tr['overall']['max_abs'], 10, '.4g')}"
             f"{_cell(tr['near_zero_velocity']['mse'], 11, '.4g')}"
-            f"{_cell(tr['around_reversals']['mse'], 11, '.4g')}{_cell(fric, 10, '.4g')}"
+            f"{_cell(tr['around_reversals']['mse'], 11, '.4g')}"
+            f"{_cell(r['tracking']['overall']['mse'], 11, '.4g')}{_cell(fric, 10, '.4g')}"
             f"{_cell(r['effort']['u_rms'], 8, '.3g')}"
             f"{_cell(r['timing_us']['wake_latency']['p99'], 10, '.0f')}"
             f"{r['timing_us']['overruns']:>9d}"

@@ -1,0 +1,138 @@
+"""Velocity estimators against closed forms: a constant velocity with zero steady-state error,
+a ramp's lag as the loop's design says, the noise gain at the bandwidth, stalls, and a start
+from the first reading without a spike."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from rtctl.config import PlantConfig
+from rtctl.core.estimators import (
+    DifferenceEstimator,
+    ModelEstimator,
+    PllEstimator,
+    VelocityEstimator,
+    default_bandwidth,
+    loop_bandwidth,
+    make_estimator,
+)
+from rtctl.core.plant_model import plant_parameters
+
+FINE = 1e-9  # rad a count: quantisation out of the way of the closed forms
+T = 1e-3
+PAPER = plant_parameters(PlantConfig())
+SRV02 = plant_parameters(PlantConfig(kind="srv02"))
+
+
+def drive(
+    est: VelocityEstimator,
+    position: object,
+    seconds: float,
+    *,
+    h: float = T,
+    q: float = FINE,
+    command: float = 0.0,
+) -> list[float]:
+    """Step `est` with the counts of position(t) every h; the estimates."""
+    pos = position  # type: ignore[assignment]
+    est.reset(round(pos(0.0) / q), 0.0)  # type: ignore[operator]
+    out = []
+    for k in range(1, round(seconds / h) + 1):
+        out.append(est.update(round(pos(k * h) / q), h, command, 0.0))  # type: ignore[operator]
+    return out
+
+
+def estimators(bandwidth: float, q: float = FINE, h: float = T) -> list[VelocityEstimator]:
+    return [PllEstimator(q, bandwidth), ModelEstimator(q, bandwidth, PAPER, h)]
+
+
+@pytest.mark.parametrize("index", [0, 1], ids=["pll", "model"])
+def test_a_constant_velocity_is_tracked_with_zero_steady_state_error(index: int) -> None:
+    est = estimators(30.0)[index]
+    v = drive(est, lambda t: 2.0 * t + 0.3, 2.0)
+    assert v[-1] == pytest.approx(2.0, abs=1e-6)
+
+
+def test_difference_is_exact_for_a_constant_velocity_and_one_count_coarse() -> None:
+    q = 2 * math.pi / 4096
+    v = drive(DifferenceEstimator(q), lambda t: 0.5 * t, 1.0, q=q)
+    assert sum(v) / len(v) == pytest.approx(0.5, rel=1e-2)
+    assert {round(x / (q / T)) for x in v} <= {0, 1}  # each sample: zero or one count
+
+
+def test_the_pll_lags_a_ramp_by_two_accelerations_over_its_bandwidth() -> None:
+    omega, a = 20.0, 1.5
+    v = drive(PllEstimator(FINE, omega), lambda t: 0.5 * a * t * t, 3.0, h=1e-4)
+    lag = a * 3.0 - v[-1]
+    assert lag == pytest.approx(2 * a / omega, rel=0.01)  # kp·a/ki with kp = 2ω, ki = ω²
+
+
+def test_the_model_observer_has_no_lag_on_a_ramp_it_is_told_about() -> None:
+    """The command the plant gets, J·a for the paper plant: the model predicts the ramp."""
+    a = 1.5
+    est = ModelEstimator(FINE, 20.0, PAPER, T)
+    v = drive(est, lambda t: 0.5 * a * t * t, 1.0, command=PAPER.inertia * a / PAPER.input_gain)
+    assert v[-1] == pytest.approx(a * 1.0, abs=1e-6)
+    # An acceleration it is not told about is a constant disturbance: the third state takes
+    # it up, and the steady-state lag is zero too.
+    est = ModelEstimator(FINE, 20.0, PAPER, T)
+    v = drive(est, lambda t: 0.5 * a * t * t, 3.0)
+    assert v[-1] == pytest.approx(a * 3.0, abs=1e-5)
+
+
+def test_the_pll_noise_gain_at_its_bandwidth() -> None:
+    """The estimate over the true velocity is ω²/(s + ω)², a critically damped low-pass: at
+    s = jω its magnitude is |ω² / (2jω²)| = 1/2, and position noise there is passed to the
+    velocity estimate with that gain times ω."""
+    omega, amplitude = 10.0, 0.01
+    h = 1e-4
+    v = drive(PllEstimator(FINE, omega), lambda t: amplitude * math.sin(omega * t), 6.0, h=h)
+    steady = v[len(v) // 2 :]
+    assert max(abs(x) for x in steady) / (amplitude * omega) == pytest.approx(0.5, rel=0.01)
+
+
+def test_a_stall_of_several_periods_is_one_interval_not_a_jump() -> None:
+    """After a stall the next sample is 9 periods on: difference and model account for it."""
+    for est in (DifferenceEstimator(FINE), ModelEstimator(FINE, 20.0, SRV02, T)):
+        est.reset(0, 1.0)
+        for k in range(1, 200):
+            v = est.update(round(k * T / FINE), T, SRV02.damping / SRV02.input_gain, 0.0)
+        v = est.update(round((199 + 9) * T / FINE), 9 * T, SRV02.damping / SRV02.input_gain, 0.0)
+        assert v == pytest.approx(1.0, abs=1e-3), type(est).__name__
+
+
+@pytest.mark.parametrize("index", [0, 1], ids=["pll", "model"])
+def test_the_estimate_starts_from_the_first_reading(index: int) -> None:
+    """No spike: reset with the drive's velocity, and the first update carries on from it."""
+    est = estimators(50.0)[index]
+    est.reset(1000, 0.7)
+    first = est.update(1000 + round(0.7 * T / FINE), T, 0.0, 0.0)
+    assert first == pytest.approx(0.7, abs=1e-3)
+
+
+def test_default_bandwidths_follow_resolution_rate_and_loop() -> None:
+    coarse = default_bandwidth("model", 2 * math.pi / 4096, T)
+    fine = default_bandwidth("model", 2 * math.pi / 286720, T)
+    assert 0 < coarse < fine <= 0.25 / T  # a finer encoder affords a faster estimate
+    assert default_bandwidth("model", 2 * math.pi / 4096, T / 2) > coarse  # so does a faster rate
+    # never slower than two (model) or three (pll) times the loop it feeds (srv02 at
+    # kp = 0.1), nor faster than a quarter of the rate
+    rig_loop = loop_bandwidth(SRV02, 0.1)
+    assert rig_loop == pytest.approx((SRV02.input_gain * 0.1 + SRV02.damping) / SRV02.inertia)
+    model = default_bandwidth("model", 2 * math.pi / 4096, T, rig_loop)
+    pll = default_bandwidth("pll", 2 * math.pi / 4096, T, rig_loop)
+    assert model == pytest.approx(2 * rig_loop) and pll == pytest.approx(3 * rig_loop)
+    assert default_bandwidth("model", 2 * math.pi / 4096, T, 1e6) == pytest.approx(0.25 / T)
+    # a tracking loop without a model wants more bandwidth than the model-based observer
+    assert default_bandwidth("pll", 2 * math.pi / 4096, T) > coarse
+
+
+def test_make_estimator_names() -> None:
+    q = 2 * math.pi / 4096
+    assert make_estimator("device", None, q, T, PAPER) is None
+    assert isinstance(make_estimator("position", None, q, T, PAPER), DifferenceEstimator)
+    pll = make_estimator("pll", 5.0, q, T, PAPER)
+    assert isinstance(pll, PllEstimator) and pll.kp == pytest.approx(2 * 2 * math.pi * 5.0)
+    assert isinstance(make_estimator("model", None, q, T, PAPER), ModelEstimator)
