@@ -27,6 +27,7 @@ from rtctl.app.run import execute
 from rtctl.config import load_config
 from rtctl.core.estimators import make_estimator
 from rtctl.core.plant_model import plant_parameters
+from rtctl.offline.analyze import plant_rows_at
 from rtctl.telemetry import topics
 from rtctl.telemetry.mcap_read import numeric_columns, read_topic_bytes
 
@@ -51,8 +52,7 @@ def one(job: tuple[int, str, int, float, str]) -> dict[str, float | int | str]:
     raw = read_topic_bytes(out, (topics.CONTROL, topics.PLANT))
     c = numeric_columns(raw[topics.CONTROL], ("t", "velocity", "status"))
     p = numeric_columns(raw[topics.PLANT], ("t", "velocity"))
-    at = np.clip(np.searchsorted(p["t"], c["t"], side="right") - 1, 0, p["t"].size - 1)
-    truth, estimate = p["velocity"][at], c["velocity"]
+    truth, estimate = p["velocity"][plant_rows_at(p["t"], c["t"])], c["velocity"]
     keep = c["t"] > 1.0  # past the start
     error = estimate[keep] - truth[keep]
     lags = range(0, 60)

@@ -7,6 +7,10 @@ draining what was still in its rings when the loop ended (the recorder's start-u
 counted: it overlaps nothing and is paid once per run).
 
     python tools/bench_lockstep.py [--duration 20] [--repeats 5] [--profile]
+    python tools/bench_lockstep.py --compare encoder.velocity_source=model [--compare ...]
+
+`--compare` instead runs the default and the default with the settings given, logging off,
+alternating, and prints what the settings cost a cycle (e.g. an estimator's share).
 """
 
 from __future__ import annotations
@@ -76,12 +80,31 @@ def profile(duration: float) -> None:
         print(f"  {owner:<55} {100 * seconds / total:5.1f} %")
 
 
+def compare(duration: float, repeats: int, sets: list[str]) -> None:
+    base, other = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "bench.mcap"
+        for _ in range(repeats):
+            base.append(1e3 / one(duration, False, out)[0])
+            other.append(1e3 / one(duration, False, out, *sets)[0])
+    med = statistics.median
+    print(f"paper scenario, lockstep, logging off, {duration:g} s, median of {repeats}:")
+    print(f"  default            : {med(base):6.2f} µs a cycle")
+    print(f"  with {' '.join(sets)}: {med(other):6.2f} µs a cycle")
+    diffs = [b - a for a, b in zip(base, other, strict=True)]
+    print(f"  difference         : {med(diffs):+6.2f} µs a cycle (median of the paired runs)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=20.0)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--profile", action="store_true")
+    parser.add_argument("--compare", action="append", metavar="KEY=VALUE")
     args = parser.parse_args()
+    if args.compare:
+        compare(args.duration, args.repeats, args.compare)
+        return
     on_loop, on_end, off_loop, floor = [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "bench.mcap"

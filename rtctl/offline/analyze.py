@@ -65,6 +65,12 @@ def _near_reversal(t: np.ndarray, reference: np.ndarray) -> np.ndarray:
     return mask
 
 
+def plant_rows_at(plant_t: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """For each cycle's time, the index of the plant row the device pushed for that cycle's
+    SYNC (the same time stamp), or the last one before it."""
+    return np.clip(np.searchsorted(plant_t, t, side="right") - 1, 0, plant_t.size - 1)
+
+
 def analyze(
     path: str | Path, t_from: float | None = None, t_to: float | None = None
 ) -> dict[str, Any]:
@@ -114,8 +120,7 @@ def analyze(
     }
     if p["t"].size and t.size:
         # The plant's state as the device sampled it for each cycle's SYNC (same time stamp).
-        at = np.clip(np.searchsorted(p["t"], t, side="right") - 1, 0, p["t"].size - 1)
-        result["true_tracking"] = tracking(c["reference"] - p["velocity"][at])
+        result["true_tracking"] = tracking(c["reference"] - p["velocity"][plant_rows_at(p["t"], t)])
         # the estimate applied during a plant step is the compensation of the cycle before
         k = np.searchsorted(t, p["t"], side="left") - 1
         ok = k >= 0

@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from rtctl.offline.analyze import plant_rows_at
 from rtctl.telemetry import topics
 from rtctl.telemetry.mcap_read import numeric_columns, read_topic_bytes
 
@@ -41,10 +42,16 @@ def plot_run(
     ax = axes[0]
     ax.plot(c["t"], c["reference"], color="tab:red", lw=1.0, label="reference $v_d$")
     ax.plot(c["t"], c["velocity"], color="tab:blue", lw=0.8, label="output ω (measured)")
+    if has_plant:
+        ax.plot(p["t"], p["velocity"], color="k", lw=0.8, label="output ω (true)")
     ax.set_ylabel("velocity, rad/s")
     ax.legend(loc="upper right", fontsize=8)
     ax = axes[1]
-    ax.plot(c["t"], c["error"], color="tab:blue", lw=0.8)
+    ax.plot(c["t"], c["error"], color="tab:blue", lw=0.8, label="measured")
+    if has_plant:
+        at = plant_rows_at(p["t"], c["t"])
+        ax.plot(c["t"], c["reference"] - p["velocity"][at], color="k", lw=0.8, label="true")
+        ax.legend(loc="upper right", fontsize=8)
     ax.set_ylabel("error, rad/s")
     ax.axhline(0.0, color="0.6", lw=0.5)
     if has_plant:
@@ -87,10 +94,10 @@ def plot_comparison(
     ax.set_xlabel("t, s")
     ax.legend(loc="upper right", fontsize=8)
     names = [p.stem for p in paths]
-    mse = [r["tracking"]["overall"]["mse"] for r in results]
+    mse = [r.get("true_tracking", r["tracking"])["overall"]["mse"] for r in results]
     bar.bar(names, mse, color="tab:blue")
     bar.set_yscale("log")
-    bar.set_ylabel("mse, (rad/s)²")
+    bar.set_ylabel("mse against the true velocity (measured on a rig), (rad/s)²")
     bar.tick_params(axis="x", labelrotation=20)
     out_dir.mkdir(parents=True, exist_ok=True)
     target = out_dir / "comparison.png"
