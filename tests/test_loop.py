@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import pytest
@@ -184,3 +185,23 @@ def test_the_slew_limit_acts_and_says_so() -> None:
     assert hw.writes == pytest.approx([0.1, 0.2, 0.3, 0.4, 0.5])  # PI asks for 2.0 and more
     limits = [e for e in loop.events_seen if e[2] == "limit"]  # type: ignore[attr-defined]
     assert len(limits) == 1  # rate-limited warning
+
+
+def test_tracking_counts_from_the_enabling_cycle_against_truth_and_measurement() -> None:
+    """Three cycles disabled (not controlled: not counted), then enabled; the measured error
+    is 0.5 throughout and the true one, from the backend's probe, 0.25."""
+    hw = EchoHardware(velocity=0.5)
+    hw.measurement.amplifier_state = 0
+
+    def enable_at_3(k: int) -> None:
+        hw.measurement.amplifier_state = 1 if k >= 3 else 0
+
+    hw.on_read = enable_at_3
+    loop, _ = _loop(hw, true_velocity=lambda: 0.75)
+    stats = loop.run(10)
+    assert stats.enabled_cycles == 7
+    assert stats.mse == pytest.approx(0.25) and stats.max_abs_error == pytest.approx(0.5)
+    assert stats.true_mse == pytest.approx(0.0625)
+    assert stats.max_abs_true_error == pytest.approx(0.25)
+    loop, _ = _loop(EchoHardware(velocity=0.5))
+    assert math.isnan(loop.run(3).true_mse)  # no probe (a rig): no truth, and it says so
