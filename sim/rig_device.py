@@ -98,7 +98,11 @@ class SimRigDevice:
         self._counts_per_rad = settings.counts_per_rev / (2.0 * math.pi)
         self._ideal_velocity = settings.velocity_mode == "ideal"
         self._tracker = (
-            PllEstimator(1.0 / self._counts_per_rad, 2.0 * math.pi * settings.tracking_bandwidth_hz)
+            PllEstimator(
+                1.0 / self._counts_per_rad,
+                2.0 * math.pi * settings.tracking_bandwidth_hz,
+                settings.period_s,
+            )
             if settings.velocity_mode == "tracking"
             else None
         )

@@ -95,7 +95,11 @@ def test_the_pll_noise_gain_at_its_bandwidth() -> None:
 
 def test_a_stall_of_several_periods_is_one_interval_not_a_jump() -> None:
     """After a stall the next sample is 9 periods on: difference and model account for it."""
-    for est in (DifferenceEstimator(FINE), ModelEstimator(FINE, 20.0, SRV02, T)):
+    for est in (
+        DifferenceEstimator(FINE),
+        ModelEstimator(FINE, 20.0, SRV02, T),
+        PllEstimator(FINE, 250.0, T),  # ω·dt = 2.25 over the stall: stepped in periods
+    ):
         est.reset(0, 1.0)
         for k in range(1, 200):
             v = est.update(round(k * T / FINE), T, SRV02.damping / SRV02.input_gain, 0.0)
@@ -136,3 +140,17 @@ def test_make_estimator_names() -> None:
     pll = make_estimator("pll", 5.0, q, T, PAPER)
     assert isinstance(pll, PllEstimator) and pll.kp == pytest.approx(2 * 2 * math.pi * 5.0)
     assert isinstance(make_estimator("model", None, q, T, PAPER), ModelEstimator)
+
+
+def test_the_pll_steps_a_long_interval_in_periods_and_does_not_overshoot() -> None:
+    """The velocity ramps from 1.0 to 1.2 rad/s during a 9-period stall. Stepped in periods
+    the estimate moves toward it; one 9 ms step at ω = 250 rad/s (ω·dt = 2.25) would jump
+    to 1.5 rad/s, a velocity the plant never had."""
+    est = PllEstimator(FINE, 250.0, T)
+    est.reset(0, 1.0)
+    x = 0.0
+    for _ in range(199):
+        x += 1.0 * T
+        est.update(round(x / FINE), T, 0.0, 0.0)
+    x += 9 * T * 1.1  # the mean of the ramp over the stall
+    assert 1.0 < est.update(round(x / FINE), 9 * T, 0.0, 0.0) < 1.2

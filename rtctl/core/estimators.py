@@ -58,25 +58,38 @@ class DifferenceEstimator:
 
 class PllEstimator:
     """Discretised as the drives do it: predict over dt, then correct by the position error.
-    Counts are kept as an integer offset from the reset so the position stays exact."""
+    Counts are kept as an integer offset from the reset so the position stays exact. An
+    interval longer than `max_step` (a stall, lost samples) is stepped in pieces no longer
+    than it, the position taken as moving evenly between the two samples: one long step at
+    ω·dt > 1 would overshoot and ring, and report a velocity the plant never had."""
 
-    def __init__(self, rad_per_count: float, bandwidth: float) -> None:
+    def __init__(self, rad_per_count: float, bandwidth: float, max_step: float = 1e-3) -> None:
         self.rad_per_count = rad_per_count
         self.kp = 2.0 * bandwidth
         self.ki = bandwidth * bandwidth
+        self.max_step = max_step
         self.origin = 0
-        self.position = 0.0  # rad from the origin
+        self.last = 0.0  # the last measured position, rad from the origin
+        self.position = 0.0  # the estimate, rad from the origin
         self.velocity = 0.0
 
     def reset(self, counts: int, velocity: float) -> None:
-        self.origin, self.position, self.velocity = counts, 0.0, velocity
+        self.origin, self.last, self.position, self.velocity = counts, 0.0, 0.0, velocity
 
     def update(self, counts: int, dt: float, command: float, friction: float) -> float:
-        position = self.position + dt * self.velocity
-        error = (counts - self.origin) * self.rad_per_count - position
-        self.position = position + dt * self.kp * error
-        self.velocity += dt * self.ki * error
-        return self.velocity
+        measured = (counts - self.origin) * self.rad_per_count
+        steps = math.ceil(dt / self.max_step - 1e-9) if dt > self.max_step else 1
+        h = dt / steps
+        kp, ki = self.kp, self.ki
+        start, position, velocity = self.last, self.position, self.velocity
+        for i in range(1, steps + 1):
+            target = start + (measured - start) * i / steps if steps > 1 else measured
+            position += h * velocity
+            error = target - position
+            position += h * kp * error
+            velocity += h * ki * error
+        self.last, self.position, self.velocity = measured, position, velocity
+        return velocity
 
 
 def _discrete(plant: PlantParameters, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -199,5 +212,5 @@ def make_estimator(
         else default_bandwidth(source, rad_per_count, period_s, loop)
     )
     if source == "pll":
-        return PllEstimator(rad_per_count, omega)
+        return PllEstimator(rad_per_count, omega, period_s)
     return ModelEstimator(rad_per_count, omega, plant, period_s, disturbance_ratio)
