@@ -11,7 +11,7 @@ from rtctl.config import SafetyConfig
 from rtctl.core.clocks import LockstepClock
 from rtctl.core.controllers import PIController
 from rtctl.core.hal import LinkCounters, Measurement, Status
-from rtctl.core.loop import ControlLoop
+from rtctl.core.loop import NEAR_ZERO_RAD_S, ControlLoop
 from rtctl.core.observers import NoObserver
 from rtctl.core.references import Constant
 
@@ -205,3 +205,39 @@ def test_tracking_counts_from_the_enabling_cycle_against_truth_and_measurement()
     assert stats.max_abs_true_error == pytest.approx(0.25)
     loop, _ = _loop(EchoHardware(velocity=0.5))
     assert math.isnan(loop.run(3).true_mse)  # no probe (a rig): no truth, and it says so
+
+
+class Listed:
+    """A reference that plays a list, one value a cycle."""
+
+    def __init__(self, values: list[float]) -> None:
+        self.values = values
+        self.k = 0
+
+    def initial(self) -> float:
+        return self.values[0]
+
+    def next(self) -> float:
+        value = self.values[self.k % len(self.values)]
+        self.k += 1
+        return value
+
+
+def test_near_zero_tracking_counts_only_the_cycles_with_a_small_reference() -> None:
+    """|reference| < NEAR_ZERO_RAD_S on three cycles of eight (the band's edge is out), with
+    the measured velocity 0 and the true one 0.001: both figures in closed form."""
+    values = [0.005, -0.009, 0.5, NEAR_ZERO_RAD_S, -NEAR_ZERO_RAD_S, 0.0, 2.0, -1.0]
+    near = [v for v in values if abs(v) < NEAR_ZERO_RAD_S]
+    assert len(near) == 3
+    loop, _ = _loop(EchoHardware(velocity=0.0), true_velocity=lambda: 0.001)
+    loop.reference = Listed(values)  # type: ignore[assignment]
+    stats = loop.run(len(values))
+    assert stats.near_zero_cycles == 3
+    assert stats.near_zero_mse == pytest.approx(sum(v * v for v in near) / 3, rel=1e-12)
+    assert stats.near_zero_true_mse == pytest.approx(
+        sum((v - 0.001) ** 2 for v in near) / 3, rel=1e-12
+    )
+    assert stats.true_mse == pytest.approx(sum((v - 0.001) ** 2 for v in values) / 8, rel=1e-12)
+    loop, _ = _loop(EchoHardware(velocity=0.0))
+    loop.reference = Listed(values)  # type: ignore[assignment]
+    assert math.isnan(loop.run(8).near_zero_true_mse)  # no truth on a rig

@@ -47,6 +47,11 @@ class StopFlag:
     reason: str = ""
 
 
+# Near zero velocity: |reference| below the Stribeck velocity of the paper's model, where
+# friction changes fastest with velocity (and where compensation earns its keep).
+NEAR_ZERO_RAD_S = 0.01
+
+
 @dataclass
 class LoopStats:
     cycles: int = 0
@@ -61,6 +66,10 @@ class LoopStats:
     # Against the plant's true velocity, where the backend knows it (simulation); else nan.
     sum_sq_true_error: float = math.nan
     max_abs_true_error: float = math.nan
+    # The same, over the enabled cycles whose |reference| < NEAR_ZERO_RAD_S.
+    near_zero_cycles: int = 0
+    sum_sq_near_zero_error: float = 0.0
+    sum_sq_near_zero_true_error: float = math.nan
     stop_reason: str = ""
     safe_stop: bool = False  # the run ended because a safety check tripped
     interrupted: bool = False  # the run ended because it was asked to (a signal)
@@ -76,6 +85,16 @@ class LoopStats:
     def true_mse(self) -> float:
         n = self.enabled_cycles
         return self.sum_sq_true_error / n if n else math.nan
+
+    @property
+    def near_zero_mse(self) -> float:
+        n = self.near_zero_cycles
+        return self.sum_sq_near_zero_error / n if n else math.nan
+
+    @property
+    def near_zero_true_mse(self) -> float:
+        n = self.near_zero_cycles
+        return self.sum_sq_near_zero_true_error / n if n else math.nan
 
 
 class ControlLoop:
@@ -131,6 +150,7 @@ class ControlLoop:
         self._add_s2f = self.stats.sync_to_feedback.add
         if true_velocity is not None:
             self.stats.sum_sq_true_error = self.stats.max_abs_true_error = 0.0
+            self.stats.sum_sq_near_zero_true_error = 0.0
         # The record is packed by field name, in the order topics.CYCLE_RECORD gives.
         self.record_row = keyword_packer(CYCLE_RECORD, cycle_sink.push) if cycle_sink else None
         self._next_warning: dict[str, float] = {}
@@ -295,11 +315,17 @@ class ControlLoop:
             stats.sum_sq_error += error * error
             if abs(error) > stats.max_abs_error:
                 stats.max_abs_error = abs(error)
+            near_zero = -NEAR_ZERO_RAD_S < reference < NEAR_ZERO_RAD_S
+            if near_zero:
+                stats.near_zero_cycles += 1
+                stats.sum_sq_near_zero_error += error * error
             if self.true_velocity is not None:
                 true_error = reference - self.true_velocity()
                 stats.sum_sq_true_error += true_error * true_error
                 if abs(true_error) > stats.max_abs_true_error:
                     stats.max_abs_true_error = abs(true_error)
+                if near_zero:
+                    stats.sum_sq_near_zero_true_error += true_error * true_error
         if self.record_row is not None:
             self.record_row(
                 t=woke,

@@ -1,8 +1,8 @@
 """`rtctl analyze`: the figures of one or many runs, from their MCAP files alone.
 
 Regimes where friction bites, as used here:
-- near zero velocity: |reference| < 0.01 rad/s, the Stribeck velocity of the paper's model,
-  below which friction changes fastest with velocity;
+- near zero velocity: |reference| < NEAR_ZERO_RAD_S (0.01 rad/s), the Stribeck velocity of
+  the paper's model, below which friction changes fastest with velocity;
 - around reversals: within 0.25 s of a sign change of the reference.
 
 Friction estimation compares the plant's true friction over each step with the observer's
@@ -20,12 +20,12 @@ import numpy as np
 import orjson
 import yaml
 
+from rtctl.core.loop import NEAR_ZERO_RAD_S
 from rtctl.protocol.busload import frame_bits
 from rtctl.protocol.codec import load_protocol
 from rtctl.telemetry import topics
 from rtctl.telemetry.mcap_read import json_objects, numeric_columns, read_metadata, read_topic_bytes
 
-NEAR_ZERO_RAD_S = 0.01
 REVERSAL_WINDOW_S = 0.25
 
 
