@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -15,6 +16,7 @@ import pytest
 
 from rtctl.app.run import execute
 from rtctl.app.sweep import plan, read_results, sweep
+from rtctl.app.sweep_engines import METRICS, Engine, LocalEngine, make_engine
 from rtctl.errors import ConfigError
 
 
@@ -73,7 +75,7 @@ def test_a_bad_spec_stops_before_anything_runs(tmp_path: Path, text: str, messag
 
 def test_each_row_holds_the_figures_its_run_gives_on_its_own(tmp_path: Path) -> None:
     runs = plan(spec(tmp_path, GRID.replace("seeds: 2", "seeds: 1")))
-    outcome = sweep(runs, tmp_path / "out", jobs=2, resume=False)
+    outcome = sweep(runs, tmp_path / "out", LocalEngine(2), resume=False)
     assert outcome.ran == 4 and outcome.failed == 0
     table = pq.read_table(tmp_path / "out" / "results.parquet")
     rows = {r["run_id"]: r for r in table.to_pylist()}
@@ -109,3 +111,95 @@ def test_a_killed_sweep_resumes_to_each_run_exactly_once(tmp_path: Path) -> None
     for rid, finished in before.items():  # the ones done before the kill were not run again
         assert next(r for r in rows if r["run_id"] == rid)["finished_at"] == finished
     assert f"{6 - len(before)} run, {len(before)} already in the table" in done.stdout
+
+
+# A controller that kills the worker process running it: always, or only the first time
+# (a marker file remembers), to show a dead worker retried once and then recorded as failed.
+DYING = """
+import os
+from pathlib import Path
+
+
+class Dies:
+    def __init__(self, params):
+        self.marker = Path(params["marker"]) if "marker" in params else None
+
+    def reset(self, velocity):
+        pass
+
+    def update(self, reference, velocity, dt):
+        if self.marker is None:
+            os._exit(3)
+        if not self.marker.exists():
+            self.marker.write_text("died once")
+            os._exit(3)
+        return 4.0 * (reference - velocity)
+"""
+
+
+@pytest.fixture(scope="module")
+def plugin_path(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """`dying.py` importable here and in every worker (spawned or Ray's) started after."""
+    folder = tmp_path_factory.mktemp("plugins")
+    (folder / "dying.py").write_text(DYING)
+    before = os.environ.get("PYTHONPATH")
+    os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(folder), before]))
+    sys.path.insert(0, str(folder))
+    yield folder
+    sys.path.remove(str(folder))
+    if before is None:
+        del os.environ["PYTHONPATH"]
+    else:
+        os.environ["PYTHONPATH"] = before
+
+
+@pytest.fixture(scope="module")
+def ray_cluster(plugin_path: Path) -> Iterator[None]:
+    """One local Ray cluster for this module's Ray tests (the engine leaves a cluster it did
+    not start running)."""
+    import ray
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield
+    ray.shutdown()
+
+
+def engine(name: str) -> Engine:
+    return make_engine(name, 2, None)
+
+
+@pytest.mark.parametrize("name", ["local", "ray"])
+def test_a_dead_worker_is_retried_once_then_its_run_is_recorded_failed(
+    tmp_path: Path, plugin_path: Path, ray_cluster: None, name: str
+) -> None:
+    marker = tmp_path / "marker"
+    # a PI that completes, a controller whose first worker dies, one that always kills it
+    text = f"""
+set: {{duration_s: 0.3, log.can_frames: false}}
+zip:
+  - controller.kind: ["pi", "dying:Dies", "dying:Dies"]
+    controller.params: [{{}}, {{marker: "{marker}"}}, {{always: true}}]
+"""
+    runs = plan(spec(tmp_path, text))
+    outcome = sweep(runs, tmp_path / "out", engine(name), resume=False)
+    rows = {r["run_id"]: r for r in read_results(tmp_path / "out" / "results.parquet")}
+    pi, once, always = (rows[r.run_id] for r in runs)
+    assert pi["status"] == "ok" and pi["stop_reason"] == "completed"
+    assert once["status"] == "ok" and once["stop_reason"] == "completed"  # the retry ran it
+    assert marker.read_text() == "died once"
+    assert always["status"] == "failed" and "worker died twice" in always["error"]
+    assert outcome.failed == 1 and len(rows) == 3
+
+
+def test_the_ray_engine_gives_the_local_engine_s_figures_bit_for_bit(
+    tmp_path: Path, ray_cluster: None
+) -> None:
+    runs = plan(spec(tmp_path, GRID.replace("seeds: 2", "seeds: 1")))
+    tables = {}
+    for name in ("local", "ray"):
+        sweep(runs, tmp_path / name, engine(name), resume=False)
+        tables[name] = {r["run_id"]: r for r in read_results(tmp_path / name / "results.parquet")}
+    assert set(tables["ray"]) == set(tables["local"]) == {r.run_id for r in runs}
+    for rid, row in tables["ray"].items():
+        for metric in METRICS:
+            assert row[metric] == tables["local"][rid][metric], (rid, metric)

@@ -128,13 +128,19 @@ def cmd_identify(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from rtctl.app.sweep import main_progress, plan, summary, sweep
+    from rtctl.app.sweep_engines import make_engine
 
     spec = Path(args.spec)
     runs = plan(spec)  # every run validated before the first starts
     out = check_output_dir(Path(args.out))
     jobs = args.jobs or os.cpu_count() or 1
-    print(f"sweep {spec}: {len(runs)} runs on {jobs} worker(s); results in {out}/results.parquet")
-    outcome = sweep(runs, out, jobs, args.resume, main_progress)
+    engine = make_engine(args.engine, jobs, args.address)
+    where = f" at {args.address}" if args.address else ""
+    print(
+        f"sweep {spec}: {len(runs)} runs on {jobs} {engine.name} worker(s){where}; "
+        f"results in {out}/results.parquet"
+    )
+    outcome = sweep(runs, out, engine, args.resume, main_progress)
     rate = outcome.ran / outcome.wall_s if outcome.wall_s else 0.0
     print(
         f"\n{outcome.ran} run, {outcome.skipped} already in the table, {outcome.failed} failed, "
@@ -318,6 +324,12 @@ def build_parser() -> argparse.ArgumentParser:
     sw = sub.add_parser("sweep", help="many runs from a spec, one row each in a parquet table")
     sw.add_argument("spec", metavar="SPEC.yaml")
     sw.add_argument("--jobs", type=number(int, ge=0), default=0, help="workers (0: one per core)")
+    sw.add_argument(
+        "--engine", choices=("local", "ray"), default="local", help="worker processes or Ray"
+    )
+    sw.add_argument(
+        "--address", metavar="ADDR", help="a Ray cluster to join: auto or ray://HOST:PORT"
+    )
     sw.add_argument("--out", default="runs/sweep", metavar="DIR")
     sw.add_argument("--resume", action="store_true", help="skip the runs already in the table")
     sw.set_defaults(func=cmd_sweep)

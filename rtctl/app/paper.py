@@ -86,6 +86,7 @@ def run_paper(
     (results.parquet and the MCAPs under `out_dir`; runs already in its table are not run
     again), then Table II from its rows."""
     from rtctl.app.sweep import plan_spec, sweep
+    from rtctl.app.sweep_engines import LocalEngine
 
     spec = yaml.safe_load((config_dir() / "paper.yaml").read_text(encoding="utf-8"))
     spec["seeds"] = list(range(first_seed, first_seed + seeds))
@@ -111,7 +112,7 @@ def run_paper(
             flush=True,
         )
 
-    outcome = sweep(planned, out_dir, workers, resume=True, on_row=progress)
+    outcome = sweep(planned, out_dir, LocalEngine(workers), resume=True, on_row=progress)
     wanted = {p.run_id for p in planned}
     runs = [_scheme_row(r) for r in outcome.rows if r["run_id"] in wanted and r["status"] == "ok"]
     runs.sort(key=lambda r: (str(r["scheme"]), int(str(r["seed"]))))

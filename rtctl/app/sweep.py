@@ -23,15 +23,13 @@ worker that dies is retried once, then its run is recorded as failed with the re
 from __future__ import annotations
 
 import itertools
+import json
 import math
-import multiprocessing as mp
 import os
 import statistics
 import sys
 import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -40,21 +38,13 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import yaml
 
+from rtctl.app.sweep_engines import Engine
 from rtctl.config import RunConfig
 from rtctl.config.loading import config_digest, load_config_values
 from rtctl.errors import ConfigError, ConfigFileError
+from rtctl.offline.compare import t95
 
 SPEC_KEYS = ("base", "set", "grid", "zip", "seeds", "keep_mcap")
-METRICS = (
-    "true_mse",
-    "max_abs_true_error",
-    "mse",
-    "max_abs_error",
-    "cycles",
-    "enabled_cycles",
-    "overruns",
-    "lost_feedback",
-)
 
 
 @dataclass(frozen=True)
@@ -175,29 +165,6 @@ def plan_spec(spec: dict[str, Any], folder: Path) -> list[PlannedRun]:
 
 
 # -- running --------------------------------------------------------------------------------
-def _one(run: PlannedRun, mcap_dir: str) -> dict[str, Any]:
-    """A worker's job: the run, its metrics as a row."""
-    from rtctl.app.run import execute
-
-    t0 = time.perf_counter()
-    out = Path(mcap_dir) / f"{run.run_id}.mcap" if run.keep_mcap else None
-    result = execute(run.config, out, record=out is not None)
-    s = result.stats
-    row: dict[str, Any] = {name: getattr(s, name) for name in METRICS}
-    row.update(
-        {
-            "run_id": run.run_id,
-            "status": "ok",
-            "stop_reason": s.stop_reason,
-            "wall_s": time.perf_counter() - t0,
-            "error": None,
-            "finished_at": time.time(),
-            "mcap": str(out) if out else None,
-        }
-    )
-    return row
-
-
 def _table(rows: list[dict[str, Any]]) -> pa.Table:
     columns = sorted({k for r in rows for k in r})
     data = {c: [r.get(c) for r in rows] for c in columns}
@@ -229,7 +196,7 @@ class SweepOutcome:
 def sweep(
     runs: list[PlannedRun],
     out: Path,
-    jobs: int,
+    engine: Engine,
     resume: bool,
     progress: Callable[[str], None] | None = None,
     on_row: Callable[[dict[str, Any], int, int], None] | None = None,
@@ -243,67 +210,49 @@ def sweep(
     have = {r["run_id"] for r in done if r.get("status") == "ok"}
     done = [r for r in done if r["run_id"] in have]  # failed ones are tried again
     todo = [r for r in runs if r.run_id not in have]
-    by_id = {r.run_id: r for r in runs}
-    attempts: dict[str, int] = {}
     failed = 0
     t0 = time.perf_counter()
     total = len(todo)
     finished = 0
 
-    def record(row: dict[str, Any]) -> None:
-        nonlocal finished
-        run = by_id[row["run_id"]]
+    def report(run: PlannedRun, row: dict[str, Any] | None, reason: str | None) -> None:
+        nonlocal finished, failed
+        if row is None:
+            failed += 1
+            row = _failure(run, reason or "unknown")
         for k, v in row.items():
             if isinstance(v, float) and not math.isfinite(v):
                 row[k] = None  # nan (no truth on a rig) as a null the readers know
-        row.update(run.swept)
+        row.update({k: _cell(v) for k, v in run.swept.items()})
         done.append(row)
         _write(table, done)
         finished += 1
         if on_row is not None:
             on_row(row, finished, total)
         if progress is not None:
-            elapsed = time.perf_counter() - t0
-            eta = elapsed / finished * (total - finished) if finished else math.nan
-            progress(
-                f"sweep: {finished}/{total} done, {failed} failed, "
-                f"{elapsed:.0f} s elapsed, ETA {eta:.0f} s"
-            )
+            progress(_progress_line(finished, failed, total, time.perf_counter() - t0))
 
-    pending = list(todo)
-    context = mp.get_context("spawn")
-    while pending:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
-            futures: dict[Future[dict[str, Any]], PlannedRun] = {
-                pool.submit(_one, r, str(out / "mcap")): r for r in pending
-            }
-            pending = []
-            broken = False
-            while futures:
-                finished_now, _ = wait(futures, return_when=FIRST_COMPLETED)
-                for future in finished_now:
-                    run = futures.pop(future)
-                    try:
-                        record(future.result())
-                    except BrokenProcessPool as exc:
-                        broken = True
-                        attempts[run.run_id] = attempts.get(run.run_id, 0) + 1
-                        if attempts[run.run_id] >= 2:
-                            failed += 1
-                            record(_failure(run, f"worker died twice: {exc}"))
-                        else:
-                            pending.append(run)
-                    except Exception as exc:  # the run itself raised: recorded, not retried
-                        failed += 1
-                        record(_failure(run, f"{type(exc).__name__}: {exc}"))
-                if broken:
-                    # the pool is gone: what was still in it is started again in a new one
-                    for future, run in futures.items():
-                        future.cancel()
-                        if run not in pending:
-                            pending.append(run)
-                    futures = {}
+    engine.execute(todo, str(out / "mcap"), report)
     return SweepOutcome(done, total, len(runs) - total, failed, time.perf_counter() - t0)
+
+
+def _cell(value: Any) -> Any:
+    """A swept value as a table cell: a mapping or list (controller.params, a list of base
+    files) as its JSON text, so every column has one type any reader knows."""
+    if isinstance(value, (dict, list)):
+        return json.dumps(value, sort_keys=True)
+    return value
+
+
+def _progress_line(finished: int, failed: int, total: int, elapsed: float) -> str:
+    width = 24
+    filled = round(width * finished / total) if total else width
+    bar = "#" * filled + "." * (width - filled)
+    eta = elapsed / finished * (total - finished) if finished else math.nan
+    return (
+        f"sweep [{bar}] {finished}/{total} done, {failed} failed, "
+        f"{elapsed:.0f} s elapsed, ETA {eta:.0f} s"
+    )
 
 
 def _failure(run: PlannedRun, reason: str) -> dict[str, Any]:
@@ -332,19 +281,13 @@ def summary(rows: list[dict[str, Any]], swept: list[str]) -> str:
     for point, values in sorted(groups.items(), key=lambda kv: str(kv[0])):
         mean = statistics.fmean(values)
         sd = statistics.stdev(values) if len(values) > 1 else math.nan
-        half = _t95(len(values)) * sd / math.sqrt(len(values)) if len(values) > 1 else math.nan
+        half = t95(len(values)) * sd / math.sqrt(len(values)) if len(values) > 1 else math.nan
         cells = "".join(f"{v!s:>22}" for v in point)
         lines.append(
             f"{cells}{len(values):>6}{mean:>16.4g}{sd:>11.3g}  "
             f"[{mean - half:.4g}, {mean + half:.4g}]"
         )
     return "\n".join(lines)
-
-
-def _t95(n: int) -> float:
-    from scipy.stats import t
-
-    return float(t.ppf(0.975, n - 1))
 
 
 def main_progress(line: str) -> None:
