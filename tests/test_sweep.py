@@ -203,3 +203,39 @@ def test_the_ray_engine_gives_the_local_engine_s_figures_bit_for_bit(
     for rid, row in tables["ray"].items():
         for metric in METRICS:
             assert row[metric] == tables["local"][rid][metric], (rid, metric)
+
+
+def test_rtctl_sweep_joins_a_running_ray_cluster_with_address_auto(tmp_path: Path) -> None:
+    """`ray start --head` as a user would, then the CLI with `--engine ray --address auto`:
+    the rows come from the cluster, and the sweep leaves the cluster running."""
+    ray_cli = Path(sys.executable).with_name("ray")
+    env = {**os.environ, "RAY_ADDRESS": ""}
+    started = subprocess.run(
+        [str(ray_cli), "start", "--head", "--num-cpus", "2", "--include-dashboard", "false"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+    )
+    assert started.returncode == 0, started.stderr
+    try:
+        path = spec(tmp_path, "set: {duration_s: 0.3, log.can_frames: false}\nseeds: 3\n")
+        out = tmp_path / "out"
+        cmd = [sys.executable, "-m", "rtctl", "sweep", str(path), "--out", str(out)]
+        done = subprocess.run(
+            [*cmd, "--engine", "ray", "--address", "auto"],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            env=env,
+        )
+        assert done.returncode == 0, done.stderr
+        assert "on 2 ray worker(s) at auto" in done.stdout
+        rows = read_results(out / "results.parquet")
+        assert len(rows) == 3 and all(r["status"] == "ok" for r in rows)
+        status = subprocess.run(
+            [str(ray_cli), "status"], capture_output=True, text=True, timeout=60, env=env
+        )
+        assert status.returncode == 0  # still up: the sweep did not stop a cluster it joined
+    finally:
+        subprocess.run([str(ray_cli), "stop", "--force"], capture_output=True, timeout=120)
