@@ -11,9 +11,10 @@ from rtctl.config import SafetyConfig
 from rtctl.core.clocks import LockstepClock
 from rtctl.core.controllers import PIController
 from rtctl.core.hal import LinkCounters, Measurement, Status
-from rtctl.core.loop import NEAR_ZERO_RAD_S, ControlLoop
+from rtctl.core.loop import ControlLoop
 from rtctl.core.observers import NoObserver
 from rtctl.core.references import Constant
+from rtctl.core.regimes import NEAR_ZERO_RAD_S
 
 
 @dataclass

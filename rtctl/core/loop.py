@@ -24,6 +24,7 @@ from rtctl.core.estimators import VelocityEstimator
 from rtctl.core.hal import RowSink, ServoHardware, Status
 from rtctl.core.observers import FrictionObserver
 from rtctl.core.references import Reference
+from rtctl.core.regimes import NEAR_ZERO_RAD_S
 from rtctl.core.retuning import ChangeFeed, Pending, apply_set
 from rtctl.core.safety import SlewLimiter, Supervisor
 from rtctl.core.timing import LatencyHistogram
@@ -45,11 +46,6 @@ class StopFlag:
     could fire anywhere, e.g. inside a queue's lock in python-can, and leave it held."""
 
     reason: str = ""
-
-
-# Near zero velocity: |reference| below the Stribeck velocity of the paper's model, where
-# friction changes fastest with velocity (and where compensation earns its keep).
-NEAR_ZERO_RAD_S = 0.01
 
 
 @dataclass

@@ -20,13 +20,11 @@ import numpy as np
 import orjson
 import yaml
 
-from rtctl.core.loop import NEAR_ZERO_RAD_S
+from rtctl.core.regimes import NEAR_ZERO_RAD_S, REVERSAL_WINDOW_S
 from rtctl.protocol.busload import frame_bits
 from rtctl.protocol.codec import load_protocol
 from rtctl.telemetry import topics
 from rtctl.telemetry.mcap_read import json_objects, numeric_columns, read_metadata, read_topic_bytes
-
-REVERSAL_WINDOW_S = 0.25
 
 
 def _tracking(error: np.ndarray) -> dict[str, float]:
