@@ -134,9 +134,8 @@ def test_a_rig_unlike_the_paper_is_identified_within_the_targets(tmp_path: Path)
 
 def test_a_coarse_encoder_takes_fs_from_the_breakaway_trajectories(tmp_path: Path) -> None:
     """4 096 counts: the staircase cannot hold the slow levels on counts alone, so Fs, vs
-    and σ0 come from simulating the breakaway ramps. Fc, Fs and σ2 reach their 3 %; vs does
-    not reliably (3-69 % off across the truths we tried; the README says so), held here to
-    what it does."""
+    and σ0 come from fitting simulated breakaway ramps to the recorded count edges' times.
+    This truth is the hardest of the four the README lists (vs 11 % off there)."""
     truth = {"fs": 0.36, "fc": 0.25, "vs": 0.012, "sigma2": 0.02, "sigma0": 800.0}
     sets = [f"sim.friction.{k}={v}" for k, v in truth.items()]
     sets += ["encoder.counts_per_rev=4096", "encoder.velocity_source=model"]
@@ -144,7 +143,27 @@ def test_a_coarse_encoder_takes_fs_from_the_breakaway_trajectories(tmp_path: Pat
     s = result.static
     for name in ("fc", "fs", "sigma2"):
         assert getattr(s, name) == pytest.approx(truth[name], rel=0.03), name
-    assert s.vs == pytest.approx(truth["vs"], rel=1.0)
+    assert s.vs == pytest.approx(truth["vs"], rel=0.15)
+    assert result.written["sigma0"] == pytest.approx(truth["sigma0"], rel=0.35)
     assert "breakaway trajectories" in result.notes["fs"]
     assert "breakaway trajectories" in result.notes["sigma0"]
     assert result.presliding.counts_peak_to_peak == 0  # inside one count: σ0 not from it
+
+
+def test_a_coarse_encoder_identifies_a_gms_contact_from_its_breakaway_edges(
+    tmp_path: Path,
+) -> None:
+    """4 096 counts, a GMS plant of soft elements: its presliding alone spans counts, so the
+    first count of a ramp is no breakaway; the GMS contact is simulated and fitted to the
+    edges' times instead."""
+    truth = {"fs": 0.42, "fc": 0.3, "vs": 0.016, "sigma2": 0.025}
+    sets = [f"sim.friction.{k}={v}" for k, v in truth.items()]
+    sets += ["sim.friction.kind=gms", "sim.friction.gms.stiffness=40", "observer.kind=gms"]
+    sets += ["encoder.counts_per_rev=4096", "encoder.velocity_source=model"]
+    result = identify(load_config(None, sets), "gms", tmp_path, say=lambda line: None)
+    s = result.static
+    for name in ("fc", "fs", "sigma2"):
+        assert getattr(s, name) == pytest.approx(truth[name], rel=0.03), name
+    assert s.vs == pytest.approx(truth["vs"], rel=0.15)
+    assert "breakaway trajectories" in result.notes["fs"]
+    assert result.written["gms"]["stiffness"] == pytest.approx(40.0, rel=0.35)

@@ -265,39 +265,39 @@ def identify(
     trajectory: fit.BreakawayFit | None = None
     if away and (slow < 2 or (hi - lo) / 2.0 > 0.03 * static.fs):
         # The staircase could not hold the levels that pin Fs down (a coarse encoder
-        # stick-slips there). With a LuGre contact, Fs, vs and σ0 come from the breakaway
-        # trajectories, simulated; otherwise Fs is the breakaway command. The rest is refitted
-        # with Fs held.
-        if model != "gms":
-            fits = [
-                fit.fit_breakaway(folder / f"{name}.mcap", q, static.fc, static.sigma2, plant)
-                for name in breakaway
-            ]
-            fs_value = sum(f.fs for f in fits) / len(fits)
-            vs_value = sum(f.vs for f in fits) / len(fits)
-            trajectory = fit.BreakawayFit(
-                fs_value, vs_value, sum(f.sigma0 for f in fits) / len(fits), fits[0].samples
-            )
-            spread = {
-                name: (min(values), max(values)) if max(values) > min(values) else NO_INTERVAL
-                for name, values in (("fs", [f.fs for f in fits]), ("vs", [f.vs for f in fits]))
-            }
-            fs_note = (
-                f"from the breakaway trajectories, simulated (the staircase held {slow} "
-                "resolved level(s) below 2·vs); the interval is the two directions' spread "
-                "(nan where they agree exactly: a fit to whole counts gives no Jacobian)"
-            )
-        else:
-            fs_value = sum(away) / len(away)
-            spread = {"fs": (min(away), max(away))}
-            fs_note = (
-                f"from breakaway: the staircase held {slow} level(s) below 2·vs; the mean of "
-                "both directions (a lower bound: contacts creep under a slow ramp)"
-            )
+        # stick-slips there): Fs, vs and the contact's stiffness come from the breakaway
+        # trajectories, simulated with the contact being identified (a GMS contact's
+        # presliding can span counts, so its first count is no breakaway). The rest is
+        # refitted with Fs held.
+        # equal elements, as the fragment writes them (fractions are not identified)
+        gms = (
+            dataclasses.replace(config.observer.model.gms, fractions=None)
+            if model == "gms"
+            else None
+        )
+        fits = [
+            fit.fit_breakaway(folder / f"{name}.mcap", q, static.fc, static.sigma2, plant, gms)
+            for name in breakaway
+        ]
+        fs_value = sum(f.fs for f in fits) / len(fits)
+        trajectory = fit.BreakawayFit(
+            fs_value,
+            sum(f.vs for f in fits) / len(fits),
+            sum(f.stiffness for f in fits) / len(fits),
+            fits[0].samples,
+        )
+        spread = {
+            name: (min(values), max(values)) if max(values) > min(values) else NO_INTERVAL
+            for name, values in (("fs", [f.fs for f in fits]), ("vs", [f.vs for f in fits]))
+        }
+        fs_note = (
+            f"from the breakaway trajectories, simulated (the staircase held {slow} "
+            "resolved level(s) below 2·vs); the interval is the two directions' spread "
+            "(nan where they agree exactly: a fit to edge times of whole counts)"
+        )
         resolved = [lv for lv in levels if abs(lv.velocity) / q >= MIN_COUNT_RATE]
         static = fit.fit_static(resolved, damping_per_gain, fs=fs_value)
-        if trajectory is not None:
-            static = dataclasses.replace(static, vs=trajectory.vs)
+        static = dataclasses.replace(static, vs=trajectory.vs)
         static = dataclasses.replace(static, interval={**static.interval, **spread})
     per_direction = {}
     for name, sign in (("positive", 1.0), ("negative", -1.0)):
@@ -324,13 +324,19 @@ def identify(
     notes["fs"] = fs_note
     if trajectory is not None:
         notes["vs"] = "from the breakaway trajectories, simulated (as fs)"
-        if model == "lugre" and not pre.determined and pre.counts_peak_to_peak == 0:
-            written["sigma0"] = trajectory.sigma0
-            written["sigma1"] = fit.lugre_damping(trajectory.sigma0, inertia)
-            notes["sigma0"] = (
+        if not pre.determined and pre.counts_peak_to_peak == 0:
+            inside = (
                 "from the breakaway trajectories, simulated: the presliding sine stayed "
-                f"inside one count (it bounds σ0 only from below, at {pre.interval[0]:.4g})"
+                f"inside one count (it bounds the stiffness only from below, at "
+                f"{pre.interval[0]:.4g})"
             )
+            if model == "lugre":
+                written["sigma0"] = trajectory.stiffness
+                written["sigma1"] = fit.lugre_damping(trajectory.stiffness, inertia)
+                notes["sigma0"] = inside
+            elif model == "gms":
+                written["gms"] = {**written["gms"], "stiffness": trajectory.stiffness}
+                notes["gms.stiffness"] = inside + " (each element's)"
     return Identified(
         model,
         static,
