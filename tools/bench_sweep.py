@@ -1,7 +1,7 @@
 """Sweep throughput: the same spec through `--jobs 1`, `--jobs N` and `--engine ray`,
 one invocation after the other, repeated, so the host's noise falls on all three alike.
 
-The spec is 8 PI gains × 8 seeds (64 runs, 5 s each, lockstep, MCAP off) unless `--spec`
+The spec is 8 PI gains × 8 seeds (64 runs, 10 s each, lockstep, MCAP off) unless `--spec`
 names another. Each invocation is a fresh `rtctl sweep` process into a fresh folder, timed
 from the sweep's own "N run ... s (R runs/s)" line (what a user sees). Printed per round and
 as medians, with the ratios the issue asks for.
@@ -21,7 +21,7 @@ import tempfile
 from pathlib import Path
 
 SPEC = """
-set: {duration_s: 5.0, log.can_frames: false}
+set: {duration_s: 10.0, log.can_frames: false}
 grid:
   controller.kp: [2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0, 12.0]
 seeds: 8

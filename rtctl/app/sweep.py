@@ -14,10 +14,11 @@ A spec is YAML:
 
 Every run's config is built and validated through the config schema before the first starts
 (the same one-line errors). A run's id is a hash of its effective config, so two sweeps that
-share a run share its result. Runs go to one worker process per core (`--jobs`); each result
-is written to the table as it finishes (the file is replaced whole, atomically), so a killed
-sweep loses only the runs in flight, and `--resume` skips the ids already in the table. A
-worker that dies is retried once, then its run is recorded as failed with the reason.
+share a run share its result. Runs go to an engine (rtctl.app.sweep_engines: worker
+processes on this machine, or Ray tasks); each result is written to the table as it finishes
+(the file is replaced whole, atomically), so a killed sweep loses only the runs in flight,
+and `--resume` skips the ids already in the table. A worker that dies is retried once, then
+its run is recorded as failed with the reason.
 """
 
 from __future__ import annotations
