@@ -135,19 +135,32 @@ def _summary_channels(data: memoryview, channels: dict[int, str]) -> None:
 
 
 def _gather(records: Any, offsets: Any) -> bytes:
-    """The payloads of the message records at `offsets`, concatenated. The lengths are read
-    with numpy in one pass; the copy is one join of memoryview slices, which moves each byte
-    once (an index array of every payload byte, tried first, moved nine: 20 % slower)."""
+    """The payloads of the message records at `offsets` (sorted), concatenated.
+
+    The payloads are declared to Arrow as every other value of one binary array over the
+    chunk (payload, the next record's header, payload, ...) and Arrow's `take` copies the
+    payload values out in C++: no Python object per message. (A join of memoryview slices
+    made 3.5 million objects for a 500 s run, 1 s of its analysis; an index array of every
+    payload byte moved nine bytes for each one.)"""
     import numpy as np
+    import pyarrow as pa
+    import pyarrow.compute as pc
 
     if offsets.size == 0:
         return b""
     length_bytes = records[offsets[:, None] + 1 + np.arange(8)]
     lengths = length_bytes.copy().view("<u8").ravel().astype(np.int64) - _MESSAGE_HEADER
     starts = offsets.astype(np.int64) + (9 + _MESSAGE_HEADER)
-    ends = starts + lengths
-    view = records.data
-    return b"".join([view[a:b] for a, b in zip(starts.tolist(), ends.tolist(), strict=True)])
+    bounds = np.empty(2 * starts.size, dtype=np.int64)
+    bounds[0::2] = starts
+    bounds[1::2] = starts + lengths
+    spans = pa.LargeBinaryArray.from_buffers(
+        pa.large_binary(), bounds.size - 1, [None, pa.py_buffer(bounds), pa.py_buffer(records)]
+    )
+    payloads = pc.take(spans, pa.array(np.arange(0, bounds.size, 2, dtype=np.int64)))
+    _, value_offsets, data = payloads.buffers()
+    end = int(np.frombuffer(value_offsets, dtype=np.int64)[-1])
+    return bytes(memoryview(data)[:end])
 
 
 def read_topic_bytes(
