@@ -117,12 +117,14 @@ def test_a_killed_sweep_resumes_to_each_run_exactly_once(tmp_path: Path) -> None
 # (a marker file remembers), to show a dead worker retried once and then recorded as failed.
 DYING = """
 import os
+import time
 from pathlib import Path
 
 
 class Dies:
     def __init__(self, params):
         self.marker = Path(params["marker"]) if "marker" in params else None
+        self.delay = float(params.get("delay", 0.0))
 
     def reset(self, velocity):
         pass
@@ -131,6 +133,7 @@ class Dies:
         if self.marker is None:
             os._exit(3)
         if not self.marker.exists():
+            time.sleep(self.delay)  # long enough for a neighbour to break a shared pool
             self.marker.write_text("died once")
             os._exit(3)
         return 4.0 * (reference - velocity)
@@ -173,19 +176,22 @@ def test_a_dead_worker_is_retried_once_then_its_run_is_recorded_failed(
     tmp_path: Path, plugin_path: Path, ray_cluster: None, name: str
 ) -> None:
     marker = tmp_path / "marker"
-    # a PI that completes, a controller whose first worker dies, one that always kills it
+    # A PI that completes; a controller whose first worker dies, after a delay in which its
+    # neighbour, one that always kills its worker, has broken a shared pool and taken it down
+    # too (not its own death: it must still get its retry); and that neighbour.
     text = f"""
 set: {{duration_s: 0.3, log.can_frames: false}}
 zip:
   - controller.kind: ["pi", "dying:Dies", "dying:Dies"]
-    controller.params: [{{}}, {{marker: "{marker}"}}, {{always: true}}]
+    controller.params: [{{}}, {{marker: "{marker}", delay: 1.0}}, {{always: true}}]
 """
     runs = plan(spec(tmp_path, text))
     outcome = sweep(runs, tmp_path / "out", engine(name), resume=False)
     rows = {r["run_id"]: r for r in read_results(tmp_path / "out" / "results.parquet")}
     pi, once, always = (rows[r.run_id] for r in runs)
     assert pi["status"] == "ok" and pi["stop_reason"] == "completed"
-    assert once["status"] == "ok" and once["stop_reason"] == "completed"  # the retry ran it
+    assert once["status"] == "ok", once["error"]  # the retry ran it
+    assert once["stop_reason"] == "completed"
     assert marker.read_text() == "died once"
     assert always["status"] == "failed" and "worker died twice" in always["error"]
     assert outcome.failed == 1 and len(rows) == 3

@@ -77,9 +77,10 @@ class LocalEngine:
     """One spawned worker process per core (or `jobs`).
 
     A worker that dies breaks the whole process pool, and every run in it at that moment
-    fails alike, so the pool is fed only `jobs` runs at a time: at a break, exactly the runs
-    that were in flight are suspects. Each is charged one attempt and tried again alone, in
-    a process of its own, where a second death is its own."""
+    fails alike (the pool kills the other workers too), so the pool is fed only `jobs` runs
+    at a time: at a break, exactly the runs that were in flight are suspects. Each is then
+    run alone, in a process of its own, where a death is its own: a run that dies alone is
+    retried alone once, then recorded as failed."""
 
     jobs: int
     name: str = "local"
@@ -115,13 +116,17 @@ class LocalEngine:
 
     @staticmethod
     def _alone(run: PlannedRun, mcap_dir: str, report: Report, context: Any) -> None:
-        with ProcessPoolExecutor(max_workers=1, mp_context=context) as pool:
-            try:
-                report(run, pool.submit(run_one, run, mcap_dir).result(), None)
-            except BrokenProcessPool as exc:
-                report(run, None, f"worker died twice: {exc}")
-            except Exception as exc:
-                report(run, None, f"{type(exc).__name__}: {exc}")
+        for attempt in (1, 2):
+            with ProcessPoolExecutor(max_workers=1, mp_context=context) as pool:
+                try:
+                    report(run, pool.submit(run_one, run, mcap_dir).result(), None)
+                    return
+                except BrokenProcessPool as exc:
+                    if attempt == 2:
+                        report(run, None, f"worker died twice: {exc}")
+                except Exception as exc:  # the run itself raised
+                    report(run, None, f"{type(exc).__name__}: {exc}")
+                    return
 
 
 @dataclass
