@@ -144,6 +144,8 @@ BAD_ARGUMENTS = [
         "rtctl: sweep: argument --jobs: expected an integer >= 0",
     ),
     (["sweep", str(PAPER_SPEC), "--out", UNWRITABLE], "rtctl: sweep: cannot write into"),
+    (["sweep", str(PAPER_SPEC), "--address", "auto"], "rtctl: sweep: --address is for --engine"),
+    (["sweep", str(PAPER_SPEC), "--engine", "dask"], "rtctl: sweep: argument --engine: invalid"),
     (["identify", "--model", "coulomb"], "rtctl: identify: argument --model: invalid choice"),
     (["identify", "--out", f"{UNWRITABLE}/f.yaml"], "rtctl: identify: cannot write"),
     (["identify", "--set", "identify.v_max=60"], "rtctl: config: identify.v_max: expected a"),

@@ -132,9 +132,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     spec = Path(args.spec)
     runs = plan(spec)  # every run validated before the first starts
-    out = check_output_dir(Path(args.out))
     jobs = args.jobs or os.cpu_count() or 1
-    engine = make_engine(args.engine, jobs, args.address)
+    engine = make_engine(args.engine, jobs, args.address)  # before the output folder exists
+    out = check_output_dir(Path(args.out))
     where = f" at {args.address}" if args.address else ""
     print(
         f"sweep {spec}: {len(runs)} runs on {jobs} {engine.name} worker(s){where}; "
