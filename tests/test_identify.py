@@ -110,6 +110,13 @@ def test_a_fault_mid_experiment_is_a_safe_stop_that_keeps_the_data(tmp_path: Pat
     assert (tmp_path / "staircase.mcap").stat().st_size > 10_000
 
 
+def assert_static_within_targets(s: fit.StaticFit, truth: dict[str, float]) -> None:
+    """The issue's targets: Fc, Fs, σ2 within 3 % of the truth, vs within 15 %."""
+    for name in ("fc", "fs", "sigma2"):
+        assert getattr(s, name) == pytest.approx(truth[name], rel=0.03), name
+    assert s.vs == pytest.approx(truth["vs"], rel=0.15)
+
+
 def test_a_rig_unlike_the_paper_is_identified_within_the_targets(tmp_path: Path) -> None:
     """Truth not tuned on: every static parameter moved from the paper's, at 65 536 counts
     with the model estimator; the fragment loads as a config layer."""
@@ -119,9 +126,7 @@ def test_a_rig_unlike_the_paper_is_identified_within_the_targets(tmp_path: Path)
     config = load_config(None, sets)
     result = identify(config, "lugre", tmp_path, say=lambda line: None)
     s = result.static
-    for name in ("fc", "fs", "sigma2"):
-        assert getattr(s, name) == pytest.approx(truth[name], rel=0.03), name
-    assert s.vs == pytest.approx(truth["vs"], rel=0.15)
+    assert_static_within_targets(s, truth)
     assert result.written["sigma0"] == pytest.approx(truth["sigma0"], rel=0.35)
     assert result.rig_seconds <= 600.0
     out = tmp_path / "identified.yaml"
@@ -141,9 +146,7 @@ def test_a_coarse_encoder_takes_fs_from_the_breakaway_trajectories(tmp_path: Pat
     sets += ["encoder.counts_per_rev=4096", "encoder.velocity_source=model"]
     result = identify(load_config(None, sets), "lugre", tmp_path, say=lambda line: None)
     s = result.static
-    for name in ("fc", "fs", "sigma2"):
-        assert getattr(s, name) == pytest.approx(truth[name], rel=0.03), name
-    assert s.vs == pytest.approx(truth["vs"], rel=0.15)
+    assert_static_within_targets(s, truth)
     assert result.written["sigma0"] == pytest.approx(truth["sigma0"], rel=0.35)
     assert "breakaway trajectories" in result.notes["fs"]
     assert "breakaway trajectories" in result.notes["sigma0"]
@@ -162,8 +165,6 @@ def test_a_coarse_encoder_identifies_a_gms_contact_from_its_breakaway_edges(
     sets += ["encoder.counts_per_rev=4096", "encoder.velocity_source=model"]
     result = identify(load_config(None, sets), "gms", tmp_path, say=lambda line: None)
     s = result.static
-    for name in ("fc", "fs", "sigma2"):
-        assert getattr(s, name) == pytest.approx(truth[name], rel=0.03), name
-    assert s.vs == pytest.approx(truth["vs"], rel=0.15)
+    assert_static_within_targets(s, truth)
     assert "breakaway trajectories" in result.notes["fs"]
     assert result.written["gms"]["stiffness"] == pytest.approx(40.0, rel=0.35)

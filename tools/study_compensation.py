@@ -19,6 +19,7 @@ and the figure.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -77,33 +78,23 @@ def grid_edges(runs: list[PlannedRun]) -> dict[str, set[Any]]:
 def evaluation_runs(
     chosen: dict[tuple[str, str, str], dict[str, Any]],
 ) -> tuple[list[PlannedRun], dict[str, tuple[str, str, str, str]]]:
-    """Stage 2's runs, and each run id's (plant, sensing, scheme, mismatch)."""
+    """Stage 2's runs, and each run id's (plant, sensing, scheme, mismatch): each mismatch
+    row of the template's group is planned as settings of its own, so its label is known
+    (the run ids, hashes of the effective config, are what a zip of the group would give)."""
     template = read_spec(STUDIES / "compensation-evaluate.yaml")
     group = dict(template["zip"][0])
     labels = group.pop("mismatch")
+    rows = [{k: v[i] for k, v in group.items()} for i in range(len(labels))]
     runs: list[PlannedRun] = []
     cell_of: dict[str, tuple[str, str, str, str]] = {}
     for cell, setting in chosen.items():
-        spec = {"set": {**template["set"], **setting}, "seeds": template["seeds"]}
-        if cell[2] != "PI":
-            spec["zip"] = [group]
-        for run in plan_spec(spec, STUDIES):
-            label = "exact"
-            if cell[2] != "PI":
-                fs = run.swept["observer.model.fs"]
-                sigma0 = run.swept["observer.model.sigma0"]
-                label = next(
-                    name
-                    for name, f, s in zip(
-                        labels,
-                        group["observer.model.fs"],
-                        group["observer.model.sigma0"],
-                        strict=True,
-                    )
-                    if (f, s) == (fs, sigma0)
-                )
-            runs.append(run)
-            cell_of[run.run_id] = (*cell, label)
+        # PI alone has no model to mismatch: the exact row only
+        pairs = list(zip(labels, rows, strict=True)) if cell[2] != "PI" else [("exact", {})]
+        for label, mismatch in pairs:
+            spec = {"set": {**template["set"], **setting, **mismatch}, "seeds": template["seeds"]}
+            for run in plan_spec(spec, STUDIES):
+                runs.append(run)
+                cell_of[run.run_id] = (*cell, label)
     return runs, cell_of
 
 
@@ -142,11 +133,11 @@ def _value(row: Row, metric: str) -> float:
 
 
 def _as_dict(i: Interval) -> dict[str, float]:
-    return {"mean": i.mean, "low": i.low, "high": i.high, "n": i.n}
+    return dataclasses.asdict(i)
 
 
-def _cell(d: dict[str, float], fmt: str = ".3g") -> str:
-    return Interval(d["mean"], d["low"], d["high"], int(d["n"])).text(fmt)
+def _cell(d: dict[str, Any], fmt: str = ".3g") -> str:
+    return Interval(**d).text(fmt)
 
 
 def table(results: list[dict[str, Any]]) -> str:

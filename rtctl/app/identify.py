@@ -268,8 +268,8 @@ def identify(
         # stick-slips there): Fs, vs and the contact's stiffness come from the breakaway
         # trajectories, simulated with the contact being identified (a GMS contact's
         # presliding can span counts, so its first count is no breakaway). The rest is
-        # refitted with Fs held.
-        # equal elements, as the fragment writes them (fractions are not identified)
+        # refitted with Fs held. A GMS contact has equal elements, as the fragment writes
+        # them (fractions are not identified).
         gms = (
             dataclasses.replace(config.observer.model.gms, fractions=None)
             if model == "gms"

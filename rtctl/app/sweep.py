@@ -43,7 +43,7 @@ from rtctl.app.sweep_engines import Engine
 from rtctl.config import RunConfig
 from rtctl.config.loading import config_digest, load_config_values
 from rtctl.errors import ConfigError, ConfigFileError
-from rtctl.offline.compare import t95
+from rtctl.offline.compare import mean_interval
 
 SPEC_KEYS = ("base", "set", "grid", "zip", "seeds", "keep_mcap")
 
@@ -280,13 +280,11 @@ def summary(rows: list[dict[str, Any]], swept: list[str]) -> str:
     head = "".join(f"{k:>22}" for k in keys) + f"{'runs':>6}{metric + ' mean':>16}{'sd':>11}  95 %"
     lines = [head]
     for point, values in sorted(groups.items(), key=lambda kv: str(kv[0])):
-        mean = statistics.fmean(values)
+        m = mean_interval(values)
         sd = statistics.stdev(values) if len(values) > 1 else math.nan
-        half = t95(len(values)) * sd / math.sqrt(len(values)) if len(values) > 1 else math.nan
         cells = "".join(f"{v!s:>22}" for v in point)
         lines.append(
-            f"{cells}{len(values):>6}{mean:>16.4g}{sd:>11.3g}  "
-            f"[{mean - half:.4g}, {mean + half:.4g}]"
+            f"{cells}{len(values):>6}{m.mean:>16.4g}{sd:>11.3g}  [{m.low:.4g}, {m.high:.4g}]"
         )
     return "\n".join(lines)
 

@@ -67,8 +67,6 @@ def run_one(run: PlannedRun, mcap_dir: str) -> dict[str, Any]:
 class Engine(Protocol):
     name: str
 
-    def workers(self) -> int: ...
-
     def execute(self, runs: list[PlannedRun], mcap_dir: str, report: Report) -> None: ...
 
 
@@ -84,9 +82,6 @@ class LocalEngine:
 
     jobs: int
     name: str = "local"
-
-    def workers(self) -> int:
-        return self.jobs
 
     def execute(self, runs: list[PlannedRun], mcap_dir: str, report: Report) -> None:
         queue = list(reversed(runs))  # popped from the end: in the spec's order
@@ -139,9 +134,6 @@ class RayEngine:
     jobs: int
     name: str = "ray"
 
-    def workers(self) -> int:
-        return self.jobs
-
     def execute(self, runs: list[PlannedRun], mcap_dir: str, report: Report) -> None:
         ray = import_ray()
         started_here = not ray.is_initialized()
@@ -154,11 +146,12 @@ class RayEngine:
             # max_retries covers a worker that dies (a system failure); an exception the
             # run raises is not retried (retry_exceptions=False), as on the local engine.
             task = ray.remote(num_cpus=1, max_retries=1, retry_exceptions=False)(run_one)
-            refs = {task.remote(r, mcap_dir): r for r in runs}
-            while refs:
-                ready, _ = ray.wait(list(refs), num_returns=1)
+            run_of = {task.remote(r, mcap_dir): r for r in runs}
+            pending = list(run_of)
+            while pending:
+                ready, pending = ray.wait(pending, num_returns=1)
                 for ref in ready:
-                    run = refs.pop(ref)
+                    run = run_of.pop(ref)
                     try:
                         report(run, ray.get(ref), None)
                     except ray.exceptions.WorkerCrashedError as exc:

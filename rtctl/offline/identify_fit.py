@@ -406,13 +406,13 @@ def fit_breakaway(
         out = np.empty(horizon)
         out[0] = 0.0
         last = u.size - 1
-        beyond = (last_level + 1.0 - offset) * rad_per_count
+        past_last = (last_level + 1.0 - offset) * rad_per_count
         k = 1
         while k < horizon:
             sim.advance(float(u[min(k - 1, last)]), period, substeps)
             out[k] = sim.position
             k += 1
-            if sim.position > beyond:  # every boundary crossed: the rest cannot matter
+            if sim.position > past_last:  # every boundary crossed: the rest cannot matter
                 break
         travelled: np.ndarray = out[:k] / rad_per_count + offset
         return travelled
