@@ -21,6 +21,9 @@ from rtctl.offline.analyze import NEAR_ZERO_RAD_S, analyze
 from rtctl.offline.export import export_can
 from rtctl.telemetry import topics
 from rtctl.telemetry.mcap_read import (
+    CAN_HEAD_WIDTH,
+    _ColumnParser,
+    can_frames_by_id,
     iter_records,
     json_objects,
     numeric_columns,
@@ -136,11 +139,83 @@ def test_fast_reader_matches_mcaps_reader_on_a_fresh_run(tmp_path: Path) -> None
     )
 )
 def test_numeric_columns_parse_what_orjson_writes(rows: list[tuple[float, int, bool]]) -> None:
-    payload = b"".join(orjson.dumps({"t": a, "cycle": b, "overrun": c}) for a, b, c in rows)
-    cols = numeric_columns([payload], ("t", "cycle", "overrun"))
-    assert cols["t"].tolist() == [a for a, _, _ in rows]
-    assert cols["cycle"].tolist() == [float(b) for _, b, _ in rows]
-    assert cols["overrun"].tolist() == [float(c) for _, _, c in rows]
+    """Payloads as the recorder writes them (each with its newline), as files from before
+    have them (none), and parsed in batches of a few hundred bytes: the same columns."""
+    messages = [{"t": a, "cycle": b, "overrun": c} for a, b, c in rows]
+    with_newline = [topics.payload(m) for m in messages]
+    assert all(
+        p.endswith(b"\n") and orjson.loads(p) == m
+        for p, m in zip(with_newline, messages, strict=True)
+    )
+    half = len(messages) // 2
+    framings = {
+        "newline": [b"".join(with_newline[:half]), b"".join(with_newline[half:])],
+        "none": [b"".join(orjson.dumps(m) for m in messages)],
+    }
+    fields = ("t", "cycle", "overrun")
+    for name, parts in framings.items():
+        cols = numeric_columns(parts, fields)
+        assert cols["t"].tolist() == [a for a, _, _ in rows], name
+        assert cols["cycle"].tolist() == [float(b) for _, b, _ in rows], name
+        assert cols["overrun"].tolist() == [float(c) for _, _, c in rows], name
+    small = _ColumnParser(fields)
+    small.BATCH_BYTES = 300
+    for part in with_newline:
+        small.feed(part)
+    batched = small.result()
+    assert all(
+        batched[f].tolist() == numeric_columns(framings["none"], fields)[f].tolist() for f in fields
+    )
+
+
+@given(
+    st.lists(
+        st.tuples(
+            st.sampled_from([0, 7, 0x080, 0x7FF, 0x1FFFFFFF]),
+            st.binary(max_size=64),
+            st.binary(min_size=CAN_HEAD_WIDTH, max_size=CAN_HEAD_WIDTH),
+        ),
+        min_size=1,
+        max_size=40,
+    )
+)
+def test_can_frames_are_counted_by_id_from_the_payloads_first_bytes(
+    frames: list[tuple[int, bytes, bytes]],
+) -> None:
+    """Each /can payload's first bytes, whatever follows a short payload in its chunk: the
+    counts by id and the first frame's length of each, as a full decoding finds them."""
+    heads = b"".join(
+        (topics.can_payload(0.25, fid, data, rx=True) + after)[:CAN_HEAD_WIDTH]
+        for fid, data, after in frames
+    )
+    expected: dict[int, tuple[int, int]] = {}
+    for fid, data, _ in frames:
+        n, length = expected.get(fid, (0, len(data)))
+        expected[fid] = (n + 1, length)
+    assert can_frames_by_id([heads]) == expected
+    old = orjson.dumps({"t": 0.25, "id": 7, "data": "00", "dir": "rx"})[:CAN_HEAD_WIDTH]
+    assert can_frames_by_id([old]) is None  # a file from before: counted from the JSON
+
+
+def test_can_frames_from_heads_match_the_frames_in_a_fresh_run(tmp_path: Path) -> None:
+    """A fresh run's /can topic, read by heads, against every frame decoded by mcap's reader;
+    whole and in a window."""
+    run(tmp_path, "duration_s=1.5")
+    path = tmp_path / "run.mcap"
+    for window in ((None, None), (0.5, 1.0)):
+        decoded = [
+            orjson.loads(d)
+            for _, log_time, d in iter_records(path, [topics.CAN])
+            if window[0] is None or window[0] <= log_time / 1e9 <= window[1]
+        ]
+        expected: dict[int, tuple[int, int]] = {}
+        for frame in decoded:
+            n, length = expected.get(frame["id"], (0, frame["dlc"]))
+            assert len(bytes.fromhex(frame["data"])) == frame["dlc"]
+            expected[frame["id"]] = (n + 1, length)
+        heads = read_topic_bytes(path, [], *window, heads={topics.CAN: CAN_HEAD_WIDTH})
+        assert can_frames_by_id(heads[topics.CAN]) == expected
+        assert len(expected) >= 4  # SYNC, command, feedback, status at least
 
 
 def test_window_selects_by_time() -> None:

@@ -27,6 +27,7 @@ from rtctl.core.observers import make_observer
 from rtctl.core.plant_model import plant_parameters
 from rtctl.core.references import make_reference
 from rtctl.core.retuning import ChangeFeed
+from rtctl.protocol.codec import load_protocol
 from rtctl.telemetry.recorder import FRAMES_PER_CYCLE, Recorder, RecorderStats
 from rtctl.telemetry.rerun_mode import RerunMode
 
@@ -118,7 +119,15 @@ def _make_recorder(config: RunConfig, out: Path, lockstep: bool, rerun: RerunMod
     capacity = _recorder_capacity(config)
     return Recorder(
         out,
-        {"config": config_to_yaml(config), "version": __version__},
+        {
+            "config": config_to_yaml(config),
+            "version": __version__,
+            # the protocol's frames and their lengths: an analysis counts the bus load of the
+            # protocol the file was recorded under, without loading a DBC
+            "can_frames": orjson.dumps(
+                {str(fid): n for fid, n in load_protocol().lengths.items()}
+            ).decode(),
+        },
         cycle_capacity=capacity,
         can_capacity=FRAMES_PER_CYCLE * capacity,
         with_plant=config.backend != "can",

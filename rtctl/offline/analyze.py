@@ -24,7 +24,14 @@ from rtctl.core.regimes import NEAR_ZERO_RAD_S, REVERSAL_WINDOW_S
 from rtctl.protocol.busload import frame_bits
 from rtctl.protocol.codec import load_protocol
 from rtctl.telemetry import topics
-from rtctl.telemetry.mcap_read import json_objects, numeric_columns, read_metadata, read_topic_bytes
+from rtctl.telemetry.mcap_read import (
+    CAN_HEAD_WIDTH,
+    can_frames_by_id,
+    json_objects,
+    read_columns,
+    read_metadata,
+    read_topic_bytes,
+)
 
 
 def _tracking(error: np.ndarray) -> dict[str, float]:
@@ -73,16 +80,27 @@ def analyze(
     path: str | Path, t_from: float | None = None, t_to: float | None = None
 ) -> dict[str, Any]:
     path = Path(path)
-    wanted = (topics.CONTROL, topics.PLANT, topics.TIMING, topics.EVENTS, topics.CAN)
-    raw = read_topic_bytes(path, (*wanted, topics.PARAMS), t_from, t_to)
-    control = numeric_columns(raw[topics.CONTROL], topics.CONTROL_FIELDS)
-    plant = numeric_columns(raw[topics.PLANT], topics.PLANT_FIELDS)
-    timing = numeric_columns(raw[topics.TIMING], topics.TIMING_FIELDS)
+    numeric = {
+        topics.CONTROL: topics.CONTROL_FIELDS,
+        topics.PLANT: topics.PLANT_FIELDS,
+        topics.TIMING: topics.TIMING_FIELDS,
+    }
+    columns, raw = read_columns(
+        path,
+        numeric,
+        t_from,
+        t_to,
+        raw=(topics.EVENTS, topics.PARAMS),
+        heads={topics.CAN: CAN_HEAD_WIDTH},
+    )
+    control, plant, timing = (columns[topic] for topic in numeric)
     events = json_objects(raw[topics.EVENTS])
     lo = -math.inf if t_from is None else t_from
     hi = math.inf if t_to is None else t_to
 
     def window(cols: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        if t_from is None and t_to is None:
+            return cols
         keep = (cols["t"] >= lo) & (cols["t"] <= hi)
         return {k: v[keep] for k, v in cols.items()}
 
@@ -135,7 +153,14 @@ def analyze(
         "compute": _percentiles(tm["compute_us"]),
         "overruns": int(np.count_nonzero(tm["overrun"])),
     }
-    result["can"] = _can(raw[topics.CAN], duration, _bitrate(path))
+    metadata = read_metadata(path).get("rtctl", {})
+    known = _protocol_lengths(metadata)
+    frames = can_frames_by_id(raw[topics.CAN])
+    if frames is None:  # a file whose /can payloads do not lead with the id
+        frames = _frames_by_id_from_json(
+            read_topic_bytes(path, [topics.CAN], t_from, t_to)[topics.CAN], known
+        )
+    result["can"] = _can(frames, known, duration, _bitrate(metadata))
     link = [e for e in events if e["kind"] == "link"]
     if link:
         counters = orjson.loads(link[-1]["message"])
@@ -202,26 +227,35 @@ def format_segments(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _bitrate(path: Path) -> int:
+def _bitrate(metadata: dict[str, str]) -> int:
     try:
-        config = yaml.safe_load(read_metadata(path)["rtctl"]["config"])
+        config = yaml.safe_load(metadata["config"])
         return int(config["can"]["bitrate"])
     except (KeyError, TypeError, ValueError):
         return 1_000_000
 
 
-def _can(parts: list[bytes], duration: float, bitrate: int) -> dict[str, Any]:
-    """Frames per second by id and the bus load, counted straight from the JSON bytes (two
-    million frames in a 500 s run: parsing each would dominate the analysis)."""
-    lengths = dict(load_protocol().lengths)  # payload bytes by id, for the bus load (others: 8)
-    ids = {fid: sum(p.count(b'"id":%d,' % fid) for p in parts) for fid in lengths}
-    for fid in lengths:  # a file recorded under another protocol version: its own lengths
-        lengths[fid] = _recorded_length(parts, fid, lengths[fid])
-    other = sum(p.count(b'"id":') for p in parts) - sum(ids.values())
+def _protocol_lengths(metadata: dict[str, str]) -> dict[int, int]:
+    """Payload bytes by frame id of the protocol the run was recorded under (files from
+    before the run recorded them: the packaged DBC's)."""
+    try:
+        recorded = orjson.loads(metadata["can_frames"])
+        return {int(fid): int(n) for fid, n in recorded.items()}
+    except (KeyError, TypeError, ValueError, AttributeError, orjson.JSONDecodeError):
+        return dict(load_protocol().lengths)
+
+
+def _can(
+    frames: dict[int, tuple[int, int]], known: dict[int, int], duration: float, bitrate: int
+) -> dict[str, Any]:
+    """Frames per second by id (ids `known` to the run's protocol; the rest as "other") and
+    the bus load, from the frames counted by id with their payload length."""
+    ids = {fid: n for fid, (n, _) in frames.items() if fid in known}
+    other = sum(n for fid, (n, _) in frames.items() if fid not in known)
     if other:
         ids[-1] = other  # ids the protocol does not have
     seconds = duration if duration > 0 else math.nan
-    bits = sum(n * frame_bits(lengths.get(fid, 8), worst_case=False) for fid, n in ids.items())
+    bits = sum(n * frame_bits(length, worst_case=False) for n, length in frames.values())
     return {
         "frames": sum(ids.values()),
         "frames_per_s": {
@@ -232,6 +266,22 @@ def _can(parts: list[bytes], duration: float, bitrate: int) -> dict[str, Any]:
         "bus_load_nominal": bits / seconds / bitrate,
         "bitrate": bitrate,
     }
+
+
+def _frames_by_id_from_json(
+    parts: list[bytes], lengths: dict[int, int]
+) -> dict[int, tuple[int, int]]:
+    """`can_frames_by_id` for files from before /can payloads led with the id: counted
+    straight from the JSON bytes, one count a protocol id (parsing two million frames would
+    dominate the analysis); other ids are counted together under -1, at 8 bytes."""
+    frames = {
+        fid: (sum(p.count(b'"id":%d,' % fid) for p in parts), _recorded_length(parts, fid, n))
+        for fid, n in lengths.items()
+    }
+    other = sum(p.count(b'"id":') for p in parts) - sum(n for n, _ in frames.values())
+    if other:
+        frames[-1] = (other, 8)
+    return frames
 
 
 def _recorded_length(parts: list[bytes], fid: int, default: int) -> int:

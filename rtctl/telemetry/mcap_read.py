@@ -44,12 +44,22 @@ def read_topic(path: str | Path, topic: str) -> list[dict[str, Any]]:
     return [orjson.loads(data) for _, _, data in iter_records(path, [topic])]
 
 
+def _mapped(path: str | Path) -> memoryview:
+    """The file's bytes, mapped rather than read: a long run's file is not copied."""
+    import mmap
+
+    with open(path, "rb") as f:
+        if not f.seek(0, 2):
+            return memoryview(b"")  # an empty file cannot be mapped
+        return memoryview(mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ))
+
+
 def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
     """Metadata records by name. They sit between chunks, so only the top-level record framing
     is walked (mcap's readers would parse every message index on the way)."""
     import struct
 
-    data = memoryview(Path(path).read_bytes())
+    data = _mapped(path)
     out: dict[str, dict[str, str]] = {}
     pos, end = 8, len(data)
 
@@ -157,38 +167,36 @@ def _gather(records: Any, offsets: Any) -> bytes:
     spans = pa.LargeBinaryArray.from_buffers(
         pa.large_binary(), bounds.size - 1, [None, pa.py_buffer(bounds), pa.py_buffer(records)]
     )
-    payloads = pc.take(spans, pa.array(np.arange(0, bounds.size, 2, dtype=np.int64)))
+    payloads = pc.take(
+        spans,
+        pa.array(np.arange(0, bounds.size, 2, dtype=np.int64)),
+        memory_pool=pa.system_memory_pool(),  # as in `numeric_columns`
+    )
     _, value_offsets, data = payloads.buffers()
     end = int(np.frombuffer(value_offsets, dtype=np.int64)[-1])
     return bytes(memoryview(data)[:end])
 
 
-def read_topic_bytes(
-    path: str | Path,
-    topics: Iterable[str],
-    t_from: float | None = None,
-    t_to: float | None = None,
-) -> dict[str, list[bytes]]:
-    """Each wanted topic's JSON payloads in file order, concatenated chunk by chunk
-    (`{..}{..}...`, one bytes object per chunk: small pieces keep the later passes over them
-    in the CPU's cache). `t_from`/`t_to` keep messages logged in that window, in seconds
-    from the file's first message (the run's start)."""
+def _heads(records: Any, offsets: Any, width: int) -> bytes:
+    """The first `width` bytes from each payload at `offsets`, side by side (past a payload
+    shorter than that: whatever follows it in the chunk, or zeros at its end)."""
+    import numpy as np
+
+    if offsets.size == 0:
+        return b""
+    padded = np.concatenate([records, np.zeros(width, dtype=np.uint8)])
+    windows = np.lib.stride_tricks.sliding_window_view(padded, width)
+    # one row copied per message: no index per byte
+    heads: bytes = windows[offsets.astype(np.int64) + (9 + _MESSAGE_HEADER)].tobytes()
+    return heads
+
+
+def _chunk_layout(data: memoryview) -> Iterator[tuple[int, list[int]]]:
+    """(a Chunk record's body offset, the body offsets of the MessageIndex records after it)
+    for each complete chunk, from the top-level record framing alone."""
     import struct
 
-    import numpy as np
-    import zstandard
-
-    wanted = set(topics)
-    parts: dict[str, list[bytes]] = {t: [] for t in wanted}
-    data = memoryview(Path(path).read_bytes())
-    if bytes(data[:8]) != _MAGIC:
-        raise ValueError(f"{path} is not an MCAP file")
-    channels: dict[int, str] = {}
-    _summary_channels(data, channels)
-    records: Any = None
-    base: int | None = None
-    lo = -1 if t_from is None else round(t_from * 1e9)
-    hi = (1 << 64) - 1 if t_to is None else round(t_to * 1e9)
+    chunk: tuple[int, list[int]] | None = None
     pos, end = 8, len(data)
     while pos + 9 <= end:
         op = data[pos]
@@ -197,61 +205,210 @@ def read_topic_bytes(
         if nxt > end:
             break  # truncated: keep what came before
         if op == _OP_CHUNK:
-            (usize,) = struct.unpack_from("<Q", data, body + 16)
-            (clen,) = struct.unpack_from("<I", data, body + 28)
-            compression = bytes(data[body + 32 : body + 32 + clen])
-            rpos = body + 32 + clen
-            (rlen,) = struct.unpack_from("<Q", data, rpos)
-            raw = data[rpos + 8 : rpos + 8 + rlen]
-            if compression == b"zstd":
-                raw = memoryview(
-                    zstandard.ZstdDecompressor().decompress(raw, max_output_size=usize)
-                )
-            elif compression:
-                raise ValueError(f"unsupported chunk compression {compression!r}")
+            if chunk is not None:
+                yield chunk
+            chunk = (body, [])
+        elif op == _OP_MESSAGE_INDEX and chunk is not None:
+            chunk[1].append(body)
+        pos = nxt
+    if chunk is not None:
+        yield chunk
+
+
+def _chunk_records(data: memoryview, body: int) -> bytes | memoryview:
+    """A chunk's records, decompressed."""
+    import struct
+
+    import zstandard
+
+    (usize,) = struct.unpack_from("<Q", data, body + 16)
+    (clen,) = struct.unpack_from("<I", data, body + 28)
+    compression = bytes(data[body + 32 : body + 32 + clen])
+    rpos = body + 32 + clen
+    (rlen,) = struct.unpack_from("<Q", data, rpos)
+    raw = data[rpos + 8 : rpos + 8 + rlen]
+    if compression == b"zstd":
+        out: bytes = zstandard.ZstdDecompressor().decompress(raw, max_output_size=usize)
+        return out
+    if compression:
+        raise ValueError(f"unsupported chunk compression {compression!r}")
+    return raw
+
+
+def _topic_chunks(
+    path: str | Path,
+    wanted: set[str],
+    t_from: float | None,
+    t_to: float | None,
+    widths: dict[str, int],
+) -> Iterator[tuple[str, bytes]]:
+    """(topic, that topic's payloads in one chunk, concatenated) in file order; for a topic in
+    `widths`, each payload's first `widths[topic]` bytes instead. The next chunk is
+    decompressed on another thread while this one's payloads are gathered and parsed (zstd
+    lets go of the interpreter while it works)."""
+    import struct
+    from collections import deque
+    from concurrent.futures import Future, ThreadPoolExecutor
+
+    import numpy as np
+
+    data = _mapped(path)
+    if bytes(data[:8]) != _MAGIC:
+        raise ValueError(f"{path} is not an MCAP file")
+    channels: dict[int, str] = {}
+    _summary_channels(data, channels)
+    base: int | None = None
+    lo = -1 if t_from is None else round(t_from * 1e9)
+    hi = (1 << 64) - 1 if t_to is None else round(t_to * 1e9)
+    layout = _chunk_layout(data)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        ahead: deque[tuple[int, list[int], Future[bytes | memoryview]]] = deque()
+
+        def prefetch() -> None:
+            for body, indexes in layout:
+                ahead.append((body, indexes, pool.submit(_chunk_records, data, body)))
+                return
+
+        prefetch()
+        prefetch()
+        while ahead:
+            body, indexes, pending = ahead.popleft()
+            prefetch()
+            records: Any = np.frombuffer(pending.result(), dtype=np.uint8)
             if base is None:
                 (base,) = struct.unpack_from("<Q", data, body)  # its first message's time
-            records = np.frombuffer(raw, dtype=np.uint8)
-        elif op == _OP_MESSAGE_INDEX and records is not None:
-            (cid,) = struct.unpack_from("<H", data, body)
-            if cid not in channels:
-                _channels_in(memoryview(records), channels, until=cid)
-            topic = channels.get(cid)
-            if topic in wanted:
-                (nbytes,) = struct.unpack_from("<I", data, body + 2)
-                entries = np.frombuffer(data[body + 6 : body + 6 + nbytes], dtype="<u8")
-                since_start = entries[0::2].astype(np.int64) - np.int64(base or 0)
+            for index in indexes:
+                (cid,) = struct.unpack_from("<H", data, index)
+                if cid not in channels:
+                    _channels_in(memoryview(records), channels, until=cid)
+                topic = channels.get(cid)
+                if topic not in wanted:
+                    continue
+                (nbytes,) = struct.unpack_from("<I", data, index + 2)
+                entries = np.frombuffer(data[index + 6 : index + 6 + nbytes], dtype="<u8")
+                since_start = entries[0::2].astype(np.int64) - np.int64(base)
                 keep = (since_start >= lo) & (since_start <= hi)
-                offsets = entries[1::2][keep].astype(np.int64)
-                parts[topic].append(_gather(records, np.sort(offsets)))
-        pos = nxt
+                offsets = np.sort(entries[1::2][keep].astype(np.int64))
+                if topic in widths:
+                    yield topic, _heads(records, offsets, widths[topic])
+                else:
+                    yield topic, _gather(records, offsets)
+
+
+def read_topic_bytes(
+    path: str | Path,
+    topics: Iterable[str],
+    t_from: float | None = None,
+    t_to: float | None = None,
+    heads: dict[str, int] | None = None,
+) -> dict[str, list[bytes]]:
+    """Each wanted topic's JSON payloads in file order, concatenated chunk by chunk
+    (`{..}\n{..}\n...`, one bytes object per chunk: small pieces keep the later passes over
+    them in the CPU's cache). `t_from`/`t_to` keep messages logged in that window, in seconds
+    from the file's first message (the run's start). A topic in `heads` gives only each
+    message's first `heads[topic]` bytes, side by side: enough to count /can frames by id
+    without copying them out whole."""
+    widths = heads or {}
+    parts: dict[str, list[bytes]] = {t: [] for t in (*topics, *widths)}
+    for topic, part in _topic_chunks(path, set(parts), t_from, t_to, widths):
+        parts[topic].append(part)
     return parts
 
 
-def numeric_columns(parts: list[bytes], fields: tuple[str, ...]) -> dict[str, Any]:
-    """Columns of concatenated JSON objects (`{..}{..}`) with numeric or boolean values, as
-    float arrays, parsed by Arrow's C++ JSON reader (pyarrow comes with rerun-sdk): it turns a
-    500 s run's 500 000 /control messages into columns in about a second, where Python-level
-    decoding would take ten."""
-    import io
+def read_columns(
+    path: str | Path,
+    columns: dict[str, tuple[str, ...]],
+    t_from: float | None = None,
+    t_to: float | None = None,
+    raw: Iterable[str] = (),
+    heads: dict[str, int] | None = None,
+) -> tuple[dict[str, dict[str, Any]], dict[str, list[bytes]]]:
+    """`numeric_columns` of each topic in `columns` and `read_topic_bytes` of the topics in
+    `raw` and `heads`, in one pass over the file. The columns are parsed a batch at a time
+    as the chunks are read, so only the numbers are kept: a 500 s run is read in a fifth of
+    the memory that holding its JSON first took (1 GB then), and memory never touched
+    before is the slowest thing a process can ask a virtual machine for."""
+    widths = heads or {}
+    parsers = {topic: _ColumnParser(fields) for topic, fields in columns.items()}
+    parts: dict[str, list[bytes]] = {t: [] for t in (*raw, *widths)}
+    for topic, part in _topic_chunks(path, set(parsers) | set(parts), t_from, t_to, widths):
+        if topic in parsers:
+            parsers[topic].feed(part)
+        else:
+            parts[topic].append(part)
+    return {topic: parser.result() for topic, parser in parsers.items()}, parts
 
-    import numpy as np
-    import pyarrow as pa
-    import pyarrow.json as pj
 
-    text = b"\n".join(p.replace(b"}{", b"}\n{") for p in parts if p)
-    if not text:
-        return {name: np.empty(0) for name in fields}
-    # Types are inferred: orjson writes every float with a decimal point and every integer
-    # without, so a column keeps one type throughout; booleans become 0/1 below.
-    try:
-        table = pj.read_json(io.BytesIO(text), read_options=pj.ReadOptions(block_size=1 << 24))
+def _delimited(part: bytes) -> bytes:
+    """A chunk's payloads as newline-delimited JSON, newline-terminated: as written since
+    payloads end in a newline; split at each `}{` for a file from before."""
+    return part if part.endswith(b"\n") else part.replace(b"}{", b"}\n{") + b"\n"
+
+
+class _ColumnParser:
+    """Float columns of JSON objects fed a chunk's payloads at a time, parsed by Arrow's C++
+    JSON reader (pyarrow comes with rerun-sdk) whenever a batch of text has gathered."""
+
+    BATCH_BYTES = 8 << 20  # Arrow parses a batch's 1 MB blocks on every core
+
+    def __init__(self, fields: tuple[str, ...]) -> None:
+        self.fields = fields
+        self._pending: list[bytes] = []
+        self._size = 0
+        self._arrays: dict[str, list[Any]] = {name: [] for name in fields}
+
+    def feed(self, part: bytes) -> None:
+        if part:
+            self._pending.append(_delimited(part))
+            self._size += len(part)
+            if self._size >= self.BATCH_BYTES:
+                self._parse()
+
+    def _parse(self) -> None:
+        import io
+
+        import numpy as np
+        import pyarrow as pa
+        import pyarrow.json as pj
+
+        if not self._pending:
+            return
+        text = b"".join(self._pending)
+        self._pending, self._size = [], 0
+        # Types are inferred: orjson writes every float with a decimal point and every integer
+        # without, so a column keeps one type throughout; booleans become 0/1 below.
+        try:
+            table = pj.read_json(
+                io.BytesIO(text),
+                read_options=pj.ReadOptions(block_size=1 << 20),
+                # The system allocator: Arrow's default (mimalloc) took 2-4x as long to parse
+                # a 500 s run's /control (0.8-1.9 s against 0.42 s, side by side, here).
+                memory_pool=pa.system_memory_pool(),
+            )
+            for name in self.fields:
+                column = table.column(name).to_numpy(zero_copy_only=False)
+                self._arrays[name].append(np.asarray(column, dtype=float))
+        except (pa.ArrowInvalid, KeyError) as exc:
+            raise ValueError(f"payloads do not parse as columns {self.fields}: {exc}") from None
+
+    def result(self) -> dict[str, Any]:
+        import numpy as np
+
+        self._parse()
         return {
-            name: np.asarray(table.column(name).to_numpy(zero_copy_only=False), dtype=float)
-            for name in fields
+            name: np.concatenate(arrays) if arrays else np.empty(0)
+            for name, arrays in self._arrays.items()
         }
-    except (pa.ArrowInvalid, KeyError) as exc:
-        raise ValueError(f"payloads do not parse as columns {fields}: {exc}") from None
+
+
+def numeric_columns(parts: list[bytes], fields: tuple[str, ...]) -> dict[str, Any]:
+    """Columns of concatenated JSON objects (`{..}\n{..}\n`, or `{..}{..}` from older files)
+    with numeric or boolean values, as float arrays: a 500 s run's 500 000 /control
+    messages in under a second, where Python-level decoding would take ten."""
+    parser = _ColumnParser(fields)
+    for part in parts:
+        parser.feed(part)
+    return parser.result()
 
 
 _PUNCTUATION = bytes.maketrans(b"{},", b"   ")
@@ -296,5 +453,63 @@ def json_objects(parts: list[bytes], braces_in_strings: bool = True) -> list[dic
         return []
     if braces_in_strings:
         return decode_rows(_split_objects(joined))
-    rows: list[dict[str, Any]] = orjson.loads(b"[" + joined.replace(b"}{", b"},{") + b"]")
+    if joined.endswith(b"\n"):
+        commas = joined.replace(b"}\n{", b"},{")
+    else:
+        commas = joined.replace(b"}{", b"},{")  # a file from before payloads ended in a newline
+    rows: list[dict[str, Any]] = orjson.loads(b"[" + commas + b"]")
     return rows
+
+
+# `{"id":` + up to 10 digits + `,"dlc":` + up to 2 digits + `,`
+CAN_HEAD_WIDTH = 26
+_DLC_KEY = b',"dlc":'
+
+
+def _parse_digits(rows: Any, start: Any, most: int) -> tuple[Any, Any]:
+    """The decimal numbers starting at column `start` of each row (one column for all rows,
+    or one for each) and how many digits each has."""
+    import numpy as np
+
+    n = rows.shape[0]
+    value = np.zeros(n, dtype=np.int64)
+    ndigits = np.zeros(n, dtype=np.int64)
+    going = np.ones(n, dtype=bool)
+    fixed = np.ndim(start) == 0
+    for j in range(most):
+        if fixed:
+            byte = rows[:, start + j]
+        else:
+            byte = rows[np.arange(n), np.minimum(start + j, rows.shape[1] - 1)]
+        going &= (byte >= 0x30) & (byte <= 0x39)
+        value = np.where(going, value * 10 + (byte.astype(np.int64) - 0x30), value)
+        ndigits += going
+    return value, ndigits
+
+
+def can_frames_by_id(heads: list[bytes]) -> dict[int, tuple[int, int]] | None:
+    """{frame id: (frames, payload bytes of its first frame)} from /can payloads' heads
+    (`read_topic_bytes(..., heads={CAN: CAN_HEAD_WIDTH})`), parsed as arrays a chunk at a
+    time (small arrays: memory the process already has): the id's digits right after
+    `{"id":`, the length's after `,"dlc":`. None for a file whose /can payloads do not start
+    so (written before they did): read them whole then."""
+    import numpy as np
+
+    from rtctl.telemetry.topics import CAN_HEAD
+
+    found: dict[int, tuple[int, int]] = {}
+    for part in heads:
+        rows = np.frombuffer(part, dtype=np.uint8).reshape(-1, CAN_HEAD_WIDTH)
+        if not rows.size:
+            continue
+        ids, ndigits = _parse_digits(rows, len(CAN_HEAD), 10)
+        dlc_at = len(CAN_HEAD) + ndigits
+        lead = bytes(rows[0, : len(CAN_HEAD)])
+        if lead != CAN_HEAD or bytes(rows[0, dlc_at[0] : dlc_at[0] + len(_DLC_KEY)]) != _DLC_KEY:
+            return None
+        lengths, _ = _parse_digits(rows, dlc_at + len(_DLC_KEY), 2)
+        unique, first, counts = np.unique(ids, return_index=True, return_counts=True)
+        for fid, at, n in zip(unique.tolist(), first.tolist(), counts.tolist(), strict=True):
+            seen, length = found.get(fid, (0, int(lengths[at])))
+            found[fid] = (seen + n, length)
+    return found

@@ -397,15 +397,10 @@ def _write_plant(sink: _McapSink, block: Any) -> None:
 
 
 def _write_can(sink: _McapSink, block: Any) -> None:
-    dumps = orjson.dumps
+    encode = topics.can_payload
     for t, fid, dlc, rx, _pad, data in block.tolist():
         # numpy's S8 drops trailing zero bytes; the DLC says how many there were.
-        payload = data.ljust(dlc, b"\0")[:dlc]
-        sink.write(
-            topics.CAN,
-            t,
-            dumps({"t": t, "id": fid, "data": payload.hex(), "dir": "rx" if rx else "tx"}),
-        )
+        sink.write(topics.CAN, t, encode(t, fid, data.ljust(dlc, b"\0")[:dlc], rx))
 
 
 def _to_rerun(stream: Any, writer: Any, block: Any) -> None:
@@ -492,7 +487,7 @@ def _recorder_main(
                 elif msg["op"] == "param":
                     if not failed:
                         del msg["op"]
-                        sink.write(topics.PARAMS, msg["t"], orjson.dumps(msg))
+                        sink.write(topics.PARAMS, msg["t"], topics.payload(msg))
                 elif stream is not None or not failed:
                     if stream is not None:
                         stream.feed("event", msg, 1)
@@ -501,7 +496,7 @@ def _recorder_main(
                     sink.write(
                         topics.EVENTS,
                         msg["t"],
-                        orjson.dumps({k: msg[k] for k in ("t", "level", "kind", "message")}),
+                        topics.payload({k: msg[k] for k in ("t", "level", "kind", "message")}),
                     )
         except (EOFError, OSError):
             stopping = True  # the parent is gone (killed): finish the file with what is here

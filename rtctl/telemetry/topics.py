@@ -18,6 +18,29 @@ CAN = "/can"
 EVENTS = "/events"
 PARAMS = "/params"  # every change of a setting while running: live (rtctl tune) or scheduled
 
+# Every payload is one JSON object and a newline. A JSON reader ignores the newline, and a
+# chunk's payloads gathered side by side are newline-delimited JSON as they lie, which Arrow
+# parses without a pass to split them (files from before end without it: readers accept both).
+_NEWLINE = orjson.OPT_APPEND_NEWLINE
+
+
+def payload(message: dict[str, Any]) -> bytes:
+    """A message's MCAP payload: its JSON and a newline."""
+    return orjson.dumps(message, option=_NEWLINE)
+
+
+def can_payload(t: float, frame_id: int, data: bytes, rx: bool) -> bytes:
+    """A /can payload. The id and the length come first, so a reader can count frames by id
+    and length from each payload's first bytes (`{"id":291,"dlc":8,...`) without parsing the
+    two million frames of a long run."""
+    return orjson.dumps(
+        {"id": frame_id, "dlc": len(data), "data": data.hex(), "t": t, "dir": "rx" if rx else "tx"},
+        option=_NEWLINE,
+    )
+
+
+CAN_HEAD = b'{"id":'
+
 
 @dataclass(frozen=True)
 class RecordField:
@@ -97,8 +120,8 @@ def json_encoder(record: tuple[RecordField, ...], topic: str) -> Callable[[Seque
         elif f.kind is bool:
             value = f"{value} != 0.0"
         items.append(f"{f.name!r}: {value}")
-    source = f"def encode(r):\n    return dumps({{{', '.join(items)}}})\n"
-    namespace: dict[str, Any] = {"dumps": orjson.dumps}
+    source = f"def encode(r):\n    return dumps({{{', '.join(items)}}}, option=NEWLINE)\n"
+    namespace: dict[str, Any] = {"dumps": orjson.dumps, "NEWLINE": _NEWLINE}
     exec(compile(source, f"<rtctl.telemetry.topics {topic} encoder>", "exec"), namespace)
     encoder: Callable[[Sequence[float]], bytes] = namespace["encode"]
     return encoder
@@ -171,6 +194,7 @@ SCHEMAS: dict[str, tuple[str, bytes]] = {
             {
                 "t": dict(_NUMBER),
                 "id": dict(_INT),
+                "dlc": {"type": "integer", "description": "payload length, bytes"},
                 "data": {"type": "string", "description": "payload, hex"},
                 "dir": {"type": "string", "enum": ["rx", "tx"]},
             },
