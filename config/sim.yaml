@@ -120,6 +120,7 @@ log:
   out: null                # MCAP path; null: runs/rtctl-<time>.mcap
   can_frames: true
   ring_seconds: 4.0
+  recorder_nice: 10        # the recorder process yields to the loop on a shared core (0-19)
   rerun: "off"             # off | spawn | connect[:URL] | save:PATH.rrd | serve[:PORT] (Rerun)
 
 check:                     # rtctl check: the bring-up checklist's bounds

@@ -8,6 +8,7 @@ import math
 import shutil
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import can
@@ -158,14 +159,27 @@ def test_numeric_columns_parse_what_orjson_writes(rows: list[tuple[float, int, b
         assert cols["t"].tolist() == [a for a, _, _ in rows], name
         assert cols["cycle"].tolist() == [float(b) for _, b, _ in rows], name
         assert cols["overrun"].tolist() == [float(c) for _, _, c in rows], name
-    small = _ColumnParser(fields)
-    small.BATCH_BYTES = 300
-    for part in with_newline:
-        small.feed(part)
-    batched = small.result()
-    assert all(
-        batched[f].tolist() == numeric_columns(framings["none"], fields)[f].tolist() for f in fields
-    )
+    whole = numeric_columns(framings["none"], fields)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        for executor in (None, pool):  # in turn, and each batch on another thread
+            small = _ColumnParser(fields, executor)
+            small.BATCH_BYTES = 300
+            for part in with_newline:
+                small.feed(part)
+            batched = small.result()
+            assert all(batched[f].tolist() == whole[f].tolist() for f in fields)
+
+
+def test_a_batch_that_does_not_parse_is_a_value_error_on_either_path() -> None:
+    good = topics.payload({"t": 0.0, "cycle": 1})
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        for executor in (None, pool):
+            parser = _ColumnParser(("t", "cycle"), executor)
+            parser.BATCH_BYTES = 1
+            parser.feed(good)
+            with pytest.raises(ValueError, match="do not parse as columns"):
+                parser.feed(b'{"t": 1.0, "cycle": \n')  # raised here in turn, ...
+                parser.result()  # ... by here from the other thread
 
 
 @given(

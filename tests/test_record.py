@@ -3,6 +3,7 @@ under its name, and both take their order from the one list, topics.CYCLE_RECORD
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -93,3 +94,27 @@ def test_the_recorder_writes_each_field_under_its_name(tmp_path: Path) -> None:
         assert list(message) == list(topics.fields_of(topics.CYCLE_RECORD, topic))
         for name, value in message.items():
             assert value == expected[name] and type(value) is type(expected[name]), name
+
+
+@pytest.mark.parametrize("nice", [0, 7])
+def test_the_recorder_process_runs_at_its_configured_niceness(tmp_path: Path, nice: int) -> None:
+    """`log.recorder_nice` above this process's own (the loop's): the recorder yields to the
+    loop on a shared core."""
+    rec = Recorder(
+        tmp_path / "nice.mcap",
+        {"config": "", "version": ""},
+        cycle_capacity=16,
+        can_capacity=16,
+        with_plant=False,
+        with_can=False,
+        time_base_ns=0,
+        nice=nice,
+    )
+    rec.start()
+    try:
+        pid = rec._process.pid
+        assert pid is not None
+        assert os.getpriority(os.PRIO_PROCESS, pid) == os.getpriority(os.PRIO_PROCESS, 0) + nice
+    finally:
+        rec.close()
+    assert read_topic(tmp_path / "nice.mcap", topics.CONTROL) == []  # a finished file

@@ -135,6 +135,7 @@ def _make_recorder(config: RunConfig, out: Path, lockstep: bool, rerun: RerunMod
         time_base_ns=0 if lockstep else time.time_ns(),
         rerun=rerun,
         recording_name=out.stem,
+        nice=config.log.recorder_nice,
     )
 
 

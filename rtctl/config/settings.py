@@ -340,6 +340,9 @@ class LogConfig:
     out: str | None = None  # MCAP path; None: runs/rtctl-<time>.mcap under the working folder
     can_frames: bool = True
     ring_seconds: float = setting(4.0, gt=0.0, le=600.0, unit="s")  # recorder buffer depth
+    # The recorder process's niceness: behind the loop when they share a core (its rings hold
+    # ring_seconds, so it catches up later); 0 keeps it at the loop's own.
+    recorder_nice: int = setting(10, ge=0, le=19)
     # Live view: off | spawn | connect[:URL] | save:PATH.rrd | serve[:PORT] (streamed by the
     # recorder process; serve binds 127.0.0.1 only)
     rerun: str = "off"

@@ -7,6 +7,7 @@ was killed) gives everything up to its last complete chunk.
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
+from concurrent.futures import Executor, Future
 from pathlib import Path
 from typing import Any
 
@@ -248,7 +249,7 @@ def _topic_chunks(
     lets go of the interpreter while it works)."""
     import struct
     from collections import deque
-    from concurrent.futures import Future, ThreadPoolExecutor
+    from concurrent.futures import ThreadPoolExecutor
 
     import numpy as np
 
@@ -328,15 +329,20 @@ def read_columns(
     as the chunks are read, so only the numbers are kept: a 500 s run is read in a fifth of
     the memory that holding its JSON first took (1 GB then), and memory never touched
     before is the slowest thing a process can ask a virtual machine for."""
+    from concurrent.futures import ThreadPoolExecutor
+
     widths = heads or {}
-    parsers = {topic: _ColumnParser(fields) for topic, fields in columns.items()}
     parts: dict[str, list[bytes]] = {t: [] for t in (*raw, *widths)}
-    for topic, part in _topic_chunks(path, set(parsers) | set(parts), t_from, t_to, widths):
-        if topic in parsers:
-            parsers[topic].feed(part)
-        else:
-            parts[topic].append(part)
-    return {topic: parser.result() for topic, parser in parsers.items()}, parts
+    # Batches parsed on their own thread while the next chunks are gathered: a 500 s run's
+    # analysis 2.4-3.2 s against 2.8-3.8 s parsed in turn (five rounds each, alternating).
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        parsers = {topic: _ColumnParser(fields, pool) for topic, fields in columns.items()}
+        for topic, part in _topic_chunks(path, set(parsers) | set(parts), t_from, t_to, widths):
+            if topic in parsers:
+                parsers[topic].feed(part)
+            else:
+                parts[topic].append(part)
+        return {topic: parser.result() for topic, parser in parsers.items()}, parts
 
 
 def _delimited(part: bytes) -> bytes:
@@ -347,12 +353,16 @@ def _delimited(part: bytes) -> bytes:
 
 class _ColumnParser:
     """Float columns of JSON objects fed a chunk's payloads at a time, parsed by Arrow's C++
-    JSON reader (pyarrow comes with rerun-sdk) whenever a batch of text has gathered."""
+    JSON reader (pyarrow comes with rerun-sdk) whenever a batch of text has gathered. Given
+    an executor, a batch is parsed there (Arrow lets go of the interpreter) while the next
+    one is gathered; one batch at a time, so the columns keep their order."""
 
     BATCH_BYTES = 8 << 20  # Arrow parses a batch's 1 MB blocks on every core
 
-    def __init__(self, fields: tuple[str, ...]) -> None:
+    def __init__(self, fields: tuple[str, ...], executor: Executor | None = None) -> None:
         self.fields = fields
+        self._executor = executor
+        self._inflight: Future[None] | None = None
         self._pending: list[bytes] = []
         self._size = 0
         self._arrays: dict[str, list[Any]] = {name: [] for name in fields}
@@ -362,19 +372,31 @@ class _ColumnParser:
             self._pending.append(_delimited(part))
             self._size += len(part)
             if self._size >= self.BATCH_BYTES:
-                self._parse()
+                self._flush()
 
-    def _parse(self) -> None:
+    def _flush(self) -> None:
+        if not self._pending:
+            return
+        text = b"".join(self._pending)
+        self._pending, self._size = [], 0
+        self._wait()
+        if self._executor is None:
+            self._parse(text)
+        else:
+            self._inflight = self._executor.submit(self._parse, text)
+
+    def _wait(self) -> None:
+        if self._inflight is not None:
+            inflight, self._inflight = self._inflight, None
+            inflight.result()
+
+    def _parse(self, text: bytes) -> None:
         import io
 
         import numpy as np
         import pyarrow as pa
         import pyarrow.json as pj
 
-        if not self._pending:
-            return
-        text = b"".join(self._pending)
-        self._pending, self._size = [], 0
         # Types are inferred: orjson writes every float with a decimal point and every integer
         # without, so a column keeps one type throughout; booleans become 0/1 below.
         try:
@@ -394,7 +416,8 @@ class _ColumnParser:
     def result(self) -> dict[str, Any]:
         import numpy as np
 
-        self._parse()
+        self._flush()
+        self._wait()
         return {
             name: np.concatenate(arrays) if arrays else np.empty(0)
             for name, arrays in self._arrays.items()

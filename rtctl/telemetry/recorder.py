@@ -78,6 +78,7 @@ class Recorder:
         time_base_ns: int,
         rerun: RerunMode = OFF,
         recording_name: str = "rtctl",
+        nice: int = 0,
     ) -> None:
         check_writable(path)
         self.path = path
@@ -95,7 +96,16 @@ class Recorder:
             target=_recorder_main,
             name="rtctl-recorder",
             daemon=True,
-            args=(str(path), metadata, specs, time_base_ns, child_conn, rerun, recording_name),
+            args=(
+                str(path),
+                metadata,
+                specs,
+                time_base_ns,
+                child_conn,
+                rerun,
+                recording_name,
+                nice,
+            ),
         )
         self._closed = False
         self._failure: str | None = None
@@ -429,9 +439,13 @@ def _recorder_main(
     conn: Connection,
     rerun: RerunMode = OFF,
     recording_name: str = "rtctl",
+    nice: int = 0,
 ) -> None:
     # Ctrl-C reaches the whole process group; the parent decides when this process stops.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # Behind the loop on a shared core: side by side in real time, plain 10 s runs' wake p99
+    # 152/221/139/191 µs with the recorder at nice 10 against 169/369/173/201 µs at 0.
+    os.nice(nice)
     stream = None
     try:
         sink = _McapSink(path, metadata, time_base_ns)
