@@ -90,9 +90,10 @@ def test_figures_agree_with_a_plain_reading_of_the_file() -> None:
 
 
 def _readers_agree(path: Path, *, params: bool = True) -> None:
-    ours = read_topic_bytes(path, list(topics.SCHEMAS))
-    for topic in topics.SCHEMAS:
-        theirs = [orjson.loads(d) for t, _, d in iter_records(path, [topic])]
+    every = [*topics.MESSAGES, *topics.SCHEMAS]
+    ours = read_topic_bytes(path, every)
+    for topic in every:
+        theirs = [d for t, _, d in iter_records(path, [topic])]
         assert theirs or (topic == topics.PARAMS and not params), topic
         braces = topic == topics.EVENTS
         assert json_objects(ours[topic], braces_in_strings=braces) == theirs, topic
@@ -123,7 +124,7 @@ def test_fast_reader_matches_mcaps_reader_on_a_fresh_run(tmp_path: Path) -> None
     cut.write_bytes(data[: len(data) // 2])
     ours = read_topic_bytes(cut, [topics.CONTROL, topics.CAN])
     for topic in (topics.CONTROL, topics.CAN):
-        theirs = [orjson.loads(d) for t, _, d in iter_records(cut, [topic])]
+        theirs = [d for t, _, d in iter_records(cut, [topic])]
         mine = json_objects(ours[topic])
         assert mine and mine == theirs[: len(mine)], topic
 
@@ -218,7 +219,7 @@ def test_can_frames_from_heads_match_the_frames_in_a_fresh_run(tmp_path: Path) -
     path = tmp_path / "run.mcap"
     for window in ((None, None), (0.5, 1.0)):
         decoded = [
-            orjson.loads(d)
+            d
             for _, log_time, d in iter_records(path, [topics.CAN])
             if window[0] is None or window[0] <= log_time / 1e9 <= window[1]
         ]

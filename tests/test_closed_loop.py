@@ -13,7 +13,7 @@ from rtctl.config import RunConfig
 from rtctl.config.schema import from_mapping
 from rtctl.protocol.codec import load_protocol
 from rtctl.telemetry import topics
-from rtctl.telemetry.mcap_read import iter_records, read_config, read_topic
+from rtctl.telemetry.mcap_read import iter_messages, iter_records, read_config, read_topic
 from tests.conftest import run
 
 SCHEMES = {
@@ -136,17 +136,23 @@ def test_can_topic_carries_every_frame(recorded: tuple[Path, RunConfig, int]) ->
     assert first_sync["data"] == "01"
 
 
-def test_messages_match_their_json_schemas(recorded: tuple[Path, RunConfig, int]) -> None:
+def test_messages_match_their_schemas(recorded: tuple[Path, RunConfig, int]) -> None:
+    """The JSON topics against their JSON schemas; the cycle topics, whose schemas are
+    protobuf descriptors, each of its message's fields in order with its kind's type."""
     path, _, _ = recorded
     seen: set[str] = set()
     validators = {
         t: jsonschema.Draft202012Validator(orjson.loads(s)) for t, (_, s) in topics.SCHEMAS.items()
     }
-    for i, (topic, _, data) in enumerate(iter_records(path)):
+    for i, (topic, _, message) in enumerate(iter_records(path)):
         if i % 50 == 0 or topic in (topics.EVENTS, topics.PARAMS):
-            validators[topic].validate(orjson.loads(data))
+            if topic in topics.MESSAGES:
+                fields = topics.MESSAGES[topic].fields
+                assert [(k, type(v)) for k, v in message.items()] == list(fields), topic
+            else:
+                validators[topic].validate(message)
             seen.add(topic)
-    assert seen == set(topics.SCHEMAS)
+    assert seen == set(topics.SCHEMAS) | set(topics.MESSAGES)
 
 
 def test_metadata_holds_the_effective_config(recorded: tuple[Path, RunConfig, int]) -> None:
@@ -181,8 +187,8 @@ def test_same_seed_same_config_gives_bit_identical_logs(tmp_path: Path) -> None:
         name="b.mcap",
     )
     deterministic = [topics.CONTROL, topics.PLANT, topics.CAN]
-    a = list(iter_records(tmp_path / "a.mcap", deterministic))
-    b = list(iter_records(tmp_path / "b.mcap", deterministic))
+    a = [m[:3] for m in iter_messages(tmp_path / "a.mcap", deterministic)]
+    b = [m[:3] for m in iter_messages(tmp_path / "b.mcap", deterministic)]
     assert len(a) > 6000
     assert sorted(a) == sorted(b)
 

@@ -14,7 +14,7 @@ from rtctl.app.backends import simulated_bus
 from rtctl.config import load_config
 from rtctl.errors import ConfigError
 from rtctl.telemetry import topics
-from rtctl.telemetry.mcap_read import iter_records
+from rtctl.telemetry.mcap_read import iter_messages
 from sim.wire import LockstepBus
 from tests.conftest import run
 
@@ -150,7 +150,7 @@ def test_runs_over_the_wire_and_over_python_cans_virtual_bus_are_identical(
     assert wire.link.stale_frames > 0 and wire.link.malformed_frames > 0
     assert wire.link.duplicate_frames > 0 and wire.link.error_frames > 0
     deterministic = [topics.CONTROL, topics.PLANT, topics.CAN]
-    a = list(iter_records(tmp_path / "wire.mcap", deterministic))
-    b = list(iter_records(tmp_path / "virtual.mcap", deterministic))
+    a = [m[:3] for m in iter_messages(tmp_path / "wire.mcap", deterministic)]
+    b = [m[:3] for m in iter_messages(tmp_path / "virtual.mcap", deterministic)]
     assert len(a) > 10_000
     assert sorted(a) == sorted(b)  # the recorder interleaves topics as it drains them

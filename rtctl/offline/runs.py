@@ -23,6 +23,7 @@ import pyarrow as pa
 from rtctl.offline.analyze import plant_rows_at
 from rtctl.telemetry import topics
 from rtctl.telemetry.mcap_read import (
+    TopicParts,
     json_objects,
     numeric_columns,
     read_config,
@@ -61,7 +62,7 @@ class Run:
         if topic not in KNOWN:
             raise KeyError(f"{topic!r}: this file's topics are {', '.join(self.topics)}")
         if topic not in self._tables:
-            parts = self._raw.get(topic, [])
+            parts = self._raw.get(topic, TopicParts())
             if topic in NUMERIC:
                 columns = numeric_columns(parts, NUMERIC[topic])
                 for name, kind in KINDS.items():  # counters and flags as what they are

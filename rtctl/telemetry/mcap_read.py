@@ -14,35 +14,62 @@ from typing import Any
 import orjson
 import yaml
 
+from rtctl.telemetry.fixed_proto import FixedMessage, LayoutError
 
-def iter_records(
+
+def iter_messages(
     path: str | Path, topics: Iterable[str] | None = None
-) -> Iterator[tuple[str, int, bytes]]:
-    """(topic, log_time_ns, payload) for each message, in file order."""
+) -> Iterator[tuple[str, int, bytes, FixedMessage | None]]:
+    """(topic, log_time_ns, payload, its fixed protobuf layout or None for JSON) for each
+    message, in file order, through mcap's own stream reader (the reference the fast reader
+    below is tested against)."""
     import struct
 
     from mcap.exceptions import McapError
-    from mcap.records import Channel, Message
+    from mcap.records import Channel, Message, Schema
     from mcap.stream_reader import StreamReader
 
     wanted = set(topics) if topics is not None else None
-    channels: dict[int, str] = {}
+    channels: dict[int, tuple[str, FixedMessage | None]] = {}
+    schemas: dict[int, Schema] = {}
     with open(path, "rb") as stream:
         reader = StreamReader(stream, skip_magic=False, emit_chunks=False)
         try:
             for record in reader.records:
-                if isinstance(record, Channel):
-                    channels[record.id] = record.topic
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    schema = schemas.get(record.schema_id)
+                    layout = None
+                    if record.message_encoding == "protobuf" and schema is not None:
+                        layout = FixedMessage.from_descriptor_set(schema.data, schema.name)
+                    channels[record.id] = (record.topic, layout)
                 elif isinstance(record, Message):
-                    topic = channels.get(record.channel_id, "")
+                    topic, layout = channels.get(record.channel_id, ("", None))
                     if wanted is None or topic in wanted:
-                        yield topic, record.log_time, record.data
+                        yield topic, record.log_time, record.data, layout
         except (McapError, EOFError, ValueError, struct.error):
             return  # a truncated tail (mcap's reader meets it as any of these): keep what was read
 
 
+def iter_records(
+    path: str | Path, topics: Iterable[str] | None = None
+) -> Iterator[tuple[str, int, dict[str, Any]]]:
+    """(topic, log_time_ns, the message decoded) for each message, in file order."""
+    for topic, log_time, data, layout in iter_messages(path, topics):
+        yield topic, log_time, decode_message(data, layout)
+
+
+def decode_message(data: bytes, layout: FixedMessage | None) -> dict[str, Any]:
+    """One payload as a mapping: JSON, or the fixed protobuf layout."""
+    if layout is not None:
+        return layout.dicts(data)[0]
+    message: dict[str, Any] = orjson.loads(data)
+    return message
+
+
 def read_topic(path: str | Path, topic: str) -> list[dict[str, Any]]:
-    return [orjson.loads(data) for _, _, data in iter_records(path, [topic])]
+    return [message for _, _, message in iter_records(path, [topic])]
 
 
 def _mapped(path: str | Path) -> memoryview:
@@ -101,40 +128,68 @@ def read_config(path: str | Path) -> dict[str, Any]:
 # uses the MCAP format's own indexes instead: after each chunk the writer puts a MessageIndex
 # per channel listing the offset of every message of that channel in the chunk. The chunk is
 # decompressed once and the payloads of the wanted channels are gathered with numpy by those
-# offsets, with no Python step per message; their JSON is then turned into numbers by C-level
-# byte operations (see `numeric_columns`). It reads only the record framing and the fields of
-# Channel, Chunk, MessageIndex and Footer records, and stops quietly at a truncated tail,
-# keeping every complete chunk.
+# offsets, with no Python step per message; the cycle topics' fixed protobuf layout is then
+# viewed as arrays, and JSON (older files, other topics) parsed by Arrow (see
+# `numeric_columns`). It reads only the record framing and the fields of Schema, Channel,
+# Chunk, MessageIndex and Footer records, and stops quietly at a truncated tail, keeping every
+# complete chunk.
 
 _MAGIC = b"\x89MCAP0\r\n"
-_OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_MESSAGE_INDEX = 0x04, 0x05, 0x06, 0x07
+_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_MESSAGE_INDEX = 0x03, 0x04, 0x05, 0x06, 0x07
 _OP_METADATA = 0x0C
 _OP_FOOTER = 0x02
 _MESSAGE_HEADER = 22  # channel id u16, sequence u32, log time u64, publish time u64
 
 
-def _channels_in(records: memoryview, channels: dict[int, str], until: int | None = None) -> None:
-    """Collect the Channel records among `records` (a chunk's, or the summary section's),
-    stopping once channel `until` is known. A writer may put a channel's record anywhere
-    before its first message: at the head of the first chunk, or in the chunk where the
-    channel is first used; it is found early there, so the scan is short."""
-    import struct
+class _Catalog:
+    """The file's channels (id → topic) and, for channels whose messages are of the fixed
+    protobuf layout (the cycle topics), that layout from the channel's schema."""
 
-    pos = 0
-    while pos + 9 <= len(records):
-        op = records[pos]
-        (length,) = struct.unpack_from("<Q", records, pos + 1)
-        if op == _OP_CHANNEL:
-            cid, _schema, tlen = struct.unpack_from("<HHI", records, pos + 9)
-            channels[cid] = bytes(records[pos + 17 : pos + 17 + tlen]).decode()
-            if cid == until:
-                return
-        pos += 9 + length
+    def __init__(self) -> None:
+        self.channels: dict[int, str] = {}
+        self.layouts: dict[str, FixedMessage] = {}
+        self._schemas: dict[int, tuple[str, str, bytes]] = {}
+
+    def scan(self, records: memoryview, until: int | None = None) -> None:
+        """Collect the Schema and Channel records among `records` (a chunk's, or the summary
+        section's), stopping once channel `until` is known. A writer may put a channel's
+        record anywhere before its first message: at the head of the first chunk, or in the
+        chunk where the channel is first used; it is found early there, so the scan is
+        short."""
+        import struct
+
+        def string(at: int) -> tuple[bytes, int]:
+            (n,) = struct.unpack_from("<I", records, at)
+            return bytes(records[at + 4 : at + 4 + n]), at + 4 + n
+
+        pos = 0
+        while pos + 9 <= len(records):
+            op = records[pos]
+            (length,) = struct.unpack_from("<Q", records, pos + 1)
+            if op == _OP_SCHEMA:
+                (sid,) = struct.unpack_from("<H", records, pos + 9)
+                name, at = string(pos + 11)
+                encoding, at = string(at)
+                data, _ = string(at)
+                self._schemas[sid] = (name.decode(), encoding.decode(), data)
+            elif op == _OP_CHANNEL:
+                cid, sid = struct.unpack_from("<HH", records, pos + 9)
+                topic, at = string(pos + 13)
+                encoding, _ = string(at)
+                self.channels[cid] = topic.decode()
+                schema = self._schemas.get(sid)
+                if encoding == b"protobuf" and schema is not None and schema[1] == "protobuf":
+                    self.layouts[topic.decode()] = FixedMessage.from_descriptor_set(
+                        schema[2], schema[0]
+                    )
+                if cid == until:
+                    return
+            pos += 9 + length
 
 
-def _summary_channels(data: memoryview, channels: dict[int, str]) -> None:
-    """The channels listed in a finished file's summary section; nothing for a file cut
-    short (no footer)."""
+def _summary_channels(data: memoryview, catalog: _Catalog) -> None:
+    """The schemas and channels listed in a finished file's summary section; nothing for a
+    file cut short (no footer)."""
     import struct
 
     footer = len(data) - 8 - 29  # Footer record (opcode, length, 20 bytes), then magic
@@ -142,7 +197,16 @@ def _summary_channels(data: memoryview, channels: dict[int, str]) -> None:
         return
     (summary_start,) = struct.unpack_from("<Q", data, footer + 9)
     if 8 <= summary_start < footer:
-        _channels_in(data[summary_start:footer], channels)
+        catalog.scan(data[summary_start:footer])
+
+
+class TopicParts(list[bytes]):
+    """A topic's payloads chunk by chunk, and the fixed protobuf layout they are in (None:
+    JSON, one object and a newline each)."""
+
+    def __init__(self, message: FixedMessage | None = None) -> None:
+        super().__init__()
+        self.message = message
 
 
 def _gather(records: Any, offsets: Any) -> bytes:
@@ -242,8 +306,9 @@ def _topic_chunks(
     t_from: float | None,
     t_to: float | None,
     widths: dict[str, int],
-) -> Iterator[tuple[str, bytes]]:
-    """(topic, that topic's payloads in one chunk, concatenated) in file order; for a topic in
+) -> Iterator[tuple[str, FixedMessage | None, bytes]]:
+    """(topic, its fixed protobuf layout or None for JSON, that topic's payloads in one chunk,
+    concatenated) in file order; for a topic in
     `widths`, each payload's first `widths[topic]` bytes instead. The next chunk is
     decompressed on another thread while this one's payloads are gathered and parsed (zstd
     lets go of the interpreter while it works)."""
@@ -256,17 +321,18 @@ def _topic_chunks(
     data = _mapped(path)
     if bytes(data[:8]) != _MAGIC:
         raise ValueError(f"{path} is not an MCAP file")
-    channels: dict[int, str] = {}
-    _summary_channels(data, channels)
+    catalog = _Catalog()
+    _summary_channels(data, catalog)
+    channels = catalog.channels
     base: int | None = None
     lo = -1 if t_from is None else round(t_from * 1e9)
     hi = (1 << 64) - 1 if t_to is None else round(t_to * 1e9)
-    layout = _chunk_layout(data)
+    chunks = _chunk_layout(data)
     with ThreadPoolExecutor(max_workers=1) as pool:
         ahead: deque[tuple[int, list[int], Future[bytes | memoryview]]] = deque()
 
         def prefetch() -> None:
-            for body, indexes in layout:
+            for body, indexes in chunks:
                 ahead.append((body, indexes, pool.submit(_chunk_records, data, body)))
                 return
 
@@ -281,7 +347,7 @@ def _topic_chunks(
             for index in indexes:
                 (cid,) = struct.unpack_from("<H", data, index)
                 if cid not in channels:
-                    _channels_in(memoryview(records), channels, until=cid)
+                    catalog.scan(memoryview(records), until=cid)
                 topic = channels.get(cid)
                 if topic not in wanted:
                     continue
@@ -290,10 +356,11 @@ def _topic_chunks(
                 since_start = entries[0::2].astype(np.int64) - np.int64(base)
                 keep = (since_start >= lo) & (since_start <= hi)
                 offsets = np.sort(entries[1::2][keep].astype(np.int64))
+                layout = catalog.layouts.get(topic)
                 if topic in widths:
-                    yield topic, _heads(records, offsets, widths[topic])
+                    yield topic, layout, _heads(records, offsets, widths[topic])
                 else:
-                    yield topic, _gather(records, offsets)
+                    yield topic, layout, _gather(records, offsets)
 
 
 def read_topic_bytes(
@@ -302,16 +369,17 @@ def read_topic_bytes(
     t_from: float | None = None,
     t_to: float | None = None,
     heads: dict[str, int] | None = None,
-) -> dict[str, list[bytes]]:
-    """Each wanted topic's JSON payloads in file order, concatenated chunk by chunk
+) -> dict[str, TopicParts]:
+    """Each wanted topic's payloads in file order, concatenated chunk by chunk
     (`{..}\n{..}\n...`, one bytes object per chunk: small pieces keep the later passes over
     them in the CPU's cache). `t_from`/`t_to` keep messages logged in that window, in seconds
     from the file's first message (the run's start). A topic in `heads` gives only each
     message's first `heads[topic]` bytes, side by side: enough to count /can frames by id
     without copying them out whole."""
     widths = heads or {}
-    parts: dict[str, list[bytes]] = {t: [] for t in (*topics, *widths)}
-    for topic, part in _topic_chunks(path, set(parts), t_from, t_to, widths):
+    parts: dict[str, TopicParts] = {t: TopicParts() for t in (*topics, *widths)}
+    for topic, layout, part in _topic_chunks(path, set(parts), t_from, t_to, widths):
+        parts[topic].message = layout
         parts[topic].append(part)
     return parts
 
@@ -323,24 +391,26 @@ def read_columns(
     t_to: float | None = None,
     raw: Iterable[str] = (),
     heads: dict[str, int] | None = None,
-) -> tuple[dict[str, dict[str, Any]], dict[str, list[bytes]]]:
+) -> tuple[dict[str, dict[str, Any]], dict[str, TopicParts]]:
     """`numeric_columns` of each topic in `columns` and `read_topic_bytes` of the topics in
-    `raw` and `heads`, in one pass over the file. The columns are parsed a batch at a time
-    as the chunks are read, so only the numbers are kept: a 500 s run is read in a fifth of
-    the memory that holding its JSON first took (1 GB then), and memory never touched
-    before is the slowest thing a process can ask a virtual machine for."""
+    `raw` and `heads`, in one pass over the file. The columns are made as the chunks are
+    read, so only the numbers are kept (a 500 s run's analysis peaks at 380 MiB; holding its
+    JSON first took 1 GB), and memory never touched before is the slowest thing a process
+    can ask a virtual machine for."""
     from concurrent.futures import ThreadPoolExecutor
 
     widths = heads or {}
-    parts: dict[str, list[bytes]] = {t: [] for t in (*raw, *widths)}
+    parts: dict[str, TopicParts] = {t: TopicParts() for t in (*raw, *widths)}
     # Batches parsed on their own thread while the next chunks are gathered: a 500 s run's
     # analysis 2.4-3.2 s against 2.8-3.8 s parsed in turn (five rounds each, alternating).
     with ThreadPoolExecutor(max_workers=1) as pool:
         parsers = {topic: _ColumnParser(fields, pool) for topic, fields in columns.items()}
-        for topic, part in _topic_chunks(path, set(parsers) | set(parts), t_from, t_to, widths):
+        wanted = set(parsers) | set(parts)
+        for topic, layout, part in _topic_chunks(path, wanted, t_from, t_to, widths):
             if topic in parsers:
-                parsers[topic].feed(part)
+                parsers[topic].feed(part, layout)
             else:
+                parts[topic].message = layout
                 parts[topic].append(part)
         return {topic: parser.result() for topic, parser in parsers.items()}, parts
 
@@ -352,8 +422,9 @@ def _delimited(part: bytes) -> bytes:
 
 
 class _ColumnParser:
-    """Float columns of JSON objects fed a chunk's payloads at a time, parsed by Arrow's C++
-    JSON reader (pyarrow comes with rerun-sdk) whenever a batch of text has gathered. Given
+    """Float columns of a topic fed a chunk's payloads at a time: of a fixed protobuf layout,
+    viewed at once; JSON objects, parsed by Arrow's C++ JSON reader (pyarrow comes with
+    rerun-sdk) whenever a batch of text has gathered. Given
     an executor, a batch is parsed there (Arrow lets go of the interpreter) while the next
     one is gathered; one batch at a time, so the columns keep their order."""
 
@@ -367,7 +438,17 @@ class _ColumnParser:
         self._size = 0
         self._arrays: dict[str, list[Any]] = {name: [] for name in fields}
 
-    def feed(self, part: bytes) -> None:
+    def feed(self, part: bytes, layout: FixedMessage | None = None) -> None:
+        if not part:
+            return
+        if layout is not None:  # fixed protobuf layout: viewed, not parsed
+            try:
+                columns = layout.columns(part, self.fields)
+            except LayoutError as exc:
+                raise ValueError(f"payloads do not parse as columns {self.fields}: {exc}") from None
+            for name in self.fields:
+                self._arrays[name].append(columns[name])
+            return
         if part:
             self._pending.append(_delimited(part))
             self._size += len(part)
@@ -425,12 +506,13 @@ class _ColumnParser:
 
 
 def numeric_columns(parts: list[bytes], fields: tuple[str, ...]) -> dict[str, Any]:
-    """Columns of concatenated JSON objects (`{..}\n{..}\n`, or `{..}{..}` from older files)
-    with numeric or boolean values, as float arrays: a 500 s run's 500 000 /control
-    messages in under a second, where Python-level decoding would take ten."""
+    """Columns of a topic's payloads (`read_topic_bytes`) with numeric or boolean values, as
+    float arrays: messages of a fixed protobuf layout when the parts say so, else
+    concatenated JSON objects (`{..}\n{..}\n`, or `{..}{..}` from older files)."""
     parser = _ColumnParser(fields)
+    layout = getattr(parts, "message", None)
     for part in parts:
-        parser.feed(part)
+        parser.feed(part, layout)
     return parser.result()
 
 
@@ -469,8 +551,14 @@ def _split_objects(payloads: bytes) -> list[bytes]:
 
 
 def json_objects(parts: list[bytes], braces_in_strings: bool = True) -> list[dict[str, Any]]:
-    """Decode concatenated JSON objects. With `braces_in_strings` False (a topic whose strings
-    never hold braces, like /can) the boundaries are found by one byte replace."""
+    """Decode a topic's payloads (`read_topic_bytes`): concatenated JSON objects, or messages
+    of a fixed protobuf layout when the parts say so. With `braces_in_strings` False (a topic
+    whose strings never hold braces, like /can) the JSON boundaries are found by one byte
+    replace."""
+    layout = getattr(parts, "message", None)
+    if layout is not None:
+        decoded: list[dict[str, Any]] = layout.dicts(b"".join(parts))
+        return decoded
     joined = b"".join(parts)
     if not joined:
         return []

@@ -343,16 +343,36 @@ class _McapSink:
                     compression_threads=0,  # this process is the logger's one core
                 ),
             )
-            for topic, (name, schema) in topics.SCHEMAS.items():
-                channel = foxglove.Channel(
+            channels = [
+                foxglove.Channel(
+                    topic,
+                    schema=foxglove.Schema(
+                        name=message.full_name,
+                        encoding="protobuf",
+                        data=message.descriptor_set(),
+                    ),
+                    message_encoding="protobuf",
+                    context=self._context,
+                    metadata={
+                        name: topics.DESCRIPTIONS[name]
+                        for name, _ in message.fields
+                        if name in topics.DESCRIPTIONS
+                    },
+                )
+                for topic, message in topics.MESSAGES.items()
+            ] + [
+                foxglove.Channel(
                     topic,
                     schema=foxglove.Schema(name=name, encoding="jsonschema", data=schema),
                     message_encoding="json",
                     context=self._context,
                 )
+                for topic, (name, schema) in topics.SCHEMAS.items()
+            ]
+            for channel in channels:
                 # The base channel takes bytes as they are; Channel.log type-checks each call.
-                self.channels[topic] = channel.base.log
-                self.counts[topic] = 0
+                self.channels[channel.topic()] = channel.base.log
+                self.counts[channel.topic()] = 0
             self.writer.write_metadata("rtctl", metadata)
         except RuntimeError as exc:  # FoxgloveError: the start of the file could not be written
             raise OSError(self.error() or str(exc)) from None
@@ -385,25 +405,27 @@ class _McapSink:
             self._file.close()
 
 
-_ENCODE_CONTROL = topics.json_encoder(topics.CYCLE_RECORD, topics.CONTROL)
-_ENCODE_TIMING = topics.json_encoder(topics.CYCLE_RECORD, topics.TIMING)
-_ENCODE_PLANT = topics.json_encoder(topics.PLANT_RECORD, topics.PLANT)
+_ENCODE_CONTROL = topics.block_encoder(topics.CYCLE_RECORD, topics.CONTROL)
+_ENCODE_TIMING = topics.block_encoder(topics.CYCLE_RECORD, topics.TIMING)
+_ENCODE_PLANT = topics.block_encoder(topics.PLANT_RECORD, topics.PLANT)
+_SIZES = {topic: message.size for topic, message in topics.MESSAGES.items()}
+
+
+def _write_messages(sink: _McapSink, topic: str, times: list[float], data: bytes) -> None:
+    """A block's messages of one fixed-layout topic, encoded back to back in `data`."""
+    write, size = sink.write, _SIZES[topic]
+    for i, t in enumerate(times):
+        write(topic, t, data[i * size : (i + 1) * size])
 
 
 def _write_cycles(sink: _McapSink, block: Any) -> None:
-    write = sink.write
-    control, timing = _ENCODE_CONTROL, _ENCODE_TIMING
-    for r in block.tolist():
-        t = r[0]
-        write(topics.CONTROL, t, control(r))
-        write(topics.TIMING, t, timing(r))
+    times = block[:, 0].tolist()
+    _write_messages(sink, topics.CONTROL, times, _ENCODE_CONTROL(block))
+    _write_messages(sink, topics.TIMING, times, _ENCODE_TIMING(block))
 
 
 def _write_plant(sink: _McapSink, block: Any) -> None:
-    write = sink.write
-    plant = _ENCODE_PLANT
-    for r in block.tolist():
-        write(topics.PLANT, r[0], plant(r))
+    _write_messages(sink, topics.PLANT, block[:, 0].tolist(), _ENCODE_PLANT(block))
 
 
 def _write_can(sink: _McapSink, block: Any) -> None:

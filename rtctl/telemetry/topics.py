@@ -3,12 +3,14 @@ schemas the recorder turns them into. One definition, so producer and consumer a
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import orjson
 
+from rtctl.telemetry.fixed_proto import FixedMessage
 from rtctl.telemetry.ring import RecordLayout
 
 CONTROL = "/control"
@@ -86,6 +88,19 @@ def fields_of(record: tuple[RecordField, ...], topic: str) -> tuple[str, ...]:
 
 
 CYCLE_FIELDS = tuple(f.name for f in CYCLE_RECORD)
+
+
+def _message(full_name: str, record: tuple[RecordField, ...], topic: str) -> FixedMessage:
+    return FixedMessage(full_name, tuple((f.name, f.kind) for f in record if topic in f.topics))
+
+
+# The cycle topics as protobuf messages of one fixed layout (see fixed_proto): most of a run's
+# messages and bytes, read back as arrays without parsing. The other topics stay JSON.
+MESSAGES: dict[str, FixedMessage] = {
+    CONTROL: _message("rtctl.Control", CYCLE_RECORD, CONTROL),
+    TIMING: _message("rtctl.Timing", CYCLE_RECORD, TIMING),
+    PLANT: _message("rtctl.SimPlant", PLANT_RECORD, PLANT),
+}
 CONTROL_FIELDS = fields_of(CYCLE_RECORD, CONTROL)
 TIMING_FIELDS = fields_of(CYCLE_RECORD, TIMING)
 PLANT_FIELDS = tuple(f.name for f in PLANT_RECORD)
@@ -106,25 +121,23 @@ def keyword_packer(
     return packer
 
 
-def json_encoder(record: tuple[RecordField, ...], topic: str) -> Callable[[Sequence[float]], bytes]:
-    """`encode(row)`: one topic's JSON object from a ring row (a sequence of floats in the
-    record's order), with ints and booleans restored. Generated straight-line, as the codecs
-    are: this runs for every message of a run."""
-    items = []
-    for index, f in enumerate(record):
-        if topic not in f.topics:
-            continue
-        value = f"r[{index}]"
-        if f.kind is int:
-            value = f"int({value})"
-        elif f.kind is bool:
-            value = f"{value} != 0.0"
-        items.append(f"{f.name!r}: {value}")
-    source = f"def encode(r):\n    return dumps({{{', '.join(items)}}}, option=NEWLINE)\n"
-    namespace: dict[str, Any] = {"dumps": orjson.dumps, "NEWLINE": _NEWLINE}
-    exec(compile(source, f"<rtctl.telemetry.topics {topic} encoder>", "exec"), namespace)
-    encoder: Callable[[Sequence[float]], bytes] = namespace["encode"]
-    return encoder
+def block_encoder(record: tuple[RecordField, ...], topic: str) -> Callable[[Any], bytes]:
+    """`encode(block)`: a ring block's rows (floats in the record's order, one row a message)
+    as `MESSAGES[topic]` messages back to back; message i is bytes [i * size, (i + 1) * size).
+    A block at a time, as numpy arrays: no Python step per message."""
+    message = MESSAGES[topic]
+    index = [i for i, f in enumerate(record) if topic in f.topics]
+    kinds = [f.kind for f in record if topic in f.topics]
+
+    def encode(block: Any) -> bytes:
+        return message.encode_rows(
+            [
+                block[:, i].astype(np.int64) if k is int else block[:, i]
+                for i, k in zip(index, kinds, strict=True)
+            ]
+        )
+
+    return encode
 
 
 CYCLE_LAYOUT = RecordLayout.floats(len(CYCLE_FIELDS))
@@ -139,7 +152,8 @@ _NUMBER = {"type": "number"}
 _INT = {"type": "integer"}
 _ANY: dict[str, Any] = {"type": ["number", "string", "boolean", "array", "object", "null"]}
 
-_DESCRIPTIONS = {
+# What each field means: in the JSON schemas, and as the cycle topics' channel metadata.
+DESCRIPTIONS = {
     "t": "seconds since the start of the run, on the loop's clock",
     "reference": "reference velocity, rad/s",
     "velocity": "velocity, rad/s",
@@ -160,8 +174,8 @@ _DESCRIPTIONS = {
 
 def _object(title: str, props: dict[str, Any]) -> bytes:
     for name, prop in props.items():
-        if name in _DESCRIPTIONS:
-            prop.setdefault("description", _DESCRIPTIONS[name])
+        if name in DESCRIPTIONS:
+            prop.setdefault("description", DESCRIPTIONS[name])
     schema = {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": title,
@@ -172,21 +186,8 @@ def _object(title: str, props: dict[str, Any]) -> bytes:
     return orjson.dumps(schema)
 
 
-def _properties(record: tuple[RecordField, ...], topic: str) -> dict[str, Any]:
-    types = {float: "number", int: "integer", bool: "boolean"}
-    return {f.name: {"type": types[f.kind]} for f in record if topic in f.topics}
-
-
+# The JSON topics' schemas (the cycle topics' are in MESSAGES).
 SCHEMAS: dict[str, tuple[str, bytes]] = {
-    CONTROL: (
-        "rtctl.Control",
-        _object("rtctl.Control", _properties(CYCLE_RECORD, CONTROL)),
-    ),
-    TIMING: (
-        "rtctl.Timing",
-        _object("rtctl.Timing", _properties(CYCLE_RECORD, TIMING)),
-    ),
-    PLANT: ("rtctl.SimPlant", _object("rtctl.SimPlant", _properties(PLANT_RECORD, PLANT))),
     CAN: (
         "rtctl.CanFrame",
         _object(
