@@ -26,7 +26,8 @@ controller:
 
 observer:
   kind: lugre              # none | lugre | gms
-  gain: 0.25               # k: velocity-error injection into the bristle rates
+  gain: null               # k, velocity-error injection into the bristle rates; null: 0.25,
+                           # lowered to what a slow velocity estimate supports
   model:                   # the observer's friction model (the paper's values)
     fs: 0.33
     fc: 0.28

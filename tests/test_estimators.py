@@ -154,3 +154,61 @@ def test_the_pll_steps_a_long_interval_in_periods_and_does_not_overshoot() -> No
         est.update(round(x / FINE), T, 0.0, 0.0)
     x += 9 * T * 1.1  # the mean of the ramp over the stall
     assert 1.0 < est.update(round(x / FINE), 9 * T, 0.0, 0.0) < 1.2
+
+
+def test_the_observer_gain_follows_the_velocity_estimate() -> None:
+    """observer.gain null: the paper's 0.25, lowered so the injection loop's natural frequency
+    √(k·σ0/J) stays at or below the estimate's bandwidth / 1.5; a gain the config names is
+    kept as it is, whatever the estimate."""
+    from rtctl.config import ObserverConfig, load_config
+    from rtctl.core.observers import (
+        INJECTION_MARGIN,
+        PAPER_GAIN,
+        ModelObserver,
+        injection_budget,
+        injection_gain,
+        make_observer,
+    )
+
+    lugre = load_config(None, []).observer
+    assert lugre.gain is None and injection_gain(lugre) == PAPER_GAIN  # drive's velocity
+    inertia, omega = 0.63, 2.0 * math.pi * 2.0
+    budget = injection_budget(inertia, omega)
+    k = injection_gain(lugre, budget)
+    assert k == pytest.approx(inertia * (omega / INJECTION_MARGIN) ** 2 / lugre.model.sigma0)
+    assert math.sqrt(k * lugre.model.sigma0 / inertia) == pytest.approx(omega / INJECTION_MARGIN)
+    assert 0.0 < k < PAPER_GAIN
+    assert injection_gain(lugre, injection_budget(inertia, 1e4)) == PAPER_GAIN  # fast: capped
+    gms = ObserverConfig(kind="gms", model=lugre.model)
+    stiffness = lugre.model.gms.stiffness * lugre.model.gms.elements
+    assert injection_gain(gms, budget) == pytest.approx(min(PAPER_GAIN, budget / stiffness))
+    named = ObserverConfig(kind="lugre", gain=0.7, model=lugre.model)
+    assert injection_gain(named, budget) == 0.7
+    observer = make_observer(lugre, budget)
+    assert isinstance(observer, ModelObserver) and observer.gain == k
+
+
+def test_at_4096_counts_the_default_gain_is_what_the_model_estimate_supports() -> None:
+    """The run wires the estimator's own bandwidth into the observer's gain: 4 096 counts
+    with the model estimator lower it (its 2 Hz estimate), 65 536 counts do not."""
+    from rtctl.config import load_config
+    from rtctl.core.estimators import default_bandwidth, loop_bandwidth
+    from rtctl.core.observers import PAPER_GAIN, injection_budget, injection_gain
+
+    config = load_config(None, [])
+    plant = plant_parameters(config.sim.plant)
+    gains = {}
+    for counts in (4096, 65536):
+        omega = default_bandwidth("model", 2 * math.pi / counts, 1e-3, loop_bandwidth(plant, 4.0))
+        gains[counts] = injection_gain(config.observer, injection_budget(plant.inertia, omega))
+    assert gains[4096] < 0.25 * PAPER_GAIN and gains[65536] == PAPER_GAIN
+
+
+def test_a_negative_observer_gain_is_a_config_error() -> None:
+    from rtctl.config import load_config
+    from rtctl.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"observer\.gain"):
+        load_config(None, ["observer.gain=-0.1"])
+    assert load_config(None, ["observer.gain=null"]).observer.gain is None
+    assert load_config(None, ["observer.gain=0.05"]).observer.gain == 0.05

@@ -23,7 +23,7 @@ from rtctl.core.controllers import make_controller
 from rtctl.core.estimators import loop_bandwidth, make_estimator
 from rtctl.core.hal import Backend, LinkCounters
 from rtctl.core.loop import ControlLoop, LoopStats, StopFlag
-from rtctl.core.observers import make_observer
+from rtctl.core.observers import injection_budget, make_observer
 from rtctl.core.plant_model import plant_parameters
 from rtctl.core.references import make_reference
 from rtctl.core.retuning import ChangeFeed
@@ -197,22 +197,26 @@ def execute(
             hw = backend.hardware
             hw.configure()
             hw.activate()
+            plant = plant_parameters(config.sim.plant)
+            estimator = make_estimator(
+                config.encoder.velocity_source,
+                config.encoder.estimator.bandwidth_hz,
+                2.0 * math.pi / config.encoder.counts_per_rev,
+                dt,
+                plant,
+                config.encoder.estimator.disturbance_ratio,
+                loop_bandwidth(plant, config.controller.kp),
+            )
+            budget = injection_budget(plant.inertia, estimator.bandwidth) if estimator else math.inf
             loop = ControlLoop(
                 hw,
                 controller,
-                make_observer(config.observer),
+                make_observer(config.observer, budget),
                 reference,
                 clock,
                 dt,
-                estimator=make_estimator(
-                    config.encoder.velocity_source,
-                    config.encoder.estimator.bandwidth_hz,
-                    2.0 * math.pi / config.encoder.counts_per_rev,
-                    dt,
-                    plant_parameters(config.sim.plant),
-                    config.encoder.estimator.disturbance_ratio,
-                    loop_bandwidth(plant_parameters(config.sim.plant), config.controller.kp),
-                ),
+                estimator=estimator,
+                injection_budget=budget,
                 true_velocity=backend.true_velocity,
                 output_limit=config.controller.output_limit,
                 controller_name=config.controller.kind,

@@ -217,8 +217,14 @@ class ControllerConfig:
 @dataclass(frozen=True)
 class ObserverConfig:
     kind: ObserverKind = "lugre"
-    gain: float = setting(0.25, ge=0.0)  # k, injection of the velocity error
+    # k, injection of the velocity error; null: 0.25, lowered for a slow velocity estimate
+    # (rtctl.core.observers.injection_gain)
+    gain: float | None = None
     model: FrictionParams = setting(FrictionParams())
+
+    def validate(self, path: str) -> None:
+        if self.gain is not None and not self.gain >= 0.0:
+            raise ConfigError(f"{path}.gain", "a number >= 0 or null", self.gain)
 
 
 @dataclass(frozen=True)

@@ -35,12 +35,16 @@ from rtctl.core.plant_model import PlantParameters
 
 
 class VelocityEstimator(Protocol):
+    bandwidth: float  # rad/s; inf for an estimate with no lag to speak of (differencing)
+
     def reset(self, counts: int, velocity: float) -> None: ...
 
     def update(self, counts: int, dt: float, command: float, friction: float) -> float: ...
 
 
 class DifferenceEstimator:
+    bandwidth = math.inf  # a sample's difference: no lag beyond half a period
+
     def __init__(self, rad_per_count: float) -> None:
         self.rad_per_count = rad_per_count
         self.counts = 0
@@ -65,6 +69,7 @@ class PllEstimator:
 
     def __init__(self, rad_per_count: float, bandwidth: float, max_step: float = 1e-3) -> None:
         self.rad_per_count = rad_per_count
+        self.bandwidth = bandwidth
         self.kp = 2.0 * bandwidth
         self.ki = bandwidth * bandwidth
         self.max_step = max_step
@@ -127,6 +132,7 @@ class ModelEstimator:
         disturbance_ratio: float = 1.0,
     ) -> None:
         self.rad_per_count = rad_per_count
+        self.bandwidth = bandwidth
         self.period = period_s
         a, b = _discrete(plant, period_s)
         gain = _observer_gain(

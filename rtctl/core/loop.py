@@ -116,12 +116,16 @@ class ControlLoop:
         stop_flag: StopFlag | None = None,
         changes: ChangeFeed | None = None,
         params: ParamSink | None = None,
+        injection_budget: float = math.inf,
     ) -> None:
         self.hw = hardware
         self.measurement = hardware.measurement
         self.controller = controller
         self.controller_name = controller_name
         self.observer = observer
+        # what the velocity estimate supports of the observer's injection (observers.
+        # injection_budget): an observer rebuilt or retuned while running is held to it too
+        self.injection_budget = injection_budget
         self.estimator = estimator
         self.estimating = False  # the estimator has been reset from a first valid reading
         self.true_velocity = true_velocity

@@ -9,6 +9,7 @@ see, to the accuracy of ω being held.
 
 from __future__ import annotations
 
+import math
 from typing import Protocol
 
 from rtctl.config import ObserverConfig
@@ -33,6 +34,37 @@ class NoObserver:
         return 0.0
 
 
+PAPER_GAIN = 0.25  # k when the config names none and the velocity is not estimated slowly
+INJECTION_MARGIN = 1.5
+
+
+def injection_budget(inertia: float, estimate_bandwidth: float) -> float:
+    """J·(ω_e / INJECTION_MARGIN)²: the injection gain times the contact's stiffness that a
+    velocity estimate of bandwidth ω_e (rad/s) supports. In presliding the injection closes a
+    loop through the estimate: a wrong bristle state z̃ is a force σ0·z̃ on the inertia, its
+    velocity comes back as k·ω into dz̃/dt, so z̃'' = −(k·σ0/J)·z̃, a loop of natural frequency
+    √(k·σ0/J). Fed an estimate slower than that, it rings: at 4 096 counts (the model
+    estimator at 2 Hz) the paper's k = 0.25 puts it at 3.2 Hz, and the loop's true mse is 6×
+    ideal sensing's, against 2.3× at k = 0.05. Kept at or below ω_e / 1.5."""
+    return inertia * (estimate_bandwidth / INJECTION_MARGIN) ** 2
+
+
+def contact_stiffness(cfg: ObserverConfig) -> float:
+    """The observer model's presliding stiffness: σ0 (LuGre), the elements' sum (GMS)."""
+    if cfg.kind == "gms":
+        return cfg.model.gms.stiffness * cfg.model.gms.elements
+    return cfg.model.sigma0
+
+
+def injection_gain(cfg: ObserverConfig, budget: float = math.inf) -> float:
+    """The observer's k: the config's if it names one; else PAPER_GAIN, lowered to what the
+    velocity estimate supports (`budget` from `injection_budget`; inf for the drive's
+    velocity or ideal sensing)."""
+    if cfg.gain is not None:
+        return cfg.gain
+    return min(PAPER_GAIN, budget / contact_stiffness(cfg))
+
+
 class ModelObserver:
     def __init__(self, model: FrictionModel, gain: float) -> None:
         self.model = model
@@ -48,10 +80,10 @@ class ModelObserver:
         return self.estimate
 
 
-def make_observer(cfg: ObserverConfig) -> FrictionObserver:
+def make_observer(cfg: ObserverConfig, budget: float = math.inf) -> FrictionObserver:
     if cfg.kind == "none":
         return NoObserver()
     model: FrictionModel = (
         LuGreFriction(cfg.model) if cfg.kind == "lugre" else GmsFriction(cfg.model)
     )
-    return ModelObserver(model, cfg.gain)
+    return ModelObserver(model, injection_gain(cfg, budget))

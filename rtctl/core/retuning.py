@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 from rtctl.config import RunConfig
 from rtctl.config.changes import ChangeSet, plan, plan_schedule
-from rtctl.core.observers import ModelObserver, make_observer
+from rtctl.core.observers import ModelObserver, injection_gain, make_observer
 from rtctl.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -150,11 +150,11 @@ def apply_set(loop: ControlLoop, changes: ChangeSet) -> None:
             retune(dict(new.controller.params))
         loop.output_limit = new.controller.output_limit
     if changes.touches("observer.kind") or changes.touches("observer.model"):
-        observer = make_observer(new.observer)
+        observer = make_observer(new.observer, loop.injection_budget)
         observer.reset(loop.velocity)  # from where the plant is, as at activation
         loop.observer = observer
     elif changes.touches("observer.gain") and isinstance(loop.observer, ModelObserver):
-        loop.observer.gain = new.observer.gain
+        loop.observer.gain = injection_gain(new.observer, loop.injection_budget)
     if changes.touches("reference"):
         reference_retune: Callable[..., None] | None = getattr(loop.reference, "retune", None)
         if reference_retune is not None:
