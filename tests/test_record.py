@@ -67,12 +67,8 @@ def test_a_misnamed_field_cannot_be_packed() -> None:
         pack(1.0, 2.0, 3.0, 4.0, 5.0)  # keywords only: no order to get wrong
 
 
-def test_the_recorder_writes_each_field_under_its_name(tmp_path: Path) -> None:
-    """A row whose every value is distinct, through the ring and the recorder process into
-    MCAP: each topic's message holds each field's own value, with its JSON type."""
-    values: dict[str, float] = {f.name: 10.0 + i for i, f in enumerate(topics.CYCLE_RECORD)}
-    values["overrun"] = 1.0
-    out = tmp_path / "record.mcap"
+def _started_recorder(out: Path, nice: int = 0) -> Recorder:
+    """A recorder of cycle rows only, with small rings, started."""
     rec = Recorder(
         out,
         {"config": "", "version": ""},
@@ -81,8 +77,19 @@ def test_the_recorder_writes_each_field_under_its_name(tmp_path: Path) -> None:
         with_plant=False,
         with_can=False,
         time_base_ns=0,
+        nice=nice,
     )
     rec.start()
+    return rec
+
+
+def test_the_recorder_writes_each_field_under_its_name(tmp_path: Path) -> None:
+    """A row whose every value is distinct, through the ring and the recorder process into
+    MCAP: each topic's message holds each field's own value, with its JSON type."""
+    values: dict[str, float] = {f.name: 10.0 + i for i, f in enumerate(topics.CYCLE_RECORD)}
+    values["overrun"] = 1.0
+    out = tmp_path / "record.mcap"
+    rec = _started_recorder(out)
     topics.keyword_packer(topics.CYCLE_RECORD, rec.cycle.push)(**values)
     rec.close()
     expected = {
@@ -100,17 +107,7 @@ def test_the_recorder_writes_each_field_under_its_name(tmp_path: Path) -> None:
 def test_the_recorder_process_runs_at_its_configured_niceness(tmp_path: Path, nice: int) -> None:
     """`log.recorder_nice` above this process's own (the loop's): the recorder yields to the
     loop on a shared core."""
-    rec = Recorder(
-        tmp_path / "nice.mcap",
-        {"config": "", "version": ""},
-        cycle_capacity=16,
-        can_capacity=16,
-        with_plant=False,
-        with_can=False,
-        time_base_ns=0,
-        nice=nice,
-    )
-    rec.start()
+    rec = _started_recorder(tmp_path / "nice.mcap", nice=nice)
     try:
         pid = rec._process.pid
         assert pid is not None

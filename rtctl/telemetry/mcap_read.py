@@ -370,18 +370,14 @@ def read_topic_bytes(
     t_to: float | None = None,
     heads: dict[str, int] | None = None,
 ) -> dict[str, TopicParts]:
-    """Each wanted topic's payloads in file order, concatenated chunk by chunk
-    (`{..}\n{..}\n...`, one bytes object per chunk: small pieces keep the later passes over
-    them in the CPU's cache). `t_from`/`t_to` keep messages logged in that window, in seconds
-    from the file's first message (the run's start). A topic in `heads` gives only each
-    message's first `heads[topic]` bytes, side by side: enough to count /can frames by id
-    without copying them out whole."""
-    widths = heads or {}
-    parts: dict[str, TopicParts] = {t: TopicParts() for t in (*topics, *widths)}
-    for topic, layout, part in _topic_chunks(path, set(parts), t_from, t_to, widths):
-        parts[topic].message = layout
-        parts[topic].append(part)
-    return parts
+    """Each wanted topic's payloads in file order, concatenated chunk by chunk (JSON as
+    `{..}\n{..}\n...`, or messages of the topic's fixed protobuf layout back to back; one
+    bytes object per chunk: small pieces keep the later passes over them in the CPU's cache).
+    `t_from`/`t_to` keep messages logged in that window, in seconds from the file's first
+    message (the run's start). A topic in `heads` gives only each message's first
+    `heads[topic]` bytes, side by side: enough to count /can frames by id without copying
+    them out whole."""
+    return read_columns(path, {}, t_from, t_to, raw=topics, heads=heads)[1]
 
 
 def read_columns(
@@ -424,9 +420,9 @@ def _delimited(part: bytes) -> bytes:
 class _ColumnParser:
     """Float columns of a topic fed a chunk's payloads at a time: of a fixed protobuf layout,
     viewed at once; JSON objects, parsed by Arrow's C++ JSON reader (pyarrow comes with
-    rerun-sdk) whenever a batch of text has gathered. Given
-    an executor, a batch is parsed there (Arrow lets go of the interpreter) while the next
-    one is gathered; one batch at a time, so the columns keep their order."""
+    rerun-sdk) whenever a batch of text has gathered. Given an executor, a batch is parsed
+    there (Arrow lets go of the interpreter) while the next one is gathered; one batch at a
+    time, so the columns keep their order."""
 
     BATCH_BYTES = 8 << 20  # Arrow parses a batch's 1 MB blocks on every core
 
@@ -449,11 +445,10 @@ class _ColumnParser:
             for name in self.fields:
                 self._arrays[name].append(columns[name])
             return
-        if part:
-            self._pending.append(_delimited(part))
-            self._size += len(part)
-            if self._size >= self.BATCH_BYTES:
-                self._flush()
+        self._pending.append(_delimited(part))
+        self._size += len(part)
+        if self._size >= self.BATCH_BYTES:
+            self._flush()
 
     def _flush(self) -> None:
         if not self._pending:

@@ -408,12 +408,11 @@ class _McapSink:
 _ENCODE_CONTROL = topics.block_encoder(topics.CYCLE_RECORD, topics.CONTROL)
 _ENCODE_TIMING = topics.block_encoder(topics.CYCLE_RECORD, topics.TIMING)
 _ENCODE_PLANT = topics.block_encoder(topics.PLANT_RECORD, topics.PLANT)
-_SIZES = {topic: message.size for topic, message in topics.MESSAGES.items()}
 
 
 def _write_messages(sink: _McapSink, topic: str, times: list[float], data: bytes) -> None:
     """A block's messages of one fixed-layout topic, encoded back to back in `data`."""
-    write, size = sink.write, _SIZES[topic]
+    write, size = sink.write, topics.MESSAGES[topic].size
     for i, t in enumerate(times):
         write(topic, t, data[i * size : (i + 1) * size])
 

@@ -7,7 +7,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 import orjson
 
 from rtctl.telemetry.fixed_proto import FixedMessage
@@ -127,15 +126,9 @@ def block_encoder(record: tuple[RecordField, ...], topic: str) -> Callable[[Any]
     A block at a time, as numpy arrays: no Python step per message."""
     message = MESSAGES[topic]
     index = [i for i, f in enumerate(record) if topic in f.topics]
-    kinds = [f.kind for f in record if topic in f.topics]
 
     def encode(block: Any) -> bytes:
-        return message.encode_rows(
-            [
-                block[:, i].astype(np.int64) if k is int else block[:, i]
-                for i, k in zip(index, kinds, strict=True)
-            ]
-        )
+        return message.encode_rows([block[:, i] for i in index])  # cast to each field's kind
 
     return encode
 
