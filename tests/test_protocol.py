@@ -230,3 +230,35 @@ def test_wrap_and_unwrap_recover_any_step_under_half_the_wrap(counts: int, step:
     half = p.position_wrap // 2
     assert -half <= before < half  # what the signed Position signal can carry
     assert p.unwrap(after, before) == step
+
+
+def test_the_generated_codec_module_is_what_the_dbc_generates() -> None:
+    """rtctl/protocol/testbed_codecs.py is regenerated whenever the DBC changes."""
+    from rtctl.protocol.generate import MODULE, module_source
+
+    assert MODULE.with_suffix(".py").read_text() == module_source(PROTOCOL), (
+        "the DBC changed: run python -m rtctl.protocol.generate"
+    )
+
+
+def test_the_shipped_frames_use_the_generated_module_and_others_their_own_codec() -> None:
+    from rtctl.protocol import testbed_codecs
+
+    assert PROTOCOL.feedback.pack is testbed_codecs.pack_EncoderFeedback
+    assert PROTOCOL.status.unpack is testbed_codecs.unpack_AmplifierStatus
+    fb = PROTOCOL.feedback
+    # The same frame with a coarser velocity: not the generated codec, and it says so in bytes.
+    coarser = [
+        s if s.name != "Velocity" else SignalLayout(**{**vars(s), "scale": 1e-4})
+        for s in fb.signals
+    ]
+    other = FrameLayout(
+        fb.name,
+        fb.frame_id,
+        fb.length,
+        [*coarser, SignalLayout("Checksum", 56, 8, False, 1.0, 0.0, True)],
+    )
+    assert other.fingerprint != fb.fingerprint
+    assert other.pack is not fb.pack
+    assert other.unpack(other.pack(1, 2, 0.5)) == (1, 2, 0.5)
+    assert fb.unpack(other.pack(1, 2, 0.5)) == (1, 2, 0.05)

@@ -13,6 +13,7 @@ Frames that carry a `Checksum` signal protect bytes 0..6 and the frame id with C
 from __future__ import annotations
 
 import functools
+import hashlib
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -85,36 +86,46 @@ class FrameLayout:
     def signal(self, name: str) -> SignalLayout:
         return self.signals[self.index(name)]
 
-    def _crc_expression(self, namespace: dict[str, Any]) -> str:
+    @property
+    def fingerprint(self) -> str:
+        """Everything the codec is built from: two layouts with one fingerprint share a codec
+        (rtctl/protocol/testbed_codecs.py is looked up by it)."""
+        layout = repr((self.name, self.frame_id, self.length, self.has_checksum, self.signals))
+        return hashlib.sha256(layout.encode()).hexdigest()[:16]
+
+    def _crc_expression(self) -> str:
         """The frame's CRC from `word` (its bytes as a little-endian integer) as one
-        expression of table lookups (rtctl.protocol.crc.chunk_tables); the tables go into
-        `namespace`."""
+        expression of lookups in the module's `CRC{n}_{j}` tables
+        (rtctl.protocol.crc.chunk_tables of n bytes)."""
         nbytes = self.length - 1
         constant = register_after_zeros(self._id_crc, nbytes) ^ 0xFF
         terms = [str(constant)]
-        for j, table in enumerate(chunk_tables(nbytes)):
-            namespace[f"crc{j}"] = table
+        for j in range(len(chunk_tables(nbytes))):
             mask = 0xFFFF if 2 * j + 1 < nbytes else 0xFF
             shift = f"(word >> {16 * j})" if j else "word"
-            terms.append(f"crc{j}[{shift} & {mask}]")
+            terms.append(f"CRC{nbytes}_{j}[{shift} & {mask}]")
         return " ^ ".join(terms)
 
-    def _compile(
-        self,
-    ) -> tuple[Callable[..., bytes], Callable[[bytes | bytearray], tuple[Any, ...] | None]]:
-        """Build `pack(v0, v1, ...)` and `unpack(data)` as straight-line code with this
-        frame's shifts, masks and scales as constants, as moteus builds its codecs once at
-        import: the generic loop over signals costs twice as much, three frames a cycle.
-        `pack` saturates each value to its signal's raw range; integer signals (scale 1,
-        offset 0: counters, states, flags) take an int or a bool as it is. `unpack` returns
-        None when the length or the checksum is wrong."""
-        args = [f"v{i}" for i in range(len(self.signals))]
-        pack = [f"def pack({', '.join(args)}):", "    word = 0"]
-        unpack = ["def unpack(data):", f"    if len(data) != {self.length}:", "        return None"]
-        unpack.append("    word = int.from_bytes(data, 'little')")
-        namespace: dict[str, Any] = {}
+    def source(self) -> str:
+        """`pack_<name>(v0, v1, ...)` and `unpack_<name>(data)` as straight-line, typed
+        Python with this frame's shifts, masks and scales as constants, as moteus builds its
+        codecs once at import: the generic loop over signals costs twice as much, three frames
+        a cycle. `pack` saturates each value to its signal's raw range; integer signals (scale
+        1, offset 0: counters, states, flags) take an int or a bool as it is. `unpack` returns
+        None when the length or the checksum is wrong. The types let mypyc compile the
+        generated module (rtctl/protocol/testbed_codecs.py) to C."""
+        kinds = ["int" if s.integer else "float" for s in self.signals]
+        params = ", ".join(f"v{i}: {kind}" for i, kind in enumerate(kinds))
+        result = f"tuple[{', '.join(kinds)}] | None"
+        pack = [f"def pack_{self.name}({params}) -> bytes:", "    word = 0"]
+        unpack = [
+            f"def unpack_{self.name}(data: bytes | bytearray) -> {result}:",
+            f"    if len(data) != {self.length}:",
+            "        return None",
+            "    word = int.from_bytes(data, 'little')",
+        ]
         if self.has_checksum:
-            crc = self._crc_expression(namespace)
+            crc = self._crc_expression()
             top = 8 * (self.length - 1)
             unpack += [f"    if word >> {top} != {crc}:", "        return None"]
         outs = []
@@ -124,17 +135,18 @@ class FrameLayout:
             # (x - 0.0 is x, and x + 0.0 differs from x only in the sign of a zero).
             shifted = f"(v{i} - {sig.offset!r})" if sig.offset else f"v{i}"
             if sig.integer:
-                pack.append(f"    r = v{i}")  # counters, states, flags: int or bool
+                pack.append(f"    r{i} = v{i}")  # counters, states, flags: int or bool
             else:
-                pack.append(f"    r = round({shifted} / {sig.scale!r})")
+                pack.append(f"    r{i} = round({shifted} / {sig.scale!r})")
             pack += [
-                f"    r = {sig.raw_min} if r < {sig.raw_min} else "
-                f"({sig.raw_max} if r > {sig.raw_max} else r)",
-                f"    word |= (r & {mask}) << {sig.start}",
+                f"    r{i} = {sig.raw_min} if r{i} < {sig.raw_min} else "
+                f"({sig.raw_max} if r{i} > {sig.raw_max} else r{i})",
+                f"    word |= (r{i} & {mask}) << {sig.start}",
             ]
             unpack.append(f"    r{i} = (word >> {sig.start}) & {mask}")
             if sig.signed:
-                unpack.append(f"    if r{i} >= {1 << (sig.length - 1)}: r{i} -= {1 << sig.length}")
+                unpack.append(f"    if r{i} >= {1 << (sig.length - 1)}:")
+                unpack.append(f"        r{i} -= {1 << sig.length}")
             if sig.integer:
                 outs.append(f"r{i}")
             else:
@@ -143,9 +155,33 @@ class FrameLayout:
             pack.append(f"    word |= ({crc}) << {top}")
         pack.append(f"    return word.to_bytes({self.length}, 'little')")
         unpack.append(f"    return ({', '.join(outs)},)")
-        source = "\n".join(pack) + "\n\n" + "\n".join(unpack)
-        exec(compile(source, f"<rtctl/protocol/codec.py codec {self.name}>", "exec"), namespace)
-        return namespace["pack"], namespace["unpack"]
+        return "\n".join(pack) + "\n\n\n" + "\n".join(unpack) + "\n"
+
+    def crc_tables(self) -> dict[str, bytes]:
+        """The tables `source()` reads, by name."""
+        if not self.has_checksum:
+            return {}
+        n = self.length - 1
+        return {f"CRC{n}_{j}": table for j, table in enumerate(chunk_tables(n))}
+
+    def _compile(
+        self,
+    ) -> tuple[Callable[..., bytes], Callable[[bytes | bytearray], tuple[Any, ...] | None]]:
+        """This frame's codec: the generated module's when it was generated from this very
+        layout (compiled with mypyc if it was built), else `source()` compiled here."""
+        from rtctl.protocol import testbed_codecs
+
+        if testbed_codecs.FINGERPRINTS.get(self.name) == self.fingerprint:
+            return (
+                getattr(testbed_codecs, f"pack_{self.name}"),
+                getattr(testbed_codecs, f"unpack_{self.name}"),
+            )
+        namespace: dict[str, Any] = dict(self.crc_tables())
+        exec(
+            compile(self.source(), f"<rtctl/protocol/codec.py codec {self.name}>", "exec"),
+            namespace,
+        )
+        return namespace[f"pack_{self.name}"], namespace[f"unpack_{self.name}"]
 
 
 def set_payload(frame: can.Message, payload: bytes) -> None:
