@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import cantools
@@ -249,8 +250,7 @@ def test_the_shipped_frames_use_the_generated_module_and_others_their_own_codec(
     fb = PROTOCOL.feedback
     # The same frame with a coarser velocity: not the generated codec, and it says so in bytes.
     coarser = [
-        s if s.name != "Velocity" else SignalLayout(**{**vars(s), "scale": 1e-4})
-        for s in fb.signals
+        s if s.name != "Velocity" else dataclasses.replace(s, scale=1e-4) for s in fb.signals
     ]
     other = FrameLayout(
         fb.name,

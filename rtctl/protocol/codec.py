@@ -94,8 +94,8 @@ class FrameLayout:
         return hashlib.sha256(layout.encode()).hexdigest()[:16]
 
     def _crc_expression(self) -> str:
-        """The frame's CRC from `word` (its bytes as a little-endian integer) as one
-        expression of lookups in the module's `CRC{n}_{j}` tables
+        """The frame's CRC from `word` (its bytes but the checksum's, as a little-endian
+        integer) as one expression of lookups in the module's `CRC{n}_{j}` tables
         (rtctl.protocol.crc.chunk_tables of n bytes)."""
         nbytes = self.length - 1
         constant = register_after_zeros(self._id_crc, nbytes) ^ 0xFF
@@ -125,9 +125,17 @@ class FrameLayout:
             "    word = int.from_bytes(data, 'little')",
         ]
         if self.has_checksum:
+            # The checksum byte is split off first: the rest of an 8-byte frame, 56 bits, is
+            # a small int to the interpreter and a machine word to mypyc, where all 64 bits
+            # would take the arbitrary-precision path for every shift and mask.
             crc = self._crc_expression()
             top = 8 * (self.length - 1)
-            unpack += [f"    if word >> {top} != {crc}:", "        return None"]
+            unpack += [
+                f"    checksum = word >> {top}",
+                f"    word &= {(1 << top) - 1}",
+                f"    if checksum != {crc}:",
+                "        return None",
+            ]
         outs = []
         for i, sig in enumerate(self.signals):
             mask = (1 << sig.length) - 1
@@ -152,7 +160,7 @@ class FrameLayout:
             else:
                 outs.append(f"r{i} * {sig.scale!r}" + (f" + {sig.offset!r}" if sig.offset else ""))
         if self.has_checksum:
-            pack.append(f"    word |= ({crc}) << {top}")
+            pack.append(f"    word |= ({crc}) << {top}")  # the one step beyond 56 bits
         pack.append(f"    return word.to_bytes({self.length}, 'little')")
         unpack.append(f"    return ({', '.join(outs)},)")
         return "\n".join(pack) + "\n\n\n" + "\n".join(unpack) + "\n"
@@ -191,6 +199,16 @@ def set_payload(frame: can.Message, payload: bytes) -> None:
     reduce machinery (about 4 µs a frame). python-can's interfaces read `data` as any
     bytes-like, though it is annotated as bytearray."""
     frame.data = payload  # type: ignore[assignment]
+
+
+def payload(frame: can.Message) -> bytes | bytearray:
+    """A frame's payload as it is: bytes (set_payload, python-can's virtual bus) or a
+    bytearray (python-can's own frames). Read through this, not `frame.data`, in code that is
+    compiled (tools/build_native.py): mypyc checks an attribute against its annotation, and
+    python-can annotates `data` as bytearray only."""
+    anything: Any = frame
+    data: bytes | bytearray = anything.data
+    return data
 
 
 REQUIRED = {

@@ -53,7 +53,9 @@ def unpack_EncoderFeedback(data: bytes | bytearray) -> tuple[int, int, float] | 
     if len(data) != 8:
         return None
     word = int.from_bytes(data, 'little')
-    if word >> 56 != 182 ^ CRC7_0[word & 65535] ^ CRC7_1[(word >> 16) & 65535] ^ CRC7_2[(word >> 32) & 65535] ^ CRC7_3[(word >> 48) & 255]:
+    checksum = word >> 56
+    word &= 72057594037927935
+    if checksum != 182 ^ CRC7_0[word & 65535] ^ CRC7_1[(word >> 16) & 65535] ^ CRC7_2[(word >> 32) & 65535] ^ CRC7_3[(word >> 48) & 255]:
         return None
     r0 = (word >> 0) & 255
     r1 = (word >> 8) & 16777215
@@ -96,7 +98,9 @@ def unpack_AmplifierStatus(data: bytes | bytearray) -> tuple[int, int, int, floa
     if len(data) != 8:
         return None
     word = int.from_bytes(data, 'little')
-    if word >> 56 != 25 ^ CRC7_0[word & 65535] ^ CRC7_1[(word >> 16) & 65535] ^ CRC7_2[(word >> 32) & 65535] ^ CRC7_3[(word >> 48) & 255]:
+    checksum = word >> 56
+    word &= 72057594037927935
+    if checksum != 25 ^ CRC7_0[word & 65535] ^ CRC7_1[(word >> 16) & 65535] ^ CRC7_2[(word >> 32) & 65535] ^ CRC7_3[(word >> 48) & 255]:
         return None
     r0 = (word >> 0) & 255
     r1 = (word >> 8) & 15
@@ -132,7 +136,9 @@ def unpack_AmplifierCommand(data: bytes | bytearray) -> tuple[int, int, int, flo
     if len(data) != 8:
         return None
     word = int.from_bytes(data, 'little')
-    if word >> 56 != 167 ^ CRC7_0[word & 65535] ^ CRC7_1[(word >> 16) & 65535] ^ CRC7_2[(word >> 32) & 65535] ^ CRC7_3[(word >> 48) & 255]:
+    checksum = word >> 56
+    word &= 72057594037927935
+    if checksum != 167 ^ CRC7_0[word & 65535] ^ CRC7_1[(word >> 16) & 65535] ^ CRC7_2[(word >> 32) & 65535] ^ CRC7_3[(word >> 48) & 255]:
         return None
     r0 = (word >> 0) & 255
     r1 = (word >> 8) & 1
