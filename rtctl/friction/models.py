@@ -13,7 +13,6 @@ stick band).
 from __future__ import annotations
 
 import math
-from typing import Protocol
 
 from rtctl.config import FrictionConfig, FrictionParams
 
@@ -37,23 +36,28 @@ def _sign(v: float) -> float:
     return 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
 
 
-class FrictionModel(Protocol):
-    # ∂F/∂v that a plant may treat implicitly (the stiff damping in the bristle law).
-    implicit_damping: float
+class FrictionModel:
+    """The base of every model. A base class rather than a Protocol: compiled
+    (tools/build_native.py), a plant's ten `step` calls a cycle are then direct C calls with
+    unboxed floats instead of Python method calls."""
+
+    def __init__(self) -> None:
+        # ∂F/∂v that a plant may treat implicitly (the stiff damping in the bristle law).
+        self.implicit_damping = 0.0
 
     def reset(self, velocity: float) -> None:
         """Put the state where a long run at this constant velocity would leave it."""
+        raise NotImplementedError
 
     def step(self, v: float, h: float, stop_force: float, injection: float = 0.0) -> float:
         """Advance over h with v held; return the friction force over the step.
 
         `injection` is added to every bristle rate: an observer's correction term (0 in a
         plant)."""
+        raise NotImplementedError
 
 
-class NoFriction:
-    implicit_damping = 0.0
-
+class NoFriction(FrictionModel):
     def reset(self, velocity: float) -> None:
         pass
 
@@ -61,16 +65,15 @@ class NoFriction:
         return 0.0
 
 
-class StaticFriction:
+class StaticFriction(FrictionModel):
     """Coulomb + viscous + Stribeck, F = sgn(v)·g(v) + σ2·v, with Karnopp stiction.
 
     At rest (or about to cross zero within the step) the contact holds any force up to Fs;
     beyond that it breaks away.
     """
 
-    implicit_damping = 0.0
-
     def __init__(self, p: FrictionParams) -> None:
+        super().__init__()
         self.fs, self.fc, self.vs, self.sigma2 = p.fs, p.fc, p.vs, p.sigma2
 
     def reset(self, velocity: float) -> None:
@@ -87,10 +90,11 @@ class StaticFriction:
         return sliding
 
 
-class LuGreFriction:
+class LuGreFriction(FrictionModel):
     """LuGre: ż = v − σ0·|v|/g(v)·z, F = σ0·z + σ1·ż + σ2·v (ż averaged over the step)."""
 
     def __init__(self, p: FrictionParams) -> None:
+        super().__init__()
         self.fs, self.fc, self.vs = p.fs, p.fc, p.vs
         self.sigma0, self.sigma1, self.sigma2 = p.sigma0, p.sigma1, p.sigma2
         self.implicit_damping = p.sigma1 + p.sigma2
@@ -121,7 +125,7 @@ class LuGreFriction:
         return sigma0 * z1 + self.sigma1 * (z1 - z0) / h + self.sigma2 * v
 
 
-class GmsFriction:
+class GmsFriction(FrictionModel):
     """Generalised Maxwell-slip: N elements, each stuck (ż = v) or slipping toward α·g(v)/k.
 
     An element slips once its spring force reaches α_i·g(v) and sticks again only when the
@@ -130,6 +134,7 @@ class GmsFriction:
     """
 
     def __init__(self, p: FrictionParams) -> None:
+        super().__init__()
         self.fs, self.fc, self.vs, self.sigma2 = p.fs, p.fc, p.vs, p.sigma2
         g = p.gms
         n = g.elements
