@@ -59,8 +59,11 @@ class EchoHardware:
 
 
 class Rows:
+    """What a loop recorded: its cycle rows and its events."""
+
     def __init__(self) -> None:
         self.rows: list[tuple[float, ...]] = []
+        self.events: list[tuple[float, str, str, str]] = []
 
     def push(self, *values: float) -> bool:
         self.rows.append(values)
@@ -69,7 +72,6 @@ class Rows:
 
 def _loop(hw: EchoHardware, clock: object = None, **kw: object) -> tuple[ControlLoop, Rows]:
     rows = Rows()
-    events: list[tuple[float, str, str, str]] = []
     loop = ControlLoop(
         hw,
         PIController({"kp": 2.0, "ki": 10.0, "output_limit": 5.0}),
@@ -79,10 +81,9 @@ def _loop(hw: EchoHardware, clock: object = None, **kw: object) -> tuple[Control
         0.01,
         output_limit=5.0,
         cycle_sink=rows,
-        events=lambda *e: events.append(e),
+        events=lambda *e: rows.events.append(e),
         **kw,
     )  # type: ignore[arg-type]
-    loop.events_seen = events  # type: ignore[attr-defined]
     return loop, rows
 
 
@@ -106,7 +107,7 @@ def test_lost_feedback_holds_the_command_then_stops_safely() -> None:
     assert stats.lost_feedback == 3 and stats.cycles == 5  # the 4th in a row stops it
     assert "no valid feedback for 4 cycles" in stats.stop_reason and stats.safe_stop
     assert [r[9] for r in rows.rows] == [0, 0, 1, 1, 1]  # the status column
-    warnings = [e for e in loop.events_seen if e[2] == "lost_feedback"]  # type: ignore[attr-defined]
+    warnings = [e for e in rows.events if e[2] == "lost_feedback"]
     assert len(warnings) == 1  # rate-limited to one per second
 
 
@@ -181,10 +182,10 @@ def test_commands_the_bus_refuses_are_tolerated_then_stop() -> None:
 
 def test_the_slew_limit_acts_and_says_so() -> None:
     hw = EchoHardware(velocity=0.0)
-    loop, _ = _loop(hw, safety=SafetyConfig(slew_limit=10.0))  # 0.1 per 10 ms cycle
+    loop, rows = _loop(hw, safety=SafetyConfig(slew_limit=10.0))  # 0.1 per 10 ms cycle
     loop.run(5)
     assert hw.writes == pytest.approx([0.1, 0.2, 0.3, 0.4, 0.5])  # PI asks for 2.0 and more
-    limits = [e for e in loop.events_seen if e[2] == "limit"]  # type: ignore[attr-defined]
+    limits = [e for e in rows.events if e[2] == "limit"]
     assert len(limits) == 1  # rate-limited warning
 
 
