@@ -24,6 +24,7 @@ from rtctl.protocol.codec import (
     NODE_OPERATIONAL,
     NODE_STOPPED,
     TestbedProtocol,
+    payload,
     set_payload,
 )
 
@@ -223,7 +224,7 @@ class CanServoDriver:
             return 0
         p = self.protocol
         if fid == self._feedback_id:
-            values = p.feedback.unpack(msg.data)
+            values = p.feedback.unpack(payload(msg))
             if values is None:
                 self.counters.malformed_frames += 1
                 return 0
@@ -240,7 +241,7 @@ class CanServoDriver:
             self._take_feedback(values[1], values[2])
             return 1
         if fid == self._status_id:
-            status = p.status.unpack(msg.data)
+            status = p.status.unpack(payload(msg))
             if status is None:
                 self.counters.malformed_frames += 1
                 return 0
@@ -253,7 +254,7 @@ class CanServoDriver:
             self._sample_stamp = status[6]
             return 2
         if fid == self._servo_heartbeat_id:
-            beat = p.servo_heartbeat.unpack(msg.data)
+            beat = p.servo_heartbeat.unpack(payload(msg))
             if beat is None:
                 self.counters.malformed_frames += 1
             else:
@@ -307,4 +308,6 @@ class CanServoDriver:
 
     def _log(self, msg: can.Message, direction: int) -> None:
         assert self.frame_sink is not None
-        self.frame_sink.push(self.now(), msg.arbitration_id, msg.dlc, direction, bytes(msg.data))
+        self.frame_sink.push(
+            self.now(), msg.arbitration_id, msg.dlc, direction, bytes(payload(msg))
+        )

@@ -34,6 +34,7 @@ from rtctl.protocol.codec import (
     FAULT_OVERCURRENT,
     NODE_OPERATIONAL,
     TestbedProtocol,
+    payload,
     set_payload,
 )
 from sim.faults import FaultInjector
@@ -152,11 +153,11 @@ class SimRigDevice:
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             self.counters.unknown_frames += 1
         elif fid == self._sync_id:
-            values = self.protocol.sync.unpack(msg.data)
+            values = self.protocol.sync.unpack(payload(msg))
             if values is not None:
                 self._on_sync(values[0])
         elif fid == self._command_id:
-            self._on_command(msg.data)
+            self._on_command(payload(msg))
         elif fid != self._controller_heartbeat_id:
             self.counters.unknown_frames += 1
 

@@ -27,6 +27,8 @@ import can
 from can import Message
 from can.bus import BusABC
 
+from rtctl.protocol.codec import payload
+
 # channel -> the buses joined to it
 _channels: dict[Any, list[LockstepBus]] = {}
 
@@ -70,7 +72,7 @@ class LockstepBus(BusABC):
                     msg.is_error_frame,
                     self.channel_id,
                     msg.dlc,
-                    bytearray(msg.data),  # a copy: senders reuse and refill their frames
+                    bytearray(payload(msg)),  # a copy: senders reuse and refill their frames
                     msg.is_fd,
                     is_rx,
                     msg.bitrate_switch,
