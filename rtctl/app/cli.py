@@ -8,6 +8,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from rtctl import native
 from rtctl.app.arguments import (
     ArgumentError,
     OneLineParser,
@@ -393,6 +394,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        native.check_fresh()
         code: int = args.func(args)
     except (ConfigError, ConfigFileError) as exc:
         print(f"rtctl: {exc}", file=sys.stderr)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import orjson
 
-from rtctl import __version__
+from rtctl import __version__, native
 from rtctl.app import realtime
 from rtctl.app.backends import backend_factory
 from rtctl.app.control import ControlServer
@@ -152,6 +152,7 @@ def execute(
     `control`: listen for live changes on this Unix socket (`on_control` is told once it
     listens). However the run ends (completed, a safe stop, a signal, an exception), the
     amplifier is disabled first and the recorder then finishes the file."""
+    native.check_fresh()  # a compiled module older than its source would run old code
     dt = config.period_s
     controller = make_controller(config.controller)  # a bad class stops before anything moves
     feed = (

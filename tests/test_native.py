@@ -1,0 +1,108 @@
+"""The compiled hot path (tools/build_native.py): the same results as the interpreted code,
+and a build older than its source refused.
+
+The rows marked `native` need a build in the tree and RTCTL_TEST_NATIVE=1 (CI builds one and
+runs the whole suite again against it); the rest run everywhere.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from rtctl import native
+from rtctl.errors import RtctlError
+
+needs_build = pytest.mark.skipif(
+    os.environ.get("RTCTL_TEST_NATIVE") != "1",
+    reason="set RTCTL_TEST_NATIVE=1 after python tools/build_native.py",
+)
+
+
+def test_every_hot_path_module_has_a_source_to_compile() -> None:
+    for module in native.HOT_PATH:
+        assert native.source_path(module).is_file(), module
+
+
+def test_a_module_edited_after_the_build_is_stale_and_one_left_alone_is_not() -> None:
+    fresh, edited = native.HOT_PATH[0], native.HOT_PATH[1]
+    built = {fresh: native.source_hash(fresh), edited: "0" * 64}
+    assert native.stale_modules([fresh, edited], built) == [edited]
+    assert native.stale_modules([fresh], {}) == [fresh]  # no manifest: nothing is trusted
+    assert native.stale_modules([], {}) == []  # interpreted: nothing to check
+
+
+def test_a_stale_build_stops_a_run_with_what_to_do(monkeypatch: pytest.MonkeyPatch) -> None:
+    module = "rtctl.core.plant"
+    monkeypatch.setattr(native, "compiled_modules", lambda: [module])
+    monkeypatch.setattr(native, "read_manifest", lambda: {module: "0" * 64})
+    native.check_fresh.cache_clear()
+    try:
+        with pytest.raises(RtctlError, match=r"rtctl/core/plant\.py.*build_native\.py --clean"):
+            native.check_fresh()
+    finally:
+        native.check_fresh.cache_clear()
+
+
+# A run in a fresh interpreter: its figures as exact JSON (floats as hex). With `interpreted`,
+# the import system prefers each .py to the extension beside it.
+_RUN = """
+import dataclasses, importlib.machinery as m, json, sys
+if sys.argv[1] == "interpreted":
+    sys.path_hooks.insert(0, m.FileFinder.path_hook(
+        (m.SourceFileLoader, m.SOURCE_SUFFIXES), (m.ExtensionFileLoader, m.EXTENSION_SUFFIXES),
+        (m.SourcelessFileLoader, m.BYTECODE_SUFFIXES)))
+    sys.path_importer_cache.clear()
+from rtctl import native
+from rtctl.app.run import execute
+from rtctl.config import load_config
+stats = execute(load_config(None, sys.argv[2:]), None, record=False).stats
+row = {  # the figures; the latency histograms are wall-clock, not results
+    k: v.hex() if isinstance(v, float) else v
+    for k, v in dataclasses.asdict(stats).items() if isinstance(v, (int, float, str))
+}
+print(json.dumps({"compiled": native.compiled_modules(), "stats": row}))
+"""
+
+SCENARIOS = {
+    "paper, LuGre": ["duration_s=6"],
+    "GMS, 4 096 counts, model estimator": [
+        "duration_s=6",
+        "observer.kind=gms",
+        "encoder.counts_per_rev=4096",
+        "encoder.velocity_source=model",
+    ],
+    "faults on the bus": [
+        "duration_s=3",
+        "sim.faults.drop_feedback=0.02",
+        "sim.faults.corrupt_feedback=0.01",
+        "sim.faults.seed=3",
+    ],
+}
+
+
+def _run(mode: str, sets: list[str]) -> dict[str, object]:
+    done = subprocess.run(
+        [sys.executable, "-c", _RUN, mode, *sets], capture_output=True, text=True, check=True
+    )
+    result: dict[str, object] = json.loads(done.stdout.splitlines()[-1])
+    return result
+
+
+@needs_build
+def test_the_build_covers_the_whole_hot_path() -> None:
+    assert native.compiled_modules() == list(native.HOT_PATH)
+    native.check_fresh()  # and it is the build of these sources
+
+
+@needs_build
+@pytest.mark.parametrize("sets", SCENARIOS.values(), ids=SCENARIOS.keys())
+def test_compiled_runs_are_bit_identical_to_interpreted_ones(sets: list[str]) -> None:
+    compiled, interpreted = _run("compiled", sets), _run("interpreted", sets)
+    assert compiled["compiled"] == list(native.HOT_PATH)
+    assert interpreted["compiled"] == []
+    assert compiled["stats"] == interpreted["stats"]
