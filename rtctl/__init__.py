@@ -1,6 +1,13 @@
 """rtctl: a fixed-rate velocity controller with friction observers for a DC servo on CAN."""
 
+import os
 from importlib.metadata import PackageNotFoundError, version
+
+if os.environ.get("RTCTL_INTERPRETED") == "1":
+    # Run the hot path's sources even where a compiled build sits beside them (rtctl.native).
+    from rtctl.native import prefer_sources
+
+    prefer_sources()
 
 try:
     __version__ = version("rtctl")

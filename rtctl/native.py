@@ -2,10 +2,10 @@
 whether this process runs them compiled or interpreted.
 
 Compiling changes nothing but speed: the modules are the same typed source, mypyc translates
-it to C, and the C extension sits beside the .py file, where Python's import system prefers it.
-A compiled module whose source has changed since it was built would silently run the old
-code, so the build records each source's hash and `check_fresh` refuses a stale build with
-what to do about it.
+it to C, and the C extension sits beside the .py file, where Python's import system prefers it
+(RTCTL_INTERPRETED=1 runs the sources anyway, to compare). A compiled module whose source has
+changed since it was built would silently run the old code, so the build records each
+source's hash and `check_fresh` refuses a stale build with what to do about it.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import hashlib
 import importlib.machinery
 import importlib.util
 import json
+import sys
 from pathlib import Path
 
 from rtctl.errors import RtctlError
@@ -48,6 +49,22 @@ MANIFEST = ROOT / "build" / "native-manifest.json"
 
 class StaleBuildError(RtctlError):
     """A compiled module is older than its source."""
+
+
+def prefer_sources() -> None:
+    """From now on, import a module's .py where a compiled extension sits beside it: the
+    interpreted hot path without removing the build (RTCTL_INTERPRETED=1 does this as rtctl
+    is imported). Modules imported already stay as they are."""
+    m = importlib.machinery
+    sys.path_hooks.insert(
+        0,
+        m.FileFinder.path_hook(
+            (m.SourceFileLoader, m.SOURCE_SUFFIXES),
+            (m.ExtensionFileLoader, m.EXTENSION_SUFFIXES),
+            (m.SourcelessFileLoader, m.BYTECODE_SUFFIXES),
+        ),
+    )
+    sys.path_importer_cache.clear()
 
 
 def source_path(module: str) -> Path:

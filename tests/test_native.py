@@ -48,19 +48,14 @@ def test_a_stale_build_stops_a_run_with_what_to_do(monkeypatch: pytest.MonkeyPat
         native.check_fresh.cache_clear()
 
 
-# A run in a fresh interpreter: its figures as exact JSON (floats as hex). With `interpreted`,
-# the import system prefers each .py to the extension beside it.
+# A run in a fresh interpreter: its figures as exact JSON (floats as hex). Interpreted
+# (RTCTL_INTERPRETED=1), the import system prefers each .py to the extension beside it.
 _RUN = """
-import dataclasses, importlib.machinery as m, json, sys
-if sys.argv[1] == "interpreted":
-    sys.path_hooks.insert(0, m.FileFinder.path_hook(
-        (m.SourceFileLoader, m.SOURCE_SUFFIXES), (m.ExtensionFileLoader, m.EXTENSION_SUFFIXES),
-        (m.SourcelessFileLoader, m.BYTECODE_SUFFIXES)))
-    sys.path_importer_cache.clear()
+import dataclasses, json, sys
 from rtctl import native
 from rtctl.app.run import execute
 from rtctl.config import load_config
-stats = execute(load_config(None, sys.argv[2:]), None, record=False).stats
+stats = execute(load_config(None, sys.argv[1:]), None, record=False).stats
 row = {  # the figures; the latency histograms are wall-clock, not results
     k: v.hex() if isinstance(v, float) else v
     for k, v in dataclasses.asdict(stats).items() if isinstance(v, (int, float, str))
@@ -86,8 +81,9 @@ SCENARIOS = {
 
 
 def _run(mode: str, sets: list[str]) -> dict[str, object]:
+    env = {**os.environ, "RTCTL_INTERPRETED": "1" if mode == "interpreted" else "0"}
     done = subprocess.run(
-        [sys.executable, "-c", _RUN, mode, *sets], capture_output=True, text=True, check=True
+        [sys.executable, "-c", _RUN, *sets], capture_output=True, text=True, check=True, env=env
     )
     result: dict[str, object] = json.loads(done.stdout.splitlines()[-1])
     return result

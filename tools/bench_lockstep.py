@@ -11,14 +11,23 @@ counted: it overlaps nothing and is paid once per run).
 
 `--compare` instead runs the default and the default with the settings given, logging off,
 alternating, and prints what the settings cost a cycle (e.g. an estimator's share).
+
+`--builds` runs the hot path compiled (tools/build_native.py) and interpreted
+(RTCTL_INTERPRETED=1) side by side, each run a fresh process, alternating, logging off:
+
+    python tools/build_native.py && python tools/bench_lockstep.py --builds --repeats 5
 """
 
 from __future__ import annotations
 
 import argparse
 import cProfile
+import json
+import os
 import pstats
 import statistics
+import subprocess
+import sys
 import tempfile
 from collections import defaultdict
 from pathlib import Path
@@ -95,13 +104,45 @@ def compare(duration: float, repeats: int, sets: list[str]) -> None:
     print(f"  difference         : {med(diffs):+6.2f} µs a cycle (median of the paired runs)")
 
 
+def compare_builds(duration: float, repeats: int) -> None:
+    from rtctl import native
+
+    if not native.compiled_modules():
+        sys.exit("--builds: no compiled hot path here; run python tools/build_native.py first")
+    rates: dict[str, list[float]] = {"interpreted": [], "compiled": []}
+    for _ in range(repeats):
+        for build in rates:
+            env = {**os.environ, "RTCTL_INTERPRETED": "1" if build == "interpreted" else "0"}
+            cmd = [sys.executable, __file__, "--one", "--duration", str(duration)]
+            done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+            rates[build].append(json.loads(done.stdout)["off"])
+    med = statistics.median
+    print(f"paper scenario, lockstep, logging off, {duration:g} s, median of {repeats}:")
+    for build, values in rates.items():
+        each = " / ".join(f"{v:.1f}" for v in values)
+        print(
+            f"  {build:<11}: {med(values):5.1f}x real time, {1e3 / med(values):5.1f} µs a cycle"
+            f"  ({each})"
+        )
+    print(f"  compiled / interpreted: {med(rates['compiled']) / med(rates['interpreted']):.2f}x")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=20.0)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--profile", action="store_true")
     parser.add_argument("--compare", action="append", metavar="KEY=VALUE")
+    parser.add_argument("--builds", action="store_true", help="compiled against interpreted")
+    parser.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.one:  # one run logging off, for --builds: its rate as JSON
+        with tempfile.TemporaryDirectory() as tmp:
+            print(json.dumps({"off": one(args.duration, False, Path(tmp) / "x.mcap")[0]}))
+        return
+    if args.builds:
+        compare_builds(args.duration, args.repeats)
+        return
     if args.compare:
         compare(args.duration, args.repeats, args.compare)
         return
@@ -115,7 +156,10 @@ def main() -> None:
             off_loop.append(one(args.duration, False, out)[0])
             floor.append(one(args.duration, False, out, "backend=direct")[0])
     med = statistics.median
-    print(f"paper scenario, lockstep, {args.duration:g} s simulated, median of {args.repeats}:")
+    from rtctl import native
+
+    print(f"paper scenario, lockstep, {args.duration:g} s simulated, median of {args.repeats}")
+    print(f"({native.describe()}):")
     print(f"  logging on : {med(on_loop):5.1f}x real time (loop), {med(on_end):5.1f}x (end to end)")
     print(f"  logging off: {med(off_loop):5.1f}x real time")
     print(f"  floor      : {med(floor):5.1f}x real time (backend direct: no CAN, logging off)")
