@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from typing import Final
 
 import can
 
@@ -28,13 +29,12 @@ from rtctl.protocol.codec import (
     set_payload,
 )
 
-# Module constants: an enum member is an attribute lookup on its class at each return.
-_OK, _NO_FEEDBACK, _INACTIVE, _BUS_ERROR = (
-    Status.OK,
-    Status.NO_FEEDBACK,
-    Status.INACTIVE,
-    Status.BUS_ERROR,
-)
+# Module constants: an enum member is an attribute lookup on its class at each return, and
+# Final makes a constant a C static once compiled (tools/build_native.py).
+_OK: Final = Status.OK
+_NO_FEEDBACK: Final = Status.NO_FEEDBACK
+_INACTIVE: Final = Status.INACTIVE
+_BUS_ERROR: Final = Status.BUS_ERROR
 
 
 class CanServoDriver:

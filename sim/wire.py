@@ -62,23 +62,7 @@ class LockstepBus(BusABC):
             raise can.CanOperationError("Cannot operate on a closed bus")
         timestamp = time.time()
         for queue, is_rx in self._targets:
-            # Positional: python-can's constructor with twelve keywords costs twice as much.
-            queue.append(
-                Message(
-                    timestamp,
-                    msg.arbitration_id,
-                    msg.is_extended_id,
-                    msg.is_remote_frame,
-                    msg.is_error_frame,
-                    self.channel_id,
-                    msg.dlc,
-                    bytearray(payload(msg)),  # a copy: senders reuse and refill their frames
-                    msg.is_fd,
-                    is_rx,
-                    msg.bitrate_switch,
-                    msg.error_state_indicator,
-                )
-            )
+            queue.append(_snapshot(msg, timestamp, self.channel_id, is_rx))
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         """The next frame that passes the filters, or None at once if there is none."""
@@ -99,6 +83,27 @@ class LockstepBus(BusABC):
             _route(self._members)
             if not self._members:
                 _channels.pop(self.channel_id, None)
+
+
+def _snapshot(msg: can.Message, timestamp: float, channel: Any, is_rx: bool) -> can.Message:
+    """A receiver's own copy of `msg`, sharing nothing mutable with it: senders reuse and refill
+    their frames. Every slot of python-can's Message is set here, without its constructor: the
+    constructor's keyword handling and checks, run four times a cycle, cost more than the
+    copy (tests/test_wire.py holds that every slot arrives)."""
+    copy: can.Message = Message.__new__(Message)
+    copy.timestamp = timestamp
+    copy.arbitration_id = msg.arbitration_id
+    copy.is_extended_id = msg.is_extended_id
+    copy.is_remote_frame = msg.is_remote_frame
+    copy.is_error_frame = msg.is_error_frame
+    copy.channel = channel
+    copy.dlc = msg.dlc
+    copy.data = bytearray(payload(msg))
+    copy.is_fd = msg.is_fd
+    copy.is_rx = is_rx
+    copy.bitrate_switch = msg.bitrate_switch
+    copy.error_state_indicator = msg.error_state_indicator
+    return copy
 
 
 def _route(members: list[LockstepBus]) -> None:

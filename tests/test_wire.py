@@ -72,6 +72,30 @@ def test_each_receiver_gets_a_snapshot_the_sender_cannot_change(channel: str) ->
         assert got_b.dlc == 3 and not got_b.is_extended_id
 
 
+def test_every_slot_of_a_frame_arrives(channel: str) -> None:
+    """The wire copies a frame slot by slot, not through Message's constructor: a slot a later
+    python-can adds, or one the copy forgets, would arrive unset."""
+    slots = [s for s in can.Message.__slots__ if not s.startswith("__")]
+    with LockstepBus(channel) as a, LockstepBus(channel) as b:
+        sent = can.Message(
+            timestamp=1.0,
+            arbitration_id=0x123,
+            is_extended_id=False,
+            data=b"\x01\x02",
+            is_fd=True,
+            bitrate_switch=True,
+            error_state_indicator=True,
+        )
+        a.send(sent)
+        got = b.recv(0.0)
+        assert got is not None
+        for slot in slots:
+            getattr(got, slot)  # set: an unset slot raises AttributeError
+        differ = {s for s in slots if getattr(got, s) != getattr(sent, s)}
+        assert differ == {"timestamp", "channel"}  # stamped and named by the wire
+        assert got.is_rx and got.channel == channel and got.timestamp > 1.0
+
+
 def test_flags_cross_the_wire(channel: str) -> None:
     with LockstepBus(channel) as a, LockstepBus(channel) as b:
         a.send(can.Message(is_error_frame=True))

@@ -15,6 +15,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Final
 
 from rtctl.config import SafetyConfig
 from rtctl.core.amplifier import AmplifierHandshake, Phase
@@ -35,9 +36,13 @@ EventSink = Callable[[float, str, str, str], None]
 # (t, cycle, key, old, new, source, received_t): one setting changed while running.
 ParamSink = Callable[[float, int, str, object, object, str, "float | None"], None]
 # Module constants: an enum member is an attribute lookup on its class at each use.
-_OK, _ENABLED, _RUNNING = Status.OK, Phase.ENABLED, Phase.RUNNING
-_WAITING, _STOP = Phase.WAITING, Phase.STOP
-WARN_INTERVAL_S = 1.0  # at most one warning of a kind per second
+# Final: compiled (tools/build_native.py), a constant is a C static, not a lookup per use.
+_OK: Final = Status.OK
+_ENABLED: Final = Phase.ENABLED
+_RUNNING: Final = Phase.RUNNING
+_WAITING: Final = Phase.WAITING
+_STOP: Final = Phase.STOP
+WARN_INTERVAL_S: Final = 1.0  # at most one warning of a kind per second
 
 
 @dataclass

@@ -4,7 +4,9 @@ recording a sample is an index and an increment."""
 
 from __future__ import annotations
 
-BINS = 20000  # µs
+from typing import Final
+
+BINS: Final = 20000  # µs
 
 
 class LatencyHistogram:

@@ -18,7 +18,7 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Final
 
 from rtctl.config.shipped import config_dir
 from rtctl.errors import ProtocolError
@@ -229,16 +229,22 @@ REQUIRED = {
 }
 
 # Amplifier states as the DBC's VAL_ table names them.
-AMP_DISABLED, AMP_ENABLED, AMP_FAULT = 0, 1, 2
+# (Final: compiled, they are literals in the code that uses them.)
+AMP_DISABLED: Final = 0
+AMP_ENABLED: Final = 1
+AMP_FAULT: Final = 2
 # Amplifier fault codes (AmplifierStatus.FaultCode).
-FAULT_NONE, FAULT_COMMAND_TIMEOUT, FAULT_OVERCURRENT = 0, 1, 2
+FAULT_NONE: Final = 0
+FAULT_COMMAND_TIMEOUT: Final = 1
+FAULT_OVERCURRENT: Final = 2
 FAULT_NAMES = {
     FAULT_NONE: "none",
     FAULT_COMMAND_TIMEOUT: "command timeout",
     FAULT_OVERCURRENT: "overcurrent",
 }
 # Heartbeat states.
-NODE_OPERATIONAL, NODE_STOPPED = 1, 2
+NODE_OPERATIONAL: Final = 1
+NODE_STOPPED: Final = 2
 
 
 class TestbedProtocol:

@@ -29,12 +29,15 @@ def module_source(protocol: TestbedProtocol) -> str:
         "uses a function here only for the frame layout its fingerprint names.",
         '"""',
         "",
+        "from typing import Final",
+        "",
         "from rtctl.protocol.crc import chunk_tables",
         "",
+        "# Final: compiled, each table is a C static rather than a lookup per use.",
     ]
-    for nbytes in sorted({int(name[3:].split("_")[0]) for name in tables}):
-        names = sorted(n for n in tables if n.startswith(f"CRC{nbytes}_"))
-        lines.append(f"{', '.join(names)} = chunk_tables({nbytes})")
+    for name in tables:
+        nbytes, j = (int(part) for part in name[3:].split("_"))
+        lines.append(f"{name}: Final = chunk_tables({nbytes})[{j}]")
     lines += ["", "FINGERPRINTS: dict[str, str] = {"]
     lines += [f"    {f.name!r}: {f.fingerprint!r}," for f in layouts]
     lines += ["}", ""]
