@@ -7,6 +7,7 @@ from the sweep's own "N run ... s (R runs/s)" line (what a user sees). Printed p
 as medians, with the ratios the issue asks for.
 
     python tools/bench_sweep.py [--rounds 3] [--jobs 2] [--spec SPEC.yaml]
+    RTCTL_INTERPRETED=1 python tools/bench_sweep.py   # with a compiled build: the sources
 """
 
 from __future__ import annotations
@@ -50,6 +51,9 @@ def main() -> None:
         f"local --jobs {args.jobs}": ["--jobs", str(args.jobs)],
         f"ray --jobs {args.jobs}": ["--engine", "ray", "--jobs", str(args.jobs)],
     }
+    from rtctl import native
+
+    print(native.describe())  # RTCTL_INTERPRETED=1 passes to the sweeps, and so to their workers
     rates: dict[str, list[float]] = {name: [] for name in variants}
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)

@@ -29,6 +29,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from rtctl import native
 from rtctl.app.run import RunResult, execute
 from rtctl.config import RunConfig, load_config
 from rtctl.core.timing import LatencyHistogram
@@ -219,6 +220,7 @@ def run_bench(seconds: float, repeats: int, out: Path, with_stress: bool) -> dic
             "python": platform.python_version(),
             "kernel": platform.release(),
             "processor": platform.processor(),
+            "hot_path": native.describe(),  # compiled (tools/build_native.py) or not
         },
         "seconds": seconds,
     }
@@ -297,6 +299,7 @@ def host_kind(wake: dict[str, Any]) -> str:
 def print_table(r: dict[str, Any]) -> None:
     m = r["machine"]
     print(f"\nmachine: {m['cpus']} CPUs, Linux {m['kernel']}, Python {m['python']}")
+    print(f"build: {m.get('hot_path', 'hot path interpreted')}")
     print("\n1. wake latency at 1 kHz, µs (rtctl: simulated rig over CAN, logging on)")
     print(f"  {'':<44} {'p50':>7} {'p99':>8} {'p99.9':>8} {'max':>9}")
     for name, w in r["wake_latency_us"].items():
