@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from scipy import integrate, linalg, signal
 
 from rtctl.config import ReferenceConfig
@@ -140,3 +142,37 @@ def test_simple_references() -> None:
     )
     levels = [steps.next() for _ in range(12)]
     assert levels == [0.2] * 5 + [-0.2] * 5 + [0.2] * 2
+
+
+@given(
+    pole=st.floats(-0.9999, 0.9999),
+    state=st.floats(-1e3, 1e3),
+    drive=st.lists(st.floats(-1e6, 1e6), min_size=1, max_size=300),  # a block is never empty
+)
+def test_the_first_order_section_is_scipys_lfilter_bit_for_bit(
+    pole: float, state: float, drive: list[float]
+) -> None:
+    from rtctl.core.references import first_order_section
+
+    ours, ours_next = first_order_section(pole, drive, state)
+    theirs, theirs_next = signal.lfilter(
+        [0.0, 1.0], [1.0, -pole], np.array(drive, dtype=float), zi=[state]
+    )
+    assert [v.hex() for v in ours] == [float(v).hex() for v in theirs]
+    assert ours_next.hex() == float(theirs_next[0]).hex()
+
+
+def test_a_run_does_not_import_scipy_signal() -> None:
+    """scipy.signal takes 0.7 s to import: a run's start (a sweep worker's) must not pay it."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from rtctl.app.run import execute\n"
+        "from rtctl.config import load_config\n"
+        "execute(load_config(None, ['duration_s=0.05']), None, record=False)\n"
+        "print('scipy.signal' in sys.modules)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.split()[-1] == "False"

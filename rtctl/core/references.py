@@ -14,7 +14,7 @@ t = 0 is not special.
 Why not `cont2discrete` and `lfilter` on the transfer function: a quadruple pole at
 z = e^(−a·h) ≈ 0.9998 makes the expanded polynomial so ill-conditioned at h = 1 ms that the
 output variance comes out 14 % low. Here every recursion is a first-order section with the
-exact pole, which `lfilter` runs in C without loss.
+exact pole (`first_order_section`, lfilter's arithmetic) without loss.
 """
 
 from __future__ import annotations
@@ -108,11 +108,24 @@ def _scaled_cholesky(cov: np.ndarray, scale: np.ndarray) -> np.ndarray:
     return factor
 
 
+def first_order_section(pole: float, drive: list[float], state: float) -> tuple[list[float], float]:
+    """x_{k+1} = pole·x_k + u_k over `drive` from x_0 = `state`: the outputs and the next
+    state. It is scipy's `lfilter([0, 1], [1, -pole], drive, zi=[state])` in lfilter's own
+    arithmetic (transposed direct form II: y = z + b0·u, z = b1·u − a1·y), so the outputs are
+    bit for bit scipy's (tests/test_references.py) without importing scipy.signal, which
+    takes 0.7 s of every process's start (a sweep worker's, a short run's)."""
+    b0, b1, a1 = 0.0, 1.0, -pole
+    z = state
+    out = [0.0] * len(drive)
+    for k, u in enumerate(drive):
+        y = z + b0 * u
+        z = b1 * u - a1 * y
+        out[k] = y
+    return out, z
+
+
 class FilteredNoise:
     def __init__(self, seed: int, dt: float) -> None:
-        from scipy import signal
-
-        self._lfilter = signal.lfilter
         ad, qd = exact_discretisation(dt)
         self._pole = math.exp(-NOISE_POLE * dt)
         # Ad is lower triangular: row i feeds x_i from x_0..x_{i-1} (off-diagonal) and itself.
@@ -122,24 +135,21 @@ class FilteredNoise:
         self._rng = np.random.default_rng(seed)
         p_inf = stationary_covariance()
         x0 = _scaled_cholesky(p_inf, np.sqrt(np.diag(p_inf))) @ self._rng.standard_normal(ORDER)
-        # lfilter state of each first-order section x_{k+1} = p·x_k + u_k, b = [0, 1]:
-        # its zi is the section's next output, i.e. the current state.
-        self._zi = [np.array([x]) for x in x0]
+        # The state of each first-order section x_{k+1} = p·x_k + u_k: its next output.
+        self._zi = [float(x) for x in x0]
         self._buffer = self._block()
         self._index = 0
 
     def _block(self) -> list[float]:
         eta = self._noise_factor @ self._rng.standard_normal((ORDER, BLOCK))
-        b = np.array([0.0, 1.0])
-        a = np.array([1.0, -self._pole])
         states: list[np.ndarray] = []
         for i in range(ORDER):
             drive = eta[i].copy()
             for j in range(i):
                 # x_{i,k+1} also gets Ad[i, j]·x_{j,k}: the earlier states at step k.
                 drive += self._feed[i, j] * states[j]
-            x, self._zi[i] = self._lfilter(b, a, drive, zi=self._zi[i])
-            states.append(x)
+            x, self._zi[i] = first_order_section(self._pole, drive.tolist(), self._zi[i])
+            states.append(np.array(x))
         y = self._c @ np.vstack(states)
         values: list[float] = y.tolist()
         return values
