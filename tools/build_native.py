@@ -1,7 +1,7 @@
 """Compile the hot path (rtctl.native.HOT_PATH) to C with mypyc, in place.
 
     pip install -e '.[native]'        # mypy (mypyc) and setuptools; also needs a C compiler
-    python tools/build_native.py      # about a minute; then every rtctl command uses it
+    python tools/build_native.py      # under a minute; then every rtctl command uses it
     python tools/build_native.py --clean
 
 The same typed source, compiled: results are bit-identical to the interpreted run (tests/
@@ -47,6 +47,8 @@ def build() -> None:
         sys.exit("build_native: needs mypy and setuptools: pip install -e '.[native]'")
     clean()
     sources = [str(source_path(m).relative_to(ROOT)) for m in HOT_PATH]
+    # Hashed before compiling: a source edited while the build runs is then stale, not trusted.
+    hashes = {m: source_hash(m) for m in HOT_PATH}
     with tempfile.TemporaryDirectory() as tmp:
         setup(
             name="rtctl-native",
@@ -56,7 +58,7 @@ def build() -> None:
             ext_modules=mypycify(sources, opt_level="3", target_dir=str(Path(tmp) / "c")),
         )
     MANIFEST.parent.mkdir(exist_ok=True)
-    MANIFEST.write_text(json.dumps({m: source_hash(m) for m in HOT_PATH}, indent=1) + "\n")
+    MANIFEST.write_text(json.dumps(hashes, indent=1) + "\n")
     print(f"compiled {len(HOT_PATH)} modules; {len(built_files())} extensions in the tree")
 
 
