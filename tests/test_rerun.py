@@ -136,6 +136,7 @@ HEADLESS = shutil.which("Xvfb") is not None and any(
 
 @pytest.mark.skipif(not HEADLESS, reason="needs Xvfb and mesa-vulkan-drivers (lavapipe)")
 def test_viewer_shows_the_plots_headless(tmp_path: Path) -> None:
+    import rerun as rr
     import rerun.experimental as rx
     from matplotlib import image
 
@@ -170,7 +171,9 @@ def test_viewer_shows_the_plots_headless(tmp_path: Path) -> None:
                 time.sleep(0.5)
         replay(GOLDEN, Connect(url))
         time.sleep(3)
-        png = rx.ViewerClient(url).take_screenshot()
+        # rerun.Viewer where the SDK has it (0.46 on); ViewerClient, its older name, before.
+        client = rr.Viewer(url) if hasattr(rr, "Viewer") else rx.ViewerClient(url)
+        png = client.take_screenshot()
         shot = tmp_path / "viewer.png"
         shot.write_bytes(png)
         pixels = image.imread(shot)[..., :3]

@@ -55,7 +55,7 @@ def chunk_tables(nbytes: int) -> tuple[bytes, ...]:
         low = singles[position]
         if position + 1 < nbytes:
             high = singles[position + 1]
-            tables.append(bytes(low[x & 0xFF] ^ high[x >> 8] for x in range(65536)))
+            tables.append(bytes([low[x & 0xFF] ^ high[x >> 8] for x in range(65536)]))
         else:
             tables.append(bytes(low))
     return tuple(tables)
