@@ -95,15 +95,14 @@ class FrameLayout:
 
     def _crc_expression(self) -> str:
         """The frame's CRC from `word` (its bytes but the checksum's, as a little-endian
-        integer) as one expression of lookups in the module's `CRC{n}_{j}` tables
-        (rtctl.protocol.crc.chunk_tables of n bytes)."""
+        integer) as one expression of lookups in the tables `crc_tables` names."""
         nbytes = self.length - 1
         constant = register_after_zeros(self._id_crc, nbytes) ^ 0xFF
         terms = [str(constant)]
-        for j in range(len(chunk_tables(nbytes))):
+        for j, name in enumerate(self.crc_tables()):
             mask = 0xFFFF if 2 * j + 1 < nbytes else 0xFF
             shift = f"(word >> {16 * j})" if j else "word"
-            terms.append(f"CRC{nbytes}_{j}[{shift} & {mask}]")
+            terms.append(f"{name}[{shift} & {mask}]")
         return " ^ ".join(terms)
 
     def source(self) -> str:
@@ -165,12 +164,13 @@ class FrameLayout:
         unpack.append(f"    return ({', '.join(outs)},)")
         return "\n".join(pack) + "\n\n\n" + "\n".join(unpack) + "\n"
 
-    def crc_tables(self) -> dict[str, bytes]:
-        """The tables `source()` reads, by name."""
+    def crc_tables(self) -> dict[str, tuple[int, int]]:
+        """The tables `source()` reads, in order: name -> (n, j), table j of
+        rtctl.protocol.crc.chunk_tables(n)."""
         if not self.has_checksum:
             return {}
         n = self.length - 1
-        return {f"CRC{n}_{j}": table for j, table in enumerate(chunk_tables(n))}
+        return {f"CRC{n}_{j}": (n, j) for j in range(len(chunk_tables(n)))}
 
     def _compile(
         self,
@@ -184,7 +184,9 @@ class FrameLayout:
                 getattr(testbed_codecs, f"pack_{self.name}"),
                 getattr(testbed_codecs, f"unpack_{self.name}"),
             )
-        namespace: dict[str, Any] = dict(self.crc_tables())
+        namespace: dict[str, Any] = {
+            name: chunk_tables(n)[j] for name, (n, j) in self.crc_tables().items()
+        }
         exec(
             compile(self.source(), f"<rtctl/protocol/codec.py codec {self.name}>", "exec"),
             namespace,

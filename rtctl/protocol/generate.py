@@ -20,7 +20,7 @@ MODULE = Path(__file__).with_name("testbed_codecs.py")
 
 def module_source(protocol: TestbedProtocol) -> str:
     layouts = sorted(protocol.frames.values(), key=lambda f: f.frame_id)
-    tables = sorted({name for f in layouts for name in f.crc_tables()})
+    tables = sorted({table for f in layouts for table in f.crc_tables().items()})
     lines = [
         f'"""The test-bed protocol\'s codecs, generated from its DBC (VERSION rtctl-testbed-'
         f"{protocol.version}).",
@@ -35,8 +35,7 @@ def module_source(protocol: TestbedProtocol) -> str:
         "",
         "# Final: compiled, each table is a C static rather than a lookup per use.",
     ]
-    for name in tables:
-        nbytes, j = (int(part) for part in name[3:].split("_"))
+    for name, (nbytes, j) in tables:
         lines.append(f"{name}: Final = chunk_tables({nbytes})[{j}]")
     lines += ["", "FINGERPRINTS: dict[str, str] = {"]
     lines += [f"    {f.name!r}: {f.fingerprint!r}," for f in layouts]
