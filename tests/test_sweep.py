@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -14,10 +15,11 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
+from rtctl.app.cli import main
 from rtctl.app.run import execute
 from rtctl.app.sweep import plan, read_results, sweep
 from rtctl.app.sweep_engines import METRICS, Engine, LocalEngine, make_engine
-from rtctl.errors import ConfigError
+from rtctl.errors import ConfigError, ConfigFileError
 
 
 def spec(tmp_path: Path, text: str, name: str = "spec.yaml") -> Path:
@@ -211,6 +213,25 @@ def test_the_ray_engine_gives_the_local_engine_s_figures_bit_for_bit(
             assert row[metric] == tables["local"][rid][metric], (rid, metric)
 
 
+def test_an_address_where_nothing_listens_is_a_one_line_error_before_anything_is_written(
+    tmp_path: Path,
+) -> None:
+    with socket.socket() as probe:  # a port that was free a moment ago: nothing listens
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    path = spec(tmp_path, "set: {duration_s: 0.3}\nseeds: 1\n")
+    for address in (f"127.0.0.1:{port}", f"ray://127.0.0.1:{port}"):
+        with pytest.raises(ConfigFileError, match=f"--address {address}: nothing answers"):
+            make_engine("ray", 2, address)
+        out = tmp_path / "out"
+        code = main(
+            ["sweep", str(path), "--out", str(out), "--engine", "ray", "--address", address]
+        )
+        assert code == 2 and not out.exists()
+    with pytest.raises(ConfigFileError, match="expected auto, HOST:PORT or ray://HOST:PORT"):
+        make_engine("ray", 2, "headnode")
+
+
 def test_rtctl_sweep_joins_a_running_ray_cluster_with_address_auto(tmp_path: Path) -> None:
     """`ray start --head` as a user would, then the CLI with `--engine ray --address auto`:
     the rows come from the cluster, and the sweep leaves the cluster running."""
@@ -239,6 +260,17 @@ def test_rtctl_sweep_joins_a_running_ray_cluster_with_address_auto(tmp_path: Pat
         assert "on 2 ray worker(s) at auto" in done.stdout
         rows = read_results(out / "results.parquet")
         assert len(rows) == 3 and all(r["status"] == "ok" for r in rows)
+        # Without --address the sweep starts a cluster of its own beside the running one
+        # (a bare ray.init() would join that one and refuse num_cpus), and stops only its own.
+        own = subprocess.run(
+            [*cmd[:-1], str(tmp_path / "own"), "--engine", "ray", "--jobs", "1"],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            env=env,
+        )
+        assert own.returncode == 0, own.stderr
+        assert len(read_results(tmp_path / "own" / "results.parquet")) == 3
         status = subprocess.run(
             [str(ray_cli), "status"], capture_output=True, text=True, timeout=60, env=env
         )

@@ -11,6 +11,7 @@ metrics are bit-identical whichever ran them.
 from __future__ import annotations
 
 import multiprocessing as mp
+import socket
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -126,9 +127,10 @@ class LocalEngine:
 
 @dataclass
 class RayEngine:
-    """One Ray task a run. With no address, a local Ray cluster of `jobs` CPUs for the
-    sweep's lifetime; `auto` or `ray://HOST:PORT` joins a running cluster, whose nodes need
-    rtctl installed (the same version: a run's config is pickled to them)."""
+    """One Ray task a run. With no address, a local Ray cluster of `jobs` CPUs of the
+    sweep's own, for its lifetime (a cluster already running here is left alone); `auto`,
+    HOST:PORT or `ray://HOST:PORT` joins a running cluster, whose nodes need rtctl
+    installed (the same version: a run's config is pickled to them)."""
 
     address: str | None
     jobs: int
@@ -140,8 +142,18 @@ class RayEngine:
         if started_here:
             options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
             if self.address is None:
+                # "local": a cluster of the sweep's own, even where `ray start` left one
+                # running (which a bare ray.init() would join, and refuse num_cpus for).
                 options["num_cpus"] = self.jobs
-            ray.init(address=self.address, **options)
+            try:
+                ray.init(address=self.address or "local", **options)
+            except (ConnectionError, RuntimeError, ValueError) as exc:
+                where = self.address or "a local cluster"
+                first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+                raise ConfigFileError(
+                    f"sweep: --engine ray: cannot start or join {where}: "
+                    f"{type(exc).__name__}: {first}"
+                ) from None
         try:
             # max_retries covers a worker that dies (a system failure); an exception the
             # run raises is not retried (retry_exceptions=False), as on the local engine.
@@ -172,6 +184,28 @@ def import_ray() -> Any:
     return ray
 
 
+def check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """Fail at once on a HOST:PORT (or ray://HOST:PORT) where nothing listens: Ray itself
+    retries such an address for minutes before it gives up. `auto` is Ray's to resolve (it
+    fails fast when no cluster was started here)."""
+    if address == "auto":
+        return
+    hostport = address.removeprefix("ray://")
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise ConfigFileError(
+            f"sweep: --address: expected auto, HOST:PORT or ray://HOST:PORT, found {address!r}"
+        )
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise ConfigFileError(
+            f"sweep: --address {address}: nothing answers there ({reason}); "
+            "start one with `ray start --head`, or pass --address auto for the one started here"
+        ) from None
+
+
 def make_engine(name: str, jobs: int, address: str | None) -> Engine:
     if name == "local":
         if address is not None:
@@ -179,5 +213,7 @@ def make_engine(name: str, jobs: int, address: str | None) -> Engine:
         return LocalEngine(jobs)
     if name == "ray":
         import_ray()  # before anything runs: a missing extra is a one-line error
+        if address is not None:
+            check_reachable(address)
         return RayEngine(address, jobs)
     raise ConfigFileError(f"sweep: --engine: expected local or ray, found {name!r}")
