@@ -162,8 +162,10 @@ def test_the_first_order_section_is_scipys_lfilter_bit_for_bit(
     assert ours_next.hex() == float(theirs_next[0]).hex()
 
 
-def test_a_run_does_not_import_scipy_signal() -> None:
-    """scipy.signal takes 0.7 s to import: a run's start (a sweep worker's) must not pay it."""
+def test_a_run_of_the_default_scenario_imports_no_scipy() -> None:
+    """scipy.signal takes 0.7 s to import and scipy.linalg 0.25 s: a run's start (every sweep
+    worker's) must not pay for them where the run does not use them. The filtered-noise
+    reference runs its own section; the model estimator imports expm when it is built."""
     import subprocess
     import sys
 
@@ -172,7 +174,7 @@ def test_a_run_does_not_import_scipy_signal() -> None:
         "from rtctl.app.run import execute\n"
         "from rtctl.config import load_config\n"
         "execute(load_config(None, ['duration_s=0.05']), None, record=False)\n"
-        "print('scipy.signal' in sys.modules)\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'))\n"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert done.stdout.split()[-1] == "False"
+    assert done.stdout.splitlines()[-1] == "[]"

@@ -29,7 +29,6 @@ import math
 from typing import Protocol
 
 import numpy as np
-from scipy.linalg import expm
 
 from rtctl.core.plant_model import PlantParameters
 
@@ -99,6 +98,8 @@ class PllEstimator:
 
 def _discrete(plant: PlantParameters, h: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact zero-order-hold discretisation of x = (θ, v, d) with input b·(u − F̂)."""
+    from scipy.linalg import expm  # here, not at the top: 0.25 s of every run's start
+
     j = plant.inertia
     a = np.array([[0.0, 1.0, 0.0], [0.0, -plant.damping / j, -1.0], [0.0, 0.0, 0.0]])
     b = np.array([0.0, plant.input_gain / j, 0.0])
