@@ -1,10 +1,13 @@
-"""Sweep throughput: the same spec through `--jobs 1`, `--jobs N` and `--engine ray`,
-one invocation after the other, repeated, so the host's noise falls on all three alike.
+"""Sweep throughput: the same spec through `--jobs 1`, `--jobs N`, `--engine ray` (a local
+cluster of the sweep's own) and `--engine ray --address` (joining a cluster that is already
+up), one invocation after the other, repeated, so the host's noise falls on all alike.
 
 The spec is 8 PI gains × 8 seeds (64 runs, 10 s each, lockstep, MCAP off) unless `--spec`
 names another. Each invocation is a fresh `rtctl sweep` process into a fresh folder, timed
 from the sweep's own "N run ... s (R runs/s)" line (what a user sees). Printed per round and
-as medians, with the ratios the issue asks for.
+as medians, with the ratios the issue asks for. The joined cluster is started (`ray start
+--head --block`) before that invocation and stopped after it, outside the timed window, so
+its idle daemons do not share the cores with the other variants.
 
     python tools/bench_sweep.py [--rounds 3] [--jobs 2] [--spec SPEC.yaml]
     RTCTL_INTERPRETED=1 python tools/bench_sweep.py   # with a compiled build: the sources
@@ -13,12 +16,16 @@ as medians, with the ratios the issue asks for.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import re
+import signal
 import statistics
 import subprocess
 import sys
 import tempfile
+import time
+from collections.abc import Iterator
 from pathlib import Path
 
 SPEC = """
@@ -29,6 +36,43 @@ seeds: 8
 """
 
 RATE = re.compile(r"^(\d+) run, .* \(([\d.]+) runs/s\)$", re.MULTILINE)
+
+
+@contextlib.contextmanager
+def running_cluster(jobs: int, folder: Path) -> Iterator[str]:
+    """A head node of `jobs` CPUs for the duration, as `ray start` leaves one for a user; its
+    GCS address (`--block` keeps it a child of ours, so stopping it stops only this one)."""
+    ray_cli = Path(sys.executable).with_name("ray")
+    folder.mkdir(parents=True, exist_ok=True)
+    log = (folder / "ray-start.log").open("w")
+    start = ["start", "--head", "--block", "--port", "0", "--num-cpus", str(jobs)]
+    quiet = ["--include-dashboard", "false", "--temp-dir", str(folder / "ray")]
+    head = subprocess.Popen(
+        [str(ray_cli), *start, *quiet],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        address = _wait_for_address(folder / "ray-start.log", head)
+        yield address
+    finally:
+        head.send_signal(signal.SIGTERM)
+        head.wait(timeout=120)
+        log.close()
+
+
+def _wait_for_address(log: Path, head: subprocess.Popen[str]) -> str:
+    found = re.compile(r"--address='([^']+)'")
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        match = found.search(log.read_text())
+        if match:
+            return match.group(1)
+        if head.poll() is not None:
+            sys.exit(f"ray start failed:\n{log.read_text()[-2000:]}")
+        time.sleep(0.2)
+    sys.exit("ray start: no address within 120 s")
 
 
 def invoke(spec: Path, out: Path, extra: list[str]) -> float:
@@ -50,6 +94,7 @@ def main() -> None:
         "local --jobs 1": ["--jobs", "1"],
         f"local --jobs {args.jobs}": ["--jobs", str(args.jobs)],
         f"ray --jobs {args.jobs}": ["--engine", "ray", "--jobs", str(args.jobs)],
+        "ray --address": ["--engine", "ray", "--address"],
     }
     from rtctl import native
 
@@ -61,17 +106,25 @@ def main() -> None:
         if args.spec is None:
             spec.write_text(SPEC)
         for i in range(args.rounds):
-            for name, extra in variants.items():
-                rate = invoke(spec, folder / f"{i}-{list(variants).index(name)}", extra)
+            for k, (name, extra) in enumerate(variants.items()):
+                out = folder / f"{i}-{k}"
+                if name == "ray --address":
+                    with running_cluster(args.jobs, folder / f"cluster-{i}") as address:
+                        rate = invoke(spec, out, [*extra, address])
+                else:
+                    rate = invoke(spec, out, extra)
                 rates[name].append(rate)
                 print(f"round {i + 1}: {name:<16} {rate:.2f} runs/s", flush=True)
     medians = {name: statistics.median(values) for name, values in rates.items()}
-    one, many, ray = medians.values()
+    one, many, ray, joined = medians.values()
     print()
     for name, values in rates.items():
         each = ", ".join(f"{v:.2f}" for v in values)
         print(f"{name:<16} median {medians[name]:.2f} runs/s  ({each})")
-    print(f"local jobs {args.jobs} / jobs 1: {many / one:.2f}×   ray / local: {ray / many:.2f}×")
+    print(
+        f"local jobs {args.jobs} / jobs 1: {many / one:.2f}×   ray / local: {ray / many:.2f}×   "
+        f"ray joining a running cluster / local: {joined / many:.2f}×"
+    )
 
 
 if __name__ == "__main__":
