@@ -16,8 +16,9 @@ import pyarrow.parquet as pq
 import pytest
 
 from rtctl.app.cli import main
+from rtctl.app.results import read_results
 from rtctl.app.run import execute
-from rtctl.app.sweep import plan, read_results, sweep
+from rtctl.app.sweep import plan, sweep
 from rtctl.app.sweep_engines import METRICS, Engine, LocalEngine, make_engine
 from rtctl.errors import ConfigError, ConfigFileError
 

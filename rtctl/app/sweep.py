@@ -15,9 +15,10 @@ A spec is YAML:
 Every run's config is built and validated through the config schema before the first starts
 (the same one-line errors). A run's id is a hash of its effective config, so two sweeps that
 share a run share its result. Runs go to an engine (rtctl.app.sweep_engines: worker
-processes on this machine, or Ray tasks); each result is written to the table as it finishes
-(the file is replaced whole, atomically), so a killed sweep loses only the runs in flight,
-and `--resume` skips the ids already in the table. A worker that dies is retried once, then
+processes on this machine, or Ray tasks); each result is recorded as it finishes
+(rtctl.app.results: a journal line at once, the table replaced atomically within a bounded
+share of the time), so a killed sweep loses only the runs in flight, and `--resume` skips the
+ids already recorded. A worker that dies is retried once, then
 its run is recorded as failed with the reason.
 """
 
@@ -26,7 +27,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import os
 import statistics
 import sys
 import time
@@ -35,10 +35,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import pyarrow as pa
-import pyarrow.parquet as pq
 import yaml
 
+from rtctl.app.results import ResultsTable, journal_path
 from rtctl.app.sweep_engines import Engine
 from rtctl.config import RunConfig
 from rtctl.config.loading import config_digest, load_config_values
@@ -166,25 +165,6 @@ def plan_spec(spec: dict[str, Any], folder: Path) -> list[PlannedRun]:
 
 
 # -- running --------------------------------------------------------------------------------
-def _table(rows: list[dict[str, Any]]) -> pa.Table:
-    columns = sorted({k for r in rows for k in r})
-    data = {c: [r.get(c) for r in rows] for c in columns}
-    return pa.table(data)
-
-
-def _write(path: Path, rows: list[dict[str, Any]]) -> None:
-    tmp = path.with_suffix(".parquet.tmp")
-    pq.write_table(_table(rows), tmp)
-    os.replace(tmp, path)  # readers see the old table or the new one, never half of one
-
-
-def read_results(path: Path) -> list[dict[str, Any]]:
-    if not path.exists():
-        return []
-    rows: list[dict[str, Any]] = pq.read_table(path).to_pylist()
-    return rows
-
-
 @dataclass
 class SweepOutcome:
     rows: list[dict[str, Any]]
@@ -205,11 +185,11 @@ def sweep(
     out.mkdir(parents=True, exist_ok=True)
     (out / "mcap").mkdir(exist_ok=True)
     table = out / "results.parquet"
-    done = read_results(table) if resume else []
-    if not resume and table.exists():
+    if not resume and (table.exists() or journal_path(table).exists()):
         raise ConfigFileError(f"sweep: {table} exists; pass --resume to add to it")
-    have = {r["run_id"] for r in done if r.get("status") == "ok"}
-    done = [r for r in done if r["run_id"] in have]  # failed ones are tried again
+    results = ResultsTable(table, resume)
+    have = {r["run_id"] for r in results.rows if r.get("status") == "ok"}
+    results.rows = [r for r in results.rows if r["run_id"] in have]  # failed ones run again
     todo = [r for r in runs if r.run_id not in have]
     failed = 0
     t0 = time.perf_counter()
@@ -225,16 +205,18 @@ def sweep(
             if isinstance(v, float) and not math.isfinite(v):
                 row[k] = None  # nan (no truth on a rig) as a null the readers know
         row.update({k: _cell(v) for k, v in run.swept.items()})
-        done.append(row)
-        _write(table, done)
+        results.add(row)
         finished += 1
         if on_row is not None:
             on_row(row, finished, total)
         if progress is not None:
             progress(_progress_line(finished, failed, total, time.perf_counter() - t0))
 
-    engine.execute(todo, str(out / "mcap"), report)
-    return SweepOutcome(done, total, len(runs) - total, failed, time.perf_counter() - t0)
+    try:
+        engine.execute(todo, str(out / "mcap"), report)
+    finally:
+        results.close()  # an interrupted sweep still leaves every finished row in the table
+    return SweepOutcome(results.rows, total, len(runs) - total, failed, time.perf_counter() - t0)
 
 
 def _cell(value: Any) -> Any:
