@@ -27,8 +27,8 @@ from typing import Any
 
 import yaml
 
-from rtctl.app.sweep import PlannedRun, main_progress, plan, plan_spec, read_spec, sweep
-from rtctl.app.sweep_engines import make_engine
+from rtctl.app.sweep import main_progress, plan, plan_spec, read_spec, sweep
+from rtctl.app.sweep_engines import PlannedRun, make_engine
 from rtctl.config.shipped import config_dir
 from rtctl.offline.compare import Interval, Row, best_setting, mean_interval, paired_ratio
 

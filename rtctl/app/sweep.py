@@ -38,21 +38,13 @@ from typing import Any
 import yaml
 
 from rtctl.app.results import ResultsTable, journal_path
-from rtctl.app.sweep_engines import Engine
+from rtctl.app.sweep_engines import Engine, PlannedRun
 from rtctl.config import RunConfig
 from rtctl.config.loading import config_digest, load_config_values
 from rtctl.errors import ConfigError, ConfigFileError
 from rtctl.offline.compare import mean_interval
 
 SPEC_KEYS = ("base", "set", "grid", "zip", "seeds", "keep_mcap")
-
-
-@dataclass(frozen=True)
-class PlannedRun:
-    run_id: str
-    config: RunConfig
-    swept: dict[str, Any]  # the varied keys (and reference.seed) to their values
-    keep_mcap: bool
 
 
 def run_id(config: RunConfig) -> str:

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 from rtctl.errors import ConfigFileError
 
 if TYPE_CHECKING:
-    from rtctl.app.sweep import PlannedRun
+    from rtctl.config import RunConfig
 
 METRICS = (
     "true_mse",
@@ -39,7 +39,19 @@ METRICS = (
     "lost_feedback",
 )
 
-Report = Callable[["PlannedRun", "dict[str, Any] | None", "str | None"], None]
+
+@dataclass(frozen=True)
+class PlannedRun:
+    """One run of a sweep, as the engines get it. Defined here, not with the planning
+    (rtctl.app.sweep), so that a worker unpickling it imports only what a run needs."""
+
+    run_id: str
+    config: RunConfig
+    swept: dict[str, Any]  # the varied keys (and reference.seed) to their values
+    keep_mcap: bool
+
+
+Report = Callable[[PlannedRun, "dict[str, Any] | None", "str | None"], None]
 
 
 def run_one(run: PlannedRun, mcap_dir: str) -> dict[str, Any]:
