@@ -109,3 +109,22 @@ def test_a_sweep_without_resume_refuses_a_folder_with_only_a_journal(tmp_path: P
     outcome = sweep(plan(spec), out, LocalEngine(1), resume=True)
     assert outcome.ran == 1 and len(read_results(out / "results.parquet")) == 1
     assert not journal_path(out / "results.parquet").exists()
+
+
+def test_a_resumed_sweep_runs_its_failed_runs_again_and_keeps_the_finished(
+    tmp_path: Path,
+) -> None:
+    spec = tmp_path / "spec.yaml"
+    spec.write_text("set: {duration_s: 0.2, log.can_frames: false}\nseeds: 2\n")
+    runs = plan(spec)
+    out = tmp_path / "out"
+    out.mkdir()
+    finished = {**row(0), "run_id": runs[0].run_id, "finished_at": 1.5}
+    failed = {"run_id": runs[1].run_id, "status": "failed", "error": "worker died twice"}
+    results.write_table(out / "results.parquet", [finished, failed])
+    outcome = sweep(runs, out, LocalEngine(1), resume=True)
+    assert outcome.ran == 1 and outcome.skipped == 1
+    rows = {r["run_id"]: r for r in read_results(out / "results.parquet")}
+    assert len(rows) == 2
+    assert rows[runs[0].run_id]["finished_at"] == 1.5  # not run again
+    assert rows[runs[1].run_id]["status"] == "ok" and rows[runs[1].run_id]["error"] is None

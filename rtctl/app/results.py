@@ -85,6 +85,12 @@ class ResultsTable:
             self._replace()  # fold a killed sweep's journal into the table first
         self._journal: TextIO = self.journal.open("w")  # its rows are all in the table now
 
+    def drop_failed(self) -> set[str]:
+        """Forget the rows of runs that failed (a resumed sweep runs them again); the ids of
+        the runs that finished, which it skips."""
+        self.rows = [r for r in self.rows if r.get("status") == "ok"]
+        return {r["run_id"] for r in self.rows}
+
     def add(self, row: dict[str, Any]) -> None:
         self.rows.append(row)
         self._journal.write(json.dumps(row) + "\n")

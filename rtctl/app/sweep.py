@@ -180,8 +180,7 @@ def sweep(
     if not resume and (table.exists() or journal_path(table).exists()):
         raise ConfigFileError(f"sweep: {table} exists; pass --resume to add to it")
     results = ResultsTable(table, resume)
-    have = {r["run_id"] for r in results.rows if r.get("status") == "ok"}
-    results.rows = [r for r in results.rows if r["run_id"] in have]  # failed ones run again
+    have = results.drop_failed()  # failed ones run again
     todo = [r for r in runs if r.run_id not in have]
     failed = 0
     t0 = time.perf_counter()
