@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
@@ -128,3 +129,19 @@ def test_a_resumed_sweep_runs_its_failed_runs_again_and_keeps_the_finished(
     assert len(rows) == 2
     assert rows[runs[0].run_id]["finished_at"] == 1.5  # not run again
     assert rows[runs[1].run_id]["status"] == "ok" and rows[runs[1].run_id]["error"] is None
+
+
+def test_numpy_scalars_in_a_row_reach_the_journal_as_the_numbers_they_hold(
+    tmp_path: Path, clock: FakeClock
+) -> None:
+    path = tmp_path / "results.parquet"
+    table = ResultsTable(path, resume=False)
+    table.add(row(0))  # written to the table at once; the next one waits in the journal
+    table.add({"run_id": "np", "cycles": np.int64(7), "true_mse": np.float64(1 / 3)})
+    back = read_results(path)[1]
+    assert back["cycles"] == 7 and type(back["cycles"]) is int
+    assert back["true_mse"] == 1 / 3
+    with pytest.raises(TypeError, match="type object has no JSON form"):
+        table.add({"run_id": "bad", "cycles": object()})
+    table.close()  # the refused row was not kept: the table still writes
+    assert [r["run_id"] for r in read_results(path)] == ["run0000", "np"]

@@ -61,6 +61,15 @@ def _journal_rows(path: Path) -> list[dict[str, Any]]:
     return rows
 
 
+def _plain(value: object) -> object:
+    """A numpy scalar as the Python number it holds (pyarrow takes both; JSON only the
+    latter); anything else JSON cannot hold is a bug in the row, said as such."""
+    item = getattr(value, "item", None)
+    if callable(item) and type(value).__module__ == "numpy":
+        return item()
+    raise TypeError(f"results: a row value of type {type(value).__name__} has no JSON form")
+
+
 def _as_table(rows: list[dict[str, Any]]) -> pa.Table:
     columns = sorted({k for r in rows for k in r})
     return pa.table({c: [r.get(c) for r in rows] for c in columns})
@@ -92,8 +101,9 @@ class ResultsTable:
         return {r["run_id"] for r in self.rows}
 
     def add(self, row: dict[str, Any]) -> None:
+        line = json.dumps(row, default=_plain) + "\n"  # a row it cannot hold is not kept
         self.rows.append(row)
-        self._journal.write(json.dumps(row) + "\n")
+        self._journal.write(line)
         self._journal.flush()
         if time.monotonic() >= self._next_write:
             self._replace()
