@@ -26,6 +26,8 @@ from typing import Any, TextIO
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from rtctl.errors import ConfigFileError
+
 # The table is replaced when the time since the last replacement is this many times what that
 # replacement took: the writes then cost at most 1 / (1 + WRITE_BUDGET) of the sweep's time.
 WRITE_BUDGET = 20.0
@@ -87,8 +89,11 @@ class ResultsTable:
     def __init__(self, path: Path, resume: bool) -> None:
         self.path = path
         self.journal = journal_path(path)
+        if not resume and (path.exists() or self.journal.exists()):
+            # A journal alone is a table too: a sweep killed before its first write.
+            raise ConfigFileError(f"sweep: {path} exists; pass --resume to add to it")
         self.rows: list[dict[str, Any]] = read_results(path) if resume else []
-        self._written = len(self.rows)  # rows in the table file as it stands
+        self._dirty = False  # rows the table file does not hold as it stands
         self._next_write = 0.0  # monotonic time after which the table may be replaced
         if resume and self.journal.exists():
             self._replace()  # fold a killed sweep's journal into the table first
@@ -97,12 +102,15 @@ class ResultsTable:
     def drop_failed(self) -> set[str]:
         """Forget the rows of runs that failed (a resumed sweep runs them again); the ids of
         the runs that finished, which it skips."""
-        self.rows = [r for r in self.rows if r.get("status") == "ok"]
-        return {r["run_id"] for r in self.rows}
+        kept = [r for r in self.rows if r.get("status") == "ok"]
+        self._dirty |= len(kept) != len(self.rows)
+        self.rows = kept
+        return {r["run_id"] for r in kept}
 
     def add(self, row: dict[str, Any]) -> None:
         line = json.dumps(row, default=_plain) + "\n"  # a row it cannot hold is not kept
         self.rows.append(row)
+        self._dirty = True
         self._journal.write(line)
         self._journal.flush()
         if time.monotonic() >= self._next_write:
@@ -111,13 +119,13 @@ class ResultsTable:
     def close(self) -> None:
         """Replace the table with every row and remove the journal, whose rows it then holds."""
         self._journal.close()
-        if self.rows and (self._written != len(self.rows) or not self.path.exists()):
+        if self._dirty:
             self._replace()
         self.journal.unlink(missing_ok=True)
 
     def _replace(self) -> None:
         t0 = time.monotonic()
         write_table(self.path, self.rows)
-        self._written = len(self.rows)
+        self._dirty = False
         done = time.monotonic()
         self._next_write = done + WRITE_BUDGET * (done - t0)

@@ -37,7 +37,7 @@ from typing import Any
 
 import yaml
 
-from rtctl.app.results import ResultsTable, journal_path
+from rtctl.app.results import ResultsTable
 from rtctl.app.sweep_engines import Engine, PlannedRun
 from rtctl.config import RunConfig
 from rtctl.config.loading import config_digest, load_config_values
@@ -176,10 +176,7 @@ def sweep(
 ) -> SweepOutcome:
     out.mkdir(parents=True, exist_ok=True)
     (out / "mcap").mkdir(exist_ok=True)
-    table = out / "results.parquet"
-    if not resume and (table.exists() or journal_path(table).exists()):
-        raise ConfigFileError(f"sweep: {table} exists; pass --resume to add to it")
-    results = ResultsTable(table, resume)
+    results = ResultsTable(out / "results.parquet", resume)
     have = results.drop_failed()  # failed ones run again
     todo = [r for r in runs if r.run_id not in have]
     failed = 0

@@ -161,7 +161,7 @@ class RayEngine:
                 ray.init(address=self.address or "local", **options)
             except (ConnectionError, RuntimeError, ValueError) as exc:
                 where = self.address or "a local cluster"
-                first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+                first = (str(exc).strip().splitlines() or [""])[0]
                 raise ConfigFileError(
                     f"sweep: --engine ray: cannot start or join {where}: "
                     f"{type(exc).__name__}: {first}"

@@ -136,7 +136,7 @@ class FilteredNoise:
         p_inf = stationary_covariance()
         x0 = _scaled_cholesky(p_inf, np.sqrt(np.diag(p_inf))) @ self._rng.standard_normal(ORDER)
         # The state of each first-order section x_{k+1} = p·x_k + u_k: its next output.
-        self._zi = [float(x) for x in x0]
+        self._state = [float(x) for x in x0]
         self._buffer = self._block()
         self._index = 0
 
@@ -148,7 +148,7 @@ class FilteredNoise:
             for j in range(i):
                 # x_{i,k+1} also gets Ad[i, j]·x_{j,k}: the earlier states at step k.
                 drive += self._feed[i, j] * states[j]
-            x, self._zi[i] = first_order_section(self._pole, drive.tolist(), self._zi[i])
+            x, self._state[i] = first_order_section(self._pole, drive.tolist(), self._state[i])
             states.append(np.array(x))
         y = self._c @ np.vstack(states)
         values: list[float] = y.tolist()
