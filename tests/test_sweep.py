@@ -233,6 +233,33 @@ def test_an_address_where_nothing_listens_is_a_one_line_error_before_anything_is
         make_engine("ray", 2, "headnode")
 
 
+@pytest.mark.parametrize(
+    "address",
+    [
+        "headnode",
+        "host:",
+        ":6379",
+        "host:abc",
+        "host:-1",
+        "host:0",
+        "host:65536",
+        "ray://",
+        "ray://host",
+    ],
+)
+def test_a_malformed_address_is_a_one_line_error_naming_the_forms_it_takes(
+    tmp_path: Path, address: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(ConfigFileError, match="expected auto, HOST:PORT or ray://HOST:PORT"):
+        make_engine("ray", 2, address)
+    path = spec(tmp_path, "set: {duration_s: 0.3}\nseeds: 1\n")
+    out = tmp_path / "out"
+    code = main(["sweep", str(path), "--out", str(out), "--engine", "ray", "--address", address])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and not out.exists()
+    assert len(err.splitlines()) == 1 and repr(address) in err
+
+
 def test_rtctl_sweep_joins_a_running_ray_cluster_with_address_auto(tmp_path: Path) -> None:
     """`ray start --head` as a user would, then the CLI with `--engine ray --address auto`:
     the rows come from the cluster, and the sweep leaves the cluster running."""

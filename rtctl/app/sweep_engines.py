@@ -204,7 +204,7 @@ def check_reachable(address: str, timeout_s: float = 5.0) -> None:
         return
     hostport = address.removeprefix("ray://")
     host, sep, port = hostport.rpartition(":")
-    if not sep or not host or not port.isdigit():
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
         raise ConfigFileError(
             f"sweep: --address: expected auto, HOST:PORT or ray://HOST:PORT, found {address!r}"
         )
