@@ -17,11 +17,13 @@ from typing import Final
 
 import can
 
-from rtctl.core.hal import FrameSink, LinkCounters, Measurement, Status
-from rtctl.errors import HardwareError
+from rtctl.core.hal import DriveState, FrameSink, HardwareBase, Status
 from rtctl.protocol.codec import (
+    AMP_DISABLED,
     AMP_ENABLED,
     AMP_FAULT,
+    FAULT_COMMAND_TIMEOUT,
+    FAULT_NAMES,
     NODE_OPERATIONAL,
     NODE_STOPPED,
     TestbedProtocol,
@@ -33,11 +35,19 @@ from rtctl.protocol.codec import (
 # Final makes a constant a C static once compiled (tools/build_native.py).
 _OK: Final = Status.OK
 _NO_FEEDBACK: Final = Status.NO_FEEDBACK
-_INACTIVE: Final = Status.INACTIVE
 _BUS_ERROR: Final = Status.BUS_ERROR
+_ENABLED: Final = DriveState.ENABLED
+_FAULT: Final = DriveState.FAULT
+# The DBC's amplifier states (AmplifierStatus.State) as the HAL's; a value the DBC does not
+# define is a drive in a state nobody knows, so it counts as a fault.
+_DRIVE_STATES: Final = {
+    AMP_DISABLED: DriveState.DISABLED,
+    AMP_ENABLED: DriveState.ENABLED,
+    AMP_FAULT: DriveState.FAULT,
+}
 
 
-class CanServoDriver:
+class CanServoDriver(HardwareBase):
     def __init__(
         self,
         bus: can.BusABC,
@@ -52,6 +62,7 @@ class CanServoDriver:
         """`pump`, if given, is called after SYNC is sent and before the driver listens: an
         in-process device answers synchronously there (lockstep), so the driver then only polls
         what is already queued instead of waiting out a wall-clock deadline."""
+        super().__init__()
         self.bus = bus
         self.protocol = protocol
         self.rad_per_count = 2.0 * math.pi / counts_per_rev
@@ -59,11 +70,6 @@ class CanServoDriver:
         self.now = now
         self.frame_sink = frame_sink
         self.pump = pump
-        self.measurement = Measurement()
-        self.counters = LinkCounters()
-        self._configured = False
-        self._active = False
-        self._closed = False
         self._sync_counter = 0
         self._command_counter = 0
         self._heartbeat_counter = 0
@@ -78,14 +84,8 @@ class CanServoDriver:
         self._fault_reset_requested = False
         self._status_fresh = False  # this cycle's amplifier status (matching counter) arrived
 
-    # -- lifecycle ---------------------------------------------------------------------------
-    @property
-    def active(self) -> bool:
-        return self._active
-
-    def configure(self) -> None:
-        if self._closed:
-            raise HardwareError("the driver was shut down")
+    # -- lifecycle (the guards are HardwareBase's) ---------------------------------------------
+    def _configure(self) -> None:
         p = self.protocol
 
         def frame(layout_id: int, length: int) -> can.Message:
@@ -101,34 +101,16 @@ class CanServoDriver:
         self._status_id = p.status.frame_id
         self._servo_heartbeat_id = p.servo_heartbeat.frame_id
         self._heartbeat_period = p.heartbeat_period_s
-        self._configured = True
 
-    def activate(self) -> None:
-        if not self._configured:
-            raise HardwareError("activate before configure")
-        self._active = True
-
-    def deactivate(self) -> None:
+    def _deactivate(self) -> None:
         """Disable the amplifier output: a zero command with Enable cleared."""
-        if self._configured and not self._closed:
-            self._send_command(0.0, enable=False)
-        self._active = False
+        self._send_command(0.0, enable=False)
 
-    def shutdown(self) -> None:
-        if self._closed:
-            return
-        try:
-            self.deactivate()
-            if self._configured:
-                self._send_heartbeat(NODE_STOPPED)
-        finally:
-            self._closed = True
-            self._configured = False
+    def _shutdown(self) -> None:
+        self._send_heartbeat(NODE_STOPPED)
 
     # -- cycle -------------------------------------------------------------------------------
-    def read(self) -> Status:
-        if not self._configured:
-            return _INACTIVE
+    def _read(self) -> Status:
         self._sync_counter = counter = (self._sync_counter + 1) & 0xFF
         set_payload(self._sync, self._sync_payloads[counter])
         if not self._send(self._sync):
@@ -183,22 +165,25 @@ class CanServoDriver:
     def request_fault_reset(self) -> None:
         self._fault_reset_requested = True
 
-    def write(self, command: float) -> Status:
+    def describe_fault(self, code: int) -> str:
+        return FAULT_NAMES.get(code, f"code {code}")
+
+    def is_watchdog_fault(self, code: int) -> bool:
+        return code == FAULT_COMMAND_TIMEOUT
+
+    def _write(self, command: float) -> Status:
         """Send the command, with Enable set. Unless this cycle's amplifier status reported it
         enabled, the command sent is zero (the enable handshake, and no command on a stale
         status): the driver never sends a non-zero command to an amplifier it has not just
         seen enabled. A faulted amplifier gets Enable cleared, and FaultReset only when asked
         for."""
-        if not self._active:
-            self.counters.refused_commands += 1
-            return _INACTIVE
         if not math.isfinite(command):
             command = 0.0
-        state = self.measurement.amplifier_state
-        if (state != AMP_ENABLED or not self._status_fresh) and command != 0.0:
+        state = self.measurement.drive_state
+        if (state != _ENABLED or not self._status_fresh) and command != 0.0:
             self.counters.held_until_enabled += 1
             command = 0.0
-        if state == AMP_FAULT:
+        if state == _FAULT:
             ok = self._send_command(0.0, enable=False, fault_reset=self._fault_reset_requested)
             self._fault_reset_requested = False
         else:
@@ -249,7 +234,7 @@ class CanServoDriver:
                 self.counters.stale_frames += 1
                 return 0
             m = self.measurement
-            m.amplifier_state = status[1]
+            m.drive_state = _DRIVE_STATES.get(status[1], _FAULT)
             m.fault_code = status[2]
             self._sample_stamp = status[6]
             return 2

@@ -38,6 +38,7 @@ HOT_PATH = (
     "rtctl.protocol.crc",
     "rtctl.protocol.testbed_codecs",
     "drivers.can_servo",
+    "sim.direct",
     "sim.faults",
     "sim.rig_device",
     "sim.wire",

@@ -10,14 +10,15 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from rtctl.config import RunConfig
-from rtctl.core.hal import Backend, FrameSink, LinkCounters, Measurement, RowSink, Status
+from rtctl.core.hal import Backend, DriveState, FrameSink, HardwareBase, RowSink, Status
 from rtctl.core.plant import Plant
 from rtctl.core.plant_model import plant_parameters
 from rtctl.friction.models import make_friction
-from rtctl.protocol.codec import AMP_ENABLED
 
 
-class DirectPlantHardware:
+class DirectPlantHardware(HardwareBase):
+    """Always enabled (no drive in front of the plant); the lifecycle guards are the base's."""
+
     def __init__(
         self,
         plant: Plant,
@@ -27,32 +28,21 @@ class DirectPlantHardware:
         now: Callable[[], float],
         plant_sink: RowSink | None,
     ) -> None:
+        super().__init__()
         self.plant = plant
         self.period = period_s
         self.substeps = substeps
         self.limit = limit
         self.now = now
         self.plant_sink = plant_sink
-        self.measurement = Measurement(amplifier_state=AMP_ENABLED)
-        self.counters = LinkCounters()
+        self.measurement.drive_state = DriveState.ENABLED
         self._command = 0.0
         self._started = False
 
-    @property
-    def active(self) -> bool:
-        return True
-
-    def configure(self) -> None: ...
-    def activate(self) -> None: ...
-    def deactivate(self) -> None:
+    def _deactivate(self) -> None:
         self._command = 0.0
 
-    def shutdown(self) -> None:
-        self._command = 0.0
-
-    def request_fault_reset(self) -> None: ...
-
-    def read(self) -> Status:
+    def _read(self) -> Status:
         plant = self.plant
         if self._started:
             plant.advance(self._command, self.period, self.substeps)
@@ -69,7 +59,7 @@ class DirectPlantHardware:
         self.counters.feedback += 1
         return Status.OK
 
-    def write(self, command: float) -> Status:
+    def _write(self, command: float) -> Status:
         self._command = max(-self.limit, min(self.limit, command))
         self.counters.commands += 1
         return Status.OK

@@ -23,7 +23,7 @@ from hypothesis import strategies as st
 
 from drivers.can_servo import CanServoDriver
 from rtctl.config import CanConfig
-from rtctl.core.hal import Status
+from rtctl.core.hal import DriveState, Status
 from rtctl.protocol.bus import bus_arguments, open_bus
 from rtctl.protocol.codec import load_protocol
 
@@ -142,7 +142,7 @@ def test_matched_feedback_fills_the_measurement(link: tuple[CanServoDriver, Scri
     m = driver.measurement
     assert m.velocity == pytest.approx(0.125)
     assert m.position == pytest.approx(1000 * 2 * math.pi / 4096)
-    assert m.amplifier_state == 1
+    assert m.drive_state == DriveState.ENABLED
     assert driver.counters.syncs == driver.counters.feedback == 1
 
 

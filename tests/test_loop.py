@@ -10,7 +10,7 @@ import pytest
 from rtctl.config import SafetyConfig
 from rtctl.core.clocks import LockstepClock
 from rtctl.core.controllers import PIController
-from rtctl.core.hal import LinkCounters, Measurement, Status
+from rtctl.core.hal import DriveState, LinkCounters, Measurement, Status
 from rtctl.core.loop import ControlLoop
 from rtctl.core.observers import NoObserver
 from rtctl.core.references import Constant
@@ -25,7 +25,7 @@ class EchoHardware:
     fail: set[int] = field(default_factory=set)
     # enabled from the start, and a heartbeat that never ages
     measurement: Measurement = field(
-        default_factory=lambda: Measurement(amplifier_state=1, heartbeat_t=1e9)
+        default_factory=lambda: Measurement(drive_state=DriveState.ENABLED, heartbeat_t=1e9)
     )
     counters: LinkCounters = field(default_factory=LinkCounters)
     writes: list[float] = field(default_factory=list)
@@ -42,6 +42,11 @@ class EchoHardware:
     def deactivate(self) -> None: ...
     def shutdown(self) -> None: ...
     def request_fault_reset(self) -> None: ...
+    def describe_fault(self, code: int) -> str:
+        return f"code {code}"
+
+    def is_watchdog_fault(self, code: int) -> bool:
+        return False
 
     def read(self) -> Status:
         k = self.reads
@@ -193,10 +198,10 @@ def test_tracking_counts_from_the_enabling_cycle_against_truth_and_measurement()
     """Three cycles disabled (not controlled: not counted), then enabled; the measured error
     is 0.5 throughout and the true one, from the backend's probe, 0.25."""
     hw = EchoHardware(velocity=0.5)
-    hw.measurement.amplifier_state = 0
+    hw.measurement.drive_state = DriveState.DISABLED
 
     def enable_at_3(k: int) -> None:
-        hw.measurement.amplifier_state = 1 if k >= 3 else 0
+        hw.measurement.drive_state = DriveState.ENABLED if k >= 3 else DriveState.DISABLED
 
     hw.on_read = enable_at_3
     loop, _ = _loop(hw, true_velocity=lambda: 0.75)

@@ -32,17 +32,12 @@ from rtctl.app import realtime
 from rtctl.app.backends import backend_factory
 from rtctl.config import RunConfig
 from rtctl.core.clocks import LockstepClock, LoopClock, RealtimeClock
-from rtctl.core.hal import Backend, Measurement, ServoHardware, Status
+from rtctl.core.hal import Backend, DriveState, Measurement, ServoHardware, Status
 from rtctl.core.safety import Supervisor
 from rtctl.protocol.busload import bus_load
-from rtctl.protocol.codec import (
-    AMP_DISABLED,
-    AMP_ENABLED,
-    AMP_FAULT,
-    FAULT_COMMAND_TIMEOUT,
-    FAULT_NAMES,
-    load_protocol,
-)
+from rtctl.protocol.codec import load_protocol
+
+DISABLED, ENABLED, FAULT = DriveState.DISABLED, DriveState.ENABLED, DriveState.FAULT
 
 PASS, FAIL, SKIP = "PASS", "FAIL", "SKIP"
 LOST_SHARE = 0.01  # SYNCs unanswered in the listening window, at most
@@ -256,20 +251,20 @@ def _checks(
         return
     # -- the amplifier ----------------------------------------------------------------------------
     enable_s = config.safety.enable_timeout_s
-    if m.amplifier_state == AMP_FAULT:
+    if m.drive_state == FAULT:
         hw.request_fault_reset()
         hw.activate()
-        s.until(lambda: m.amplifier_state != AMP_FAULT, enable_s, 0.0)
+        s.until(lambda: m.drive_state != FAULT, enable_s, 0.0)
     hw.activate()
-    took = s.until(lambda: m.amplifier_state == AMP_ENABLED, enable_s, 0.0)
+    took = s.until(lambda: m.drive_state == ENABLED, enable_s, 0.0)
     enabled = took is not None
     lines.append(
         _timed(
             "enable",
             took,
             "enabled {ms} after the request",
-            f"not enabled within {enable_s:g} s (state {m.amplifier_state}, fault "
-            f"{FAULT_NAMES.get(m.fault_code, m.fault_code)})",
+            f"not enabled within {enable_s:g} s (state {m.drive_state.name.lower()}, fault "
+            f"{hw.describe_fault(m.fault_code)})",
             "the amplifier's enable input and interlocks (e-stop), and safety.enable_timeout_s",
         )
     )
@@ -278,13 +273,13 @@ def _checks(
     else:
         lines.append(CheckLine("direction", SKIP, "the amplifier did not enable"))
     hw.deactivate()
-    took = s.until(lambda: m.amplifier_state == AMP_DISABLED, enable_s, None)
+    took = s.until(lambda: m.drive_state == DISABLED, enable_s, None)
     lines.append(
         _timed(
             "disable",
             took,
             "disabled {ms} after the request",
-            f"still in state {m.amplifier_state} {enable_s:g} s after the request",
+            f"still {m.drive_state.name.lower()} {enable_s:g} s after the request",
             "the amplifier's enable handling: it must drop its output on a command with "
             "Enable cleared",
         )
@@ -362,21 +357,18 @@ def _watchdog(config: RunConfig, s: _Stepper) -> list[CheckLine]:
     m = s.m
     hw = s.hw
     hw.activate()
-    if (
-        s.until(lambda: m.amplifier_state == AMP_ENABLED, config.safety.enable_timeout_s, 0.0)
-        is None
-    ):
+    if s.until(lambda: m.drive_state == ENABLED, config.safety.enable_timeout_s, 0.0) is None:
         return _skipped(("watchdog", "fault clear"), "the amplifier did not enable again")
     s.step(0.0)
     # Commands stop; SYNC goes on, so the drive keeps answering and reports its state.
     allowed = cfg.watchdog_timeout_s + 2 * config.period_s
-    took = s.until(lambda: m.amplifier_state == AMP_FAULT, 2.0 * cfg.watchdog_timeout_s + 0.1, None)
-    tripped = took is not None and m.fault_code == FAULT_COMMAND_TIMEOUT
+    took = s.until(lambda: m.drive_state == FAULT, 2.0 * cfg.watchdog_timeout_s + 0.1, None)
+    tripped = took is not None and hw.is_watchdog_fault(m.fault_code)
     if took is None:
         line = CheckLine(
             "watchdog",
             FAIL,
-            f"still {'enabled' if m.amplifier_state == AMP_ENABLED else m.amplifier_state} "
+            f"still {m.drive_state.name.lower()} "
             f"{2.0 * cfg.watchdog_timeout_s + 0.1:.3g} s after the last command (expected a "
             f"fault within {cfg.watchdog_timeout_s * 1e3:g} ms)",
             "the drive's command watchdog setting; without it a stalled controller leaves "
@@ -387,12 +379,12 @@ def _watchdog(config: RunConfig, s: _Stepper) -> list[CheckLine]:
     line = CheckLine(
         "watchdog",
         PASS if ok else FAIL,
-        f"commands stopped: faulted ({FAULT_NAMES.get(m.fault_code, m.fault_code)}) after "
+        f"commands stopped: faulted ({hw.describe_fault(m.fault_code)}) after "
         f"{took * 1e3:.0f} ms (check.watchdog_timeout_s {cfg.watchdog_timeout_s * 1e3:g} ms)",
         "" if ok else "the drive's command watchdog timeout against check.watchdog_timeout_s",
     )
     hw.request_fault_reset()
-    cleared = s.until(lambda: m.amplifier_state != AMP_FAULT, config.safety.enable_timeout_s, 0.0)
+    cleared = s.until(lambda: m.drive_state != FAULT, config.safety.enable_timeout_s, 0.0)
     clear = _timed(
         "fault clear",
         cleared,

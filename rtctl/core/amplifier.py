@@ -17,8 +17,7 @@ from collections.abc import Callable
 from enum import IntEnum
 
 from rtctl.config import SafetyConfig
-from rtctl.core.hal import Measurement
-from rtctl.protocol.codec import AMP_ENABLED, AMP_FAULT, FAULT_NAMES
+from rtctl.core.hal import DriveState, Measurement
 
 
 class Phase(IntEnum):
@@ -29,30 +28,35 @@ class Phase(IntEnum):
 
 
 class AmplifierHandshake:
-    def __init__(self, cfg: SafetyConfig, request_fault_reset: Callable[[float], None]) -> None:
+    def __init__(
+        self,
+        cfg: SafetyConfig,
+        request_fault_reset: Callable[[float], None],
+        describe_fault: Callable[[int], str] = lambda code: f"code {code}",
+    ) -> None:
         self.cfg = cfg
         self.request_fault_reset = request_fault_reset
+        self.describe_fault = describe_fault  # the hardware's: the drive's codes in words
         self.phase = Phase.WAITING
         self.reset_asked = False
         self.reason = ""
 
     def observe(self, t: float, m: Measurement) -> Phase:
         """Advance on this cycle's valid amplifier status; the phase the loop acts on."""
-        state = m.amplifier_state
+        state = m.drive_state
         if self.phase >= Phase.ENABLED:
-            if state == AMP_ENABLED:
+            if state == DriveState.ENABLED:
                 self.phase = Phase.RUNNING
-            elif state == AMP_FAULT:
-                name = FAULT_NAMES.get(m.fault_code, f"code {m.fault_code}")
-                self._stop(f"amplifier fault: {name}")
+            elif state == DriveState.FAULT:
+                self._stop(f"amplifier fault: {self.describe_fault(m.fault_code)}")
             else:
                 self._stop("amplifier disabled itself")
             return self.phase
-        if state == AMP_ENABLED:
+        if state == DriveState.ENABLED:
             self.phase = Phase.ENABLED
-        elif state == AMP_FAULT and not self.cfg.reset_fault_at_start:
+        elif state == DriveState.FAULT and not self.cfg.reset_fault_at_start:
             self._stop("amplifier in fault at start (set safety.reset_fault_at_start to clear it)")
-        elif state == AMP_FAULT and not self.reset_asked:
+        elif state == DriveState.FAULT and not self.reset_asked:
             self.reset_asked = True
             self.request_fault_reset(t)
         elif t > self.cfg.enable_timeout_s:

@@ -14,8 +14,24 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import TYPE_CHECKING, Any, Protocol
 
+from mypy_extensions import mypyc_attr
+
+from rtctl.errors import HardwareError
+
 if TYPE_CHECKING:
     from rtctl.config import RunConfig
+
+
+class DriveState(IntEnum):
+    """A drive's state as the loop, the amplifier handshake and the safety supervisor see it.
+    Each driver maps its protocol onto it (the testbed DBC's amplifier state, CiA 402's
+    statusword); the drive's own fault code travels beside it as data (`fault_code`), named by
+    the hardware's `describe_fault`."""
+
+    DISABLED = 0  # no output, and not on the way to it
+    ENABLING = 1  # on the way to enabled (CiA 402: ready to switch on, switched on)
+    ENABLED = 2  # the output follows the commands
+    FAULT = 3  # faulted (or in a state the driver does not know: treated as a fault)
 
 
 class Status(IntEnum):
@@ -35,8 +51,8 @@ class Measurement:
     # Seconds between this sample and the previous valid one, on the drive's clock when both
     # carried its SampleTime, else between their SYNCs on the controller's; 0 for the first.
     sample_interval_s: float = 0.0
-    amplifier_state: int = 0
-    fault_code: int = 0
+    drive_state: DriveState = DriveState.DISABLED
+    fault_code: int = 0  # the drive's own code for its fault (protocol-specific data)
     sync_to_feedback_s: float = 0.0  # on the monotonic clock, SYNC sent to feedback matched
     heartbeat_t: float = 0.0  # loop time of the servo's last valid heartbeat
     servo_protocol: int = -1  # the protocol version its heartbeat announces; -1: none heard
@@ -79,6 +95,119 @@ class ServoHardware(Protocol):
 
     def request_fault_reset(self) -> None:
         """Ask the amplifier, with the next command, to clear its fault."""
+
+    def describe_fault(self, code: int) -> str:
+        """The drive's fault code in words, as its protocol names it."""
+
+    def is_watchdog_fault(self, code: int) -> bool:
+        """The fault is the drive's own watchdog on the controller (commands or heartbeat
+        stopped): what `rtctl check` provokes on purpose."""
+
+
+# Compiled (tools/build_native.py), a backend written in plain Python (a user's, a test's)
+# may still derive from it.
+@mypyc_attr(allow_interpreted_subclasses=True)
+class HardwareBase:
+    """The lifecycle every backend shares, so each one implements only its protocol's steps
+    (`_configure`, `_activate`, `_read`, `_write`, `_deactivate`, `_shutdown`):
+
+    - configure before activate; a configured backend configured again does nothing;
+    - read before configure, and write while inactive, are refused with Status.INACTIVE
+      (a refused command is counted), never raised: the loop's hot path does not unwind;
+    - deactivate is safe at any time; shutdown deactivates first, runs once, and any later
+      call does nothing; nothing is configured after it;
+    - `with backend:` shuts it down however the block ends.
+    """
+
+    def __init__(self) -> None:
+        self.measurement = Measurement()
+        self.counters = LinkCounters()
+        self._configured = False
+        self._active = False
+        self._closed = False
+
+    @property
+    def active(self) -> bool:
+        return self._active
+
+    @property
+    def configured(self) -> bool:
+        return self._configured
+
+    def configure(self) -> None:
+        if self._closed:
+            raise HardwareError("the hardware was shut down")
+        if not self._configured:
+            self._configure()
+            self._configured = True
+
+    def activate(self) -> None:
+        if not self._configured:
+            raise HardwareError("activate before configure")
+        self._activate()
+        self._active = True
+
+    def read(self) -> Status:
+        if not self._configured:
+            return Status.INACTIVE
+        return self._read()
+
+    def write(self, command: float) -> Status:
+        if not self._active:
+            self.counters.refused_commands += 1
+            return Status.INACTIVE
+        return self._write(command)
+
+    def deactivate(self) -> None:
+        if self._configured and not self._closed:
+            self._deactivate()
+        self._active = False
+
+    def shutdown(self) -> None:
+        if self._closed:
+            return
+        try:
+            self.deactivate()
+            if self._configured:
+                self._shutdown()
+        finally:
+            self._closed = True
+            self._configured = False
+
+    def __enter__(self) -> HardwareBase:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.shutdown()
+
+    # -- each backend's own steps --------------------------------------------------------------
+    def _configure(self) -> None:
+        """Build frames and buffers, bring the drive up to where it can be enabled."""
+
+    def _activate(self) -> None:
+        """Anything beyond what `write` does on its first commands (the enable handshake)."""
+
+    def _read(self) -> Status:
+        raise NotImplementedError
+
+    def _write(self, command: float) -> Status:
+        raise NotImplementedError
+
+    def _deactivate(self) -> None:
+        """Take the drive's output off (a zero command, the enable withdrawn)."""
+
+    def _shutdown(self) -> None:
+        """Leave the bus: the last frames (a stopped heartbeat), nothing after."""
+
+    def request_fault_reset(self) -> None:
+        """Ask the amplifier, with the next command, to clear its fault."""
+
+    def describe_fault(self, code: int) -> str:
+        return f"code {code}"
+
+    def is_watchdog_fault(self, code: int) -> bool:
+        del code
+        return False
 
 
 class FrameSink(Protocol):

@@ -22,14 +22,13 @@ from rtctl.core.amplifier import AmplifierHandshake, Phase
 from rtctl.core.clocks import LoopClock
 from rtctl.core.controllers import Controller
 from rtctl.core.estimators import VelocityEstimator
-from rtctl.core.hal import RowSink, ServoHardware, Status
+from rtctl.core.hal import DriveState, RowSink, ServoHardware, Status
 from rtctl.core.observers import FrictionObserver
 from rtctl.core.references import Reference
 from rtctl.core.regimes import NEAR_ZERO_RAD_S
 from rtctl.core.retuning import ChangeFeed, Pending, apply_set
 from rtctl.core.safety import SlewLimiter, Supervisor
 from rtctl.core.timing import LatencyHistogram
-from rtctl.protocol.codec import AMP_ENABLED
 from rtctl.telemetry.topics import CYCLE_RECORD, keyword_packer
 
 EventSink = Callable[[float, str, str, str], None]
@@ -42,6 +41,7 @@ _ENABLED: Final = Phase.ENABLED
 _RUNNING: Final = Phase.RUNNING
 _WAITING: Final = Phase.WAITING
 _STOP: Final = Phase.STOP
+_DRIVE_ENABLED: Final = DriveState.ENABLED
 WARN_INTERVAL_S: Final = 1.0  # at most one warning of a kind per second
 
 
@@ -141,7 +141,9 @@ class ControlLoop:
         self.events = events or (lambda t, level, kind, message: None)
         self.safety = safety or SafetyConfig()
         self.supervisor = Supervisor(self.safety, rad_per_count)
-        self.amplifier = AmplifierHandshake(self.safety, self._ask_fault_reset)
+        self.amplifier = AmplifierHandshake(
+            self.safety, self._ask_fault_reset, hardware.describe_fault
+        )
         self.slew = SlewLimiter(self.safety.slew_limit, period_s)
         self.should_stop = should_stop
         self.max_consecutive_overruns = max_consecutive_overruns
@@ -243,7 +245,7 @@ class ControlLoop:
         self.error = reference - velocity
         amplifier = self.amplifier
         # Running and still enabled needs no transition: the handshake is asked only otherwise.
-        if amplifier.phase is not _RUNNING or m.amplifier_state != AMP_ENABLED:
+        if amplifier.phase is not _RUNNING or m.drive_state != _DRIVE_ENABLED:
             phase = amplifier.observe(t, m)
             if phase is _WAITING:
                 self.command = 0.0
