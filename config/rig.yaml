@@ -10,6 +10,7 @@ duration_s: 60.0
 rate_hz: 1000.0
 clock: realtime
 backend: can
+plant: {kind: srv02}        # the Table I servo (its data sheet's values): what the model knows
 
 reference:
   kind: sine
@@ -38,7 +39,6 @@ encoder:
   velocity_source: pll
 
 sim:
-  plant: {kind: srv02}
   # A drive as drives are: its own velocity from a tracking loop on the same coarse counts.
   encoder: {velocity: tracking, tracking_bandwidth_hz: 50.0}
   amplifier: {limit: 10.0}

@@ -7,6 +7,11 @@ rate_hz: 1000.0
 clock: lockstep            # lockstep (virtual time, as fast as the CPU allows) | realtime
 backend: sim               # sim (simulated rig on the bus) | can (the real rig)
 
+plant:                     # the plant as the controller knows it (model estimator, observer)
+  kind: paper              # paper (J·ω̇ = u − F) | srv02 (Table I DC servo, volts in)
+  inertia: 0.63            # J of the paper plant
+  srv02: {km: 0.00767, kb: 0.00767, gear: 70.0, j_load: 2.6583e-5, j_motor: 3.87e-7, ra: 2.6}
+
 reference:
   kind: filtered-noise     # filtered-noise | constant | sine | steps | levels
   seed: 1
@@ -53,10 +58,8 @@ encoder:
     disturbance_ratio: 0.1 # model: the disturbance pole as a share of the bandwidth
 
 sim:
-  plant:
-    kind: paper            # paper (J·ω̇ = u − F) | srv02 (Table I DC servo, volts in)
-    inertia: 0.63          # J of the paper plant
-    srv02: {km: 0.00767, kb: 0.00767, gear: 70.0, j_load: 2.6583e-5, j_motor: 3.87e-7, ra: 2.6}
+  plant: null              # the true plant; null: the model above (`plant`); a mapping: the
+                           # model with what differs, e.g. {inertia: 0.7}
   friction:                # the plant's true friction (the paper's values)
     kind: lugre            # none | stribeck | lugre | gms
     fs: 0.33

@@ -22,7 +22,7 @@ def make_rig_device(
     plant_sink: RowSink | None,
     initial_velocity: float,
 ) -> SimRigDevice:
-    plant = Plant(plant_parameters(config.sim.plant), make_friction(config.sim.friction))
+    plant = Plant(plant_parameters(config.simulated_plant), make_friction(config.sim.friction))
     plant.reset(initial_velocity)
     settings = DeviceSettings(
         period_s=config.period_s,

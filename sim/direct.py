@@ -73,7 +73,7 @@ def open_direct_backend(
     initial_velocity: float,
 ) -> Backend:
     del frame_sink  # no bus, no frames
-    plant = Plant(plant_parameters(config.sim.plant), make_friction(config.sim.friction))
+    plant = Plant(plant_parameters(config.simulated_plant), make_friction(config.sim.friction))
     plant.reset(initial_velocity)
     hw = DirectPlantHardware(
         plant, config.period_s, config.sim.substeps, config.sim.amplifier.limit, now, plant_sink

@@ -66,7 +66,7 @@ def test_srv02_plant_follows_a_sine_with_rig_gains(tmp_path: Path) -> None:
     result = run(
         tmp_path,
         "duration_s=5",
-        "sim.plant.kind=srv02",
+        "plant.kind=srv02",
         "observer.kind=none",
         "sim.friction.kind=none",
         "controller.kp=0.4",

@@ -54,7 +54,8 @@ def test_rig_yaml_is_socketcan_realtime_on_the_srv02() -> None:
         "can0",
         1_000_000,
     )
-    assert cfg.sim.plant.kind == "srv02"
+    assert cfg.plant.kind == "srv02" and cfg.sim.plant is None
+    assert cfg.simulated_plant.kind == "srv02"  # simulated, the rig is its own model
 
 
 def test_overrides_take_dotted_keys_and_yaml_values() -> None:
@@ -70,7 +71,8 @@ def test_overrides_take_dotted_keys_and_yaml_values() -> None:
             "observer.model.gms.elements=2",
         ],
     )
-    assert cfg.sim.plant.inertia == 2.0
+    assert cfg.sim.plant is not None and cfg.sim.plant.inertia == 2.0
+    assert cfg.plant.inertia == 0.63  # the controller's model is its own section
     assert cfg.observer.kind == "gms" and cfg.clock == "realtime"
     assert cfg.reference.seed == 9 and cfg.log.can_frames is False
     assert cfg.observer.model.gms.alphas() == (0.5, 0.5)
@@ -130,8 +132,20 @@ def test_yaml_cannot_run_code(tmp_path: Path) -> None:
         load_config(evil)
 
 
+def test_the_simulated_plant_is_the_model_unless_sim_plant_says_what_differs() -> None:
+    model_only = load_config(None, ["plant.kind=srv02", "plant.srv02.gear=50"])
+    assert model_only.sim.plant is None and model_only.simulated_plant == model_only.plant
+    differing = load_config(None, ["plant.kind=srv02", "sim.plant.srv02.ra=3.0"])
+    true = differing.simulated_plant
+    assert (true.kind, true.srv02.ra, true.srv02.gear) == ("srv02", 3.0, 70.0)
+    assert differing.plant.srv02.ra == 2.6
+    with pytest.raises(ConfigError, match=r"sim\.plant\.inertia: expected a number > 0"):
+        load_config(None, ["sim.plant.inertia=0"])
+
+
 def test_round_trip_through_yaml() -> None:
     cfg = load_config(None, ["observer.kind=gms", "sim.plant.kind=srv02"])
+    assert cfg.sim.plant is not None
     assert from_mapping(RunConfig, yaml.safe_load(config_to_yaml(cfg))) == cfg
 
 

@@ -196,7 +196,7 @@ def test_at_4096_counts_the_default_gain_is_what_the_model_estimate_supports() -
     from rtctl.core.observers import PAPER_GAIN, injection_budget, injection_gain
 
     config = load_config(None, [])
-    plant = plant_parameters(config.sim.plant)
+    plant = plant_parameters(config.plant)
     gains = {}
     for counts in (4096, 65536):
         omega = default_bandwidth("model", 2 * math.pi / counts, 1e-3, loop_bandwidth(plant, 4.0))

@@ -75,7 +75,7 @@ def one(job: tuple[int, str, int, float, str]) -> dict[str, float | int | str]:
 
 def cost_us(source: str, counts: int) -> float:
     q = 2 * math.pi / counts
-    est = make_estimator(source, None, q, 1e-3, plant_parameters(load_config(None).sim.plant))
+    est = make_estimator(source, None, q, 1e-3, plant_parameters(load_config(None).plant))
     if est is None:
         return 0.0
     est.reset(0, 0.0)

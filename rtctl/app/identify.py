@@ -233,7 +233,7 @@ def identify(
     folder.mkdir(parents=True, exist_ok=True)
     wall0 = time.perf_counter()
     q = 2.0 * math.pi / config.encoder.counts_per_rev
-    plant = plant_parameters(config.sim.plant)
+    plant = plant_parameters(config.plant)
     damping_per_gain = plant.damping / plant.input_gain
     inertia = plant.inertia / plant.input_gain  # in command units per rad/s²
     done: list[dict[str, Any]] = []

@@ -198,7 +198,7 @@ def execute(
             hw = backend.hardware
             hw.configure()
             hw.activate()
-            plant = plant_parameters(config.sim.plant)
+            plant = plant_parameters(config.plant)
             estimator = make_estimator(
                 config.encoder.velocity_source,
                 config.encoder.estimator.bandwidth_hz,

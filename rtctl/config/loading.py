@@ -9,7 +9,7 @@ from typing import Any
 
 import yaml
 
-from rtctl.config.schema import from_mapping, set_dotted, to_plain
+from rtctl.config.schema import from_mapping, merge, set_dotted, to_plain
 from rtctl.config.settings import RunConfig
 from rtctl.errors import ConfigError, ConfigFileError
 
@@ -24,17 +24,6 @@ def parse_override(text: str) -> tuple[str, Any]:
     except yaml.YAMLError:
         parsed = value
     return key.strip(), parsed
-
-
-def merge(base: dict[str, Any], layer: dict[str, Any]) -> dict[str, Any]:
-    """`layer` over `base`: sections merge key by key, anything else in `layer` wins."""
-    out = dict(base)
-    for key, value in layer.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = merge(out[key], value)
-        else:
-            out[key] = value
-    return out
 
 
 def load_config(

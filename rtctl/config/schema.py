@@ -128,6 +128,9 @@ def from_mapping(cls: type[T], raw: Any, path: str = "") -> T:
         raise ConfigError(where, "a mapping of keys to values", raw)
     if not dataclasses.is_dataclass(cls):
         raise TypeError(f"{cls!r} is not a dataclass")
+    prepare = getattr(cls, "prepare_raw", None)
+    if callable(prepare):
+        raw = prepare(raw)  # a section whose defaults come from another (sim.plant)
     hints, fields = _shape(cls)
     for name in raw:
         if not isinstance(name, str) or name not in fields:
@@ -157,6 +160,17 @@ def to_plain(obj: Any) -> Any:
     if isinstance(obj, (list, tuple)):
         return [to_plain(v) for v in obj]
     return obj
+
+
+def merge(base: Mapping[str, Any], layer: Mapping[str, Any]) -> dict[str, Any]:
+    """`layer` over `base`: sections merge key by key, anything else in `layer` wins."""
+    out = dict(base)
+    for key, value in layer.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = merge(out[key], value)
+        else:
+            out[key] = value
+    return out
 
 
 def set_dotted(tree: dict[str, Any], dotted: str, value: Any) -> None:

@@ -8,10 +8,11 @@ Units: SI, velocities in rad/s at the load, commands in the plant's input unit (
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from rtctl.config.schema import setting
+from rtctl.config.schema import merge, setting
 from rtctl.errors import ConfigError
 from rtctl.telemetry.rerun_mode import MODES_TEXT, RerunMode, parse_rerun_mode
 
@@ -145,7 +146,10 @@ class SimEncoderConfig:
 
 @dataclass(frozen=True)
 class SimConfig:
-    plant: PlantConfig = setting(PlantConfig())
+    # The simulated rig's true plant; null: the model (the top-level `plant`). Given as a
+    # mapping, it is read key by key over the model, so `sim.plant.inertia: 0.7` is the model
+    # with another inertia (RunConfig.prepare_raw).
+    plant: PlantConfig | None = None
     friction: FrictionConfig = setting(FrictionConfig())
     amplifier: AmplifierConfig = setting(AmplifierConfig())
     encoder: SimEncoderConfig = setting(SimEncoderConfig())
@@ -189,7 +193,7 @@ class EncoderConfig:
     counts_per_rev: int = setting(1 << 20, ge=4, le=1 << 22)
     # "device": the velocity the drive reports; "difference" (alias "position"): counts
     # differenced over the drive's sample interval; "pll": a tracking loop; "model": an
-    # observer on the plant model (sim.plant) fed the command and the friction estimate.
+    # observer on the plant model (`plant`) fed the command and the friction estimate.
     velocity_source: VelocitySource = "device"
     estimator: EstimatorConfig = setting(EstimatorConfig())
 
@@ -380,6 +384,9 @@ class RunConfig:
     rate_hz: float = setting(1000.0, ge=10.0, le=10000.0, unit="Hz")
     clock: Literal["lockstep", "realtime"] = "lockstep"
     backend: Literal["sim", "can", "direct"] = "sim"
+    # The plant as the controller knows it: what the model estimator, the observer's
+    # injection budget and `rtctl identify` assume (on a rig, its data sheet's values).
+    plant: PlantConfig = setting(PlantConfig())
     reference: ReferenceConfig = setting(ReferenceConfig())
     controller: ControllerConfig = setting(ControllerConfig())
     observer: ObserverConfig = setting(ObserverConfig())
@@ -397,6 +404,24 @@ class RunConfig:
     @property
     def period_s(self) -> float:
         return 1.0 / self.rate_hz
+
+    @property
+    def simulated_plant(self) -> PlantConfig:
+        """The plant the simulated rig integrates: sim.plant, or the model where it is null."""
+        return self.sim.plant if self.sim.plant is not None else self.plant
+
+    @staticmethod
+    def prepare_raw(raw: Mapping[str, Any]) -> Mapping[str, Any]:
+        """A `sim.plant` mapping is the true plant read over the model (`plant`), key by key:
+        it names what differs. Anything that is not a mapping is left for the schema to
+        refuse with its own error."""
+        sim = raw.get("sim")
+        if not isinstance(sim, Mapping) or not isinstance(sim.get("plant"), Mapping):
+            return raw
+        model = raw.get("plant")
+        if model is not None and not isinstance(model, Mapping):
+            return raw
+        return {**raw, "sim": {**sim, "plant": merge(model or {}, sim["plant"])}}
 
     @property
     def cycles(self) -> int:
