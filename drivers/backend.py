@@ -1,5 +1,5 @@
 """The `can` backend: the driver on a real bus (the rig), nothing simulated; and the one place
-that builds the driver from a run's config, for this backend and the simulated one alike."""
+that builds the driver from its settings section, for this backend and the simulated one."""
 
 from __future__ import annotations
 
@@ -9,40 +9,35 @@ from collections.abc import Callable
 import can
 
 from drivers.can_servo import CanServoDriver
-from rtctl.config import RunConfig
-from rtctl.core.hal import Backend, FrameSink, RowSink
+from rtctl.config.hardware import DriverSettings
+from rtctl.core.hal import Backend, BackendSinks
 from rtctl.protocol.bus import open_bus
 from rtctl.protocol.codec import load_protocol
 
 
 def make_driver(
-    config: RunConfig,
+    settings: DriverSettings,
     bus: can.BusABC,
     now: Callable[[], float],
-    frame_sink: FrameSink | None,
+    sinks: BackendSinks,
     pump: Callable[[], None] | None = None,
 ) -> CanServoDriver:
     return CanServoDriver(
         bus,
         load_protocol(),
-        counts_per_rev=config.encoder.counts_per_rev,
-        feedback_timeout_s=config.can.feedback_timeout_s,
+        counts_per_rev=settings.counts_per_rev,
+        feedback_timeout_s=settings.can.feedback_timeout_s,
         now=now,
-        frame_sink=frame_sink,
+        frame_sink=sinks.frames,
         pump=pump,
     )
 
 
 def open_can_backend(
-    config: RunConfig,
-    now: Callable[[], float],
-    frame_sink: FrameSink | None,
-    plant_sink: RowSink | None,
-    initial_velocity: float,
+    settings: DriverSettings, now: Callable[[], float], sinks: BackendSinks
 ) -> Backend:
-    del plant_sink, initial_velocity  # a real rig has no plant to log or to start
-    bus = open_bus(config.can)
-    driver = make_driver(config, bus, now, frame_sink)
+    bus = open_bus(settings.can)
+    driver = make_driver(settings, bus, now, sinks)
 
     def close() -> None:
         try:

@@ -9,11 +9,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from rtctl.config import RunConfig
-from rtctl.core.hal import Backend, DriveState, FrameSink, HardwareBase, RowSink, Status
+from rtctl.config.hardware import SimulationSettings
+from rtctl.core.hal import Backend, BackendSinks, DriveState, HardwareBase, RowSink, Status
 from rtctl.core.plant import Plant
-from rtctl.core.plant_model import plant_parameters
-from rtctl.friction.models import make_friction
+from sim.device import make_plant
 
 
 class DirectPlantHardware(HardwareBase):
@@ -66,16 +65,11 @@ class DirectPlantHardware(HardwareBase):
 
 
 def open_direct_backend(
-    config: RunConfig,
-    now: Callable[[], float],
-    frame_sink: FrameSink | None,
-    plant_sink: RowSink | None,
-    initial_velocity: float,
+    settings: SimulationSettings, now: Callable[[], float], sinks: BackendSinks
 ) -> Backend:
-    del frame_sink  # no bus, no frames
-    plant = Plant(plant_parameters(config.simulated_plant), make_friction(config.sim.friction))
-    plant.reset(initial_velocity)
+    plant = make_plant(settings)
+    sim = settings.sim
     hw = DirectPlantHardware(
-        plant, config.period_s, config.sim.substeps, config.sim.amplifier.limit, now, plant_sink
+        plant, settings.period_s, sim.substeps, sim.amplifier.limit, now, sinks.plant
     )
     return Backend(hardware=hw, extras={"plant": plant}, true_velocity=lambda: plant.velocity)

@@ -140,11 +140,15 @@ def test_channels_are_separate_and_closed_buses_refuse(channel: str) -> None:
 
 
 def test_the_sim_backend_picks_the_wire_only_in_lockstep_on_virtual() -> None:
-    assert simulated_bus(load_config(None)).interface == "lockstep"
-    assert simulated_bus(load_config(None, ["sim.wire=virtual"])).interface == "virtual"
-    assert simulated_bus(load_config(None, ["clock=realtime"])).interface == "virtual"
-    socketcan = load_config(None, ["can.interface=socketcan", "can.channel=vcan0"])
-    assert simulated_bus(socketcan).interface == "socketcan"
+    def interface(*overrides: str) -> str:
+        config = load_config(None, list(overrides))
+        lockstep = config.clock == "lockstep"
+        return simulated_bus(config.can, lockstep, config.sim.wire).interface
+
+    assert interface() == "lockstep"
+    assert interface("sim.wire=virtual") == "virtual"
+    assert interface("clock=realtime") == "virtual"
+    assert interface("can.interface=socketcan", "can.channel=vcan0") == "socketcan"
 
 
 def test_the_wire_refuses_real_time() -> None:

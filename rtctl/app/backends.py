@@ -20,46 +20,42 @@ import dataclasses
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
 
 from rtctl.config import CanConfig, RunConfig
-from rtctl.core.hal import Backend, BackendFactory, FrameSink, RowSink
+from rtctl.config.hardware import DriverSettings, SimulationSettings
+from rtctl.core.hal import Backend, BackendFactory, BackendSinks
 from rtctl.errors import HardwareError
 from rtctl.protocol.bus import open_bus
 
 
-def simulated_bus(config: RunConfig) -> CanConfig:
+def simulated_bus(can_config: CanConfig, lockstep: bool, wire: str) -> CanConfig:
     """The bus the driver and the simulated rig share: python-can's `virtual` interface is
     swapped for the lockstep wire when the run is in lockstep and `sim.wire` is auto."""
-    if (
-        config.can.interface == "virtual"
-        and config.clock == "lockstep"
-        and config.sim.wire == "auto"
-    ):
-        return dataclasses.replace(config.can, interface="lockstep")
-    return config.can
+    if can_config.interface == "virtual" and lockstep and wire == "auto":
+        return dataclasses.replace(can_config, interface="lockstep")
+    return can_config
 
 
 def open_sim_backend(
-    config: RunConfig,
-    now: Callable[[], float],
-    frame_sink: FrameSink | None,
-    plant_sink: RowSink | None,
-    initial_velocity: float,
+    settings: SimulationSettings, now: Callable[[], float], sinks: BackendSinks
 ) -> Backend:
     from drivers.backend import make_driver
     from sim.device import make_rig_device
 
-    lockstep = config.clock == "lockstep"
-    can_config = simulated_bus(config)
+    lockstep = settings.lockstep
+    can_config = simulated_bus(settings.driver.can, lockstep, settings.sim.wire)
     device_bus = open_bus(can_config)
     try:
         driver_bus = open_bus(can_config)
     except Exception:
         device_bus.shutdown()
         raise
-    device = make_rig_device(config, device_bus, now, plant_sink, initial_velocity)
+    device = make_rig_device(settings, device_bus, now, sinks)
+    driver_settings = dataclasses.replace(settings.driver, can=can_config)
     driver = make_driver(
-        config, driver_bus, now, frame_sink, pump=device.service if lockstep else None
+        driver_settings, driver_bus, now, sinks, pump=device.service if lockstep else None
     )
     stop = threading.Event()
     thread: threading.Thread | None = None
@@ -92,29 +88,49 @@ def open_sim_backend(
     )
 
 
-# Each backend's factory, imported when the backend is chosen (not when rtctl is imported).
-def _can() -> BackendFactory:
+@dataclass(frozen=True)
+class BackendEntry:
+    """A backend by name: how its settings section is cut from a run's config, and its
+    factory, imported when the backend is chosen (not when rtctl is imported)."""
+
+    section: Callable[[RunConfig, float], Any]  # (config, the plant's initial velocity)
+    factory: Callable[[], BackendFactory[Any]]
+
+
+def _can() -> BackendFactory[DriverSettings]:
     from drivers.backend import open_can_backend
 
     return open_can_backend
 
 
-def _direct() -> BackendFactory:
+def _direct() -> BackendFactory[SimulationSettings]:
     from sim.direct import open_direct_backend
 
     return open_direct_backend
 
 
-def _sim() -> BackendFactory:
+def _sim() -> BackendFactory[SimulationSettings]:
     return open_sim_backend
 
 
-BACKENDS: dict[str, Callable[[], BackendFactory]] = {"sim": _sim, "can": _can, "direct": _direct}
+BACKENDS: dict[str, BackendEntry] = {
+    "sim": BackendEntry(SimulationSettings.of, _sim),
+    # a real rig has no plant to start: its section is the driver's alone
+    "can": BackendEntry(lambda config, initial_velocity: DriverSettings.of(config), _can),
+    "direct": BackendEntry(SimulationSettings.of, _direct),
+}
 
 
-def backend_factory(name: str) -> BackendFactory:
+def open_backend(
+    config: RunConfig,
+    now: Callable[[], float],
+    sinks: BackendSinks,
+    initial_velocity: float = 0.0,
+) -> Backend:
+    """The backend `config.backend` names, opened on its own section of `config`."""
     try:
-        load = BACKENDS[name]
+        entry = BACKENDS[config.backend]
     except KeyError:
-        raise HardwareError(f"no backend named {name!r}; known: {', '.join(BACKENDS)}") from None
-    return load()
+        known = ", ".join(BACKENDS)
+        raise HardwareError(f"no backend named {config.backend!r}; known: {known}") from None
+    return entry.factory()(entry.section(config, initial_velocity), now, sinks)

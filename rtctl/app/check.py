@@ -29,10 +29,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from rtctl.app import realtime
-from rtctl.app.backends import backend_factory
+from rtctl.app.backends import open_backend
 from rtctl.config import RunConfig
 from rtctl.core.clocks import LockstepClock, LoopClock, RealtimeClock
-from rtctl.core.hal import Backend, DriveState, Measurement, ServoHardware, Status
+from rtctl.core.hal import Backend, BackendSinks, DriveState, Measurement, ServoHardware, Status
 from rtctl.core.safety import Supervisor
 from rtctl.protocol.busload import bus_load
 from rtctl.protocol.codec import load_protocol
@@ -97,7 +97,7 @@ def run_checks(config: RunConfig) -> list[CheckLine]:
     clock: LoopClock = LockstepClock() if lockstep else RealtimeClock(config.realtime.spin_s)
     where = f"{config.can.interface} channel {config.can.channel} at {config.can.bitrate} bit/s"
     try:
-        backend: Backend = backend_factory(config.backend)(config, clock.now, None, None, 0.0)
+        backend: Backend = open_backend(config, clock.now, BackendSinks())
     except Exception as exc:  # python-can raises its own, the OS its own: all are a FAIL here
         lines.append(
             CheckLine(

@@ -15,13 +15,13 @@ import orjson
 
 from rtctl import __version__, native
 from rtctl.app import realtime
-from rtctl.app.backends import backend_factory
+from rtctl.app.backends import open_backend
 from rtctl.app.control import ControlServer
 from rtctl.config import RunConfig, config_to_yaml
 from rtctl.core.clocks import LockstepClock, LoopClock, RealtimeClock
 from rtctl.core.controllers import make_controller
 from rtctl.core.estimators import loop_bandwidth, make_estimator
-from rtctl.core.hal import Backend, LinkCounters
+from rtctl.core.hal import Backend, BackendSinks, LinkCounters
 from rtctl.core.loop import ControlLoop, LoopStats, StopFlag
 from rtctl.core.observers import injection_budget, make_observer
 from rtctl.core.plant_model import plant_parameters
@@ -188,13 +188,12 @@ def execute(
         report: list[str] = []
         wall = 0.0
         try:
-            backend = backend_factory(config.backend)(
-                config,
-                clock.now,
-                recorder.can if recorder else None,
-                recorder.plant if recorder else None,
-                reference.initial(),
+            sinks = (
+                BackendSinks(recorder.can, recorder.plant, recorder.event)
+                if recorder
+                else BackendSinks()
             )
+            backend = open_backend(config, clock.now, sinks, reference.initial())
             hw = backend.hardware
             hw.configure()
             hw.activate()

@@ -12,14 +12,11 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 from mypy_extensions import mypyc_attr
 
 from rtctl.errors import HardwareError
-
-if TYPE_CHECKING:
-    from rtctl.config import RunConfig
 
 
 class DriveState(IntEnum):
@@ -232,12 +229,32 @@ class Backend:
     true_velocity: Callable[[], float] | None = None
 
 
-class BackendFactory(Protocol):
+# (t, level, kind, message): something worth a line in the run's /events (a bring-up step).
+EventSink = Callable[[float, str, str, str], None]
+
+
+@dataclass(frozen=True)
+class BackendSinks:
+    """Where a backend reports what it sees; None: not recorded. `frames`: every CAN frame;
+    `plant`: the simulated plant's rows (t, velocity, friction, command, position); `events`:
+    what the backend did on the way (each step of a drive's bring-up)."""
+
+    frames: FrameSink | None = None
+    plant: RowSink | None = None
+    events: EventSink | None = None
+
+    def event(self, t: float, level: str, kind: str, message: str) -> None:
+        if self.events is not None:
+            self.events(t, level, kind, message)
+
+
+S_contra = TypeVar("S_contra", contravariant=True)
+
+
+class BackendFactory(Protocol[S_contra]):
+    """Opens a backend from its own settings section (rtctl.config.hardware), the clock its
+    frames and rows are stamped with, and the sinks: never the run's whole config."""
+
     def __call__(
-        self,
-        config: RunConfig,
-        now: Callable[[], float],
-        frame_sink: FrameSink | None,
-        plant_sink: RowSink | None,
-        initial_velocity: float,
+        self, settings: S_contra, now: Callable[[], float], sinks: BackendSinks
     ) -> Backend: ...

@@ -22,7 +22,7 @@ from rtctl.core.amplifier import AmplifierHandshake, Phase
 from rtctl.core.clocks import LoopClock
 from rtctl.core.controllers import Controller
 from rtctl.core.estimators import VelocityEstimator
-from rtctl.core.hal import DriveState, RowSink, ServoHardware, Status
+from rtctl.core.hal import DriveState, EventSink, RowSink, ServoHardware, Status
 from rtctl.core.observers import FrictionObserver
 from rtctl.core.references import Reference
 from rtctl.core.regimes import NEAR_ZERO_RAD_S
@@ -31,7 +31,6 @@ from rtctl.core.safety import SlewLimiter, Supervisor
 from rtctl.core.timing import LatencyHistogram
 from rtctl.telemetry.topics import CYCLE_RECORD, keyword_packer
 
-EventSink = Callable[[float, str, str, str], None]
 # (t, cycle, key, old, new, source, received_t): one setting changed while running.
 ParamSink = Callable[[float, int, str, object, object, str, "float | None"], None]
 # Module constants: an enum member is an attribute lookup on its class at each use.

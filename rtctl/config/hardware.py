@@ -1,0 +1,49 @@
+"""The settings sections a backend is opened with: what a driver is told of the rig, and what
+the simulated rig is told beyond it. A backend factory takes its own section, as a ros2_control
+hardware component gets only its own HardwareInfo; the composition root (rtctl.app.backends)
+cuts the sections out of the run's config."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rtctl.config.settings import CanConfig, PlantConfig, RunConfig, SimConfig
+
+
+@dataclass(frozen=True)
+class DriverSettings:
+    """A driver's section: its bus, the encoder it reads, and the cycle it runs."""
+
+    can: CanConfig
+    counts_per_rev: int  # at the load, what the controller is told
+    period_s: float
+
+    @classmethod
+    def of(cls, config: RunConfig) -> DriverSettings:
+        return cls(config.can, config.encoder.counts_per_rev, config.period_s)
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    """The simulated rig's section: the driver's, the simulation's own, the true plant it
+    integrates, whether time is virtual, and the plant's velocity at the start."""
+
+    driver: DriverSettings
+    sim: SimConfig
+    plant: PlantConfig  # the true plant (RunConfig.simulated_plant)
+    lockstep: bool
+    initial_velocity: float
+
+    @classmethod
+    def of(cls, config: RunConfig, initial_velocity: float) -> SimulationSettings:
+        return cls(
+            DriverSettings.of(config),
+            config.sim,
+            config.simulated_plant,
+            config.clock == "lockstep",
+            initial_velocity,
+        )
+
+    @property
+    def period_s(self) -> float:
+        return self.driver.period_s
