@@ -32,6 +32,7 @@ HOT_PATH = (
     "rtctl.core.plant",
     "rtctl.core.references",
     "rtctl.core.safety",
+    "rtctl.core.stats",
     "rtctl.core.timing",
     "rtctl.friction.models",
     "rtctl.protocol.codec",

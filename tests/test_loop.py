@@ -7,12 +7,12 @@ from dataclasses import dataclass, field
 
 import pytest
 
-from rtctl.config import SafetyConfig
+from rtctl.config import ControllerConfig, SafetyConfig
 from rtctl.core.clocks import LockstepClock
-from rtctl.core.controllers import PIController
+from rtctl.core.controllers import ControllerStage
 from rtctl.core.hal import DriveState, LinkCounters, Measurement, Status
-from rtctl.core.loop import ControlLoop
-from rtctl.core.observers import NoObserver
+from rtctl.core.loop import ControlLoop, LoopSinks
+from rtctl.core.observers import Compensation, NoObserver
 from rtctl.core.references import Constant
 from rtctl.core.regimes import NEAR_ZERO_RAD_S
 
@@ -79,14 +79,12 @@ def _loop(hw: EchoHardware, clock: object = None, **kw: object) -> tuple[Control
     rows = Rows()
     loop = ControlLoop(
         hw,
-        PIController({"kp": 2.0, "ki": 10.0, "output_limit": 5.0}),
-        NoObserver(),
+        ControllerStage(ControllerConfig(kp=2.0, ki=10.0, output_limit=5.0)),
+        Compensation(NoObserver()),
         Constant(1.0),
         clock or LockstepClock(),
         0.01,
-        output_limit=5.0,
-        cycle_sink=rows,
-        events=lambda *e: rows.events.append(e),
+        sinks=LoopSinks(cycles=rows, events=lambda *e: rows.events.append(e)),
         **kw,
     )  # type: ignore[arg-type]
     return loop, rows

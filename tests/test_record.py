@@ -8,10 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from rtctl.config import SafetyConfig
+from rtctl.config import ControllerConfig, SafetyConfig
 from rtctl.core.clocks import LockstepClock
-from rtctl.core.controllers import PIController
-from rtctl.core.loop import ControlLoop
+from rtctl.core.controllers import ControllerStage
+from rtctl.core.loop import ControlLoop, LoopSinks
+from rtctl.core.observers import Compensation
 from rtctl.core.references import Constant
 from rtctl.telemetry import topics
 from rtctl.telemetry.mcap_read import read_topic
@@ -36,12 +37,12 @@ def test_the_loop_packs_each_value_under_its_own_name() -> None:
     rows = Rows()
     loop = ControlLoop(
         hw,
-        PIController({"kp": 2.0, "ki": 0.0, "output_limit": 100.0}),
-        FixedObserver(),
+        ControllerStage(ControllerConfig(kp=2.0, ki=0.0, output_limit=100.0)),
+        Compensation(FixedObserver()),
         Constant(1.5),
         LockstepClock(),
         0.01,
-        cycle_sink=rows,
+        sinks=LoopSinks(cycles=rows),
         safety=SafetyConfig(),
     )
     loop.run(3)

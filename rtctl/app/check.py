@@ -31,7 +31,7 @@ import numpy as np
 from rtctl.app import realtime
 from rtctl.app.backends import open_backend
 from rtctl.config import RunConfig
-from rtctl.core.clocks import LockstepClock, LoopClock, RealtimeClock
+from rtctl.core.clocks import LoopClock
 from rtctl.core.hal import Backend, BackendSinks, DriveState, Measurement, ServoHardware, Status
 from rtctl.core.safety import Supervisor
 from rtctl.protocol.busload import bus_load
@@ -93,8 +93,7 @@ class _Stepper:
 
 def run_checks(config: RunConfig) -> list[CheckLine]:
     lines: list[CheckLine] = []
-    lockstep = config.clock == "lockstep"
-    clock: LoopClock = LockstepClock() if lockstep else RealtimeClock(config.realtime.spin_s)
+    clock = realtime.make_clock(config)
     where = f"{config.can.interface} channel {config.can.channel} at {config.can.bitrate} bit/s"
     try:
         backend: Backend = open_backend(config, clock.now, BackendSinks())
@@ -116,8 +115,7 @@ def run_checks(config: RunConfig) -> list[CheckLine]:
             )
             + _skipped(("watchdog", "fault clear"), "needs the bus")
         )
-    helpers = tuple(t.native_id for t in backend.threads if t.native_id is not None)
-    report, restore = realtime.apply(config.realtime, helpers)
+    report, restore = realtime.apply_to_run(config, backend)
     lines.extend(CheckLine("realtime", "INFO", line) for line in report)
     try:
         _checks(config, backend, clock, where, lines)

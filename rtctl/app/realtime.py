@@ -1,6 +1,6 @@
-"""Operating-system settings for a real-time run, applied to the loop's thread before the first
-cycle and undone afterwards. Each is reported; one that needs a privilege the process lacks is
-reported as skipped and the run goes on without it."""
+"""A run's clock, and the operating-system settings for a real-time run, applied to the loop's
+thread before the first cycle and undone afterwards. Each is reported; one that needs a
+privilege the process lacks is reported as skipped and the run goes on without it."""
 
 from __future__ import annotations
 
@@ -12,7 +12,9 @@ import os
 import sys
 from collections.abc import Callable
 
-from rtctl.config import RealtimeConfig
+from rtctl.config import RealtimeConfig, RunConfig
+from rtctl.core.clocks import LockstepClock, LoopClock, RealtimeClock
+from rtctl.core.hal import Backend
 
 MCL_CURRENT, MCL_FUTURE = 1, 2
 PR_SET_TIMERSLACK, PR_GET_TIMERSLACK = 29, 30
@@ -121,3 +123,19 @@ def apply(
             step()
 
     return report, restore
+
+
+def make_clock(config: RunConfig, pace: Callable[[], int] | None = None) -> LoopClock:
+    """A run's clock, as `rtctl run` and `rtctl check` build it: virtual time in lockstep
+    (held back by `pace`, the recorder's room, where one is given), monotonic time on the
+    rig with the config's spin window."""
+    if config.clock == "lockstep":
+        return LockstepClock(pace)
+    return RealtimeClock(config.realtime.spin_s)
+
+
+def apply_to_run(config: RunConfig, backend: Backend) -> tuple[list[str], Callable[[], None]]:
+    """`apply` for the loop's thread and the threads the backend runs (the simulated rig's
+    device thread stands in for hardware and must not wait behind the loop)."""
+    helpers = tuple(t.native_id for t in backend.threads if t.native_id is not None)
+    return apply(config.realtime, helpers)

@@ -18,15 +18,16 @@ from rtctl.app import realtime
 from rtctl.app.backends import open_backend
 from rtctl.app.control import ControlServer
 from rtctl.config import RunConfig, config_to_yaml
-from rtctl.core.clocks import LockstepClock, LoopClock, RealtimeClock
-from rtctl.core.controllers import make_controller
+from rtctl.core.clocks import LoopClock
+from rtctl.core.controllers import ControllerStage
 from rtctl.core.estimators import loop_bandwidth, make_estimator
 from rtctl.core.hal import Backend, BackendSinks, LinkCounters
-from rtctl.core.loop import ControlLoop, LoopStats, StopFlag
-from rtctl.core.observers import injection_budget, make_observer
+from rtctl.core.loop import ControlLoop, LoopSinks, StopFlag
+from rtctl.core.observers import Compensation, injection_budget
 from rtctl.core.plant_model import plant_parameters
-from rtctl.core.references import make_reference
+from rtctl.core.references import Reference, make_reference
 from rtctl.core.retuning import ChangeFeed
+from rtctl.core.stats import LoopStats
 from rtctl.protocol.codec import load_protocol
 from rtctl.telemetry.recorder import FRAMES_PER_CYCLE, Recorder, RecorderStats
 from rtctl.telemetry.rerun_mode import RerunMode
@@ -139,6 +140,93 @@ def _make_recorder(config: RunConfig, out: Path, lockstep: bool, rerun: RerunMod
     )
 
 
+def _make_loop(
+    config: RunConfig,
+    backend: Backend,
+    clock: LoopClock,
+    parts: tuple[ControllerStage, Reference],
+    recorder: Recorder | None,
+    stop_flag: StopFlag,
+    feed: ChangeFeed | None,
+) -> ControlLoop:
+    """The loop over the configured hardware: the velocity estimate, the compensation held to
+    what that estimate supports, and the sinks of the recorder."""
+    dt = config.period_s
+    rad_per_count = 2.0 * math.pi / config.encoder.counts_per_rev
+    plant = plant_parameters(config.plant)
+    estimator = make_estimator(
+        config.encoder.velocity_source,
+        config.encoder.estimator.bandwidth_hz,
+        rad_per_count,
+        dt,
+        plant,
+        config.encoder.estimator.disturbance_ratio,
+        loop_bandwidth(plant, config.controller.kp),
+    )
+    budget = injection_budget(plant.inertia, estimator.bandwidth) if estimator else math.inf
+    sinks = (
+        LoopSinks(recorder.cycle, recorder.event, recorder.param, recorder.failure)
+        if recorder
+        else LoopSinks()
+    )
+    stage, reference = parts
+    return ControlLoop(
+        backend.hardware,
+        stage,
+        Compensation.of(config.observer, budget),
+        reference,
+        clock,
+        dt,
+        estimator=estimator,
+        true_velocity=backend.true_velocity,
+        sinks=sinks,
+        safety=config.safety,
+        rad_per_count=rad_per_count,
+        max_consecutive_overruns=config.realtime.max_consecutive_overruns,
+        stop_flag=stop_flag,
+        changes=feed,
+    )
+
+
+@dataclass
+class _Opened:
+    """What a run has opened so far, closed in reverse however the run ends."""
+
+    feed: ChangeFeed | None = None
+    recorder: Recorder | None = None
+    backend: Backend | None = None
+    server: ControlServer | None = None
+    stats: LoopStats = field(default_factory=lambda: LoopStats(stop_reason="not started"))
+
+    def close(self, abort_recording: Callable[[], bool]) -> tuple[RecorderStats | None, float]:
+        """The live changes refused, the amplifier disabled, then the file finished: the
+        recorder's stats and how long it took to drain."""
+        if self.feed is not None:
+            self.feed.close(f"the run ended ({self.stats.stop_reason})")
+        if self.server is not None:
+            self.server.close()
+        try:
+            if self.backend is not None:
+                self.backend.close()  # disables the amplifier first
+        finally:
+            finished = self._finish_recording(abort_recording)
+        return finished
+
+    def _finish_recording(
+        self, abort_recording: Callable[[], bool]
+    ) -> tuple[RecorderStats | None, float]:
+        if self.recorder is None:
+            return None, 0.0
+        drain0 = time.perf_counter()
+        stats = self.recorder.close(abort_if=abort_recording)
+        return stats, time.perf_counter() - drain0
+
+
+def _event(recorder: Recorder | None, t: float, level: str, kind: str, message: str) -> None:
+    if recorder is not None:
+        recorder.event(t, level, kind, message)
+
+
 def execute(
     config: RunConfig,
     out: Path | None,
@@ -153,138 +241,79 @@ def execute(
     listens). However the run ends (completed, a safe stop, a signal, an exception), the
     amplifier is disabled first and the recorder then finishes the file."""
     native.check_fresh()  # a compiled module older than its source would run old code
-    dt = config.period_s
-    controller = make_controller(config.controller)  # a bad class stops before anything moves
-    feed = (
-        ChangeFeed(config, retunable_params=callable(getattr(controller, "retune", None)))
-        if config.schedule or control is not None
-        else None
-    )
-    reference = make_reference(config.reference, dt)
+    stage = ControllerStage(config.controller)  # a bad class stops before anything moves
+    retunable = callable(getattr(stage.controller, "retune", None))
+    opened = _Opened()
+    if config.schedule or control is not None:
+        opened.feed = ChangeFeed(config, retunable_params=retunable)
+    reference = make_reference(config.reference, config.period_s)
     lockstep = config.clock == "lockstep"
-    clock: LoopClock = LockstepClock() if lockstep else RealtimeClock(config.realtime.spin_s)
+    result = RunResult(config, opened.stats, LinkCounters(), out, 0.0)
     with _Signals() as signals:
-        recorder: Recorder | None = None
-        rerun_url: str | None = None
-        rerun_server: object | None = None
-        if record:
-            assert out is not None
-            from rtctl.telemetry.rerun_stream import serve_on_loopback
-
-            rerun_mode, rerun_server, rerun_url = serve_on_loopback(config.log.rerun_mode)
-            recorder = _make_recorder(config, out, lockstep, rerun_mode)
-            recorder.start()
-            if isinstance(clock, LockstepClock):
-                clock.pace = recorder.wait_for_room
-        backend: Backend | None = None
-        server: ControlServer | None = None
-        interrupted = False
         wall0 = time.perf_counter()
-        drain = 0.0
-        rec_stats: RecorderStats | None = None
-        stats = LoopStats(stop_reason="not started")
-        link = LinkCounters()
-        extras: dict[str, object] = {}
-        report: list[str] = []
-        wall = 0.0
         try:
+            if record:
+                assert out is not None
+                from rtctl.telemetry.rerun_stream import serve_on_loopback
+
+                rerun_mode, result.rerun_server, result.rerun_url = serve_on_loopback(
+                    config.log.rerun_mode
+                )
+                opened.recorder = _make_recorder(config, out, lockstep, rerun_mode)
+                opened.recorder.start()
+            recorder = opened.recorder
+            clock = realtime.make_clock(config, recorder.wait_for_room if recorder else None)
             sinks = (
                 BackendSinks(recorder.can, recorder.plant, recorder.event)
                 if recorder
                 else BackendSinks()
             )
-            backend = open_backend(config, clock.now, sinks, reference.initial())
-            hw = backend.hardware
-            hw.configure()
-            hw.activate()
-            plant = plant_parameters(config.plant)
-            estimator = make_estimator(
-                config.encoder.velocity_source,
-                config.encoder.estimator.bandwidth_hz,
-                2.0 * math.pi / config.encoder.counts_per_rev,
-                dt,
-                plant,
-                config.encoder.estimator.disturbance_ratio,
-                loop_bandwidth(plant, config.controller.kp),
+            backend = opened.backend = open_backend(config, clock.now, sinks, reference.initial())
+            backend.hardware.configure()
+            backend.hardware.activate()
+            loop = _make_loop(
+                config, backend, clock, (stage, reference), recorder, signals.flag, opened.feed
             )
-            budget = injection_budget(plant.inertia, estimator.bandwidth) if estimator else math.inf
-            loop = ControlLoop(
-                hw,
-                controller,
-                make_observer(config.observer, budget),
-                reference,
-                clock,
-                dt,
-                estimator=estimator,
-                injection_budget=budget,
-                true_velocity=backend.true_velocity,
-                output_limit=config.controller.output_limit,
-                controller_name=config.controller.kind,
-                cycle_sink=recorder.cycle if recorder else None,
-                events=recorder.event if recorder else None,
-                safety=config.safety,
-                rad_per_count=2.0 * math.pi / config.encoder.counts_per_rev,
-                should_stop=recorder.failure if recorder else None,
-                max_consecutive_overruns=config.realtime.max_consecutive_overruns,
-                stop_flag=signals.flag,
-                changes=feed,
-                params=recorder.param if recorder else None,
+            result.stats = opened.stats = loop.stats
+            _event(
+                recorder,
+                0.0,
+                "info",
+                "start",
+                f"rtctl {__version__}: {config.backend} backend, {config.clock} "
+                f"clock, {config.rate_hz:g} Hz, {config.duration_s:g} s",
             )
-            if recorder:
-                recorder.event(
-                    0.0,
-                    "info",
-                    "start",
-                    f"rtctl {__version__}: {config.backend} backend, {config.clock} "
-                    f"clock, {config.rate_hz:g} Hz, {config.duration_s:g} s",
-                )
-            stats = loop.stats
-            if control is not None and feed is not None:
-                server = ControlServer(control, feed, clock.now)
-                server.start()
-                if recorder:
-                    recorder.event(0.0, "info", "control", f"listening on {control}")
+            if control is not None and opened.feed is not None:
+                opened.server = ControlServer(control, opened.feed, clock.now)
+                opened.server.start()
+                _event(recorder, 0.0, "info", "control", f"listening on {control}")
                 if on_control is not None:
                     on_control(control)
-            helpers = tuple(t.native_id for t in backend.threads if t.native_id is not None)
-            report, restore = realtime.apply(config.realtime, helpers)
-            if config.clock == "realtime" and (
-                advice := realtime.left_on_the_table(config.realtime)
-            ):
-                report.append(advice)
-            for line in report:
-                if recorder:
-                    recorder.event(0.0, "info", "realtime", line)
-            try:
-                loop.run(config.cycles)
-            finally:
-                restore()
-            interrupted = stats.interrupted
-            wall = time.perf_counter() - wall0
-            link = hw.counters
-            if recorder:
-                level = "error" if stats.safe_stop else "info"
-                recorder.event(
-                    clock.now(), "info", "link", orjson.dumps(dataclasses.asdict(link)).decode()
-                )
-                recorder.event(clock.now(), level, "stop", stats.stop_reason)
-            extras = backend.extras
+            result.realtime_report = _run_loop(config, backend, loop, recorder)
+            result.interrupted = loop.stats.interrupted
+            result.wall_s = time.perf_counter() - wall0
+            result.link = backend.hardware.counters
+            level = "error" if loop.stats.safe_stop else "info"
+            link = orjson.dumps(dataclasses.asdict(result.link)).decode()
+            _event(recorder, clock.now(), "info", "link", link)
+            _event(recorder, clock.now(), level, "stop", loop.stats.stop_reason)
+            result.extras = backend.extras
         finally:
-            if feed is not None:
-                feed.close(f"the run ended ({stats.stop_reason})")
-            if server is not None:
-                server.close()
-            try:
-                if backend is not None:
-                    backend.close()  # disables the amplifier first
-            finally:
-                if recorder is not None:
-                    drain0 = time.perf_counter()
-                    rec_stats = recorder.close(abort_if=lambda: signals.count >= 2)
-                    drain = time.perf_counter() - drain0
-    result = RunResult(
-        config, stats, link, out, wall, rec_stats, interrupted, extras, drain, report
-    )
-    result.rerun_url = rerun_url
-    result.rerun_server = rerun_server
+            result.recorder, result.drain_s = opened.close(lambda: signals.count >= 2)
     return result
+
+
+def _run_loop(
+    config: RunConfig, backend: Backend, loop: ControlLoop, recorder: Recorder | None
+) -> list[str]:
+    """The loop's cycles under the real-time settings (undone after); what each did."""
+    report, restore = realtime.apply_to_run(config, backend)
+    if config.clock == "realtime" and (advice := realtime.left_on_the_table(config.realtime)):
+        report.append(advice)
+    for line in report:
+        _event(recorder, 0.0, "info", "realtime", line)
+    try:
+        loop.run(config.cycles)
+    finally:
+        restore()
+    return report

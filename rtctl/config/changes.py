@@ -63,6 +63,10 @@ class ChangeSet:
     def touches(self, prefix: str) -> bool:
         return any(c.key == prefix or c.key.startswith(prefix + ".") for c in self.changes)
 
+    def sections(self) -> tuple[str, ...]:
+        """The top-level sections the set changes, each once, in the order first named."""
+        return tuple(dict.fromkeys(c.key.partition(".")[0] for c in self.changes))
+
 
 def is_tunable(key: str) -> bool:
     return any(key == t or key.startswith(t + ".") for t in TUNABLE)

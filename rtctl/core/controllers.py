@@ -19,7 +19,7 @@ explicit and inspectable; the loop owns time and passes dt.
 from __future__ import annotations
 
 import importlib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any, Protocol
 
 from rtctl.config import ControllerConfig
@@ -82,6 +82,10 @@ class PIController:
         self.integral += (self.kp - kp) * self.error
         self.kp, self.ki, self.limit = kp, ki, output_limit
 
+    def apply(self, cfg: ControllerConfig) -> None:
+        """Its section's live change: the gains and the limit, bumpless."""
+        self.retune(cfg.kp, cfg.ki, cfg.output_limit)
+
 
 def _user_class(kind: str) -> type[Any]:
     module_name, _, class_name = kind.partition(":")
@@ -102,6 +106,33 @@ def _user_class(kind: str) -> type[Any]:
             Described(f"{kind!r} (no method {', '.join(missing)})"),
         )
     return cls
+
+
+class ControllerStage:
+    """The controller a config names, the limit on the loop's total command, and the owner of
+    the `controller` section's live changes: a controller with `apply(section)` (the built-in
+    PI) takes the whole section; a user's class with `retune(params)` takes new
+    `controller.params` (the schema refuses them for a class without it)."""
+
+    def __init__(self, cfg: ControllerConfig, controller: Controller | None = None) -> None:
+        self.controller = controller if controller is not None else make_controller(cfg)
+        self.name = cfg.kind
+        self.output_limit = cfg.output_limit
+        self.config = cfg
+
+    def apply(self, cfg: ControllerConfig, velocity: float) -> None:
+        del velocity  # a controller keeps its own state across a change
+        apply: Callable[[ControllerConfig], None] | None = getattr(self.controller, "apply", None)
+        if apply is not None:
+            apply(cfg)
+        elif cfg.params != self.config.params:
+            retune: Callable[[dict[str, Any]], None] | None = getattr(
+                self.controller, "retune", None
+            )
+            if retune is not None:
+                retune(dict(cfg.params))
+        self.output_limit = cfg.output_limit
+        self.config = cfg
 
 
 def make_controller(cfg: ControllerConfig) -> Controller:

@@ -14,21 +14,20 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Final
+from dataclasses import dataclass
+from typing import Any, Final, Protocol
 
 from rtctl.config import SafetyConfig
 from rtctl.core.amplifier import AmplifierHandshake, Phase
 from rtctl.core.clocks import LoopClock
-from rtctl.core.controllers import Controller
+from rtctl.core.controllers import ControllerStage
 from rtctl.core.estimators import VelocityEstimator
 from rtctl.core.hal import DriveState, EventSink, RowSink, ServoHardware, Status
-from rtctl.core.observers import FrictionObserver
+from rtctl.core.observers import Compensation
 from rtctl.core.references import Reference
-from rtctl.core.regimes import NEAR_ZERO_RAD_S
-from rtctl.core.retuning import ChangeFeed, Pending, apply_set
-from rtctl.core.safety import SlewLimiter, Supervisor
-from rtctl.core.timing import LatencyHistogram
+from rtctl.core.retuning import ChangeFeed, Pending
+from rtctl.core.safety import Supervisor
+from rtctl.core.stats import LoopStats, TrackingEvaluator
 from rtctl.telemetry.topics import CYCLE_RECORD, keyword_packer
 
 # (t, cycle, key, old, new, source, received_t): one setting changed while running.
@@ -44,6 +43,37 @@ _DRIVE_ENABLED: Final = DriveState.ENABLED
 WARN_INTERVAL_S: Final = 1.0  # at most one warning of a kind per second
 
 
+def _no_event(t: float, level: str, kind: str, message: str) -> None:
+    pass
+
+
+def _no_param(
+    t: float, cycle: int, key: str, old: object, new: object, source: str, received: float | None
+) -> None:
+    pass
+
+
+@dataclass(frozen=True)
+class LoopSinks:
+    """What a run records of its loop, and where; None: nowhere. `cycles`: one row a cycle
+    (topics.CYCLE_RECORD); `events`: what happened, a line each; `params`: each setting changed
+    while running; `stop_request`: asked every 64 cycles, a reason to stop (the recorder's
+    failure: a full disk) or None."""
+
+    cycles: RowSink | None = None
+    events: EventSink | None = None
+    params: ParamSink | None = None
+    stop_request: Callable[[], str | None] | None = None
+
+
+class Tunable(Protocol):
+    """A part of the loop that owns a config section's live changes: handed the new section at a
+    cycle boundary, and the velocity the loop last estimated (for a part that starts afresh
+    from where the plant is)."""
+
+    def apply(self, section: Any, velocity: float) -> None: ...
+
+
 @dataclass
 class StopFlag:
     """Set from a signal handler, read by the loop once a cycle. A handler that raised instead
@@ -52,113 +82,63 @@ class StopFlag:
     reason: str = ""
 
 
-@dataclass
-class LoopStats:
-    cycles: int = 0
-    overruns: int = 0
-    skipped: int = 0
-    lost_feedback: int = 0
-    failed_writes: int = 0  # commands the bus refused
-    # Tracking counts from the cycle the amplifier is enabled: before it nothing is controlled.
-    enabled_cycles: int = 0
-    sum_sq_error: float = 0.0  # against the measured velocity
-    max_abs_error: float = 0.0
-    # Against the plant's true velocity, where the backend knows it (simulation); else nan.
-    sum_sq_true_error: float = math.nan
-    max_abs_true_error: float = math.nan
-    # The same, over the enabled cycles whose |reference| < NEAR_ZERO_RAD_S.
-    near_zero_cycles: int = 0
-    sum_sq_near_zero_error: float = 0.0
-    sum_sq_near_zero_true_error: float = math.nan
-    stop_reason: str = ""
-    safe_stop: bool = False  # the run ended because a safety check tripped
-    interrupted: bool = False  # the run ended because it was asked to (a signal)
-    wake_latency: LatencyHistogram = field(default_factory=LatencyHistogram)
-    compute: LatencyHistogram = field(default_factory=LatencyHistogram)
-    sync_to_feedback: LatencyHistogram = field(default_factory=LatencyHistogram)
-
-    @property
-    def mse(self) -> float:
-        return self.sum_sq_error / self.enabled_cycles if self.enabled_cycles else math.nan
-
-    @property
-    def true_mse(self) -> float:
-        n = self.enabled_cycles
-        return self.sum_sq_true_error / n if n else math.nan
-
-    @property
-    def near_zero_mse(self) -> float:
-        n = self.near_zero_cycles
-        return self.sum_sq_near_zero_error / n if n else math.nan
-
-    @property
-    def near_zero_true_mse(self) -> float:
-        n = self.near_zero_cycles
-        return self.sum_sq_near_zero_true_error / n if n else math.nan
-
-
 class ControlLoop:
     def __init__(
         self,
         hardware: ServoHardware,
-        controller: Controller,
-        observer: FrictionObserver,
+        controller: ControllerStage,
+        compensation: Compensation,
         reference: Reference,
         clock: LoopClock,
         period_s: float,
         *,
         estimator: VelocityEstimator | None = None,
         true_velocity: Callable[[], float] | None = None,
-        output_limit: float = math.inf,
-        controller_name: str = "pi",
-        cycle_sink: RowSink | None = None,
-        events: EventSink | None = None,
+        sinks: LoopSinks | None = None,
         safety: SafetyConfig | None = None,
         rad_per_count: float = 1e-6,
-        should_stop: Callable[[], str | None] | None = None,
         max_consecutive_overruns: int = 0,
         stop_flag: StopFlag | None = None,
         changes: ChangeFeed | None = None,
-        params: ParamSink | None = None,
-        injection_budget: float = math.inf,
     ) -> None:
         self.hw = hardware
         self.measurement = hardware.measurement
-        self.controller = controller
-        self.controller_name = controller_name
-        self.observer = observer
-        # what the velocity estimate supports of the observer's injection (observers.
-        # injection_budget): an observer rebuilt or retuned while running is held to it too
-        self.injection_budget = injection_budget
+        self.stage = controller
+        self.controller = controller.controller
+        self.compensation = compensation
         self.estimator = estimator
         self.estimating = False  # the estimator has been reset from a first valid reading
-        self.true_velocity = true_velocity
         self.reference = reference
         self.clock = clock
         self.period = period_s
-        self.output_limit = output_limit
-        self.events = events or (lambda t, level, kind, message: None)
-        self.safety = safety or SafetyConfig()
-        self.supervisor = Supervisor(self.safety, rad_per_count)
+        sinks = sinks or LoopSinks()
+        self.events = sinks.events or _no_event
+        self.params = sinks.params or _no_param
+        self.stop_request = sinks.stop_request
+        self.supervisor = Supervisor(safety or SafetyConfig(), rad_per_count, period_s)
+        self.slew = self.supervisor.slew  # the supervisor's: it retunes it, never replaces it
         self.amplifier = AmplifierHandshake(
-            self.safety, self._ask_fault_reset, hardware.describe_fault
+            self.supervisor.cfg, self._ask_fault_reset, hardware.describe_fault
         )
-        self.slew = SlewLimiter(self.safety.slew_limit, period_s)
-        self.should_stop = should_stop
         self.max_consecutive_overruns = max_consecutive_overruns
         self.stop_flag = stop_flag or StopFlag()
         self.stats = LoopStats()
+        self.evaluator = TrackingEvaluator(self.stats, true_velocity)
         self.changes = changes
+        # Each tunable section's owner: a planned set is handed to them section by section.
+        self.owners: dict[str, Tunable] = {
+            "controller": controller,
+            "observer": compensation,
+            "reference": reference,
+            "safety": self.supervisor,
+        }
         self._announce: list[tuple[float, int, Pending]] = []  # applied, not yet recorded
-        self.params = params or (lambda t, cycle, key, old, new, source, received: None)
         self._add_wake = self.stats.wake_latency.add
         self._add_compute = self.stats.compute.add
         self._add_s2f = self.stats.sync_to_feedback.add
-        if true_velocity is not None:
-            self.stats.sum_sq_true_error = self.stats.max_abs_true_error = 0.0
-            self.stats.sum_sq_near_zero_true_error = 0.0
         # The record is packed by field name, in the order topics.CYCLE_RECORD gives.
-        self.record_row = keyword_packer(CYCLE_RECORD, cycle_sink.push) if cycle_sink else None
+        cycles = sinks.cycles
+        self.record_row = keyword_packer(CYCLE_RECORD, cycles.push) if cycles else None
         self._next_warning: dict[str, float] = {}
         # The cycle's values, kept from one cycle to the next (held on lost feedback).
         self.velocity = self.measurement.velocity
@@ -174,8 +154,10 @@ class ControlLoop:
     def run(self, cycles: int) -> LoopStats:
         read, write = self.hw.read, self.hw.write
         update, written, record = self.update, self.written, self.record
+        evaluate = self.evaluator.add
         next_reference = self.reference.next
         wait_until, period, perf = self.clock.wait_until, self.period, time.perf_counter
+        now = self.clock.now
         stop_flag, stats = self.stop_flag, self.stats
         changes = self.changes
         k = 0
@@ -202,9 +184,18 @@ class ControlLoop:
             t_sent = perf()
             if changes is not None and (self._announce or changes.inbox):
                 self.after_send(changes)
-            k = record(k, deadline, woke, status, reference, t_wake, t_feedback, t_sent)
-            if k < 0:
-                break
+            after = now()
+            if self.amplifier.phase >= _ENABLED:  # controlling (a stop never reaches here)
+                evaluate(reference, self.error)
+            overrun = after > deadline + period
+            record(k, deadline, woke, status, reference, t_wake, t_feedback, t_sent, overrun)
+            k += 1
+            if overrun:
+                if self._overran(after):
+                    break
+                k = self._skip_missed(k, deadline, after)
+            else:
+                self.overruns_in_row = 0
         if not stats.stop_reason:
             stats.stop_reason = "completed"
         if changes is not None:
@@ -219,8 +210,8 @@ class ControlLoop:
             self.apply_changes(t, k, changes)
         m = self.measurement
         reason = self.supervisor.check(t, status, m)
-        if reason is None and self.should_stop is not None and k % 64 == 0:
-            reason = self.should_stop()
+        if reason is None and self.stop_request is not None and k % 64 == 0:
+            reason = self.stop_request()
         if reason is not None:
             return reason
         if status is not _OK:
@@ -255,20 +246,20 @@ class ControlLoop:
             # Activation starts from the measured state: the controller afresh, the observer's
             # copy where the plant is, the slew limit from zero.
             self.controller.reset(velocity)
-            self.observer.reset(velocity)
+            self.compensation.observer.reset(velocity)
             self.slew.reset()
             self.events(t, "info", "enabled", f"amplifier enabled at cycle {k}")
         period = self.period
-        u_comp = self.u_comp = self.observer.step(velocity, reference, period)
+        u_comp = self.u_comp = self.compensation.observer.step(velocity, reference, period)
         try:
             u_pi = self.controller.update(reference, velocity, period)
         except Exception as exc:  # a user's controller: any exception is a safe stop
-            return f"controller {self.controller_name} raised {type(exc).__name__}: {exc}"
+            return f"controller {self.stage.name} raised {type(exc).__name__}: {exc}"
         if not math.isfinite(u_pi):
-            return f"controller {self.controller_name} returned {u_pi}"
+            return f"controller {self.stage.name} returned {u_pi}"
         self.u_pi = u_pi
         u = u_pi + u_comp
-        limit = self.output_limit
+        limit = self.stage.output_limit
         u = limit if u > limit else (-limit if u < -limit else u)
         command = self.command = self.slew.limit(u)
         if command != u:
@@ -285,7 +276,7 @@ class ControlLoop:
             return "the hardware refused the command: not active"
         self.stats.failed_writes += 1
         self.failed_writes_in_row += 1
-        limit = self.safety.max_lost_feedback
+        limit = self.supervisor.cfg.max_lost_feedback
         if self.failed_writes_in_row > limit:
             return f"command not sent for {self.failed_writes_in_row} cycles (limit {limit})"
         self._warn(t, "send_error", f"command not sent ({status.name})")
@@ -301,44 +292,23 @@ class ControlLoop:
         t_wake: float,
         t_feedback: float,
         t_sent: float,
-    ) -> int:
-        """Count the cycle, hand its record to the sink, and pace: the next cycle's index, or
-        -1 when consecutive overruns stop the run."""
-        stats = self.stats
-        period = self.period
-        after = self.clock.now()
-        overrun = after > deadline + period
-        error = self.error
-        stats.cycles += 1
+        overrun: bool,
+    ) -> None:
+        """Count the cycle, its timing, and hand its record to the sink."""
+        self.stats.cycles += 1
         wake_us = (woke - deadline) * 1e6
         compute_us = (t_sent - t_feedback) * 1e6
         s2f_us = self.measurement.sync_to_feedback_s * 1e6
         self._add_wake(wake_us)
         self._add_compute(compute_us)
         self._add_s2f(s2f_us)
-        if self.amplifier.phase >= _ENABLED:  # controlling (a stop never reaches here)
-            stats.enabled_cycles += 1
-            stats.sum_sq_error += error * error
-            if abs(error) > stats.max_abs_error:
-                stats.max_abs_error = abs(error)
-            near_zero = -NEAR_ZERO_RAD_S < reference < NEAR_ZERO_RAD_S
-            if near_zero:
-                stats.near_zero_cycles += 1
-                stats.sum_sq_near_zero_error += error * error
-            if self.true_velocity is not None:
-                true_error = reference - self.true_velocity()
-                stats.sum_sq_true_error += true_error * true_error
-                if abs(true_error) > stats.max_abs_true_error:
-                    stats.max_abs_true_error = abs(true_error)
-                if near_zero:
-                    stats.sum_sq_near_zero_true_error += true_error * true_error
         if self.record_row is not None:
             self.record_row(
                 t=woke,
                 cycle=k,
                 reference=reference,
                 velocity=self.velocity,
-                error=error,
+                error=self.error,
                 u=self.command,
                 u_pi=self.u_pi,
                 u_comp=self.u_comp,
@@ -350,23 +320,28 @@ class ControlLoop:
                 command_sent_us=wake_us + (t_sent - t_wake) * 1e6,
                 overrun=1.0 if overrun else 0.0,
             )
-        k += 1
-        if not overrun:
-            self.overruns_in_row = 0
-            return k
-        stats.overruns += 1
+
+    def _overran(self, after: float) -> bool:
+        """Count an overrun; True when consecutive overruns stop the run (a safe stop)."""
+        self.stats.overruns += 1
         self.overruns_in_row += 1
         most = self.max_consecutive_overruns
         if most and self.overruns_in_row >= most:
             self._stop(after, f"{self.overruns_in_row} consecutive overruns (limit {most})")
-            return -1
+            return True
+        return False
+
+    def _skip_missed(self, k: int, deadline: float, after: float) -> int:
+        """The next cycle's index after a late one: the deadlines wholly gone are skipped (the
+        reference skips with them) rather than run as a burst of late cycles."""
+        period = self.period
         behind = int((after - deadline) / period)  # whole periods already gone
         if behind > 1:
             skip = min(behind - 1, self._cycles - k)
             for _ in range(skip):
                 self.reference.next()
             k += skip
-            stats.skipped += skip
+            self.stats.skipped += skip
         self._warn(after, "overrun", f"cycle {k - 1} overran its period")
         return k
 
@@ -378,7 +353,9 @@ class ControlLoop:
             if isinstance(item, str):
                 self.events(t, "warning", "params", item)
                 continue
-            apply_set(self, item.changes)
+            new = item.changes.config
+            for name in item.changes.sections():
+                self.owners[name].apply(getattr(new, name), self.velocity)
             self._announce.append((t, k, item))
 
     def after_send(self, feed: ChangeFeed) -> None:

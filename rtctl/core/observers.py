@@ -87,3 +87,36 @@ def make_observer(cfg: ObserverConfig, budget: float = math.inf) -> FrictionObse
         LuGreFriction(cfg.model) if cfg.kind == "lugre" else GmsFriction(cfg.model)
     )
     return ModelObserver(model, injection_gain(cfg, budget))
+
+
+class Compensation:
+    """The loop's friction compensation, and the owner of the `observer` section's live
+    changes: a new kind or model builds a new observer, started where the plant is (the
+    velocity the loop hands over, as at activation); a new gain retunes the one running. The
+    velocity estimate's injection budget holds for every observer built here.
+
+    `config` None: an observer built elsewhere (a test's), which any change replaces."""
+
+    def __init__(
+        self,
+        observer: FrictionObserver,
+        config: ObserverConfig | None = None,
+        budget: float = math.inf,
+    ) -> None:
+        self.observer = observer
+        self.config = config
+        self.budget = budget
+
+    @classmethod
+    def of(cls, config: ObserverConfig, budget: float = math.inf) -> Compensation:
+        return cls(make_observer(config, budget), config, budget)
+
+    def apply(self, config: ObserverConfig, velocity: float) -> None:
+        old = self.config
+        if old is None or config.kind != old.kind or config.model != old.model:
+            observer = make_observer(config, self.budget)
+            observer.reset(velocity)
+            self.observer = observer
+        elif config.gain != old.gain and isinstance(self.observer, ModelObserver):
+            self.observer.gain = injection_gain(config, self.budget)
+        self.config = config

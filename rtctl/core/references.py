@@ -39,6 +39,10 @@ class Reference(Protocol):
     def initial(self) -> float:
         """The value at t = 0, without consuming it."""
 
+    def apply(self, cfg: ReferenceConfig, velocity: float) -> None:
+        """Its section's live change (the offset and amplitude of those that have them), from
+        the next value on; the schema refuses a change for a kind that uses none."""
+
 
 def noise_filter() -> tuple[np.ndarray, np.ndarray]:
     """H(s) as (numerator, denominator) in descending powers of s."""
@@ -165,6 +169,9 @@ class FilteredNoise:
         self._index += 1
         return value
 
+    def apply(self, cfg: ReferenceConfig, velocity: float) -> None:
+        """The paper's noise is fixed at start (nothing of it is tunable online)."""
+
 
 class Constant:
     def __init__(self, value: float) -> None:
@@ -176,9 +183,8 @@ class Constant:
     def next(self) -> float:
         return self.value
 
-    def retune(self, value: float, amplitude: float) -> None:
-        del amplitude  # a constant has none
-        self.value = value
+    def apply(self, cfg: ReferenceConfig, velocity: float) -> None:
+        self.value = cfg.value  # a constant has no amplitude
 
 
 class Sine:
@@ -187,8 +193,8 @@ class Sine:
         self.step = 2.0 * math.pi * frequency_hz * dt
         self.k = 0
 
-    def retune(self, offset: float, amplitude: float) -> None:
-        self.offset, self.amplitude = offset, amplitude
+    def apply(self, cfg: ReferenceConfig, velocity: float) -> None:
+        self.offset, self.amplitude = cfg.value, cfg.amplitude
 
     def initial(self) -> float:
         return self.offset + self.amplitude * math.sin(self.step * self.k)
@@ -207,8 +213,8 @@ class Steps:
         self.cycles_per_level = max(1, round(period_s / dt))
         self.k = 0
 
-    def retune(self, offset: float, amplitude: float) -> None:
-        self.offset, self.amplitude = offset, amplitude
+    def apply(self, cfg: ReferenceConfig, velocity: float) -> None:
+        self.offset, self.amplitude = cfg.value, cfg.amplitude
 
     def initial(self) -> float:
         level = 1.0 if (self.k // self.cycles_per_level) % 2 == 0 else -1.0
@@ -231,6 +237,9 @@ class Levels:
 
     def initial(self) -> float:
         return self.levels[self.i]
+
+    def apply(self, cfg: ReferenceConfig, velocity: float) -> None:
+        """The staircase is fixed at start (nothing of it is tunable online)."""
 
     def next(self) -> float:
         while self.i < len(self.ends) - 1 and self.k >= self.ends[self.i]:

@@ -6,9 +6,10 @@ thread only drops a request into the inbox; the loop plans it (through the schem
 the effective config) in the slack after it has sent a cycle's command, and applies it at the
 next cycle boundary: the socket's thread never holds the interpreter while the loop computes.
 A scheduled set is planned when its time comes (so a live change made before it is kept).
-The loop asks once a cycle (a float compare and two deques' truth values) and applies what is
-due through `apply_set`, which knows which part of the loop each section lives in; what was
-applied is recorded and answered after that cycle's command is out.
+The loop asks once a cycle (a float compare and two deques' truth values) and hands each
+section a due set changes to the part that owns it (its `apply`: the controller stage, the
+compensation, the reference, the supervisor); what was applied is recorded and answered after
+that cycle's command is out.
 """
 
 from __future__ import annotations
@@ -16,17 +17,13 @@ from __future__ import annotations
 import math
 import threading
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from rtctl.config import RunConfig
 from rtctl.config.changes import ChangeSet, plan, plan_schedule
-from rtctl.core.observers import ModelObserver, injection_gain, make_observer
 from rtctl.errors import ConfigError
-
-if TYPE_CHECKING:
-    from rtctl.core.loop import ControlLoop
 
 
 @dataclass
@@ -137,29 +134,3 @@ class ChangeFeed:
             if applied is not None:
                 applied.error = reason
                 applied.done.set()
-
-
-def apply_set(loop: ControlLoop, changes: ChangeSet) -> None:
-    """Put a planned set into the running loop's parts."""
-    new = changes.config
-    if changes.touches("controller"):
-        retune: Callable[..., None] | None = getattr(loop.controller, "retune", None)
-        if loop.controller_name == "pi" and retune is not None:
-            retune(new.controller.kp, new.controller.ki, new.controller.output_limit)
-        elif changes.touches("controller.params") and retune is not None:
-            retune(dict(new.controller.params))
-        loop.output_limit = new.controller.output_limit
-    if changes.touches("observer.kind") or changes.touches("observer.model"):
-        observer = make_observer(new.observer, loop.injection_budget)
-        observer.reset(loop.velocity)  # from where the plant is, as at activation
-        loop.observer = observer
-    elif changes.touches("observer.gain") and isinstance(loop.observer, ModelObserver):
-        loop.observer.gain = injection_gain(new.observer, loop.injection_budget)
-    if changes.touches("reference"):
-        reference_retune: Callable[..., None] | None = getattr(loop.reference, "retune", None)
-        if reference_retune is not None:
-            reference_retune(new.reference.value, new.reference.amplitude)
-    if changes.touches("safety"):
-        loop.safety = new.safety
-        loop.supervisor.cfg = new.safety
-        loop.slew.step = new.safety.slew_limit * loop.period

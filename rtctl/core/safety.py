@@ -13,13 +13,24 @@ from rtctl.core.hal import Measurement, Status
 
 
 class Supervisor:
-    def __init__(self, cfg: SafetyConfig, rad_per_count: float) -> None:
+    """Owns the `safety` section, its live changes included (`apply`): the limits it checks and
+    the slew limit it holds the command to."""
+
+    def __init__(self, cfg: SafetyConfig, rad_per_count: float, period_s: float = 1e-3) -> None:
         self.cfg = cfg
         self.rad_per_count = rad_per_count
+        self.slew = SlewLimiter(cfg.slew_limit, period_s)
+        self._period = period_s
         self.lost_in_row = 0
         self._last_position: float | None = None
         self._still_cycles = 0
         self._still_travel = 0.0  # travel the reported velocity claims while the count stood
+
+    def apply(self, cfg: SafetyConfig, velocity: float) -> None:
+        """A planned change of the section (limits only tighten online: rtctl.config.changes),
+        from this cycle on."""
+        self.cfg = cfg
+        self.slew.step = cfg.slew_limit * self._period
 
     def check(self, t: float, status: Status, m: Measurement) -> str | None:
         cfg = self.cfg
