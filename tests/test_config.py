@@ -10,6 +10,8 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from rtctl.app import preflight
+from rtctl.app.run import execute
 from rtctl.config import RunConfig, config_to_yaml, load_config, parse_override
 from rtctl.config.schema import from_mapping
 from rtctl.config.shipped import config_dir
@@ -87,7 +89,6 @@ def test_overrides_take_dotted_keys_and_yaml_values() -> None:
         ("rate_hz=fast", "rate_hz: expected a number >= 10 and <= 10000 Hz, found 'fast'"),
         ("reference.seed=1.5", "reference.seed: expected an integer >= 0, found 1.5"),
         ("sim.friction.fc=1", "sim.friction.fc: expected at most fs = 0.33, found 1.0"),
-        ("rate_hz=5000", "rate_hz: expected a rate the bus carries at 1000000 bit/s"),
         ("sim.plant=3", "sim.plant: expected a mapping of keys to values, found 3"),
         ("log.can_frames=yes please", "log.can_frames: expected true or false"),
         (
@@ -104,6 +105,19 @@ def test_bad_values_name_the_key_and_what_was_expected(override: str, message: s
         load_config(None, [override])
     assert message in str(err.value)
     assert "\n" not in str(err.value)
+
+
+def test_a_rate_the_bus_cannot_carry_is_refused_before_anything_moves() -> None:
+    """The schema knows no protocol: the bus-load check is made above it, by every command
+    and by `execute`, before anything is opened."""
+    config = load_config(None, ["rate_hz=5000"])
+    message = "rate_hz: expected a rate the bus carries at 1000000 bit/s"
+    with pytest.raises(ConfigError) as err:
+        preflight.check(config)
+    assert message in str(err.value) and "\n" not in str(err.value)
+    with pytest.raises(ConfigError, match="a rate the bus carries"):
+        execute(config, None, record=False)
+    assert preflight.check(load_config(None, ["rate_hz=2000"])).rate_hz == 2000.0
 
 
 def test_unknown_key_lists_the_known_ones() -> None:

@@ -88,9 +88,11 @@ def test_other_rates_run_the_paper_scenario(rate: float) -> None:
 
 
 def test_a_rate_the_bus_cannot_carry_is_refused() -> None:
+    from rtctl.app import preflight
+
     with pytest.raises(ConfigError, match="at most 2124 Hz"):
-        load_config(None, ["rate_hz=2200"])
-    load_config(None, ["rate_hz=2200", "can.bitrate=1000000", "rate_hz=2000"])
+        preflight.check(load_config(None, ["rate_hz=2200"]))
+    preflight.check(load_config(None, ["rate_hz=2200", "can.bitrate=1000000", "rate_hz=2000"]))
 
 
 def test_the_hot_loop_does_not_grow_memory() -> None:

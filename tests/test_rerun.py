@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rtctl.telemetry.rerun_mode import (
+from rtctl.config.rerun_mode import (
     Connect,
     Off,
     Save,

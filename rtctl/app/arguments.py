@@ -12,7 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import NoReturn
 
-from rtctl.telemetry.rerun_mode import RerunMode, Save, parse_rerun_mode
+from rtctl.config.rerun_mode import RerunMode, Save, parse_rerun_mode
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 

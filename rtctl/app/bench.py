@@ -32,11 +32,11 @@ from typing import Any
 from rtctl import native
 from rtctl.app.run import RunResult, execute
 from rtctl.config import RunConfig, load_config
+from rtctl.config.rerun_mode import Off, Save
 from rtctl.core.timing import LatencyHistogram
 from rtctl.protocol.busload import bus_load
 from rtctl.telemetry import topics
 from rtctl.telemetry.recorder import Recorder
-from rtctl.telemetry.rerun_mode import Off, Save
 
 SPIN_S = 0.0003
 PERIOD_US = 1000  # the benchmark runs at 1 kHz

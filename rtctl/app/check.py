@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rtctl.app import realtime
+from rtctl.app import preflight, realtime
 from rtctl.app.backends import open_backend
 from rtctl.config import RunConfig
 from rtctl.core.clocks import LoopClock
@@ -92,6 +92,7 @@ class _Stepper:
 
 
 def run_checks(config: RunConfig) -> list[CheckLine]:
+    preflight.check(config)
     lines: list[CheckLine] = []
     clock = realtime.make_clock(config)
     where = f"{config.can.interface} channel {config.can.channel} at {config.can.bitrate} bit/s"

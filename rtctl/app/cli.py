@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rtctl import native
+from rtctl.app import preflight
 from rtctl.app.arguments import (
     ArgumentError,
     OneLineParser,
@@ -20,8 +21,8 @@ from rtctl.app.arguments import (
     rerun_mode,
 )
 from rtctl.config import RunConfig, load_config
+from rtctl.config.rerun_mode import Spawn, mode_text
 from rtctl.errors import ConfigError, ConfigFileError, RtctlError
-from rtctl.telemetry.rerun_mode import Spawn, mode_text
 
 
 def _config_from_args(args: argparse.Namespace) -> RunConfig:
@@ -30,7 +31,7 @@ def _config_from_args(args: argparse.Namespace) -> RunConfig:
         overrides.append(f"duration_s={args.duration}")
     if getattr(args, "rerun", None) is not None:
         overrides.append(f"log.rerun={mode_text(args.rerun)}")
-    return load_config(args.config, overrides)
+    return preflight.check(load_config(args.config, overrides))
 
 
 def cmd_run(args: argparse.Namespace) -> int:

@@ -32,8 +32,8 @@ import yaml
 
 from rtctl.app.run import RunResult, execute
 from rtctl.config import RunConfig
-from rtctl.config.loading import config_digest
-from rtctl.config.schema import from_mapping, set_dotted, to_plain
+from rtctl.config.loading import build_config, config_digest
+from rtctl.config.schema import set_dotted, to_plain
 from rtctl.core.plant_model import plant_parameters
 from rtctl.errors import ConfigError, RtctlError
 from rtctl.offline import identify_fit as fit
@@ -83,7 +83,7 @@ def _derive(base: RunConfig, sets: dict[str, Any]) -> RunConfig:
     plain["schedule"] = []
     for key, value in sets.items():
         set_dotted(plain, key, value)
-    return from_mapping(RunConfig, plain)
+    return build_config(plain)
 
 
 def staircase_plan(config: RunConfig) -> tuple[tuple[float, ...], tuple[float, ...]]:

@@ -14,10 +14,11 @@ from pathlib import Path
 import orjson
 
 from rtctl import __version__, native
-from rtctl.app import realtime
+from rtctl.app import preflight, realtime
 from rtctl.app.backends import open_backend
 from rtctl.app.control import ControlServer
 from rtctl.config import RunConfig, config_to_yaml
+from rtctl.config.rerun_mode import RerunMode
 from rtctl.core.clocks import LoopClock
 from rtctl.core.controllers import ControllerStage
 from rtctl.core.estimators import loop_bandwidth, make_estimator
@@ -30,7 +31,6 @@ from rtctl.core.retuning import ChangeFeed
 from rtctl.core.stats import LoopStats
 from rtctl.protocol.codec import load_protocol
 from rtctl.telemetry.recorder import FRAMES_PER_CYCLE, Recorder, RecorderStats
-from rtctl.telemetry.rerun_mode import RerunMode
 
 
 @dataclass
@@ -241,6 +241,7 @@ def execute(
     listens). However the run ends (completed, a safe stop, a signal, an exception), the
     amplifier is disabled first and the recorder then finishes the file."""
     native.check_fresh()  # a compiled module older than its source would run old code
+    preflight.check(config)  # what the schema cannot know, before anything moves
     stage = ControllerStage(config.controller)  # a bad class stops before anything moves
     retunable = callable(getattr(stage.controller, "retune", None))
     opened = _Opened()

@@ -37,6 +37,7 @@ from typing import Any
 
 import yaml
 
+from rtctl.app import preflight
 from rtctl.app.results import ResultsTable
 from rtctl.app.sweep_engines import Engine, PlannedRun
 from rtctl.config import RunConfig
@@ -141,8 +142,10 @@ def plan_spec(spec: dict[str, Any], folder: Path) -> list[PlannedRun]:
         if "base" in values:
             layers += _files(folder, values.pop("base"), "grid.base")
         for seed in _seeds(spec):
-            config = load_config_values(
-                layers, {**fixed, **values, "reference.seed": seed, "log.out": None}
+            config = preflight.check(
+                load_config_values(
+                    layers, {**fixed, **values, "reference.seed": seed, "log.out": None}
+                )
             )
             rid = run_id(config)
             if rid in seen:

@@ -9,6 +9,7 @@ from typing import Any
 
 import yaml
 
+from rtctl.config.changes import plan_schedule
 from rtctl.config.schema import from_mapping, merge, set_dotted, to_plain
 from rtctl.config.settings import RunConfig
 from rtctl.errors import ConfigError, ConfigFileError
@@ -39,7 +40,7 @@ def load_config(
     for item in overrides:
         key, value = parse_override(item)
         set_dotted(raw, key, value)
-    return from_mapping(RunConfig, raw)
+    return build_config(raw)
 
 
 def load_config_values(paths: list[Path] | tuple[Path, ...], values: dict[str, Any]) -> RunConfig:
@@ -50,7 +51,15 @@ def load_config_values(paths: list[Path] | tuple[Path, ...], values: dict[str, A
         raw = merge(raw, _read(one))
     for key, value in values.items():
         set_dotted(raw, key, value)
-    return from_mapping(RunConfig, raw)
+    return build_config(raw)
+
+
+def build_config(raw: dict[str, Any]) -> RunConfig:
+    """A run's config from a plain mapping, validated: the schema, then the schedule, each set
+    planned as it would be applied (its keys tunable online, its values valid)."""
+    config = from_mapping(RunConfig, raw)
+    plan_schedule(config)
+    return config
 
 
 def _read(path: str | Path) -> dict[str, Any]:

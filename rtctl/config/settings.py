@@ -7,14 +7,13 @@ Units: SI, velocities in rad/s at the load, commands in the plant's input unit (
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
+from rtctl.config.rerun_mode import MODES_TEXT, RerunMode, parse_rerun_mode
 from rtctl.config.schema import merge, setting
 from rtctl.errors import ConfigError
-from rtctl.telemetry.rerun_mode import MODES_TEXT, RerunMode, parse_rerun_mode
 
 FrictionKind = Literal["none", "stribeck", "lugre", "gms"]
 ObserverKind = Literal["none", "lugre", "gms"]
@@ -428,26 +427,16 @@ class RunConfig:
         return max(1, round(self.duration_s * self.rate_hz))
 
     def validate(self, path: str) -> None:
-        from rtctl.config.changes import plan_schedule  # late: it builds RunConfigs
-        from rtctl.protocol.busload import bus_load  # late: busload needs nothing of config
-
+        """Cross-section rules; the schedule's sets are planned by rtctl.config.loading, which
+        builds every config a run starts from (planning builds RunConfigs itself)."""
         if self.can.interface == "lockstep" and self.clock != "lockstep":
             raise ConfigError(
                 "can.interface",
                 "an interface that works across threads with clock: realtime (e.g. virtual)",
                 self.can.interface,
             )
-        load = bus_load(self.rate_hz, self.can.bitrate)
-        if load.worst_case > 1.0:
-            raise ConfigError(
-                "rate_hz",
-                f"a rate the bus carries at {self.can.bitrate} bit/s "
-                f"(at most {math.floor(load.max_rate_hz)} Hz)",
-                self.rate_hz,
-            )
         for i, entry in enumerate(self.schedule):
             if entry.t >= self.duration_s:
                 raise ConfigError(
                     f"schedule[{i}].t", f"a time within the run (< {self.duration_s:g} s)", entry.t
                 )
-        plan_schedule(self)

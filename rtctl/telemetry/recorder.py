@@ -24,9 +24,9 @@ from typing import Any
 
 import orjson
 
+from rtctl.config.rerun_mode import Off, RerunMode
 from rtctl.errors import RecorderError
 from rtctl.telemetry import topics
-from rtctl.telemetry.rerun_mode import Off, RerunMode
 from rtctl.telemetry.ring import RingSpec, ShmRing
 
 OFF = Off()

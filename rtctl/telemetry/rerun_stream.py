@@ -2,7 +2,7 @@
 recorder process) and `rtctl replay` (from an MCAP file), so what you see live and in replay
 cannot drift apart.
 
-Sinks are the typed modes of `rtctl.telemetry.rerun_mode`; `serve` is turned into a connection
+Sinks are the typed modes of `rtctl.config.rerun_mode`; `serve` is turned into a connection
 to a loopback server (`start_server`) by whoever starts the run or the replay.
 
 Each batch is sent with `send_columns`, a call per entity per batch rather than per sample
@@ -15,8 +15,8 @@ from typing import Any, assert_never
 
 import numpy as np
 
+from rtctl.config.rerun_mode import Connect, Off, RerunMode, Save, Serve, Spawn
 from rtctl.errors import RecorderError
-from rtctl.telemetry.rerun_mode import Connect, Off, RerunMode, Save, Serve, Spawn
 
 
 def start_server(port: int, timeout_s: float = 30.0) -> tuple[Any, str]:
