@@ -21,17 +21,15 @@ from hypothesis import strategies as st
 from rtctl.offline.analyze import NEAR_ZERO_RAD_S, analyze
 from rtctl.offline.export import export_can
 from rtctl.telemetry import topics
-from rtctl.telemetry.mcap_read import (
+from rtctl.telemetry.mcap_columns import (
     CAN_HEAD_WIDTH,
     _ColumnParser,
     can_frames_by_id,
-    iter_records,
     json_objects,
     numeric_columns,
-    read_metadata,
-    read_topic,
     read_topic_bytes,
 )
+from rtctl.telemetry.mcap_format import iter_records, read_metadata, read_topic
 from tests.conftest import run
 
 DATA = Path(__file__).parent / "data"

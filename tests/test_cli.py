@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from rtctl.telemetry.mcap_read import read_topic
+from rtctl.telemetry.mcap_format import read_topic
 
 
 def rtctl(cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:

@@ -13,7 +13,7 @@ from rtctl.config import RunConfig
 from rtctl.config.schema import from_mapping
 from rtctl.protocol.codec import load_protocol
 from rtctl.telemetry import topics
-from rtctl.telemetry.mcap_read import iter_messages, iter_records, read_config, read_topic
+from rtctl.telemetry.mcap_format import iter_messages, iter_records, read_config, read_topic
 from tests.conftest import run
 
 SCHEMES = {

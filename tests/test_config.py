@@ -223,7 +223,7 @@ def test_malformed_input_is_a_config_error_or_a_valid_config(
 
 def test_config_files_layer_in_order_section_by_section(tmp_path: Path) -> None:
     from rtctl.app.run import execute
-    from rtctl.telemetry.mcap_read import read_config
+    from rtctl.telemetry.mcap_format import read_config
 
     first = tmp_path / "first.yaml"
     second = tmp_path / "second.yaml"

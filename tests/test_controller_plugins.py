@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from rtctl.telemetry.mcap_read import read_topic
+from rtctl.telemetry.mcap_format import read_topic
 
 PLUGINS = '''
 class P2:

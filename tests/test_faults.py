@@ -15,7 +15,7 @@ from rtctl.config import load_config
 from rtctl.config.shipped import config_dir
 from rtctl.protocol.codec import load_protocol
 from rtctl.telemetry import topics
-from rtctl.telemetry.mcap_read import read_topic
+from rtctl.telemetry.mcap_format import read_topic
 from sim.rig_device import SimRigDevice
 from tests.conftest import run
 

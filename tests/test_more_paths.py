@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from rtctl.telemetry import topics
-from rtctl.telemetry.mcap_read import read_topic
+from rtctl.telemetry.mcap_format import read_topic
 from tests.conftest import run
 
 GOLDEN = Path(__file__).parent / "data" / "golden-sine-pi-friction.mcap"

@@ -14,7 +14,7 @@ import pytest
 
 from rtctl.protocol.codec import load_protocol
 from rtctl.telemetry import topics
-from rtctl.telemetry.mcap_read import read_topic
+from rtctl.telemetry.mcap_format import read_topic
 
 MAGIC = b"\x89MCAP0\r\n"
 

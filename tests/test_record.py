@@ -15,7 +15,7 @@ from rtctl.core.loop import ControlLoop, LoopSinks
 from rtctl.core.observers import Compensation
 from rtctl.core.references import Constant
 from rtctl.telemetry import topics
-from rtctl.telemetry.mcap_read import read_topic
+from rtctl.telemetry.mcap_format import read_topic
 from rtctl.telemetry.recorder import Recorder
 from tests.test_loop import EchoHardware, Rows
 

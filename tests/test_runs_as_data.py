@@ -14,7 +14,7 @@ import pytest
 
 import rtctl
 from rtctl.telemetry import topics
-from rtctl.telemetry.mcap_read import read_config, read_topic
+from rtctl.telemetry.mcap_format import read_config, read_topic
 from tests.conftest import run
 
 

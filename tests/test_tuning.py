@@ -23,7 +23,7 @@ from rtctl.core.controllers import PIController
 from rtctl.core.retuning import ChangeFeed
 from rtctl.errors import ConfigError
 from rtctl.telemetry import topics
-from rtctl.telemetry.mcap_read import read_topic
+from rtctl.telemetry.mcap_format import read_topic
 from tests.conftest import config, run
 
 

@@ -14,7 +14,7 @@ from rtctl.app.backends import simulated_bus
 from rtctl.config import load_config
 from rtctl.errors import ConfigError
 from rtctl.telemetry import topics
-from rtctl.telemetry.mcap_read import iter_messages
+from rtctl.telemetry.mcap_format import iter_messages
 from sim.wire import LockstepBus
 from tests.conftest import run
 

@@ -29,7 +29,7 @@ from rtctl.core.estimators import make_estimator
 from rtctl.core.plant_model import plant_parameters
 from rtctl.offline.analyze import plant_rows_at
 from rtctl.telemetry import topics
-from rtctl.telemetry.mcap_read import numeric_columns, read_topic_bytes
+from rtctl.telemetry.mcap_columns import numeric_columns, read_topic_bytes
 
 ENCODERS = (4096, 65536, 286720)
 SOURCES = ("device", "difference", "pll", "model")

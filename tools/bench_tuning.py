@@ -31,7 +31,8 @@ from rtctl.app.run import execute
 from rtctl.config import load_config
 from rtctl.config.shipped import config_dir
 from rtctl.telemetry import topics
-from rtctl.telemetry.mcap_read import numeric_columns, read_topic, read_topic_bytes
+from rtctl.telemetry.mcap_columns import numeric_columns, read_topic_bytes
+from rtctl.telemetry.mcap_format import read_topic
 
 CLIENT = """
 import sys, time

@@ -23,15 +23,15 @@ import yaml
 from rtctl.core.regimes import NEAR_ZERO_RAD_S, REVERSAL_WINDOW_S
 from rtctl.protocol.busload import frame_bits
 from rtctl.protocol.codec import load_protocol
-from rtctl.telemetry import topics
-from rtctl.telemetry.mcap_read import (
+from rtctl.telemetry import mcap_legacy, topics
+from rtctl.telemetry.mcap_columns import (
     CAN_HEAD_WIDTH,
     can_frames_by_id,
     json_objects,
     read_columns,
-    read_metadata,
     read_topic_bytes,
 )
+from rtctl.telemetry.mcap_format import read_metadata
 
 
 def _tracking(error: np.ndarray) -> dict[str, float]:
@@ -157,7 +157,7 @@ def analyze(
     known = _protocol_lengths(metadata)
     frames = can_frames_by_id(raw[topics.CAN])
     if frames is None:  # a file whose /can payloads do not lead with the id
-        frames = _frames_by_id_from_json(
+        frames = mcap_legacy.frames_by_id_from_json(
             read_topic_bytes(path, [topics.CAN], t_from, t_to)[topics.CAN], known
         )
     result["can"] = _can(frames, known, duration, _bitrate(metadata))
@@ -266,34 +266,6 @@ def _can(
         "bus_load_nominal": bits / seconds / bitrate,
         "bitrate": bitrate,
     }
-
-
-def _frames_by_id_from_json(
-    parts: list[bytes], lengths: dict[int, int]
-) -> dict[int, tuple[int, int]]:
-    """`can_frames_by_id` for files from before /can payloads led with the id: counted
-    straight from the JSON bytes, one count a protocol id (parsing two million frames would
-    dominate the analysis); other ids are counted together under -1, at 8 bytes."""
-    frames = {
-        fid: (sum(p.count(b'"id":%d,' % fid) for p in parts), _recorded_length(parts, fid, n))
-        for fid, n in lengths.items()
-    }
-    other = sum(p.count(b'"id":') for p in parts) - sum(n for n, _ in frames.values())
-    if other:
-        frames[-1] = (other, 8)
-    return frames
-
-
-def _recorded_length(parts: list[bytes], fid: int, default: int) -> int:
-    """The payload length of the first frame of `fid` in the file (every frame of an id has
-    the same in this protocol), or `default` if there is none."""
-    key = b'"id":%d,"data":"' % fid
-    for p in parts:
-        start = p.find(key)
-        if start >= 0:
-            start += len(key)
-            return (p.index(b'"', start) - start) // 2
-    return default
 
 
 def _cell(value: float, width: int, spec: str) -> str:

@@ -8,7 +8,7 @@ from pathlib import Path
 import can
 
 from rtctl.telemetry import topics
-from rtctl.telemetry.mcap_read import json_objects, read_topic_bytes
+from rtctl.telemetry.mcap_columns import json_objects, read_topic_bytes
 
 
 def export_can(mcap: Path, out: Path) -> int:

@@ -33,7 +33,7 @@ from rtctl.core.plant import Plant
 from rtctl.core.plant_model import PlantParameters
 from rtctl.friction.models import GmsFriction, LuGreFriction
 from rtctl.telemetry import topics
-from rtctl.telemetry.mcap_read import json_objects, numeric_columns, read_topic_bytes
+from rtctl.telemetry.mcap_columns import json_objects, numeric_columns, read_topic_bytes
 
 Z95 = 1.959964
 

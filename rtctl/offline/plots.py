@@ -8,7 +8,7 @@ from typing import Any
 
 from rtctl.offline.analyze import plant_rows_at
 from rtctl.telemetry import topics
-from rtctl.telemetry.mcap_read import numeric_columns, read_topic_bytes
+from rtctl.telemetry.mcap_columns import numeric_columns, read_topic_bytes
 
 
 def _load(path: Path, t_from: float | None, t_to: float | None) -> dict[str, Any]:

@@ -22,14 +22,8 @@ import pyarrow as pa
 
 from rtctl.offline.analyze import plant_rows_at
 from rtctl.telemetry import topics
-from rtctl.telemetry.mcap_read import (
-    TopicParts,
-    json_objects,
-    numeric_columns,
-    read_config,
-    read_metadata,
-    read_topic_bytes,
-)
+from rtctl.telemetry.mcap_columns import json_objects, numeric_columns, read_topic_bytes
+from rtctl.telemetry.mcap_format import TopicParts, read_config, read_metadata
 
 NUMERIC = {
     topics.CONTROL: topics.CONTROL_FIELDS,

@@ -325,7 +325,7 @@ def replay(path: Any, mode: RerunMode, batch: int = 5000) -> dict[str, int]:
     from pathlib import Path
 
     from rtctl.telemetry import topics
-    from rtctl.telemetry.mcap_read import json_objects, numeric_columns, read_topic_bytes
+    from rtctl.telemetry.mcap_columns import json_objects, numeric_columns, read_topic_bytes
 
     path = Path(path)
     raw = read_topic_bytes(

@@ -103,7 +103,6 @@ MESSAGES: dict[str, FixedMessage] = {
 CONTROL_FIELDS = fields_of(CYCLE_RECORD, CONTROL)
 TIMING_FIELDS = fields_of(CYCLE_RECORD, TIMING)
 PLANT_FIELDS = tuple(f.name for f in PLANT_RECORD)
-CAN_FIELDS = ("t", "id", "dlc", "rx", "data")
 
 
 def keyword_packer(
