@@ -40,6 +40,10 @@ _ENABLED: Final = DriveState.ENABLED
 _FAULT: Final = DriveState.FAULT
 # The DBC's amplifier states (AmplifierStatus.State) as the HAL's; a value the DBC does not
 # define is a drive in a state nobody knows, so it counts as a fault.
+# What `_accept` found a frame to be.
+_OTHER: Final = 0  # anything but this cycle's answer (counted where it belongs)
+_FEEDBACK: Final = 1  # the encoder feedback matching this cycle's SYNC
+_STATUS: Final = 2  # the amplifier status matching it
 _DRIVE_STATES: Final = {
     AMP_DISABLED: DriveState.DISABLED,
     AMP_ENABLED: DriveState.ENABLED,
@@ -137,10 +141,10 @@ class CanServoDriver(HardwareBase):
             if msg is None:
                 break
             kind = self._accept(msg, counter)
-            if kind == 1:
+            if kind == _FEEDBACK:
                 got_feedback = True
                 self.measurement.sync_to_feedback_s = time.monotonic() - t_sync
-            elif kind == 2:
+            elif kind == _STATUS:
                 got_status = self._status_fresh = True
         if not got_feedback:
             return _NO_FEEDBACK  # counted once, by the loop that acts on it
@@ -197,47 +201,49 @@ class CanServoDriver(HardwareBase):
 
     # -- frames ------------------------------------------------------------------------------
     def _accept(self, msg: can.Message, counter: int) -> int:
-        """Sort one received frame; 1 matched feedback, 2 matched status, 0 anything else."""
+        """Sort one received frame: this cycle's feedback, its status, or anything else."""
         if self.frame_sink is not None:
             self._log(msg, 1)
         if msg.is_error_frame:
             self.counters.error_frames += 1
-            return 0
+            return _OTHER
         fid = msg.arbitration_id
         if msg.is_remote_frame or msg.is_extended_id:
             self.counters.unknown_frames += 1
-            return 0
+            return _OTHER
         p = self.protocol
         if fid == self._feedback_id:
-            values = p.feedback.unpack(payload(msg))
-            if values is None:
+            feedback = p.feedback.unpack(payload(msg))
+            if feedback is None:
                 self.counters.malformed_frames += 1
-                return 0
-            if values[0] != counter:
-                if values[0] == self._last_feedback_counter:
+                return _OTHER
+            answers, raw_counts, velocity = feedback
+            if answers != counter:
+                if answers == self._last_feedback_counter:
                     self.counters.duplicate_frames += 1
                 else:
                     self.counters.stale_frames += 1
-                return 0
+                return _OTHER
             if self._last_feedback_counter == counter:
                 self.counters.duplicate_frames += 1
-                return 0
+                return _OTHER
             self._last_feedback_counter = counter
-            self._take_feedback(values[1], values[2])
-            return 1
+            self._take_feedback(raw_counts, velocity)
+            return _FEEDBACK
         if fid == self._status_id:
             status = p.status.unpack(payload(msg))
             if status is None:
                 self.counters.malformed_frames += 1
-                return 0
-            if status[0] != counter:
+                return _OTHER
+            answers, state, fault, _applied, _saturated, _watchdog, stamp = status
+            if answers != counter:
                 self.counters.stale_frames += 1
-                return 0
+                return _OTHER
             m = self.measurement
-            m.drive_state = _DRIVE_STATES.get(status[1], _FAULT)
-            m.fault_code = status[2]
-            self._sample_stamp = status[6]
-            return 2
+            m.drive_state = _DRIVE_STATES.get(state, _FAULT)
+            m.fault_code = fault
+            self._sample_stamp = stamp
+            return _STATUS
         if fid == self._servo_heartbeat_id:
             beat = p.servo_heartbeat.unpack(payload(msg))
             if beat is None:
@@ -245,10 +251,10 @@ class CanServoDriver(HardwareBase):
             else:
                 self.counters.heartbeats += 1
                 self.measurement.heartbeat_t = self.now()
-                self.measurement.servo_protocol = beat[2]
-            return 0
+                _state, _beat_counter, self.measurement.servo_protocol = beat
+            return _OTHER
         self.counters.unknown_frames += 1
-        return 0
+        return _OTHER
 
     def _take_feedback(self, raw_counts: int, device_velocity: float) -> None:
         m = self.measurement

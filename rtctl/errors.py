@@ -15,7 +15,18 @@ class ConfigError(RtctlError, ValueError):
         self.key = key
         self.expected = expected
         self.found = found
-        super().__init__(f"config: {key}: expected {expected}, found {found!r}")
+        super().__init__(f"config: {key}: expected {expected}, found {excerpt(found)}")
+
+
+FOUND_CHARS = 60  # of what was found, at most: the line names it, it does not reprint a file
+
+
+def excerpt(found: object) -> str:
+    """What was found, as the error shows it: its repr on one line, cut short when long."""
+    text = " ".join(repr(found).split())
+    if len(text) <= FOUND_CHARS:
+        return text
+    return f"{text[: FOUND_CHARS - 1]}… ({len(text)} characters)"
 
 
 class Described(str):

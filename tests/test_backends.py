@@ -10,7 +10,7 @@ from rtctl.app.backends import BACKENDS, open_backend
 from rtctl.config.hardware import DriverSettings, SimulationSettings
 from rtctl.core.hal import BackendSinks, DriveState
 from rtctl.errors import HardwareError
-from tests.conftest import config
+from tests.conftest import config, run
 
 
 def test_a_rig_backend_is_given_the_drivers_section_alone() -> None:
@@ -50,3 +50,11 @@ def test_sinks_forward_events_only_where_one_is_given() -> None:
     BackendSinks(events=lambda *e: seen.append(e)).event(1.0, "info", "bring-up", "NMT start")
     BackendSinks().event(1.0, "info", "bring-up", "nowhere")
     assert seen == [(1.0, "info", "bring-up", "NMT start")]
+
+
+def test_direct_backend_matches_the_can_path_closely() -> None:
+    """Same plant, no bus: only the protocol's quantisation separates the two."""
+    over_can = run(None, "duration_s=5")
+    direct = run(None, "duration_s=5", "backend=direct")
+    assert direct.stats.stop_reason == "completed"
+    assert direct.stats.mse == pytest.approx(over_can.stats.mse, rel=0.02)

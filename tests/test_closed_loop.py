@@ -213,3 +213,10 @@ def test_realtime_clock_runs_the_same_stack() -> None:
     assert result.stats.stop_reason == "completed"
     assert result.stats.cycles + result.stats.skipped == 500
     assert result.link.feedback >= result.stats.cycles - result.stats.lost_feedback
+
+
+def test_static_friction_in_closed_loop() -> None:
+    free = run(None, "duration_s=20", "observer.kind=none", "sim.friction.kind=none")
+    static = run(None, "duration_s=20", "observer.kind=none", "sim.friction.kind=stribeck")
+    assert static.stats.stop_reason == "completed"
+    assert static.stats.mse > 10 * free.stats.mse  # stiction at each reversal

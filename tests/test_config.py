@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import string
 from pathlib import Path
 
@@ -239,3 +240,17 @@ def test_config_files_layer_in_order_section_by_section(tmp_path: Path) -> None:
     # the file a run writes holds the merged config
     execute(config, tmp_path / "layered.mcap")
     assert read_config(tmp_path / "layered.mcap")["observer"]["gain"] == 0.75
+
+
+def test_what_was_found_is_an_excerpt_not_the_whole_file(tmp_path: Path) -> None:
+    """A text file that is not YAML mappings (here 200 lines of one scalar) is named, not
+    reprinted: the error stays one line of bounded length."""
+    lines = "\n".join(f"user{i}:x:{i}:{i}::/home/user{i}:/bin/sh" for i in range(200))
+    not_a_config = tmp_path / "passwd"
+    not_a_config.write_text(lines + "\n")
+    with pytest.raises(ConfigError) as err:
+        load_config(not_a_config)
+    message = str(err.value)
+    assert "\n" not in message and len(message) < 160 + len(str(not_a_config))
+    assert "found 'user0:x:0:0::/home/user0:/bin/sh user1" in message
+    assert re.search(r"… \((\d{4,}) characters\)$", message)

@@ -63,7 +63,7 @@ def test_presliding_stiffness_from_a_sine_and_undetermined_within_a_count(tmp_pa
             "observer.kind=none",
             "encoder.counts_per_rev=4194304",
             "reference.kind=constant",
-            "controller.kind=rtctl.core.test_signals:CommandSine",
+            "controller.kind=rtctl.core.excitations:CommandSine",
             "controller.params={amplitude: 0.14, frequency_hz: 1.0}",
         ],
     )
@@ -111,7 +111,8 @@ def test_a_fault_mid_experiment_is_a_safe_stop_that_keeps_the_data(tmp_path: Pat
 
 
 def assert_static_within_targets(s: fit.StaticFit, truth: dict[str, float]) -> None:
-    """The issue's targets: Fc, Fs, σ2 within 3 % of the truth, vs within 15 %."""
+    """The tolerances identification is held to: Fc, Fs, σ2 within 3 % of the truth, vs within
+    15 %."""
     for name in ("fc", "fs", "sigma2"):
         assert getattr(s, name) == pytest.approx(truth[name], rel=0.03), name
     assert s.vs == pytest.approx(truth["vs"], rel=0.15)

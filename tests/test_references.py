@@ -33,7 +33,7 @@ def h_squared(w: np.ndarray | float) -> np.ndarray | float:
 def test_theoretical_variance_closed_form_matches_quadrature() -> None:
     quad, _ = integrate.quad(h_squared, 0.0, np.inf, limit=200)
     assert quad / math.pi == pytest.approx(THEORY_VAR, rel=1e-8)
-    assert math.sqrt(THEORY_VAR) == pytest.approx(0.0494, abs=1e-4)  # the paper notes
+    assert math.sqrt(THEORY_VAR) == pytest.approx(0.0494, abs=1e-4)  # std(v_d) ≈ 0.0494
 
 
 def test_filter_peak_gain() -> None:

@@ -213,3 +213,32 @@ def test_serve_binds_loopback_only(tmp_path: Path) -> None:
         if server is not None:
             server.kill()  # type: ignore[attr-defined]
             server.wait()  # type: ignore[attr-defined]
+
+
+def test_replay_command_line(tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rtctl",
+            "replay",
+            str(GOLDEN),
+            "--rerun",
+            f"save:{tmp_path / 'r.rrd'}",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("replayed 2500 cycles and 4 events")
+    assert (tmp_path / "r.rrd").stat().st_size > 100_000
+    bad = subprocess.run(
+        [sys.executable, "-m", "rtctl", "replay", str(GOLDEN), "--rerun", "nope"],
+        capture_output=True,
+        text=True,
+    )
+    assert bad.returncode == 2
+    assert bad.stderr == (
+        "rtctl: replay: argument --rerun: expected off | spawn | connect[:URL] | "
+        "save:PATH.rrd | serve[:PORT], found 'nope'\n"
+    )

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import math
 import uuid
 from collections.abc import Iterator
+from pathlib import Path
 
 import can
+import numpy as np
 import pytest
 
 from rtctl.config import CanConfig, FaultsConfig, PlantConfig
@@ -20,7 +23,10 @@ from rtctl.protocol.codec import (
     FAULT_COMMAND_TIMEOUT,
     load_protocol,
 )
+from rtctl.telemetry import topics
+from rtctl.telemetry.mcap_format import read_topic
 from sim.rig_device import DeviceSettings, SimRigDevice
+from tests.conftest import run
 
 P = load_protocol()
 
@@ -134,3 +140,24 @@ def test_bad_stale_and_repeated_commands_are_rejected(rig: Harness) -> None:
     assert rig.device.counters.bad_commands == 2
     rig.command(0.4, counter=(rig.counter + 3) & 0xFF)  # frames lost in between: accepted
     assert rig.sync()[2] == pytest.approx(0.4)
+
+
+def test_differencing_encoder_measures_through_its_counts(tmp_path: Path) -> None:
+    counts = 4096
+    result = run(
+        tmp_path,
+        "duration_s=2",
+        "reference.kind=constant",
+        "reference.value=0.5",
+        f"encoder.counts_per_rev={counts}",
+        "sim.encoder.velocity=difference",
+        "sim.friction.kind=none",
+        "observer.kind=none",
+    )
+    assert result.stats.stop_reason == "completed"
+    control = read_topic(tmp_path / "run.mcap", topics.CONTROL)
+    velocity = np.array([c["velocity"] for c in control[10:]])
+    step = 2 * math.pi / counts / 1e-3  # one count per period, in rad/s
+    # every measurement is a whole number of counts per period
+    assert np.allclose(velocity / step, np.round(velocity / step), atol=1e-3)
+    assert abs(velocity.mean() - 0.5) < 0.01  # and they average to the true velocity

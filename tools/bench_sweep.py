@@ -5,9 +5,9 @@ up), one invocation after the other, repeated, so the host's noise falls on all 
 The spec is 8 PI gains × 8 seeds (64 runs, 10 s each, lockstep, MCAP off) unless `--spec`
 names another. Each invocation is a fresh `rtctl sweep` process into a fresh folder, timed
 from the sweep's own "N run ... s (R runs/s)" line (what a user sees). Printed per round and
-as medians, with the ratios the issue asks for. The joined cluster is started (`ray start
---head --block`) before that invocation and stopped after it, outside the timed window, so
-its idle daemons do not share the cores with the other variants.
+as medians, with each engine's ratio to the local engine's. The joined cluster is started
+(`ray start --head --block`) before that invocation and stopped after it, outside the timed
+window, so its idle daemons do not share the cores with the other variants.
 
     python tools/bench_sweep.py [--rounds 3] [--jobs 2] [--spec SPEC.yaml]
     RTCTL_INTERPRETED=1 python tools/bench_sweep.py   # with a compiled build: the sources

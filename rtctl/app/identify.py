@@ -7,8 +7,8 @@ MCAP recorder as `rtctl run`), one MCAP each, with the observer off:
    identify.v_min to identify.v_max, alternating direction so the travel stays near the
    start; each level's dwell is settle_s plus the longer of min_dwell_s and the time
    counts_per_level counts take at that speed (a coarse encoder waits longer at low speed);
-2. breakaway: a command ramp from rest each way (rtctl.core.test_signals:CommandRamp);
-3. presliding: a command sine below Fc (rtctl.core.test_signals:CommandSine).
+2. breakaway: a command ramp from rest each way (rtctl.core.excitations:CommandRamp);
+3. presliding: a command sine below Fc (rtctl.core.excitations:CommandSine).
 
 The plan is checked against the safety section before anything moves (a level beyond
 safety.max_velocity, a plan longer than identify.max_total_s), its total time printed, and
@@ -159,7 +159,7 @@ def plan(config: RunConfig) -> list[Experiment]:
                         "duration_s": ramp_s,
                         "reference.kind": "constant",
                         "reference.value": 0.0,
-                        "controller.kind": "rtctl.core.test_signals:CommandRamp",
+                        "controller.kind": "rtctl.core.excitations:CommandRamp",
                         "controller.params": {
                             "rate": ident.ramp_rate,
                             "direction": direction,
@@ -193,7 +193,7 @@ def presliding_experiment(config: RunConfig, fc: float) -> Experiment:
                 "duration_s": ident.sine_duration_s,
                 "reference.kind": "constant",
                 "reference.value": 0.0,
-                "controller.kind": "rtctl.core.test_signals:CommandSine",
+                "controller.kind": "rtctl.core.excitations:CommandSine",
                 "controller.params": {
                     "amplitude": ident.sine_share * fc,
                     "frequency_hz": ident.sine_frequency_hz,

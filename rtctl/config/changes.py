@@ -60,9 +60,6 @@ class ChangeSet:
     config: RunConfig
     source: str  # "tune" (live) or "schedule"
 
-    def touches(self, prefix: str) -> bool:
-        return any(c.key == prefix or c.key.startswith(prefix + ".") for c in self.changes)
-
     def sections(self) -> tuple[str, ...]:
         """The top-level sections the set changes, each once, in the order first named."""
         return tuple(dict.fromkeys(c.key.partition(".")[0] for c in self.changes))

@@ -141,8 +141,8 @@ class ModelEstimator:
             math.exp(-bandwidth * period_s),
             math.exp(-bandwidth * disturbance_ratio * period_s),
         )
-        # Straight-line coefficients: this runs every cycle.
-        (self.a00, self.a01, self.a02), (_, self.a11, self.a12), _ = a.tolist()
+        # Straight-line coefficients: this runs every cycle (a[0][0] is 1: x integrates v).
+        (_, self.a01, self.a02), (_, self.a11, self.a12), _ = a.tolist()
         self.b0, self.b1, _ = b.tolist()
         self.l0, self.l1, self.l2 = gain.tolist()
         self.origin = 0

@@ -127,10 +127,6 @@ class HardwareBase:
     def active(self) -> bool:
         return self._active
 
-    @property
-    def configured(self) -> bool:
-        return self._configured
-
     def configure(self) -> None:
         if self._closed:
             raise HardwareError("the hardware was shut down")

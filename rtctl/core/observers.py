@@ -1,6 +1,8 @@
 """Model-based friction observers: a copy of the friction model driven by the measured
 velocity, with a correction term −k·(ω − v_ref) added to every bristle rate (Canudas de Wit et
-al. 1995, with velocity-error injection; see the paper notes for why not the integrated error).
+al. 1995, with velocity-error injection: with the PI loop the map from the velocity error to
+the estimation error is passive, where injecting the integrated error, as the 1995 paper does
+with a PID, destabilises this loop for J above about 0.08).
 
 The copy is stepped exactly as the plant's model would be over the coming hold interval (ω held
 for one period), so with k = 0 and an exact model the estimate is the friction the plant will

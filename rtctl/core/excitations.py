@@ -1,5 +1,5 @@
 """Open-loop test signals for identification experiments, as controllers of the ordinary
-kind (`controller.kind: rtctl.core.test_signals:CommandRamp`): they run in the same loop,
+kind (`controller.kind: rtctl.core.excitations:CommandRamp`): they run in the same loop,
 through the same driver, supervisor and recorder as any run, and only the command differs.
 
 - `CommandRamp`: from rest, the command ramps at `rate` (units/s) in `direction` after
