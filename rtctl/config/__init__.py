@@ -2,28 +2,32 @@
 YAML plus `--set` overrides into it, validated once at the edge."""
 
 from rtctl.config.loading import config_to_yaml, load_config, parse_override
+from rtctl.config.models import (
+    FrictionConfig,
+    FrictionParams,
+    GmsParams,
+    PlantConfig,
+    Srv02Params,
+)
 from rtctl.config.settings import (
-    AmplifierConfig,
     CanConfig,
     CheckConfig,
     ControllerConfig,
     EncoderConfig,
-    FaultsConfig,
-    FrictionConfig,
-    FrictionParams,
-    GmsParams,
     IdentifyConfig,
     LogConfig,
     ObserverConfig,
-    PlantConfig,
     RealtimeConfig,
     ReferenceConfig,
     RunConfig,
     SafetyConfig,
     ScheduledChange,
+)
+from rtctl.config.sim_settings import (
+    AmplifierConfig,
+    FaultsConfig,
     SimConfig,
     SimEncoderConfig,
-    Srv02Params,
 )
 
 __all__ = [

@@ -7,7 +7,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from rtctl.config.settings import CanConfig, PlantConfig, RunConfig, SimConfig
+from rtctl.config.models import PlantConfig
+from rtctl.config.settings import CanConfig, RunConfig
+from rtctl.config.sim_settings import SimConfig
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,8 @@
 
 Every field carries its range and unit (`setting`), checked once by `rtctl.config.schema`.
 Units: SI, velocities in rad/s at the load, commands in the plant's input unit (N·m for the
-`paper` plant, volts for `srv02`).
+`paper` plant, volts for `srv02`). The physics' sections are rtctl.config.models', the
+simulated rig's rtctl.config.sim_settings'.
 """
 
 from __future__ import annotations
@@ -11,154 +12,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
+from rtctl.config.models import FrictionParams, PlantConfig
 from rtctl.config.rerun_mode import MODES_TEXT, RerunMode, parse_rerun_mode
 from rtctl.config.schema import merge, setting
+from rtctl.config.sim_settings import SimConfig
 from rtctl.errors import ConfigError
 
-FrictionKind = Literal["none", "stribeck", "lugre", "gms"]
 ObserverKind = Literal["none", "lugre", "gms"]
-
-
-@dataclass(frozen=True)
-class GmsParams:
-    """Generalised Maxwell-slip elements: N equal elements unless `fractions` says otherwise."""
-
-    elements: int = setting(4, ge=1, le=64)
-    stiffness: float = setting(25.0, gt=0.0, unit="N·m/rad")  # k_i of every element
-    damping: float = setting(0.0015, ge=0.0, unit="N·m·s/rad")  # σ1i of every element
-    attraction: float = setting(0.025, gt=0.0, unit="rad/s")  # C
-    fractions: tuple[float, ...] | None = None  # α_i; default 1/N each
-
-    def alphas(self) -> tuple[float, ...]:
-        if self.fractions is None:
-            return (1.0 / self.elements,) * self.elements
-        return self.fractions
-
-    def validate(self, path: str) -> None:
-        if self.fractions is None:
-            return
-        key = f"{path}.fractions"
-        if len(self.fractions) != self.elements:
-            raise ConfigError(
-                key, f"{self.elements} fractions (one per element)", len(self.fractions)
-            )
-        if any(a <= 0.0 for a in self.fractions) or abs(sum(self.fractions) - 1.0) > 1e-9:
-            raise ConfigError(key, "positive fractions summing to 1", list(self.fractions))
-
-
-@dataclass(frozen=True)
-class FrictionParams:
-    """The parameters LuGre, GMS and the static model share (the paper's values by default)."""
-
-    fs: float = setting(0.33, gt=0.0, unit="N·m")  # static (breakaway) friction
-    fc: float = setting(0.28, ge=0.0, unit="N·m")  # Coulomb friction
-    vs: float = setting(0.01, gt=0.0, unit="rad/s")  # Stribeck velocity
-    sigma0: float = setting(1000.0, gt=0.0, unit="N·m/rad")  # LuGre bristle stiffness
-    sigma1: float = setting(20.0, ge=0.0, unit="N·m·s/rad")  # LuGre bristle damping
-    sigma2: float = setting(0.0176, ge=0.0, unit="N·m·s/rad")  # viscous friction
-    gms: GmsParams = setting(GmsParams())
-
-    def validate(self, path: str) -> None:
-        if self.fc > self.fs:
-            raise ConfigError(f"{path}.fc" if path else "fc", f"at most fs = {self.fs:g}", self.fc)
-
-
-@dataclass(frozen=True)
-class FrictionConfig(FrictionParams):
-    kind: FrictionKind = "lugre"
-
-
-@dataclass(frozen=True)
-class Srv02Params:
-    """The paper's Table I test-bed."""
-
-    km: float = setting(0.00767, gt=0.0, unit="N·m/A")
-    kb: float = setting(0.00767, gt=0.0, unit="V·s/rad")
-    gear: float = setting(70.0, gt=0.0)
-    j_load: float = setting(2.6583e-5, gt=0.0, unit="kg·m²")
-    j_motor: float = setting(3.87e-7, ge=0.0, unit="kg·m²")
-    ra: float = setting(2.6, gt=0.0, unit="Ω")
-
-
-@dataclass(frozen=True)
-class PlantConfig:
-    kind: Literal["paper", "srv02"] = "paper"
-    inertia: float = setting(0.63, gt=0.0, unit="kg·m²")  # J of the `paper` plant
-    srv02: Srv02Params = setting(Srv02Params())
-
-
-@dataclass(frozen=True)
-class AmplifierConfig:
-    limit: float = setting(10.0, gt=0.0)  # saturation, in command units (N·m or V)
-    # The amplifier faults (and its output goes to zero) when no valid command arrives for
-    # this long while it is enabled: the device side of the watchdog pair.
-    command_timeout_s: float = setting(0.05, gt=0.0, le=10.0, unit="s")
-
-
-@dataclass(frozen=True)
-class FaultsConfig:
-    """Faults the simulated rig injects, each off by default, reproducible from `seed`."""
-
-    seed: int = setting(0, ge=0)
-    drop_feedback: float = setting(0.0, ge=0.0, le=1.0)  # share of answers not sent
-    delay_feedback: float = setting(0.0, ge=0.0, le=1.0)  # share held back one cycle
-    duplicate_feedback: float = setting(0.0, ge=0.0, le=1.0)  # share sent twice
-    corrupt_feedback: float = setting(0.0, ge=0.0, le=1.0)  # share with a flipped bit
-    error_frames: float = setting(0.0, ge=0.0, le=1.0)  # chance per cycle of an error frame
-    freeze_encoder_at_s: float | None = None  # the encoder repeats its last reading from then
-    encoder_jump_at_s: float | None = None  # the count jumps once by encoder_jump_counts
-    encoder_jump_counts: int = setting(100000, ge=-(1 << 22), le=1 << 22)
-    amplifier_fault_at_s: float | None = None  # the amplifier reports an overcurrent fault
-    silent_at_s: float | None = None  # the device sends nothing at all from then
-    silent_for_s: float | None = None  # ... for this long (null: for good): a stall
-    # A drive that speaks another protocol version than the DBC's (it says so in every
-    # heartbeat); null: the DBC's.
-    protocol_version: int | None = setting(None, ge=0, le=255)
-    no_heartbeat: bool = False  # the drive never sends its heartbeat
-    watchdog_never_trips: bool = False  # the drive's command watchdog is broken
-
-
-@dataclass(frozen=True)
-class WiringConfig:
-    """How the simulated rig is wired: a sign of -1 is a motor or an encoder wired the wrong
-    way round, the mistake `rtctl check` exists to catch before the first closed loop."""
-
-    encoder_sign: Literal[1, -1] = 1  # the encoder counts down when the load turns positive
-    motor_sign: Literal[1, -1] = 1  # a positive command turns the motor negative
-
-
-@dataclass(frozen=True)
-class SimEncoderConfig:
-    """The simulated drive's encoder and its own velocity estimate."""
-
-    # Counts per revolution at the load; null: encoder.counts_per_rev (what the controller
-    # is told), so a mismatch can be simulated on purpose.
-    counts_per_rev: int | None = setting(None, ge=4, le=1 << 22)
-    # The velocity the drive reports: "ideal" the plant's true velocity (an idealisation, to
-    # the protocol's 1e-5 rad/s); "difference" counts differenced over the drive's sample
-    # interval; "tracking" a critically damped tracking loop at the SYNC rate, as drives run.
-    velocity: Literal["ideal", "difference", "tracking"] = "ideal"
-    tracking_bandwidth_hz: float = setting(50.0, gt=0.0, unit="Hz")
-    # The drive latches the encoder this long before it answers a SYNC (0 to 10 periods).
-    latency_s: float = setting(0.0, ge=0.0, le=0.01, unit="s")
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    # The simulated rig's true plant; null: the model (the top-level `plant`). Given as a
-    # mapping, it is read key by key over the model, so `sim.plant.inertia: 0.7` is the model
-    # with another inertia (RunConfig.prepare_raw).
-    plant: PlantConfig | None = None
-    friction: FrictionConfig = setting(FrictionConfig())
-    amplifier: AmplifierConfig = setting(AmplifierConfig())
-    encoder: SimEncoderConfig = setting(SimEncoderConfig())
-    wiring: WiringConfig = setting(WiringConfig())
-    substeps: int = setting(10, ge=1, le=1000)  # plant integration steps per control period
-    # The bus between driver and simulated rig when can.interface is `virtual`. auto: in
-    # lockstep rtctl's one-thread wire (sim/wire.py, same frames at a fraction of the cost),
-    # in real time python-can's virtual bus; virtual: python-can's virtual bus always.
-    wire: Literal["auto", "virtual"] = "auto"
-    faults: FaultsConfig = setting(FaultsConfig())
 
 
 @dataclass(frozen=True)

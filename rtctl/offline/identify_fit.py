@@ -28,7 +28,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from rtctl.config import FrictionParams
-from rtctl.config.settings import GmsParams
+from rtctl.config.models import GmsParams
 from rtctl.core.plant import Plant
 from rtctl.core.plant_model import PlantParameters
 from rtctl.friction.models import GmsFriction, LuGreFriction

@@ -1,0 +1,82 @@
+"""The settings of the physics: friction (LuGre, GMS, the static curve they share) and the
+plant; the paper's values by default. The observer's model and the simulated rig's truth are
+both of these kinds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from rtctl.config.schema import setting
+from rtctl.errors import ConfigError
+
+FrictionKind = Literal["none", "stribeck", "lugre", "gms"]
+
+
+@dataclass(frozen=True)
+class GmsParams:
+    """Generalised Maxwell-slip elements: N equal elements unless `fractions` says otherwise."""
+
+    elements: int = setting(4, ge=1, le=64)
+    stiffness: float = setting(25.0, gt=0.0, unit="N·m/rad")  # k_i of every element
+    damping: float = setting(0.0015, ge=0.0, unit="N·m·s/rad")  # σ1i of every element
+    attraction: float = setting(0.025, gt=0.0, unit="rad/s")  # C
+    fractions: tuple[float, ...] | None = None  # α_i; default 1/N each
+
+    def alphas(self) -> tuple[float, ...]:
+        if self.fractions is None:
+            return (1.0 / self.elements,) * self.elements
+        return self.fractions
+
+    def validate(self, path: str) -> None:
+        if self.fractions is None:
+            return
+        key = f"{path}.fractions"
+        if len(self.fractions) != self.elements:
+            raise ConfigError(
+                key, f"{self.elements} fractions (one per element)", len(self.fractions)
+            )
+        if any(a <= 0.0 for a in self.fractions) or abs(sum(self.fractions) - 1.0) > 1e-9:
+            raise ConfigError(key, "positive fractions summing to 1", list(self.fractions))
+
+
+@dataclass(frozen=True)
+class FrictionParams:
+    """The parameters LuGre, GMS and the static model share (the paper's values by default)."""
+
+    fs: float = setting(0.33, gt=0.0, unit="N·m")  # static (breakaway) friction
+    fc: float = setting(0.28, ge=0.0, unit="N·m")  # Coulomb friction
+    vs: float = setting(0.01, gt=0.0, unit="rad/s")  # Stribeck velocity
+    sigma0: float = setting(1000.0, gt=0.0, unit="N·m/rad")  # LuGre bristle stiffness
+    sigma1: float = setting(20.0, ge=0.0, unit="N·m·s/rad")  # LuGre bristle damping
+    sigma2: float = setting(0.0176, ge=0.0, unit="N·m·s/rad")  # viscous friction
+    gms: GmsParams = setting(GmsParams())
+
+    def validate(self, path: str) -> None:
+        if self.fc > self.fs:
+            raise ConfigError(f"{path}.fc" if path else "fc", f"at most fs = {self.fs:g}", self.fc)
+
+
+@dataclass(frozen=True)
+class FrictionConfig(FrictionParams):
+    kind: FrictionKind = "lugre"
+
+
+@dataclass(frozen=True)
+class Srv02Params:
+    """The paper's Table I test-bed."""
+
+    km: float = setting(0.00767, gt=0.0, unit="N·m/A")
+    kb: float = setting(0.00767, gt=0.0, unit="V·s/rad")
+    gear: float = setting(70.0, gt=0.0)
+    j_load: float = setting(2.6583e-5, gt=0.0, unit="kg·m²")
+    j_motor: float = setting(3.87e-7, ge=0.0, unit="kg·m²")
+    ra: float = setting(2.6, gt=0.0, unit="Ω")
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    kind: Literal["paper", "srv02"] = "paper"
+    inertia: float = setting(0.63, gt=0.0, unit="kg·m²")  # J of the `paper` plant
+    srv02: Srv02Params = setting(Srv02Params())
