@@ -76,10 +76,11 @@ def plant_rows_at(plant_t: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.clip(np.searchsorted(plant_t, t, side="right") - 1, 0, plant_t.size - 1)
 
 
-def analyze(
-    path: str | Path, t_from: float | None = None, t_to: float | None = None
-) -> dict[str, Any]:
-    path = Path(path)
+def _read_window(
+    path: Path, t_from: float | None, t_to: float | None
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], dict[str, np.ndarray], dict[str, Any]]:
+    """The cycle and plant columns of the run within [t_from, t_to], and the raw topics (events,
+    parameter changes, the heads of /can frames), in one pass over the file."""
     numeric = {
         topics.CONTROL: topics.CONTROL_FIELDS,
         topics.PLANT: topics.PLANT_FIELDS,
@@ -93,8 +94,6 @@ def analyze(
         raw=(topics.EVENTS, topics.PARAMS),
         heads={topics.CAN: CAN_HEAD_WIDTH},
     )
-    control, plant, timing = (columns[topic] for topic in numeric)
-    events = json_objects(raw[topics.EVENTS])
     lo = -math.inf if t_from is None else t_from
     hi = math.inf if t_to is None else t_to
 
@@ -104,7 +103,16 @@ def analyze(
         keep = (cols["t"] >= lo) & (cols["t"] <= hi)
         return {k: v[keep] for k, v in cols.items()}
 
-    c, p, tm = window(control), window(plant), window(timing)
+    control, plant, timing = (window(columns[topic]) for topic in numeric)
+    return control, plant, timing, raw
+
+
+def analyze(
+    path: str | Path, t_from: float | None = None, t_to: float | None = None
+) -> dict[str, Any]:
+    path = Path(path)
+    c, p, tm, raw = _read_window(path, t_from, t_to)
+    events = json_objects(raw[topics.EVENTS])
     # Tracking counts from the cycle the amplifier was enabled: before it nothing is controlled.
     enabled = [e["t"] for e in events if e["kind"] == "enabled"]
     controlled = c["t"] >= enabled[0] if enabled else np.ones(c["t"].size, dtype=bool)
@@ -139,34 +147,14 @@ def analyze(
         # The plant's state as the device sampled it for each cycle's SYNC (same time stamp).
         true_error = c["reference"] - p["velocity"][plant_rows_at(p["t"], t)]
         result["true_tracking"] = tracking(true_error)
-        # the estimate applied during a plant step is the compensation of the cycle before
-        k = np.searchsorted(t, p["t"], side="left") - 1
-        ok = k >= 0
-        error = p["friction"][ok] - c["u_comp"][k[ok]]
-        result["friction"] = {
-            "true_minus_estimated_rms": _rms(error),
-            "true_rms": _rms(p["friction"][ok]),
-        }
+        result["friction"] = _friction_estimate(c, p)
     result["timing_us"] = {
         "wake_latency": _percentiles(tm["wake_latency_us"]),
         "sync_to_feedback": _percentiles(tm["sync_to_feedback_us"]),
         "compute": _percentiles(tm["compute_us"]),
         "overruns": int(np.count_nonzero(tm["overrun"])),
     }
-    metadata = read_metadata(path).get("rtctl", {})
-    known = _protocol_lengths(metadata)
-    frames = can_frames_by_id(raw[topics.CAN])
-    if frames is None:  # a file whose /can payloads do not lead with the id
-        frames = mcap_legacy.frames_by_id_from_json(
-            read_topic_bytes(path, [topics.CAN], t_from, t_to)[topics.CAN], known
-        )
-    result["can"] = _can(frames, known, duration, _bitrate(metadata))
-    link = [e for e in events if e["kind"] == "link"]
-    if link:
-        counters = orjson.loads(link[-1]["message"])
-        result["can"]["late_or_stale_frames"] = counters.get("stale_frames", 0)
-        result["can"]["malformed_frames"] = counters.get("malformed_frames", 0)
-        result["can"]["duplicate_frames"] = counters.get("duplicate_frames", 0)
+    result["can"] = _can_section(path, raw, events, duration, t_from, t_to)
     changes = json_objects(raw[topics.PARAMS])
     if changes:
         result["changes"] = changes
@@ -175,6 +163,41 @@ def analyze(
     stops = [e["message"] for e in events if e["kind"] == "stop"]
     result["stop"] = stops[-1] if stops else "not recorded (the run did not finish)"
     return result
+
+
+def _friction_estimate(c: dict[str, np.ndarray], p: dict[str, np.ndarray]) -> dict[str, float]:
+    """The observer's estimate against the plant's true friction: the estimate applied during
+    a plant step is the compensation of the cycle before."""
+    k = np.searchsorted(c["t"], p["t"], side="left") - 1
+    ok = k >= 0
+    error = p["friction"][ok] - c["u_comp"][k[ok]]
+    return {"true_minus_estimated_rms": _rms(error), "true_rms": _rms(p["friction"][ok])}
+
+
+def _can_section(
+    path: Path,
+    raw: dict[str, Any],
+    events: list[dict[str, Any]],
+    duration: float,
+    t_from: float | None,
+    t_to: float | None,
+) -> dict[str, Any]:
+    """The bus: frames by id against the protocol's, the load, and the driver's counters."""
+    metadata = read_metadata(path).get("rtctl", {})
+    known = _protocol_lengths(metadata)
+    frames = can_frames_by_id(raw[topics.CAN])
+    if frames is None:  # a file whose /can payloads do not lead with the id
+        frames = mcap_legacy.frames_by_id_from_json(
+            read_topic_bytes(path, [topics.CAN], t_from, t_to)[topics.CAN], known
+        )
+    can = _can(frames, known, duration, _bitrate(metadata))
+    link = [e for e in events if e["kind"] == "link"]
+    if link:
+        counters = orjson.loads(link[-1]["message"])
+        can["late_or_stale_frames"] = counters.get("stale_frames", 0)
+        can["malformed_frames"] = counters.get("malformed_frames", 0)
+        can["duplicate_frames"] = counters.get("duplicate_frames", 0)
+    return can
 
 
 def _segments(
