@@ -19,6 +19,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 RTCTL = [sys.executable, "-m", "rtctl.app.cli"]
 
@@ -35,13 +36,31 @@ def timed(argv: list[str]) -> tuple[float, int]:
     return wall, usage.ru_maxrss // 1024
 
 
+def render(data: dict[str, Any]) -> str:
+    """The figure as the docs show it (tools/render_docs.py)."""
+    run_median = statistics.median(data["run_s"])
+    analyze = statistics.median(data["analyze_s"])
+    rounds = ", ".join(
+        f"{a:.2f} s after {r:.1f} s ({m} MiB)"
+        for r, a, m in zip(data["run_s"], data["analyze_s"], data["peak_mib"], strict=True)
+    )
+    return (
+        f"`rtctl analyze` of a {data['duration_s']:g} s lockstep run of the paper scenario "
+        f"({data['file_mb']:.0f} MB) takes {analyze:.2f} s, **{100 * analyze / run_median:.1f} %** "
+        f"of the {run_median:.1f} s the run took (medians of {len(data['run_s'])} rounds, each "
+        f"command a fresh process; rounds: {rounds})."
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=500.0)
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--also", type=Path, help="another MCAP file to analyze each round")
+    parser.add_argument("--json", metavar="FILE", help="write the figure for the docs")
     args = parser.parse_args()
-    runs, analyses, others = [], [], []
+    runs, analyses, others, peaks = [], [], [], []
+    size = 0
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run.mcap"
         for k in range(args.rounds):
@@ -49,21 +68,30 @@ def main() -> None:
             run = ["run", "--duration", str(args.duration), "--out", str(out), "--control", "off"]
             run_s, _ = timed([*RTCTL, *run])
             analyze_s, peak = timed([*RTCTL, "analyze", str(out)])
+            size = out.stat().st_size
             runs.append(run_s)
             analyses.append(analyze_s)
+            peaks.append(peak)
             line = f"round {k + 1}: run {run_s:.2f} s, analyze {analyze_s:.2f} s ({peak} MiB)"
             if args.also:
                 other_s, other_peak = timed([*RTCTL, "analyze", str(args.also)])
                 others.append(other_s)
                 line += f", analyze {args.also.name} {other_s:.2f} s ({other_peak} MiB)"
             print(line, flush=True)
-    run_median, analyze = statistics.median(runs), statistics.median(analyses)
-    print(
-        f"{args.duration:g} s lockstep run: {run_median:.2f} s; analyze: {analyze:.2f} s "
-        f"= {100 * analyze / run_median:.1f} % of the run (medians of {args.rounds})"
-    )
+    data = {
+        "duration_s": args.duration,
+        "run_s": runs,
+        "analyze_s": analyses,
+        "peak_mib": peaks,
+        "file_mb": size / 1e6,
+    }
+    print(render(data))
     if others:
         print(f"analyze {args.also}: {statistics.median(others):.2f} s")
+    if args.json:
+        from rtctl.app.provenance import write_figure
+
+        print(f"wrote {write_figure(args.json, 'tools/bench_analyze.py', data)}")
 
 
 if __name__ == "__main__":

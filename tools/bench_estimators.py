@@ -9,6 +9,7 @@ PI + LuGre at the paper's gains (lockstep, 1 kHz):
 - the estimator's own cost a cycle (its update alone, timed over many calls).
 
     python tools/bench_estimators.py [--duration 100] [--seeds 2] [--jobs 2] [--figure PNG]
+        [--json FILE]
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import tempfile
 import timeit
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -135,12 +137,44 @@ def figure(path: Path, duration: float) -> None:
     fig.savefig(path, dpi=110)
 
 
+def render(data: dict[str, Any]) -> str:
+    """The table as the docs show it (tools/render_docs.py)."""
+    rows = data["rows"]
+    lines = [
+        f"paper scenario, PI + LuGre (P=4, I=16), 1 kHz, {data['duration_s']:g} s × "
+        f"{data['seeds']} seeds; means over seeds; ideal = the drive reports the true "
+        "velocity; µs/update is the estimator's update alone",
+        "",
+        "| counts/rev | estimator | estimate rms | lag ms | true mse | × ideal | measured mse "
+        "| µs/update | stop |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for counts in ENCODERS:
+        ideal = statistics.fmean(
+            float(r["true_mse"]) for r in rows if r["counts"] == counts and r["source"] == "device"
+        )
+        for source in SOURCES:
+            mine = [r for r in rows if r["counts"] == counts and r["source"] == source]
+            true_mse = statistics.fmean(float(r["true_mse"]) for r in mine)
+            stops = ", ".join(sorted({str(r["stop"])[:28] for r in mine}))
+            lines.append(
+                f"| {counts} | {'ideal' if source == 'device' else source} "
+                f"| {statistics.fmean(float(r['estimate_rms']) for r in mine):.3g} "
+                f"| {statistics.fmean(float(r['lag_ms']) for r in mine):.1f} "
+                f"| {true_mse:.3g} | {true_mse / ideal:.2f} "
+                f"| {statistics.fmean(float(r['measured_mse']) for r in mine):.3g} "
+                f"| {data['cost_us'][f'{source}/{counts}']:.2f} | {stops} |"
+            )
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=100.0)
     parser.add_argument("--seeds", type=int, default=2)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--figure", type=Path)
+    parser.add_argument("--json", metavar="FILE", help="write the table for the docs")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as folder:
         jobs = [
@@ -151,31 +185,17 @@ def main() -> None:
         ]
         with ProcessPoolExecutor(args.jobs) as pool:
             rows = list(pool.map(one, jobs))
-    print(
-        f"paper scenario, PI + LuGre (P=4, I=16), 1 kHz, {args.duration:g} s x {args.seeds} "
-        "seeds; means over seeds; ideal = the drive reports the true velocity\n"
-    )
-    print(
-        f"{'counts/rev':>10} {'estimator':<11}{'estimate rms':>13}{'lag ms':>8}"
-        f"{'true mse':>11}{'x ideal':>9}{'measured mse':>14}{'µs/update':>11}  stop"
-    )
-    for counts in ENCODERS:
-        ideal = statistics.fmean(
-            float(r["true_mse"]) for r in rows if r["counts"] == counts and r["source"] == "device"
-        )
-        for source in SOURCES:
-            mine = [r for r in rows if r["counts"] == counts and r["source"] == source]
-            true_mse = statistics.fmean(float(r["true_mse"]) for r in mine)
-            label = "ideal" if source == "device" else source
-            stops = {str(r["stop"])[:28] for r in mine}
-            print(
-                f"{counts:>10} {label:<11}"
-                f"{statistics.fmean(float(r['estimate_rms']) for r in mine):>13.3g}"
-                f"{statistics.fmean(float(r['lag_ms']) for r in mine):>8.1f}"
-                f"{true_mse:>11.3g}{true_mse / ideal:>9.2f}"
-                f"{statistics.fmean(float(r['measured_mse']) for r in mine):>14.3g}"
-                f"{cost_us(source, counts):>11.2f}  {', '.join(sorted(stops))}"
-            )
+    data = {
+        "duration_s": args.duration,
+        "seeds": args.seeds,
+        "rows": rows,
+        "cost_us": {f"{s}/{c}": cost_us(s, c) for c in ENCODERS for s in SOURCES},
+    }
+    print(render(data))
+    if args.json:
+        from rtctl.app.provenance import write_figure
+
+        print(f"wrote {write_figure(args.json, 'tools/bench_estimators.py', data)}")
     if args.figure:
         figure(args.figure, args.duration)
         print(f"\nwrote {args.figure}")

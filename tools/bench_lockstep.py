@@ -13,7 +13,9 @@ counted: it overlaps nothing and is paid once per run).
 alternating, and prints what the settings cost a cycle (e.g. an estimator's share).
 
 `--builds` runs the hot path compiled (tools/build_native.py) and interpreted
-(RTCTL_INTERPRETED=1) side by side, each run a fresh process, alternating, logging off:
+(RTCTL_INTERPRETED=1) side by side, each run a fresh process, alternating, logging off;
+`--variant NAME=KEY=VALUE,...` (repeated) puts configurations side by side too, the first the
+reference; `--json FILE` writes the figure for the docs (tools/render_docs.py):
 
     python tools/build_native.py && python tools/bench_lockstep.py --builds --repeats 5
 """
@@ -31,6 +33,7 @@ import sys
 import tempfile
 from collections import defaultdict
 from pathlib import Path
+from typing import Any
 
 from rtctl.app.run import execute
 from rtctl.config import load_config
@@ -104,27 +107,85 @@ def compare(duration: float, repeats: int, sets: list[str]) -> None:
     print(f"  difference         : {med(diffs):+6.2f} µs a cycle (median of the paired runs)")
 
 
-def compare_builds(duration: float, repeats: int) -> None:
-    from rtctl import native
-
-    if not native.compiled_modules():
-        sys.exit("--builds: no compiled hot path here; run python tools/build_native.py first")
-    rates: dict[str, list[float]] = {"interpreted": [], "compiled": []}
+def compare_builds(
+    duration: float, repeats: int, variants: dict[str, list[str]], builds: list[str]
+) -> dict[str, Any]:
+    """Each variant (a name and its --set overrides) on each build, one fresh process a run,
+    alternating, logging off: simulated seconds per wall second, medians of the repeats."""
+    rates: dict[str, dict[str, list[float]]] = {b: {v: [] for v in variants} for b in builds}
     for _ in range(repeats):
-        for build in rates:
+        for build in builds:
             env = {**os.environ, "RTCTL_INTERPRETED": "1" if build == "interpreted" else "0"}
-            cmd = [sys.executable, __file__, "--one", "--duration", str(duration)]
-            done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
-            rates[build].append(json.loads(done.stdout)["off"])
+            for name, sets in variants.items():
+                cmd = [sys.executable, __file__, "--one", "--duration", str(duration)]
+                cmd += [f"--set={item}" for item in sets]
+                done = subprocess.run(cmd, env=env, capture_output=True, text=True)
+                if done.returncode:
+                    sys.exit(f"{name} ({build}): {done.stderr.strip().splitlines()[-1]}")
+                rates[build][name].append(json.loads(done.stdout)["off"])
+    data = {
+        "mode": "builds",
+        "duration_s": duration,
+        "repeats": repeats,
+        "variants": {name: sets for name, sets in variants.items()},
+        "rates": rates,
+    }
+    print(render(data))
+    return data
+
+
+def render(data: dict[str, Any]) -> str:
+    """The figure as the docs show it (tools/render_docs.py)."""
     med = statistics.median
-    print(f"paper scenario, lockstep, logging off, {duration:g} s, median of {repeats}:")
-    for build, values in rates.items():
-        each = " / ".join(f"{v:.1f}" for v in values)
-        print(
-            f"  {build:<11}: {med(values):5.1f}x real time, {1e3 / med(values):5.1f} µs a cycle"
-            f"  ({each})"
+    if data["mode"] == "single":
+        r = {k: med(v) for k, v in data["rates"].items()}
+        return (
+            f"paper scenario, lockstep, {data['duration_s']:g} s simulated, medians of "
+            f"{data['repeats']} ({data['build']}):\n\n"
+            "| | real-time factor | µs a cycle |\n|---|---|---|\n"
+            f"| logging on, loop | {r['on_loop']:.1f}× | {1e3 / r['on_loop']:.0f} |\n"
+            f"| logging on, end to end | {r['on_end']:.1f}× | {1e3 / r['on_end']:.0f} |\n"
+            f"| logging off | {r['off']:.1f}× | {1e3 / r['off']:.0f} |\n"
+            f"| floor (backend direct: no CAN) | {r['floor']:.1f}× | {1e3 / r['floor']:.0f} |\n"
+            f"\nThe CAN path is {r['floor'] / r['off']:.2f}× slower than the floor."
         )
-    print(f"  compiled / interpreted: {med(rates['compiled']) / med(rates['interpreted']):.2f}x")
+    names = list(data["variants"])
+    builds = list(data["rates"])
+    first = names[0]
+    head = "| variant | " + " | ".join(f"{b}: × real time (µs a cycle)" for b in builds)
+    head += " | " + " | ".join(f"{b}: × {first}" for b in builds) + " |"
+    lines = [
+        f"paper scenario, lockstep, logging off, {data['duration_s']:g} s simulated, each run "
+        f"a fresh process, alternating; medians of {data['repeats']}:",
+        "",
+        head,
+        "|" + "---|" * (1 + 2 * len(builds)),
+    ]
+    for name in names:
+        cells = []
+        for b in builds:
+            rate = med(data["rates"][b][name])
+            cells.append(f"{rate:.1f}× ({1e3 / rate:.1f})")
+        for b in builds:
+            cells.append(f"{med(data['rates'][b][name]) / med(data['rates'][b][first]):.2f}")
+        sets = " ".join(data["variants"][name]) or "the default"
+        lines.append(f"| {name} ({sets}) | " + " | ".join(cells) + " |")
+    if "interpreted" in builds and len(builds) > 1:
+        other = next(b for b in builds if b != "interpreted")
+        rates = data["rates"]
+        ratios = ", ".join(
+            f"{name} {med(rates[other][name]) / med(rates['interpreted'][name]):.2f}×"
+            for name in names
+        )
+        lines += ["", f"{other} / interpreted: {ratios}."]
+    return "\n".join(lines)
+
+
+def _variant(text: str) -> tuple[str, list[str]]:
+    name, _, sets = text.partition("=")
+    if not name:
+        raise argparse.ArgumentTypeError(f"expected NAME=[KEY=VALUE,...], found {text!r}")
+    return name, [item for item in sets.split(",") if item]
 
 
 def main() -> None:
@@ -134,40 +195,55 @@ def main() -> None:
     parser.add_argument("--profile", action="store_true")
     parser.add_argument("--compare", action="append", metavar="KEY=VALUE")
     parser.add_argument("--builds", action="store_true", help="compiled against interpreted")
+    parser.add_argument(
+        "--variant",
+        action="append",
+        type=_variant,
+        metavar="NAME=KEY=VALUE[,KEY=VALUE]",
+        help="with --builds: configurations side by side (the first is the reference)",
+    )
+    parser.add_argument("--json", metavar="FILE", help="write the figure for the docs")
     parser.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--set", action="append", default=[], help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one:  # one run logging off, for --builds: its rate as JSON
         with tempfile.TemporaryDirectory() as tmp:
-            print(json.dumps({"off": one(args.duration, False, Path(tmp) / "x.mcap")[0]}))
+            rate = one(args.duration, False, Path(tmp) / "x.mcap", *args.set)[0]
+            print(json.dumps({"off": rate}))
         return
+    from rtctl import native
+    from rtctl.app.provenance import write_figure
+
     if args.builds:
-        compare_builds(args.duration, args.repeats)
+        compiled = bool(native.compiled_modules())
+        builds = ["interpreted", "compiled"] if compiled else ["interpreted"]
+        variants = dict(args.variant or [("default", [])])
+        data = compare_builds(args.duration, args.repeats, variants, builds)
+        if args.json:
+            print(f"wrote {write_figure(args.json, 'tools/bench_lockstep.py', data)}")
         return
     if args.compare:
         compare(args.duration, args.repeats, args.compare)
         return
-    on_loop, on_end, off_loop, floor = [], [], [], []
+    rates: dict[str, list[float]] = {"on_loop": [], "on_end": [], "off": [], "floor": []}
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "bench.mcap"
         for _ in range(args.repeats):
             loop, end = one(args.duration, True, out)
-            on_loop.append(loop)
-            on_end.append(end)
-            off_loop.append(one(args.duration, False, out)[0])
-            floor.append(one(args.duration, False, out, "backend=direct")[0])
-    med = statistics.median
-    from rtctl import native
-
-    print(f"paper scenario, lockstep, {args.duration:g} s simulated, median of {args.repeats}")
-    print(f"({native.describe()}):")
-    print(f"  logging on : {med(on_loop):5.1f}x real time (loop), {med(on_end):5.1f}x (end to end)")
-    print(f"  logging off: {med(off_loop):5.1f}x real time")
-    print(f"  floor      : {med(floor):5.1f}x real time (backend direct: no CAN, logging off)")
-    print(f"  CAN path   : {med(floor) / med(off_loop):5.2f}x slower than the floor")
-    print(
-        f"  per cycle  : {1e3 / med(on_loop):.0f} µs with logging, "
-        f"{1e3 / med(off_loop):.0f} µs without, {1e3 / med(floor):.0f} µs floor"
-    )
+            rates["on_loop"].append(loop)
+            rates["on_end"].append(end)
+            rates["off"].append(one(args.duration, False, out)[0])
+            rates["floor"].append(one(args.duration, False, out, "backend=direct")[0])
+    data = {
+        "mode": "single",
+        "duration_s": args.duration,
+        "repeats": args.repeats,
+        "build": native.describe(),
+        "rates": rates,
+    }
+    print(render(data))
+    if args.json:
+        print(f"wrote {write_figure(args.json, 'tools/bench_lockstep.py', data)}")
     if args.profile:
         profile(args.duration)
 

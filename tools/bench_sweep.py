@@ -27,6 +27,7 @@ import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 SPEC = """
 set: {duration_s: 10.0, log.can_frames: false}
@@ -89,6 +90,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 2)
     parser.add_argument("--spec", type=Path)
+    parser.add_argument("--json", metavar="FILE", help="write the figure for the docs")
     args = parser.parse_args()
     variants = {
         "local --jobs 1": ["--jobs", "1"],
@@ -115,16 +117,42 @@ def main() -> None:
                     rate = invoke(spec, out, extra)
                 rates[name].append(rate)
                 print(f"round {i + 1}: {name:<16} {rate:.2f} runs/s", flush=True)
+    data = {"rounds": args.rounds, "jobs": args.jobs, "spec": spec.read_text(), "rates": rates}
+    data["build"] = native.describe()
+    print()
+    print(render(data))
+    if args.json:
+        from rtctl.app.provenance import write_figure
+
+        print(f"wrote {write_figure(args.json, 'tools/bench_sweep.py', data)}")
+
+
+def render(data: dict[str, Any]) -> str:
+    """The throughput as the docs show it (tools/render_docs.py)."""
+    rates = data["rates"]
     medians = {name: statistics.median(values) for name, values in rates.items()}
     one, many, ray, joined = medians.values()
-    print()
+    lines = [
+        f"{data['build']}; the spec below, {data['rounds']} rounds, each variant a fresh "
+        "`rtctl sweep` into a fresh folder, one after the other each round; runs/s:",
+        "",
+        "| variant | median runs/s | each round |",
+        "|---|---|---|",
+    ]
     for name, values in rates.items():
         each = ", ".join(f"{v:.2f}" for v in values)
-        print(f"{name:<16} median {medians[name]:.2f} runs/s  ({each})")
-    print(
-        f"local jobs {args.jobs} / jobs 1: {many / one:.2f}×   ray / local: {ray / many:.2f}×   "
-        f"ray joining a running cluster / local: {joined / many:.2f}×"
-    )
+        lines.append(f"| `{name}` | {medians[name]:.2f} | {each} |")
+    lines += [
+        "",
+        f"Local, {data['jobs']} jobs against one: {many / one:.2f}×; Ray with its own cluster "
+        f"against local: {ray / many:.2f}×; Ray joining a running cluster against local: "
+        f"{joined / many:.2f}×.",
+        "",
+        "```yaml",
+        data["spec"].strip(),
+        "```",
+    ]
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

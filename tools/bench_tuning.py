@@ -24,6 +24,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -105,6 +106,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--changes", type=int, default=1000)
     parser.add_argument("--pairs", type=int, default=3)
+    parser.add_argument("--json", metavar="FILE", help="write the figure for the docs")
     args = parser.parse_args()
     quiet, busy = [], []
     with tempfile.TemporaryDirectory() as tmp:
@@ -125,19 +127,36 @@ def main() -> None:
             )
             time.sleep(0.5)
 
+    data = {"seconds": args.seconds, "changes": args.changes, "quiet": quiet, "busy": busy}
+    print(render(data))
+    if args.json:
+        from rtctl.app.provenance import write_figure
+
+        print(f"wrote {write_figure(args.json, 'tools/bench_tuning.py', data)}")
+
+
+def render(data: dict[str, Any]) -> str:
+    """The figure as the docs show it (tools/render_docs.py)."""
+    quiet, busy = data["quiet"], data["busy"]
+
     def median(rows: list[dict[str, float]], key: str) -> float:
         return statistics.median(r[key] for r in rows)
 
     ratio = statistics.median(
         b["compute_p99_us"] / q["compute_p99_us"] for q, b in zip(quiet, busy, strict=True)
     )
-    print(
-        f"\nmedians over {args.pairs} pairs ({args.seconds:g} s each, rig config simulated): "
-        f"compute p99 {median(quiet, 'compute_p99_us'):.0f} µs alone, "
-        f"{median(busy, 'compute_p99_us'):.0f} µs with {args.changes} changes "
-        f"(ratio {ratio:.3f}); "
-        f"delay max {median(busy, 'delay_max_cycles'):.0f} cycles, "
-        f"{100 * median(busy, 'within_2_cycles'):.1f} % within 2 cycles"
+    applied = min(b["applied"] for b in busy)
+    whole = all(b["in_order_and_whole"] for b in busy)
+    return (
+        f"Medians over {len(busy)} pairs of {data['seconds']:g} s real-time runs of the rig "
+        f"config, simulated (one left alone, one sent {data['changes']} two-key sets as fast "
+        f"as the socket answers): {applied:.0f} of {data['changes']} applied at least, "
+        f"{'in order and whole' if whole else 'NOT all in order and whole'}; "
+        f"**{100 * median(busy, 'within_2_cycles'):.1f} % within 2 cycles** of their arrival "
+        f"(max {median(busy, 'delay_max_cycles'):.0f}); compute p99 "
+        f"{median(quiet, 'compute_p99_us'):.0f} µs alone and {median(busy, 'compute_p99_us'):.0f}"
+        f" µs with the changes (median ratio {ratio:.2f}); overruns "
+        f"{median(quiet, 'overruns'):.0f} alone, {median(busy, 'overruns'):.0f} with changes."
     )
 
 

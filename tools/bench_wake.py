@@ -8,7 +8,8 @@ round):
   (its SCHED_FIFO 80 on CPU 1, mlockall, gc freeze, spin window) against
   `cyclictest -m -p 80 -a 1`.
 
-    python tools/bench_wake.py [--seconds 15] [--rounds 3] [--only plain|rig]
+    python tools/bench_wake.py [--seconds 15] [--rounds 3] [--only plain|rig] [--set K=V]...
+        [--json FILE]
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import argparse
 import statistics
 import tempfile
 from pathlib import Path
+from typing import Any
 
 from rtctl.app.bench import _percentiles, cyclictest
 from rtctl.app.run import execute
@@ -25,16 +27,56 @@ from rtctl.config import load_config
 RIG = Path(__file__).resolve().parent.parent / "config" / "rig.yaml"
 
 
-def rtctl_wake(kind: str, seconds: float, out: Path) -> tuple[dict[str, float], int, str]:
-    """p50/p99 wake latency of one run, its overruns and how it stopped."""
+def rtctl_wake(kind: str, seconds: float, out: Path, sets: list[str]) -> dict[str, Any]:
+    """One run's wake latency and SYNC-to-feedback percentiles, overruns and stop."""
     if kind == "rig":
         config = load_config(
-            [RIG], ["backend=sim", "can.interface=virtual", f"duration_s={seconds}"]
+            [RIG], ["backend=sim", "can.interface=virtual", f"duration_s={seconds}", *sets]
         )
     else:
-        config = load_config(None, ["clock=realtime", f"duration_s={seconds}"])
+        config = load_config(None, ["clock=realtime", f"duration_s={seconds}", *sets])
     result = execute(config, out)
-    return _percentiles(result.stats.wake_latency), result.stats.overruns, result.stats.stop_reason
+    s = result.stats
+    return {
+        "wake": _percentiles(s.wake_latency),
+        "sync_to_feedback": _percentiles(s.sync_to_feedback),
+        "overruns": s.overruns,
+        "cycles": s.cycles,
+        "stop": s.stop_reason,
+    }
+
+
+def render(data: dict[str, Any]) -> str:
+    """The rounds as the docs show them (tools/render_docs.py)."""
+    sets = " ".join(f"--set {item}" for item in data["sets"])
+    lines = [
+        f"{data['seconds']:g} s a run, each right after cyclictest at the same settings"
+        + (f"; every run with `{sets}`" if sets else "")
+        + ":",
+        "",
+        "| round | run | cyclictest p50 / p99 µs (wakes a period late) | rtctl p50 / p99 µs "
+        "| ratio of p99s | SYNC to last feedback p99 µs | overruns | stop |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in data["rounds"]:
+        ref, mine = r["cyclictest"], r["rtctl"]
+        lines.append(
+            f"| {r['round']} | {r['kind']} | {ref['p50']:.0f} / {ref['p99']:.0f} "
+            f"({ref['late_by_a_period']:.0f}) | {mine['wake']['p50']:.0f} / "
+            f"{mine['wake']['p99']:.0f} | {mine['wake']['p99'] / ref['p99']:.2f} "
+            f"| {mine['sync_to_feedback']['p99']:.0f} | {mine['overruns']} | {mine['stop']} |"
+        )
+    for kind in dict.fromkeys(r["kind"] for r in data["rounds"]):
+        ratios = [
+            r["rtctl"]["wake"]["p99"] / r["cyclictest"]["p99"]
+            for r in data["rounds"]
+            if r["kind"] == kind
+        ]
+        lines.append(
+            f"\n{kind}: rtctl p99 / cyclictest p99, median of {len(ratios)} rounds "
+            f"{statistics.median(ratios):.2f} (max {max(ratios):.2f})."
+        )
+    return "\n".join(lines)
 
 
 def main() -> None:
@@ -42,9 +84,11 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=15.0)
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--only", choices=("plain", "rig"))
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--json", metavar="FILE", help="write the figure for the docs")
     args = parser.parse_args()
     kinds = [args.only] if args.only else ["plain", "rig"]
-    ratios: dict[str, list[float]] = {kind: [] for kind in kinds}
+    rounds = []
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(args.rounds):
             for kind in kinds:
@@ -53,21 +97,23 @@ def main() -> None:
                 )
                 if reference is None:
                     raise SystemExit("cyclictest not installed: apt-get install rt-tests")
-                wake, overruns, stop = rtctl_wake(kind, args.seconds, Path(tmp) / f"{kind}{k}.mcap")
-                ratio = wake["p99"] / reference["p99"]
-                ratios[kind].append(ratio)
+                out = Path(tmp) / f"{kind}{k}.mcap"
+                mine = rtctl_wake(kind, args.seconds, out, args.set)
+                rounds.append(
+                    {"round": k + 1, "kind": kind, "cyclictest": reference, "rtctl": mine}
+                )
                 print(
-                    f"round {k + 1}, {kind:<5}: cyclictest p50 {reference['p50']:.0f} / p99 "
-                    f"{reference['p99']:.0f} µs ({reference['late_by_a_period']:.0f} wakes a "
-                    f"period late); rtctl p50 {wake['p50']:.0f} / p99 {wake['p99']:.0f} µs, "
-                    f"ratio {ratio:.2f}, {overruns} overruns, {stop}",
+                    f"round {k + 1}, {kind:<5}: cyclictest p99 {reference['p99']:.0f} µs; "
+                    f"rtctl p99 {mine['wake']['p99']:.0f} µs, {mine['overruns']} overruns, "
+                    f"{mine['stop']}",
                     flush=True,
                 )
-    for kind, values in ratios.items():
-        print(
-            f"{kind}: rtctl p99 / cyclictest p99, median of {len(values)} rounds: "
-            f"{statistics.median(values):.2f} (max {max(values):.2f})"
-        )
+    data = {"seconds": args.seconds, "sets": args.set, "rounds": rounds}
+    print(render(data))
+    if args.json:
+        from rtctl.app.provenance import write_figure
+
+        print(f"wrote {write_figure(args.json, 'tools/bench_wake.py', data)}")
 
 
 if __name__ == "__main__":

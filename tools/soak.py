@@ -17,6 +17,7 @@ import subprocess
 import tempfile
 from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 from rtctl.app.run import execute
 from rtctl.config import load_config
@@ -37,6 +38,7 @@ def main() -> None:
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--stress", action="store_true", help="stress-ng on the other core")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--json", metavar="FILE", help="write the figure for the docs")
     args = parser.parse_args()
     config = load_config(
         None, ["clock=realtime", f"duration_s={60 * args.minutes}", *FAULTS, *args.set]
@@ -68,18 +70,47 @@ def main() -> None:
             stress.wait()
     device = result.extras["device"]
     assert isinstance(device, SimRigDevice)
-    injected = asdict(device.faults.counts)
     link = result.link
-    print(result.summary())
+    data = {
+        "minutes": args.minutes,
+        "stress": args.stress,
+        "sets": args.set,
+        "cycles": result.stats.cycles,
+        "overruns": result.stats.overruns,
+        "lost_feedback": result.stats.lost_feedback,
+        "stop": result.stats.stop_reason,
+        "injected": asdict(device.faults.counts),
+        "rejected": {
+            "stale": link.stale_frames,
+            "duplicate": link.duplicate_frames,
+            "malformed": link.malformed_frames,
+            "error_frames": link.error_frames,
+        },
+        "unsafe_commands": device.counters.unsafe_commands,
+        "summary": result.summary(),
+    }
     print(result.timing())
-    print(f"faults injected: {injected}")
-    print(
-        f"driver rejected: stale {link.stale_frames}, duplicate {link.duplicate_frames}, "
-        f"malformed {link.malformed_frames}, error frames {link.error_frames}; "
-        f"lost feedback cycles {result.stats.lost_feedback}"
-    )
-    print(f"unsafe commands: {device.counters.unsafe_commands}")
+    print(render(data))
+    if args.json:
+        from rtctl.app.provenance import write_figure
+
+        print(f"wrote {write_figure(args.json, 'tools/soak.py', data)}")
     raise SystemExit(0 if device.counters.unsafe_commands == 0 else 1)
+
+
+def render(data: dict[str, Any]) -> str:
+    """The soak as the docs show it (tools/render_docs.py)."""
+    injected = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in data["injected"].items() if v)
+    rejected = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in data["rejected"].items())
+    sets = " ".join(f"--set {item}" for item in data["sets"])
+    return (
+        f"{data['minutes']:g} minutes in real time, random faults within tolerance"
+        + (", stress-ng on the other core" if data["stress"] else "")
+        + (f", `{sets}`" if sets else "")
+        + f": {data['cycles']} cycles, {data['overruns']} overruns, {data['lost_feedback']} "
+        f"cycles of lost feedback; injected: {injected}; rejected by the driver: {rejected}; "
+        f"**{data['unsafe_commands']} unsafe commands**; stop: {data['stop']}."
+    )
 
 
 if __name__ == "__main__":

@@ -245,6 +245,7 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--engine", choices=("local", "ray"), default="local")
     parser.add_argument("--figure", type=Path, default=Path("docs/study-mismatch.png"))
+    parser.add_argument("--json", metavar="FILE", help="write the tables for the docs")
     args = parser.parse_args()
     engine = make_engine(args.engine, args.jobs, None)
 
@@ -292,6 +293,26 @@ def main() -> None:
     )
     figure(results, labels, args.figure)
     print(f"wrote {args.out / 'table.md'}, {args.out / 'study.json'}, {args.figure}")
+    if args.json:
+        from rtctl.app.provenance import write_figure
+
+        data = {
+            "results": results,
+            "labels": labels,
+            "at_grid_edge": {" / ".join(k): v for k, v in at_edges.items() if v},
+        }
+        print(f"wrote {write_figure(args.json, 'tools/study_compensation.py', data)}")
+
+
+def render(data: dict[str, Any]) -> str:
+    """The study's two tables as the docs show them (tools/render_docs.py)."""
+    edges = "; ".join(f"{cell}: {', '.join(keys)}" for cell, keys in data["at_grid_edge"].items())
+    return (
+        table(data["results"])
+        + "\n\nThe observer's ratio to the best PI, by mismatch:\n\n"
+        + mismatch_table(data["results"], data["labels"])
+        + (f"\n\nWinners at the grid's edge: {edges}." if edges else "")
+    )
 
 
 if __name__ == "__main__":

@@ -16,7 +16,6 @@ it runs on is part of what it measures.
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import shutil
@@ -30,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from rtctl import native
+from rtctl.app.provenance import write_figure
 from rtctl.app.run import RunResult, execute
 from rtctl.config import RunConfig, load_config
 from rtctl.config.rerun_mode import Off, Save
@@ -268,8 +268,8 @@ def run_bench(seconds: float, repeats: int, out: Path, with_stress: bool) -> dic
         for rate in (250.0, 500.0, 1000.0, 2000.0)
     }
     results["bus_load"]["max_rate_hz"] = bus_load(1000.0, config.can.bitrate).max_rate_hz
-    print_table(results)
-    out.write_text(json.dumps(results, indent=2) + "\n")
+    print("\n" + render(results).strip("`\n"))
+    write_figure(out, "rtctl.app.bench", results)
     print(f"\nwrote {out}")
     return results
 
@@ -296,9 +296,12 @@ def host_kind(wake: dict[str, Any]) -> str:
     )
 
 
-def print_table(r: dict[str, Any]) -> None:
+def render(r: dict[str, Any]) -> str:
+    """The bench's figures as text (printed, and in the docs through tools/render_docs.py)."""
+    lines: list[str] = []
+    print = lines.append
     m = r["machine"]
-    print(f"\nmachine: {m['cpus']} CPUs, Linux {m['kernel']}, Python {m['python']}")
+    print(f"machine: {m['cpus']} CPUs, Linux {m['kernel']}, Python {m['python']}")
     print(f"build: {m.get('hot_path', 'hot path interpreted')}")
     print("\n1. wake latency at 1 kHz, µs (rtctl: simulated rig over CAN, logging on)")
     print(f"  {'':<44} {'p50':>7} {'p99':>8} {'p99.9':>8} {'max':>9}")
@@ -343,3 +346,6 @@ def print_table(r: dict[str, Any]) -> None:
                 f"  {rate:>8}: {100 * load['nominal']:5.1f} % / {100 * load['worst_case']:5.1f} %"
             )
     print(f"  highest rate the bus carries: {r['bus_load']['max_rate_hz']:.0f} Hz")
+    return (
+        "```\n" + "\n".join(line.rstrip() for text in lines for line in text.split("\n")) + "\n```"
+    )

@@ -172,6 +172,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
         out_dir=check_output_dir(Path(args.out)),
         jobs=args.jobs,
         first_seed=args.first_seed,
+        figure=check_output_file(Path(args.json)) if args.json else None,
     )
 
 

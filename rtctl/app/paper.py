@@ -15,9 +15,11 @@ import statistics
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import yaml
 
+from rtctl.app.provenance import write_figure
 from rtctl.config.shipped import config_dir
 
 # (name, config file, the paper's mse ×1e-6, the paper's max |error| ×1e-4)
@@ -79,8 +81,29 @@ def _scheme_row(row: dict[str, object]) -> dict[str, object]:
     }
 
 
+def render(data: dict[str, Any]) -> str:
+    """Table II as the docs show it (tools/render_docs.py)."""
+    runs = data["runs"]
+    ratio = _mean_sd([float(r["mse"]) for r in runs if r["scheme"] == "pi-friction"])[0] / (
+        _mean_sd([float(r["mse"]) for r in runs if r["scheme"] == "pi-nofriction"])[0]
+    )
+    seeds = data["seeds"]
+    return (
+        f"Seeds {seeds[0]}–{seeds[-1]}, {data['duration_s']:g} s each, 1 kHz, lockstep, "
+        "through the full CAN stack; mean ± sd over seeds, against the plant's true velocity "
+        f"(the measured mse beside it){data.get('sets_text', '')}:\n\n"
+        f"```\n{format_table(runs)}\n```\n\n"
+        f"Friction makes plain PI {ratio:.0f}× worse in mse (the paper: 59×)."
+    )
+
+
 def run_paper(
-    seeds: int, duration_s: float, out_dir: Path, jobs: int = 0, first_seed: int = 1
+    seeds: int,
+    duration_s: float,
+    out_dir: Path,
+    jobs: int = 0,
+    first_seed: int = 1,
+    figure: Path | None = None,
 ) -> int:
     """The spec config/paper.yaml, with these seeds and this duration, through `rtctl sweep`
     (results.parquet and the MCAPs under `out_dir`; runs already in its table are not run
@@ -133,5 +156,8 @@ def run_paper(
         "table": table.splitlines(),
     }
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if figure is not None:
+        data = {"seeds": summary["seeds"], "duration_s": duration_s, "runs": runs}
+        print(f"wrote {write_figure(figure, 'rtctl.app.paper', data)}")
     bad = [r for r in runs if r["stop_reason"] != "completed"]
     return 1 if bad or outcome.failed or len(runs) != len(planned) else 0
