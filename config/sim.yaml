@@ -6,6 +6,7 @@ duration_s: 60.0
 rate_hz: 1000.0
 clock: lockstep            # lockstep (virtual time, as fast as the CPU allows) | realtime
 backend: sim               # sim (simulated rig on the bus) | can (the real rig)
+protocol: testbed          # testbed (config/testbed.dbc) | cia402 (a CiA 402 drive, CANopen)
 
 plant:                     # the plant as the controller knows it (model estimator, observer)
   kind: paper              # paper (J·ω̇ = u − F) | srv02 (Table I DC servo, volts in)
@@ -47,6 +48,23 @@ can:
   channel: rtctl-sim
   bitrate: 1000000
   feedback_timeout_s: 0.0005
+  max_bus_load: 1.0        # the cycle's worst-case share of the bitrate, at most (else refused)
+
+cia402:                    # protocol: cia402, the drive as the controller reaches it
+  node_id: 1               # the drive's node id; null: a DCF's
+  eds: null                # the drive's EDS or DCF; null: rtctl's own (config/cia402/)
+  mode: cst                # cyclic synchronous torque
+  heartbeat_producer_ms: 100   # the drive's heartbeat (0x1017)
+  heartbeat_consumer_ms: 100   # the drive faults when the controller's heartbeat is this late
+  controller_node_id: 127      # the controller's heartbeat: 0x700 + this
+  controller_heartbeat_ms: 20
+  sdo_timeout_s: 0.3
+  bootup_timeout_s: 1.0
+  rated_torque_mnm: null   # null: the drive's 0x6076 (mN·m, at the motor)
+  gear_ratio: 1.0          # motor turns per load turn
+  velocity_unit: increments/s  # of 0x606C: increments/s | rpm (the motor's)
+  rpdo: [controlword, target_torque]
+  tpdos: [[statusword, position, torque], [velocity, error_code]]
 
 encoder:
   counts_per_rev: 1048576  # 2^20: fine enough to be ideal for the paper scenario
@@ -95,6 +113,23 @@ sim:
     protocol_version: null     # the drive announces this protocol version (null: the DBC's)
     no_heartbeat: false        # the drive never sends its heartbeat
     watchdog_never_trips: false  # the drive's command watchdog is broken
+  cia402:                  # the simulated CiA 402 drive (protocol: cia402)
+    eds: null              # its dictionary; null: cia402.eds, or rtctl's own
+    node_id: null          # null: cia402.node_id
+    rated_torque_mnm: 1000.0  # where its dictionary has no 0x6076
+    faults:                # each off; the bus faults of sim.faults act on its TPDOs too
+      emcy_at_s: null          # then an EMCY (emcy_code) and the fault it reports
+      emcy_code: 8976          # 0x2310, over current
+      following_error_at_s: null  # then statusword bit 13 and EMCY 0x8611
+      internal_limit_at_s: null   # then statusword bit 11 (a warning)
+      heartbeat_stops_at_s: null  # then the drive's heartbeat stops
+      bootup_at_s: null           # then the drive resets itself (boot-up mid-run)
+      sdo_abort_index: null       # writes to this object are aborted ...
+      sdo_abort_code: 100925505   # ... with this code (0x06040041: cannot be mapped)
+      never_answers: false        # the node sends nothing at all
+      device_type: null           # 0x1000 in place of its dictionary's
+      supported_modes: null       # 0x6502 likewise
+      no_heartbeat_consumer: false  # the drive ignores 0x1016 (its watchdog is broken)
   wiring:                  # -1: wired the wrong way round (what `rtctl check` catches)
     encoder_sign: 1
     motor_sign: 1

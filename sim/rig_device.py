@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 import can
 
 from rtctl.config import FaultsConfig
-from rtctl.core.estimators import PllEstimator
 from rtctl.core.hal import RowSink
 from rtctl.core.plant import Plant
 from rtctl.protocol.codec import (
@@ -38,6 +37,7 @@ from rtctl.protocol.codec import (
     set_payload,
 )
 from sim.faults import FaultInjector
+from sim.sensing import SimEncoder
 
 
 @dataclass
@@ -93,29 +93,22 @@ class SimRigDevice:
         self._last_command_counter: int | None = None
         self._last_command_time = 0.0
         self._last_sync_time: float | None = None
-        self._last_counts = 0
         self._sample_stamp = 0
         self._next_heartbeat = 0.0
         self._heartbeat_counter = 0
         self._held: list[can.Message] = []  # delayed feedback, sent at the next SYNC
-        self._counts_per_rad = settings.counts_per_rev / (2.0 * math.pi)
-        self._ideal_velocity = settings.velocity_mode == "ideal"
-        self._tracker = (
-            PllEstimator(
-                1.0 / self._counts_per_rad,
-                2.0 * math.pi * settings.tracking_bandwidth_hz,
-                settings.period_s,
-            )
-            if settings.velocity_mode == "tracking"
-            else None
+        self.encoder = SimEncoder(
+            settings.counts_per_rev,
+            settings.velocity_mode,
+            settings.tracking_bandwidth_hz,
+            settings.latency_s,
+            settings.period_s,
+            settings.encoder_sign,
         )
-        self._tracking = False
         announced = settings.faults.protocol_version
         self._version = protocol.version if announced is None else announced
         self._heartbeats = not settings.faults.no_heartbeat
         self._watchdog = not settings.faults.watchdog_never_trips
-        # The state at the previous SYNC, to sample `latency_s` back by interpolation.
-        self._previous = (0.0, 0.0, 0.0)  # t, position, velocity
         p = protocol
 
         def frame(layout_id: int, length: int) -> can.Message:
@@ -236,20 +229,7 @@ class SimRigDevice:
             self.plant_sink.push(
                 t, plant.velocity, plant.friction_force, self.applied, plant.position
             )
-        position, true_velocity = self._sample(t, plant.position, plant.velocity)
-        if s.encoder_sign < 0:
-            position, true_velocity = -position, -true_velocity
-        counts = round(position * self._counts_per_rad)
-        if self._ideal_velocity or dt <= 0.0:
-            velocity = true_velocity
-        elif self._tracker is not None:
-            if not self._tracking:
-                self._tracker.reset(counts, true_velocity)
-                self._tracking = True
-            velocity = self._tracker.update(counts, dt, 0.0, 0.0)
-        else:
-            velocity = (counts - self._last_counts) / self._counts_per_rad / dt
-        self._last_counts = counts
+        counts, velocity = self.encoder.sample(t, dt, plant.position, plant.velocity)
         if timed:
             if faults.silent(t):
                 return
@@ -272,20 +252,6 @@ class SimRigDevice:
                 p.servo_heartbeat.pack(NODE_OPERATIONAL, self._heartbeat_counter, self._version),
             )
             send(self._heartbeat)
-
-    def _sample(self, t: float, position: float, velocity: float) -> tuple[float, float]:
-        """Position and velocity as latched `latency_s` before `t`: interpolated between the
-        previous SYNC and this one (a latency beyond one interval holds the previous state)."""
-        latency = self.settings.latency_s
-        previous = self._previous
-        self._previous = (t, position, velocity)
-        if latency <= 0.0 or t <= previous[0]:
-            return position, velocity
-        share = max(0.0, 1.0 - latency / (t - previous[0]))
-        return (
-            previous[1] + share * (position - previous[1]),
-            previous[2] + share * (velocity - previous[2]),
-        )
 
     def _send_status(self, counter: int) -> None:
         set_payload(

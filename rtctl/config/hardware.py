@@ -5,8 +5,9 @@ cuts the sections out of the run's config."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+from rtctl.config.cia402_settings import Cia402Config
 from rtctl.config.models import PlantConfig
 from rtctl.config.settings import CanConfig, RunConfig
 from rtctl.config.sim_settings import SimConfig
@@ -19,10 +20,18 @@ class DriverSettings:
     can: CanConfig
     counts_per_rev: int  # at the load, what the controller is told
     period_s: float
+    protocol: str = "testbed"
+    cia402: Cia402Config = field(default_factory=Cia402Config)
 
     @classmethod
     def of(cls, config: RunConfig) -> DriverSettings:
-        return cls(config.can, config.encoder.counts_per_rev, config.period_s)
+        return cls(
+            config.can,
+            config.encoder.counts_per_rev,
+            config.period_s,
+            config.protocol,
+            config.cia402,
+        )
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
+from rtctl.config.cia402_settings import Cia402Config
 from rtctl.config.models import FrictionParams, PlantConfig
 from rtctl.config.rerun_mode import MODES_TEXT, RerunMode, parse_rerun_mode
 from rtctl.config.schema import merge, setting
@@ -28,6 +29,9 @@ class CanConfig:
     bitrate: int = setting(1_000_000, ge=10_000, le=1_000_000, unit="bit/s")
     # How long the driver waits, after SYNC, for matching feedback before it calls it lost.
     feedback_timeout_s: float = setting(0.0005, gt=0.0, le=1.0, unit="s")
+    # The share of the bitrate the cycle's frames may take with worst-case bit stuffing; a
+    # rate beyond it is refused before anything moves.
+    max_bus_load: float = setting(1.0, gt=0.0, le=1.0)
 
 
 @dataclass(frozen=True)
@@ -243,6 +247,10 @@ class RunConfig:
     rate_hz: float = setting(1000.0, ge=10.0, le=10000.0, unit="Hz")
     clock: Literal["lockstep", "realtime"] = "lockstep"
     backend: Literal["sim", "can", "direct"] = "sim"
+    # What the drive speaks: testbed (config/testbed.dbc, this project's own) or cia402 (a
+    # CiA 402 drive over CANopen: cia402:).
+    protocol: Literal["testbed", "cia402"] = "testbed"
+    cia402: Cia402Config = setting(Cia402Config())
     # The plant as the controller knows it: what the model estimator, the observer's
     # injection budget and `rtctl identify` assume (on a rig, its data sheet's values).
     plant: PlantConfig = setting(PlantConfig())

@@ -7,6 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from rtctl.config.cia402_settings import SimCia402Config
 from rtctl.config.models import FrictionConfig, PlantConfig
 from rtctl.config.schema import setting
 
@@ -83,3 +84,4 @@ class SimConfig:
     # in real time python-can's virtual bus; virtual: python-can's virtual bus always.
     wire: Literal["auto", "virtual"] = "auto"
     faults: FaultsConfig = setting(FaultsConfig())
+    cia402: SimCia402Config = setting(SimCia402Config())  # the simulated CiA 402 drive
