@@ -144,6 +144,8 @@ safety:
   max_position_step: 0.05  # position step unexplained by the velocity: encoder jump, stop
   frozen_encoder_cycles: 100  # position stuck while the velocity says it moves: stop
   reset_fault_at_start: false # clear an amplifier fault found at start (never mid-run)
+  stop_on_following_error: true  # the drive says it cannot follow its target: safe stop
+  stop_on_internal_limit: false  # the drive's own limits acting: an event, or a stop
 
 realtime:                  # operating-system settings for clock: realtime; all off unless set
   sched_fifo_priority: 0   # 1..99: SCHED_FIFO at that priority (needs root or CAP_SYS_NICE)

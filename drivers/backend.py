@@ -1,5 +1,6 @@
 """The `can` backend: the driver on a real bus (the rig), nothing simulated; and the one place
-that builds the driver from its settings section, for this backend and the simulated one."""
+that builds the driver from its settings section (the testbed's or the CiA 402 one, as the
+protocol says), for this backend and the simulated one."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import can
 
 from drivers.can_servo import CanServoDriver
 from rtctl.config.hardware import DriverSettings
-from rtctl.core.hal import Backend, BackendSinks
+from rtctl.core.hal import Backend, BackendSinks, HardwareBase
 from rtctl.protocol.bus import open_bus
 from rtctl.protocol.codec import load_protocol
 
@@ -21,7 +22,12 @@ def make_driver(
     now: Callable[[], float],
     sinks: BackendSinks,
     pump: Callable[[], None] | None = None,
-) -> CanServoDriver:
+) -> HardwareBase:
+    """The driver of the protocol the settings name, on `bus`."""
+    if settings.protocol == "cia402":
+        from drivers.cia402_drive import Cia402Driver
+
+        return Cia402Driver(bus, settings, now, sinks, pump)
     return CanServoDriver(
         bus,
         load_protocol(),

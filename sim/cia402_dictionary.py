@@ -29,6 +29,7 @@ import canopen
 from canopen import SdoAbortedError, objectdictionary
 
 from rtctl.config.cia402_settings import Cia402FaultsConfig
+from rtctl.protocol.cia402 import load_dictionary
 
 ABORT_TOO_HIGH = 0x06090031
 ABORT_TOO_LOW = 0x06090032
@@ -59,7 +60,7 @@ class DriveDictionary:
         send: Callable[[int, bytes], None],
         rated_torque_mnm: float,
     ) -> None:
-        self.od = canopen.import_od(str(path), node_id)
+        self.od, _ = load_dictionary(path, node_id)
         self.node_id = node_id
         self.faults = faults
         self._send = send
@@ -70,6 +71,8 @@ class DriveDictionary:
         self.node.add_write_callback(self._on_write)
         self.node.add_read_callback(self._on_read)
         self.live: Callable[[int, int], int | None] = lambda index, subindex: None
+        # Told of each write the rules let through (the drive acts on some at once: a mode).
+        self.written: Callable[[int, int, Any], None] = lambda index, subindex, value: None
         self.operational = False  # set by the drive: mappings change only before it
         self.rated_torque_mnm = (
             float(self.value(0x6076, 0)) if self.has(0x6076) else rated_torque_mnm
@@ -150,6 +153,7 @@ class DriveDictionary:
                 raise SdoAbortedError(ABORT_INVALID_VALUE)
             if modes is not None and not modes & (1 << (int(value) - 1)):
                 raise SdoAbortedError(ABORT_INVALID_VALUE)
+        self.written(index, subindex, value)
 
     def _check_mapping(self, index: int, subindex: int, value: int) -> None:
         if self.operational:
@@ -218,4 +222,3 @@ def unpack_entries(entries: tuple[int, ...], data: bytes | bytearray) -> dict[in
 
 def signed(value: int, bits: int) -> int:
     return value - (1 << bits) if value >= 1 << (bits - 1) else value
-

@@ -165,6 +165,10 @@ class SafetyConfig:
     frozen_encoder_cycles: int = setting(100, ge=2)
     # Ask the amplifier to clear a fault it reports at start-up (never during a run).
     reset_fault_at_start: bool = False
+    # What a drive reports beside its state (CiA 402's statusword): a safe stop when it cannot
+    # follow its target; its own limits acting are an event unless asked to stop on them.
+    stop_on_following_error: bool = True
+    stop_on_internal_limit: bool = False
 
     def validate(self, path: str) -> None:
         window = self.position_window

@@ -11,7 +11,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from enum import IntEnum
+from enum import IntEnum, IntFlag
 from typing import Any, Protocol, TypeVar
 
 from mypy_extensions import mypyc_attr
@@ -29,6 +29,15 @@ class DriveState(IntEnum):
     ENABLING = 1  # on the way to enabled (CiA 402: ready to switch on, switched on)
     ENABLED = 2  # the output follows the commands
     FAULT = 3  # faulted (or in a state the driver does not know: treated as a fault)
+
+
+class DriveWarning(IntFlag):
+    """What a drive reports beside its state that the safety section may stop on (each driver
+    maps its protocol's bits: CiA 402's statusword bits 11 and 13)."""
+
+    NONE = 0
+    INTERNAL_LIMIT = 1  # the drive limits what it was told (torque, current)
+    FOLLOWING_ERROR = 2  # the drive cannot follow its target
 
 
 class Status(IntEnum):
@@ -50,6 +59,7 @@ class Measurement:
     sample_interval_s: float = 0.0
     drive_state: DriveState = DriveState.DISABLED
     fault_code: int = 0  # the drive's own code for its fault (protocol-specific data)
+    warnings: DriveWarning = DriveWarning.NONE
     sync_to_feedback_s: float = 0.0  # on the monotonic clock, SYNC sent to feedback matched
     heartbeat_t: float = 0.0  # loop time of the servo's last valid heartbeat
     servo_protocol: int = -1  # the protocol version its heartbeat announces; -1: none heard
@@ -92,6 +102,12 @@ class ServoHardware(Protocol):
 
     def request_fault_reset(self) -> None:
         """Ask the amplifier, with the next command, to clear its fault."""
+
+    def quick_stop(self) -> None:
+        """A safe stop: the drive brings the motor to rest its own way."""
+
+    @property
+    def command_resolution(self) -> float: ...
 
     def describe_fault(self, code: int) -> str:
         """The drive's fault code in words, as its protocol names it."""
@@ -194,6 +210,16 @@ class HardwareBase:
 
     def request_fault_reset(self) -> None:
         """Ask the amplifier, with the next command, to clear its fault."""
+
+    def quick_stop(self) -> None:
+        """A safe stop: the drive brings the motor to rest its own way (CiA 402's quick stop).
+        A drive with none (the testbed amplifier) is disabled when the run closes."""
+
+    @property
+    def command_resolution(self) -> float:
+        """The smallest step of the command the drive takes, in command units (0: finer than
+        anything that matters here)."""
+        return 0.0
 
     def describe_fault(self, code: int) -> str:
         return f"code {code}"

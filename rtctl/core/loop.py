@@ -385,4 +385,5 @@ class ControlLoop:
     def _stop(self, t: float, reason: str) -> None:
         self.stats.stop_reason = reason
         self.stats.safe_stop = True
+        self.hw.quick_stop()  # the drive stops its own way now; the run's close disables it
         self.events(t, "error", "safe_stop", reason)

@@ -9,7 +9,7 @@ command, and the loop reports it as an event at a limited rate.
 from __future__ import annotations
 
 from rtctl.config import SafetyConfig
-from rtctl.core.hal import Measurement, Status
+from rtctl.core.hal import DriveWarning, Measurement, Status
 
 
 class Supervisor:
@@ -50,6 +50,11 @@ class Supervisor:
             )
         if status != Status.OK:
             return None
+        if m.warnings:
+            if cfg.stop_on_following_error and m.warnings & DriveWarning.FOLLOWING_ERROR:
+                return "the drive reports a following error"
+            if cfg.stop_on_internal_limit and m.warnings & DriveWarning.INTERNAL_LIMIT:
+                return "the drive reports its internal limit active (safety.stop_on_internal_limit)"
         velocity = m.velocity
         if abs(velocity) > cfg.max_velocity:
             return f"velocity {velocity:.4g} rad/s beyond the limit {cfg.max_velocity:g}"
