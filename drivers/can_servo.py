@@ -169,6 +169,10 @@ class CanServoDriver(HardwareBase):
     def request_fault_reset(self) -> None:
         self._fault_reset_requested = True
 
+    @property
+    def command_resolution(self) -> float:
+        return self.protocol.command.signal("Command").scale
+
     def describe_fault(self, code: int) -> str:
         return FAULT_NAMES.get(code, f"code {code}")
 

@@ -149,6 +149,7 @@ class Cia402BringUp:
         self.network.add_node(self.node)
         self._heard: list[int] = []  # the drive's heartbeat states, boot-ups included
         self._beat = threading.Event()
+        self.tpdo_layout = self.cfg.tpdos  # less what the dictionary lacks (check_dictionary)
         self.network.subscribe(co.HEARTBEAT_BASE + node_id, self._on_heartbeat)
 
     def _on_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
@@ -201,14 +202,27 @@ class Cia402BringUp:
                     f"the drive's dictionary ({self._source()}) has no 0x{index:04X} ({name}); "
                     "nothing was sent"
                 )
-        wanted = [*self.cfg.rpdo, *(n for tpdo in self.cfg.tpdos for n in tpdo)]
-        for name in wanted:
+        for name in self.cfg.rpdo:
             obj = co.OBJECTS[name]
             if obj.index not in self.od:
                 raise HardwareError(
-                    f"the drive's dictionary ({self._source()}) has no {obj.code} ({name}), "
-                    "which cia402.rpdo / cia402.tpdos map; nothing was sent"
+                    f"the drive's dictionary ({self._source()}) has no {obj.code} ({name}); "
+                    "nothing was sent"
                 )
+        layout = []
+        for tpdo in self.cfg.tpdos:
+            kept = []
+            for name in tpdo:
+                if co.OBJECTS[name].index in self.od:
+                    kept.append(name)
+                else:  # statusword and position are REQUIRED above: only the optional ones
+                    self.note(
+                        f"the dictionary has no {co.OBJECTS[name].code} ({name}): not mapped, "
+                        "the cycle does without it"
+                    )
+            if kept:
+                layout.append(tuple(kept))
+        self.tpdo_layout = tuple(layout)
         self.event(f"dictionary {self._source()}: the objects cyclic synchronous torque needs")
 
     def _source(self) -> str:
@@ -283,9 +297,7 @@ class Cia402BringUp:
     def configure_periods(self) -> None:
         period = self.settings.period_s
         if self._has(0x60C2, 1) and self._has(0x60C2, 2):
-            value, index = self._interpolation(period)
-            self.write(0x60C2, 1, value, "interpolation time period value")
-            self.write(0x60C2, 2, index, "interpolation time index")
+            self._configure_interpolation(period)
         else:
             self.result.notes.append("no 0x60C2: the drive takes its cycle from the SYNCs")
         if self._has(0x1006) and self._writable(0x1006):
@@ -302,6 +314,23 @@ class Cia402BringUp:
                 self.write(0x1005, 0, co.SYNC_ID, "SYNC COB-ID")
             elif not self._writable(0x1005):
                 self.note("0x1005 (SYNC COB-ID) is read-only: it is 0x080 already")
+
+    def _configure_interpolation(self, period: float) -> None:
+        """0x60C2 = the period; an index the drive fixes (read-only) is read and kept to."""
+        if self._writable(0x60C2, 2):
+            value, index = self._interpolation(period)
+            self.write(0x60C2, 1, value, "interpolation time period value")
+            self.write(0x60C2, 2, index, "interpolation time index")
+            return
+        index = int(self.read(0x60C2, 2, "interpolation time index (read-only)"))
+        units = period / 10.0**index
+        if abs(units - round(units)) > 1e-6 or not 1 <= round(units) <= 255:
+            raise HardwareError(
+                f"the drive fixes 0x60C2's index at {index} (read-only): {period * 1e3:g} ms is "
+                "no whole number of its units; run at a rate it allows"
+            )
+        self.note(f"0x60C2:2 (interpolation time index) is read-only: kept at {index}")
+        self.write(0x60C2, 1, round(units), "interpolation time period value")
 
     def _interpolation(self, period: float) -> tuple[int, int]:
         """0x60C2's (value, index) for the period, within what the dictionary allows."""
@@ -365,11 +394,11 @@ class Cia402BringUp:
         rpdo = tuple(co.OBJECTS[n].entry for n in self.cfg.rpdo)
         self.result.rpdo = self._map(0x1400, co.RPDO_BASE[0] + nid, rpdo, "RPDO1")
         tpdos = []
-        for k, names in enumerate(self.cfg.tpdos):
+        for k, names in enumerate(self.tpdo_layout):
             entries = tuple(co.OBJECTS[n].entry for n in names)
             tpdos.append(self._map(0x1800 + k, co.TPDO_BASE[k] + nid, entries, f"TPDO{k + 1}"))
         self.result.tpdos = tuple(tpdos)
-        for k in range(len(self.cfg.tpdos), 4):
+        for k in range(len(self.tpdo_layout), 4):
             self._switch_off(0x1800 + k, f"TPDO{k + 1}")
         for k in range(1, 4):
             self._switch_off(0x1400 + k, f"RPDO{k + 1}")

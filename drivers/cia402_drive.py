@@ -105,7 +105,11 @@ class Cia402Driver(HardwareBase):
         self._heartbeat_period = cfg.controller_heartbeat_ms / 1000.0
         self._tpdos = {codec.cob_id: k for k, codec in enumerate(up.tpdos)}
         self._codecs = up.tpdos
+        # Each TPDO's values as last received, and whether this SYNC brought them: a TPDO lost
+        # this cycle leaves its objects at their last values (a velocity does not read zero
+        # because its frame was late); only the statusword's must be fresh.
         self._latest: list[tuple[int, ...] | None] = [None] * len(up.tpdos)
+        self._fresh = [False] * len(up.tpdos)
         self._emcy_id = co.EMCY_BASE + up.node_id
         self._beat_id = co.HEARTBEAT_BASE + up.node_id
         self._sdo_id = co.SDO_TX_BASE + up.node_id
@@ -163,14 +167,14 @@ class Cia402Driver(HardwareBase):
         self.counters.syncs += 1
         sync_t = self.now()
         t_sync = time.monotonic()
-        latest = self._latest
-        for k in range(len(latest)):
-            latest[k] = None
+        fresh = self._fresh
+        for k in range(len(fresh)):
+            fresh[k] = False
         if self.pump is not None:
             self.pump()
         deadline = t_sync + self.feedback_timeout_s
         polled = self.pump is not None
-        waiting = len(latest)
+        waiting = len(fresh)
         while waiting:
             timeout = 0.0 if polled else deadline - time.monotonic()
             if timeout < 0.0:
@@ -183,7 +187,7 @@ class Cia402Driver(HardwareBase):
             if msg is None:
                 break
             if self._accept(msg, stale=False) and not polled:
-                waiting = sum(1 for values in latest if values is None)
+                waiting = fresh.count(False)
                 if not waiting:
                     self.measurement.sync_to_feedback_s = time.monotonic() - t_sync
         if polled:
@@ -194,11 +198,20 @@ class Cia402Driver(HardwareBase):
 
     def _take(self, sync_t: float) -> Status:
         status_at = self._where["statusword"]
-        first = self._latest[status_at[0]]
+        first = self._latest[status_at[0]] if self._fresh[status_at[0]] else None
         self._status_fresh = first is not None
-        if first is None:
-            return _NO_FEEDBACK
         m = self.measurement
+        if first is None:
+            if not self._fault_override:
+                return _NO_FEEDBACK
+            # The drive said it faulted or reset (EMCY, boot-up) and sends no statusword: that
+            # is this cycle's news, not a lost frame.
+            m.drive_state, m.fault_code = DriveState.FAULT, self._fault_override
+            m.sample_interval_s = (
+                sync_t - self._last_sync_t if self._last_sync_t is not None else 0.0
+            )
+            self._last_sync_t = sync_t
+            return _OK
         self.counters.feedback += 1
         self._statusword = statusword = first[status_at[1]]
         self.state = co.state_of(statusword)
@@ -268,9 +281,10 @@ class Cia402Driver(HardwareBase):
             if stale:
                 self.counters.stale_frames += 1
                 return False
-            if self._latest[k] is not None:
+            if self._fresh[k]:
                 self.counters.duplicate_frames += 1
             self._latest[k] = values
+            self._fresh[k] = True
             return True
         if fid == self._emcy_id:
             self._on_emcy(payload(msg))

@@ -104,10 +104,14 @@ class DriveDictionary:
         variable: objectdictionary.ODVariable = obj[subindex]
         return variable
 
-    def value(self, index: int, subindex: int) -> Any:
-        """The current value of an object (as stored, or the dictionary's)."""
+    def value(self, index: int, subindex: int, default: Any = 0) -> Any:
+        """The current value of an object (as stored, or the dictionary's), or `default` for
+        one the dictionary gives no value (a vendor's EDS often leaves them out)."""
         obj = self.variable(index, subindex)
-        return obj.decode_raw(self.node.get_data(index, subindex))
+        try:
+            return obj.decode_raw(self.node.get_data(index, subindex))
+        except SdoAbortedError:
+            return default
 
     def store(self, index: int, subindex: int, value: Any) -> None:
         """Set a value as the drive itself would (no SDO rules)."""
@@ -132,7 +136,19 @@ class DriveDictionary:
             return self.faults.device_type
         if index == 0x6502 and self.faults.supported_modes is not None:
             return self.faults.supported_modes
-        return self.live(index, subindex)
+        live = self.live(index, subindex)
+        if live is not None:
+            return live
+        stored = self.node.data_store.get(index, {}).get(subindex)
+        if stored is not None or od.value is not None or od.default is not None:
+            return None  # the library answers with it
+        # A value the dictionary leaves to the device (a vendor's EDS often does): what a
+        # device would hold, its identity from the EDS's device information, else zero.
+        info = self.od.device_information
+        identity = {1: info.vendor_number, 2: info.product_number, 3: info.revision_number}
+        if index == 0x1018:
+            return identity.get(subindex) or (1 if subindex == 4 else 0)
+        return 0 if od.data_type in objectdictionary.NUMBER_TYPES else None
 
     def _on_write(
         self, index: int, subindex: int, od: objectdictionary.ODVariable, data: bytes

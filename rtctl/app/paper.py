@@ -84,8 +84,9 @@ def _scheme_row(row: dict[str, object]) -> dict[str, object]:
 def render(data: dict[str, Any]) -> str:
     """Table II as the docs show it (tools/render_docs.py)."""
     runs = data["runs"]
-    ratio = _mean_sd([float(r["mse"]) for r in runs if r["scheme"] == "pi-friction"])[0] / (
-        _mean_sd([float(r["mse"]) for r in runs if r["scheme"] == "pi-nofriction"])[0]
+    ratio = (
+        _mean_sd([float(r["mse"]) for r in runs if r["scheme"] == "pi-friction"])[0]
+        / (_mean_sd([float(r["mse"]) for r in runs if r["scheme"] == "pi-nofriction"])[0])
     )
     seeds = data["seeds"]
     return (

@@ -47,6 +47,7 @@ class RunResult:
     realtime_report: list[str] = field(default_factory=list)  # what each realtime.* did
     rerun_url: str | None = None  # where viewers connect, with --rerun serve
     rerun_server: object | None = None  # the server process started for --rerun serve
+    command_resolution: float = 0.0  # the drive's smallest command step, command units
 
     @property
     def simulated_s(self) -> float:
@@ -65,10 +66,12 @@ class RunResult:
                 f"mse {s.true_mse:.4g}  max|error| {s.max_abs_true_error:.4g} (true velocity; "
                 f"measured: mse {s.mse:.4g}, max {s.max_abs_error:.4g})"
             )
+        step = self.command_resolution
+        quantum = f"  command in steps of {step:.3g} ({self.config.protocol})" if step else ""
         return (
             f"{tracking}  cycles {s.cycles}  "
             f"overruns {s.overruns}  lost feedback {s.lost_feedback}  "
-            f"log drops {drops}  ({self.config.clock}, {self.wall_s:.2f} s wall, "
+            f"log drops {drops}{quantum}  ({self.config.clock}, {self.wall_s:.2f} s wall, "
             f"{speed:.1f}x real time); stop: {s.stop_reason}"
         )
 
@@ -294,6 +297,7 @@ def execute(
             result.interrupted = loop.stats.interrupted
             result.wall_s = time.perf_counter() - wall0
             result.link = backend.hardware.counters
+            result.command_resolution = backend.hardware.command_resolution
             level = "error" if loop.stats.safe_stop else "info"
             link = orjson.dumps(dataclasses.asdict(result.link)).decode()
             _event(recorder, clock.now(), "info", "link", link)

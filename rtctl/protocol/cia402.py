@@ -346,6 +346,7 @@ SDO_ABORTS: Final = {
     0x06090030: "invalid value for parameter (download only)",
     0x06090031: "value of parameter written too high (download only)",
     0x06090032: "value of parameter written too low (download only)",
+    0x060A0023: "resource not available: SDO connection",
     0x08000000: "general error",
     0x08000020: "data cannot be transferred or stored to the application",
     0x08000021: "data cannot be transferred because of local control",
