@@ -112,11 +112,11 @@ def test_a_rate_the_bus_cannot_carry_is_refused_before_anything_moves() -> None:
     """The schema knows no protocol: the bus-load check is made above it, by every command
     and by `execute`, before anything is opened."""
     config = load_config(None, ["rate_hz=5000"])
-    message = "rate_hz: expected a rate the bus carries at 1000000 bit/s"
+    message = "rate_hz: expected a rate whose worst-case bus load is within can.max_bus_load = 1"
     with pytest.raises(ConfigError) as err:
         preflight.check(config)
     assert message in str(err.value) and "\n" not in str(err.value)
-    with pytest.raises(ConfigError, match="a rate the bus carries"):
+    with pytest.raises(ConfigError, match=r"within can\.max_bus_load"):
         execute(config, None, record=False)
     assert preflight.check(load_config(None, ["rate_hz=2000"])).rate_hz == 2000.0
 

@@ -10,8 +10,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rtctl.errors import ProtocolError
-from rtctl.protocol.busload import bus_load, frame_bits
+from rtctl.config import load_config
+from rtctl.errors import ConfigError, ProtocolError
+from rtctl.protocol.busload import bus_load, frame_bits, traffic_of
 from rtctl.protocol.codec import FrameLayout, SignalLayout, default_dbc_path, load_protocol
 from rtctl.protocol.crc import crc8_j1850
 
@@ -262,3 +263,48 @@ def test_the_shipped_frames_use_the_generated_module_and_others_their_own_codec(
     assert other.pack is not fb.pack
     assert other.unpack(other.pack(1, 2, 0.5)) == (1, 2, 0.5)
     assert fb.unpack(other.pack(1, 2, 0.5)) == (1, 2, 0.05)
+
+
+def test_the_cia402_cycle_load_is_its_frames_sum() -> None:
+    """The default CiA 402 cycle: SYNC (0 B), the RPDO (controlword + target torque, 4 B), TPDO1
+    (statusword, position, torque: 8 B) and TPDO2 (velocity, error code: 6 B); both 1-byte
+    heartbeats at their periods. Worst case, bit by bit: 55 + 95 + 135 + 115 = 400 bits a
+    cycle, 65 bits a heartbeat."""
+    config = load_config(None, ["protocol=cia402"])
+    traffic = traffic_of(config)
+    assert [f.payload for f in traffic.cycle] == [0, 4, 8, 6]
+    assert traffic.cycle_bits(True) == 400
+    beats = 65 / 0.1 + 65 / 0.02
+    assert traffic.periodic_bits_per_s(True) == pytest.approx(beats)
+    load = bus_load(1000.0, 1_000_000, traffic)
+    assert load.worst_case == pytest.approx((1000 * 400 + beats) / 1e6)
+    assert load.max_rate_hz == pytest.approx((1e6 - beats) / 400)
+    assert load.max_rate_within(0.3, traffic, 1_000_000) == pytest.approx((3e5 - beats) / 400)
+
+
+def test_a_cia402_cycle_over_max_bus_load_is_refused_with_its_arithmetic() -> None:
+    from rtctl.app import preflight
+
+    config = load_config(None, ["protocol=cia402", "can.max_bus_load=0.3"])
+    with pytest.raises(ConfigError) as err:
+        preflight.check(config)
+    text = str(err.value)
+    assert text.startswith("config: rate_hz: expected a rate whose worst-case bus load is within ")
+    assert "at most 740 Hz" in text
+    assert "SYNC 0 B + RPDO1 4 B + TPDO1 8 B + TPDO2 6 B = 400 bits worst case" in text
+    assert "= 40.4 % of 1000000 bit/s" in text
+    preflight.check(load_config(None, ["protocol=cia402", "can.max_bus_load=0.5"]))
+    # the testbed protocol's cycle is heavier: the same limit refuses it at a lower rate
+    with pytest.raises(ConfigError, match="testbed cycle"):
+        preflight.check(load_config(None, ["can.max_bus_load=0.4"]))
+
+
+def test_a_pdo_over_64_bits_is_refused_naming_it() -> None:
+    from rtctl.app import preflight
+
+    layout = "cia402.tpdos=[[statusword,position,velocity,torque],[error_code]]"
+    config = load_config(None, ["protocol=cia402", layout])
+    with pytest.raises(ConfigError) as err:
+        preflight.check(config)
+    assert str(err.value).startswith("config: cia402.tpdos[0]: expected objects of 64 bits at most")
+    assert "these take 96" in str(err.value)

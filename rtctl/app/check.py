@@ -26,7 +26,7 @@ from rtctl.app.checklist import (
 )
 from rtctl.config import RunConfig
 from rtctl.core.hal import DriveState, Status
-from rtctl.protocol.busload import bus_load
+from rtctl.protocol.busload import bus_load, traffic_of
 from rtctl.protocol.codec import load_protocol
 
 __all__ = ["FAIL", "PASS", "SKIP", "CheckLine", "run_checks"]
@@ -117,7 +117,7 @@ def _round_trip(session: Session) -> CheckLine:
     config = session.config
     cycles: int = session.seen["cycles"]  # type: ignore[assignment]
     answered: int = session.seen["answered"]  # type: ignore[assignment]
-    load = bus_load(config.rate_hz, config.can.bitrate, load_protocol())
+    load = bus_load(config.rate_hz, config.can.bitrate, traffic_of(config))
     trip = np.array(session.seen["trips"]) * 1e6
     p50, p99 = float(np.percentile(trip, 50)), float(np.percentile(trip, 99))
     limit = config.can.feedback_timeout_s * 1e6
