@@ -121,6 +121,8 @@ sim:
       emcy_at_s: null          # then an EMCY (emcy_code) and the fault it reports
       emcy_code: 8976          # 0x2310, over current
       following_error_at_s: null  # then statusword bit 13 and EMCY 0x8611
+      statusword_fault_at_s: null # then a fault in the statusword and 0x603F, no EMCY
+      statusword_fault_code: 21569  # 0x5441, enable input
       internal_limit_at_s: null   # then statusword bit 11 (a warning)
       heartbeat_stops_at_s: null  # then the drive's heartbeat stops
       bootup_at_s: null           # then the drive resets itself (boot-up mid-run)

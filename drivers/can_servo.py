@@ -17,7 +17,7 @@ from typing import Final
 
 import can
 
-from rtctl.core.hal import DriveState, FrameSink, HardwareBase, Status
+from rtctl.core.hal import DriveState, FrameSink, HardwareBase, Status, Supervision
 from rtctl.protocol.codec import (
     AMP_DISABLED,
     AMP_ENABLED,
@@ -172,6 +172,19 @@ class CanServoDriver(HardwareBase):
     @property
     def command_resolution(self) -> float:
         return self.protocol.command.signal("Command").scale
+
+    @property
+    def supervision(self) -> Supervision:
+        # The servo's command watchdog is its firmware's: rtctl sets no time for it.
+        return Supervision(
+            self.protocol.heartbeat_period_s,
+            "the DBC says",
+            "the servo's heartbeat period against the DBC's GenMsgCycleTime (frame "
+            f"0x{self.protocol.servo_heartbeat.frame_id:X})",
+            "commands stopped",
+            None,
+            "the drive's command watchdog setting",
+        )
 
     def describe_fault(self, code: int) -> str:
         return FAULT_NAMES.get(code, f"code {code}")

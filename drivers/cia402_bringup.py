@@ -18,21 +18,26 @@ cycle alone.
 from __future__ import annotations
 
 import contextlib
+import logging
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Final
 
 import can
 import canopen
 from canopen import SdoAbortedError, SdoCommunicationError
 
 from rtctl.config.hardware import DriverSettings
-from rtctl.core.hal import BackendSinks
+from rtctl.core.hal import BackendSinks, BringUpStep
 from rtctl.errors import HardwareError
 from rtctl.protocol import cia402 as co
 from rtctl.protocol.busload import frame_bits
+
+# canopen logs what bring-up reports itself (an SDO timeout and its abort): with no handler of
+# the application's, Python's last resort would print it to stderr beside rtctl's own line.
+logging.getLogger("canopen").addHandler(logging.NullHandler())
 
 # What cyclic synchronous torque needs of a dictionary (beyond the PDOs' own objects).
 REQUIRED = {
@@ -121,10 +126,39 @@ class BringUp:
     frames: int = 0
     bits: int = 0
     wall_s: float = 0.0
+    stage: str = ""  # the check line of the step under way (LINES)
+    done: list[str] = field(default_factory=list)  # each step's line, as each completed
+    found: dict[str, str] = field(default_factory=dict)  # a line's findings, in words
 
     def bus_seconds(self, bitrate: int) -> float:
         """The set-up's frames at the bitrate: what it cost the bus."""
         return self.bits / bitrate
+
+
+# The lines `rtctl check` shows of a bring-up, in its order, and on failure what to look at.
+LINES: Final = {
+    "dictionary": "cia402.eds: the drive's own EDS or DCF, from its vendor",
+    "node": "the drive's power, its node id (cia402.node_id), can.bitrate and the termination "
+    "(120 Ω at both ends)",
+    "identity": "cia402.node_id: the node that answers there is no CiA 402 drive",
+    "modes": "the drive's firmware: cyclic synchronous torque (mode 10) is an option on some",
+    "mapping": "the object and abort code named, against the drive's manual on its PDOs "
+    "(cia402.rpdo, cia402.tpdos)",
+    "bring-up": "the object named, against the drive's manual",
+}
+
+
+def report(result: BringUp, error: str | None) -> list[BringUpStep]:
+    """The bring-up as check lines: each line whose steps all completed passes with what was
+    found; the line whose step failed fails with the error; lines not reached are left out."""
+    steps = []
+    for line, hint in LINES.items():
+        if error is not None and line == result.stage:
+            # an error that says what to look at already needs no second hint
+            steps.append(BringUpStep(line, False, error, "" if "look at" in error else hint))
+        elif line in result.done and (error is None or line != "bring-up"):
+            steps.append(BringUpStep(line, True, result.found.get(line, "done")))
+    return steps
 
 
 class Cia402BringUp:
@@ -165,31 +199,39 @@ class Cia402BringUp:
     def run(self) -> BringUp:
         start = time.perf_counter()
         notifier = None
-        self.check_dictionary()
         if self.network.pump is None:
             notifier = can.Notifier(self.network.wire, [_Counting(self.network)], NOTIFIER_CYCLE_S)
+        steps = (
+            ("dictionary", self.check_dictionary),
+            ("node", self.find_node),
+            ("identity", self.identify),
+            ("bring-up", self.reset_communication),
+            ("modes", self.configure_mode),
+            ("bring-up", self.configure_periods),
+            ("bring-up", self.configure_heartbeats),
+            ("bring-up", self.read_torque_scale),
+            ("mapping", self.map_pdos),
+            ("bring-up", self.start),
+        )
+        r = self.result
         try:
-            self.find_node()
-            self.identify()
-            self.reset_communication()
-            self.configure_mode()
-            self.configure_periods()
-            self.configure_heartbeats()
-            self.read_torque_scale()
-            self.map_pdos()
-            self.send_nmt(co.NMT_START, "start (operational)")
+            for line, step in steps:
+                r.stage = line
+                step()
+                r.done.append(line)
         finally:
             if notifier is not None:
                 notifier.stop(timeout=1.0)
             self.network.unsubscribe(co.HEARTBEAT_BASE + self.result.node_id)
-        r = self.result
-        r.frames, r.bits = self.network.frames, self.network.bits
-        r.wall_s = time.perf_counter() - start
+            r.frames, r.bits = self.network.frames, self.network.bits
+            r.wall_s = time.perf_counter() - start
         bus_ms = 1e3 * r.bus_seconds(self._bitrate())
-        self.event(
-            f"done: {r.frames} frames, {r.bits} bits ({bus_ms:.1f} ms of the bus at "
+        cost = (
+            f"{r.frames} frames, {r.bits} bits ({bus_ms:.1f} ms of the bus at "
             f"{self._bitrate()} bit/s), {1e3 * r.wall_s:.0f} ms of wall time"
         )
+        r.found["bring-up"] = f"{cost}; {r.found.get('bring-up', 'operational')}"
+        self.event(f"done: {cost}")
         return r
 
     def _bitrate(self) -> int:
@@ -224,6 +266,12 @@ class Cia402BringUp:
                 layout.append(tuple(kept))
         self.tpdo_layout = tuple(layout)
         self.event(f"dictionary {self._source()}: the objects cyclic synchronous torque needs")
+        mapped = {name for tpdo in layout for name in tpdo}
+        dropped = [n for tpdo in self.cfg.tpdos for n in tpdo if n not in mapped]
+        self.result.found["dictionary"] = (
+            f"{self._source()}: every object cyclic synchronous torque needs"
+            + (f"; lacks {', '.join(dropped)} (not mapped)" if dropped else "")
+        )
 
     def _source(self) -> str:
         return str(self.cfg.eds) if self.cfg.eds else "rtctl's own"
@@ -239,6 +287,8 @@ class Cia402BringUp:
                 f"{self.settings.can.channel}{heard}: look at the drive's power, its node id "
                 f"(cia402.node_id), the bitrate and the termination"
             ) from None
+        heard = ", its heartbeat heard" if self._heard else ""
+        self.result.found["node"] = f"node {nid} answers SDO{heard}"
 
     def identify(self) -> None:
         device_type = int(self.read(0x1000, 0, "device type"))
@@ -254,7 +304,9 @@ class Cia402BringUp:
             if self._has(0x1018, sub):
                 self.result.identity[name] = int(self.read(0x1018, sub, f"identity: {name}"))
         ident = ", ".join(f"{k} 0x{v:08X}" for k, v in self.result.identity.items())
-        self.event(f"device type 0x{device_type:08X} (CiA 402); identity {ident or 'not given'}")
+        found = f"device type 0x{device_type:08X} (CiA 402); identity {ident or 'not given'}"
+        self.result.found["identity"] = found
+        self.event(found)
 
     def reset_communication(self) -> None:
         self._heard.clear()
@@ -284,8 +336,11 @@ class Cia402BringUp:
                     f"the drive does not support cyclic synchronous torque: 0x6502 = 0x{modes:08X} "
                     f"({named}); nothing was enabled"
                 )
+            named = ", ".join(co.MODE_NAMES[m] for m in co.supported_modes(modes))
+            supported = f"0x6502 = 0x{modes:08X} ({named})"
         else:
             self.result.notes.append("no 0x6502: the drive does not say which modes it supports")
+            supported = "no 0x6502 (the drive does not say which modes it supports)"
         self.write(0x6060, 0, co.MODE_CST, "modes of operation (cyclic synchronous torque)")
         shown = int(self.read(0x6061, 0, "modes of operation display"))
         if shown != co.MODE_CST:
@@ -293,6 +348,7 @@ class Cia402BringUp:
                 f"the drive shows mode {shown} in 0x6061 after 0x6060 = {co.MODE_CST}: "
                 "it did not take cyclic synchronous torque; nothing was enabled"
             )
+        self.result.found["modes"] = f"{supported}; 0x6061 shows {co.MODE_CST} after 0x6060 = 10"
 
     def configure_periods(self) -> None:
         period = self.settings.period_s
@@ -389,6 +445,25 @@ class Cia402BringUp:
         if self._has(0x6072):
             self.result.max_torque_permille = int(self.read(0x6072, 0, "max torque (per mille)"))
 
+    def start(self) -> None:
+        r, cfg = self.result, self.cfg
+        self.send_nmt(co.NMT_START, "start (operational)")
+        beat = f"heartbeat every {r.heartbeat_producer_ms} ms" if r.heartbeat_producer_ms else ""
+        watch = (
+            f"watching node {cfg.controller_node_id}'s at {cfg.heartbeat_consumer_ms} ms"
+            if r.heartbeat_consumer
+            else "not watching the controller's heartbeat"
+        )
+        facts = [
+            beat or "no heartbeat",
+            watch,
+            f"rated torque {r.rated_torque_mnm:g} mN·m",
+            "operational",
+        ]
+        if r.notes:
+            facts.append(f"{len(r.notes)} adapted: {'; '.join(r.notes)}")
+        r.found["bring-up"] = ", ".join(facts)
+
     def map_pdos(self) -> None:
         nid = self.result.node_id
         rpdo = tuple(co.OBJECTS[n].entry for n in self.cfg.rpdo)
@@ -398,6 +473,11 @@ class Cia402BringUp:
             entries = tuple(co.OBJECTS[n].entry for n in names)
             tpdos.append(self._map(0x1800 + k, co.TPDO_BASE[k] + nid, entries, f"TPDO{k + 1}"))
         self.result.tpdos = tuple(tpdos)
+        pdos = [("RPDO1", self.result.rpdo)] + [(f"TPDO{k}", c) for k, c in enumerate(tpdos, 1)]
+        self.result.found["mapping"] = (
+            "; ".join(f"{name} 0x{c.cob_id:03X} {', '.join(c.names)}" for name, c in pdos)
+            + ": read back as written, TPDOs on every SYNC"
+        )
         for k in range(len(self.tpdo_layout), 4):
             self._switch_off(0x1800 + k, f"TPDO{k + 1}")
         for k in range(1, 4):

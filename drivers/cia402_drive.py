@@ -25,9 +25,17 @@ from typing import Final
 
 import can
 
-from drivers.cia402_bringup import BringUp, Cia402BringUp
+from drivers.cia402_bringup import BringUp, Cia402BringUp, report
 from rtctl.config.hardware import DriverSettings
-from rtctl.core.hal import BackendSinks, DriveState, DriveWarning, HardwareBase, Status
+from rtctl.core.hal import (
+    BackendSinks,
+    DriveState,
+    DriveWarning,
+    HardwareBase,
+    Status,
+    Supervision,
+)
+from rtctl.errors import HardwareError
 from rtctl.protocol import cia402 as co
 from rtctl.protocol.codec import payload, set_payload
 
@@ -86,9 +94,13 @@ class Cia402Driver(HardwareBase):
     # -- lifecycle -------------------------------------------------------------------------------
     def _configure(self) -> None:
         cfg = self.cfg
-        up = self.bringup = Cia402BringUp(
-            self.bus, self.settings, self.now, self.sinks, self.pump, self._log
-        ).run()
+        bringup = Cia402BringUp(self.bus, self.settings, self.now, self.sinks, self.pump, self._log)
+        try:
+            up = self.bringup = bringup.run()
+        except HardwareError as exc:
+            self.bringup_steps = report(bringup.result, str(exc))
+            raise
+        self.bringup_steps = report(up, None)
         assert up.rpdo is not None
         self.node_id = up.node_id
         self._rpdo = up.rpdo
@@ -392,6 +404,26 @@ class Cia402Driver(HardwareBase):
             name = co.NMT_STATE_NAMES.get(state, f"0x{state:02X}")
             return f"the drive left operational (NMT state {name})"
         return f"error code {co.describe_error(code)}"
+
+    @property
+    def supervision(self) -> Supervision | None:
+        up = getattr(self, "bringup", None)
+        if up is None or up.rpdo is None:
+            return None
+        consumer = self.cfg.heartbeat_consumer_ms if up.heartbeat_consumer else 0
+        return Supervision(
+            up.heartbeat_producer_ms / 1e3,
+            "0x1017 set to",
+            f"the drive's heartbeat producer (0x1017, cia402.heartbeat_producer_ms; frame "
+            f"0x{co.HEARTBEAT_BASE + up.node_id:X})",
+            "commands and the controller's heartbeat stopped",
+            consumer / 1e3 if consumer else None,
+            "the drive's heartbeat consumer (0x1016, cia402.heartbeat_consumer_ms)",
+        )
+
+    @property
+    def state_name(self) -> str:
+        return self.state.name.lower().replace("_", " ")
 
     def is_watchdog_fault(self, code: int) -> bool:
         return code in (co.HEARTBEAT_ERROR, EMCY_FAULT + co.HEARTBEAT_ERROR)

@@ -427,13 +427,14 @@ class SimCia402Drive:
             register |= 0x02  # current
         self._send_raw(co.EMCY_BASE + self.node_id, co.emergency_frame(code, register))
 
-    def _fault(self, code: int) -> None:
+    def _fault(self, code: int, emcy: bool = True) -> None:
         if self.state in (State.FAULT, State.FAULT_REACTION_ACTIVE):
             return
         self.error_code = code
         self.state = State.FAULT_REACTION_ACTIVE
         self.applied = 0
-        self._emergency(code)
+        if emcy:
+            self._emergency(code)
 
     def _timed(self, name: str, at: float | None) -> bool:
         return at is not None and self._last_sync is not None and self._last_sync >= at
@@ -452,6 +453,10 @@ class SimCia402Drive:
             once.add("following")
             self.warnings |= co.SW_FOLLOWING_ERROR
             self._fault(co.FOLLOWING_ERROR)
+        at = f.statusword_fault_at_s
+        if at is not None and t >= at and "statusword" not in once:
+            once.add("statusword")
+            self._fault(f.statusword_fault_code, emcy=False)
         if f.internal_limit_at_s is not None and t >= f.internal_limit_at_s:
             self.warnings |= co.SW_INTERNAL_LIMIT
         if f.bootup_at_s is not None and t >= f.bootup_at_s and "bootup" not in once:

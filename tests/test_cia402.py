@@ -86,6 +86,10 @@ def _rpdos(out: Path) -> list[tuple[int, int]]:
             "amplifier fault: EMCY 0x2310 (continuous over current)",
         ),
         ("sim.cia402.faults.following_error_at_s=1.0", "following error"),
+        (
+            "sim.cia402.faults.statusword_fault_at_s=1.0",
+            "amplifier fault: error code 0x5441",
+        ),
         ("sim.cia402.faults.bootup_at_s=1.0", "the drive reset itself (boot-up mid-run)"),
         ("sim.faults.drop_feedback=0.95", "no valid feedback"),
     ],

@@ -17,6 +17,7 @@ from rtctl.config import RunConfig
 from rtctl.core.clocks import LoopClock
 from rtctl.core.hal import Backend, BackendSinks, Measurement, ServoHardware, Status
 from rtctl.core.safety import Supervisor
+from rtctl.errors import HardwareError
 
 PASS, FAIL, SKIP, INFO = "PASS", "FAIL", "SKIP", "INFO"
 
@@ -33,6 +34,26 @@ class CheckLine:
         if self.hint:
             line += f"\n      {'':<12}look at: {self.hint}"
         return line
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What a check found: PASS / FAIL / SKIP, the figure it measured, and on FAIL what to
+    look at. The table names it (CheckLine)."""
+
+    outcome: str
+    figure: str
+    hint: str = ""
+
+
+@dataclass(frozen=True)
+class Event:
+    """One event the backend reported (an EMCY decoded, a bring-up step, a drive warning)."""
+
+    t: float
+    level: str
+    kind: str
+    message: str
 
 
 class Stepper:
@@ -80,6 +101,8 @@ class Session:
     where: str  # the bus, in words
     lines: dict[str, CheckLine] = field(default_factory=dict)
     seen: dict[str, object] = field(default_factory=dict)
+    events: list[Event] = field(default_factory=list)  # what the backend reported, in order
+    bringup_error: str | None = None  # why configure failed (its lines say where)
 
     @property
     def m(self) -> Measurement:
@@ -93,7 +116,7 @@ class Check:
 
     name: str
     measures: str
-    run: Callable[[Session], CheckLine]
+    run: Callable[[Session], Verdict]
     needs: tuple[Needs, ...] = ()
 
 
@@ -124,8 +147,12 @@ def run_table(
     preflight.check(config)
     clock = realtime.make_clock(config)
     where = f"{config.can.interface} channel {config.can.channel} at {config.can.bitrate} bit/s"
+    events: list[Event] = []
+    sinks = BackendSinks(
+        events=lambda t, level, kind, text: events.append(Event(t, level, kind, text))
+    )
     try:
-        backend: Backend = open_backend(config, clock.now, BackendSinks())
+        backend: Backend = open_backend(config, clock.now, sinks)
     except Exception as exc:  # python-can raises its own, the OS its own: all are a FAIL here
         first, rest = table[0], table[1:]
         return [
@@ -141,11 +168,20 @@ def run_table(
     report, restore = realtime.apply_to_run(config, backend)
     lines = [CheckLine("realtime", INFO, line) for line in report]
     try:
-        backend.hardware.configure()
-        session = Session(config, backend.hardware, Stepper(config, backend.hardware, clock), where)
+        hw = backend.hardware
+        error = None
+        try:
+            hw.configure()
+        except HardwareError as exc:
+            if not hw.bringup_steps:
+                raise  # a protocol with no bring-up lines to say where
+            error = str(exc)
+        session = Session(config, hw, Stepper(config, hw, clock), where, events=events)
+        session.bringup_error = error
         for check in table:
             session.lines[check.name] = _run_one(session, check)
-        epilogue(session)
+        if error is None:
+            epilogue(session)
     finally:
         restore()
         backend.close()  # disables the amplifier first
@@ -157,12 +193,13 @@ def _run_one(session: Session, check: Check) -> CheckLine:
         missing = needs.missing(session)
         if missing:
             return CheckLine(check.name, SKIP, needs.unmet.format(names=", ".join(missing)))
-    return check.run(session)
+    verdict = check.run(session)
+    return CheckLine(check.name, verdict.outcome, verdict.figure, verdict.hint)
 
 
-def timed(name: str, took: float | None, done: str, not_done: str, hint: str) -> CheckLine:
+def timed(took: float | None, done: str, not_done: str, hint: str) -> Verdict:
     """A check that waited for the amplifier to do something: PASS with how long it took
     (`done` with {ms}), or FAIL saying what did not happen."""
     if took is not None:
-        return CheckLine(name, PASS, done.format(ms=f"{took * 1e3:.0f} ms"))
-    return CheckLine(name, FAIL, not_done, hint)
+        return Verdict(PASS, done.format(ms=f"{took * 1e3:.0f} ms"))
+    return Verdict(FAIL, not_done, hint)

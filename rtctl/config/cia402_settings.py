@@ -86,6 +86,10 @@ class Cia402FaultsConfig:
     emcy_at_s: float | None = None  # an EMCY (emcy_code) and the fault it reports, from then
     emcy_code: int = setting(0x2310, ge=1, le=0xFFFF)  # 0x2310 over current
     following_error_at_s: float | None = None  # statusword bit 13 and EMCY 0x8611, from then
+    # A fault in the statusword and 0x603F (statusword_fault_code) and no EMCY, as a drive
+    # whose EMCY is switched off reports it, from then.
+    statusword_fault_at_s: float | None = None
+    statusword_fault_code: int = setting(0x5441, ge=1, le=0xFFFF)  # 0x5441: enable input
     internal_limit_at_s: float | None = None  # statusword bit 11 (a warning), from then
     heartbeat_stops_at_s: float | None = None  # the drive's heartbeat stops from then
     bootup_at_s: float | None = None  # the drive resets itself then (boot-up mid-run)

@@ -81,9 +81,36 @@ class LinkCounters:
     heartbeats: int = 0
 
 
+@dataclass(frozen=True)
+class BringUpStep:
+    """One line of a drive's bring-up as `rtctl check` shows it: the check it belongs to
+    (`line`), passed or not, what was found or went wrong, and on failure what to look at."""
+
+    line: str
+    ok: bool
+    text: str
+    hint: str = ""
+
+
+@dataclass(frozen=True)
+class Supervision:
+    """What a drive does on its own that `rtctl check` compares against: its heartbeat period
+    and where that comes from, and its watchdog on the controller (what stopping trips it, the
+    time it was set to, None where the drive's own firmware sets it, and where that is set)."""
+
+    heartbeat_s: float
+    heartbeat_from: str  # e.g. "the DBC says"
+    heartbeat_setting: str  # where a wrong period is put right
+    watchdog_trigger: str  # e.g. "commands stopped"
+    watchdog_s: float | None
+    watchdog_setting: str
+
+
 class ServoHardware(Protocol):
     measurement: Measurement
     counters: LinkCounters
+    # The bring-up's lines, as far as it got (empty for a protocol with none to report).
+    bringup_steps: list[BringUpStep]
 
     @property
     def active(self) -> bool: ...
@@ -116,6 +143,14 @@ class ServoHardware(Protocol):
         """The fault is the drive's own watchdog on the controller (commands or heartbeat
         stopped): what `rtctl check` provokes on purpose."""
 
+    @property
+    def supervision(self) -> Supervision | None:
+        """What the drive watches and sends on its own; None before configure."""
+
+    @property
+    def state_name(self) -> str:
+        """The drive's state as its protocol names it (CiA 402's six, the testbed's three)."""
+
 
 # Compiled (tools/build_native.py), a backend written in plain Python (a user's, a test's)
 # may still derive from it.
@@ -135,6 +170,7 @@ class HardwareBase:
     def __init__(self) -> None:
         self.measurement = Measurement()
         self.counters = LinkCounters()
+        self.bringup_steps: list[BringUpStep] = []
         self._configured = False
         self._active = False
         self._closed = False
@@ -227,6 +263,14 @@ class HardwareBase:
     def is_watchdog_fault(self, code: int) -> bool:
         del code
         return False
+
+    @property
+    def supervision(self) -> Supervision | None:
+        return None
+
+    @property
+    def state_name(self) -> str:
+        return self.measurement.drive_state.name.lower()
 
 
 class FrameSink(Protocol):
