@@ -90,6 +90,8 @@ sim:
   amplifier:
     limit: 10.0            # saturation (ideal for the paper scenario: never reached)
     command_timeout_s: 0.05  # no valid command this long while enabled: amplifier faults
+    command_step: 0.0      # the command rounded to this step (0: the DBC's 2e-6), e.g. 0.001 as per mille
+    apply_at_sync: false   # a command acts from the next SYNC, as a synchronous (CiA 402) drive's
   encoder:
     counts_per_rev: null   # null: encoder.counts_per_rev
     velocity: ideal        # ideal (true velocity, an idealisation) | difference | tracking

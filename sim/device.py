@@ -53,6 +53,8 @@ def make_rig_device(
         faults=sim.faults,
         encoder_sign=sim.wiring.encoder_sign,
         motor_sign=sim.wiring.motor_sign,
+        command_step=sim.amplifier.command_step,
+        apply_at_sync=sim.amplifier.apply_at_sync,
     )
     return SimRigDevice(bus, load_protocol(), make_plant(settings), device, now, sinks.plant)
 

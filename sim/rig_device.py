@@ -66,6 +66,8 @@ class DeviceSettings:
     latency_s: float = 0.0
     encoder_sign: int = 1  # the wiring (sim.wiring): -1 is wired the wrong way round
     motor_sign: int = 1
+    command_step: float = 0.0  # the amplifier's command resolution (0: the DBC's)
+    apply_at_sync: bool = False  # a command acts from the next SYNC, not on arrival
 
 
 class SimRigDevice:
@@ -90,6 +92,9 @@ class SimRigDevice:
         self.fault_code = FAULT_NONE
         self.applied = 0.0  # after enable and saturation
         self.saturated = False
+        # apply_at_sync: the command received since the last SYNC, applied at the next
+        self._pending = 0.0
+        self._pending_saturated = False
         self._last_command_counter: int | None = None
         self._last_command_time = 0.0
         self._last_sync_time: float | None = None
@@ -159,6 +164,7 @@ class SimRigDevice:
         self.state = AMP_FAULT
         self.fault_code = code
         self.applied, self.saturated = 0.0, False
+        self._pending, self._pending_saturated = 0.0, False
 
     def _on_command(self, data: bytearray | bytes) -> None:
         values = self.protocol.command.unpack(data)
@@ -185,16 +191,24 @@ class SimRigDevice:
         if not enable:
             self.state = AMP_DISABLED
             self.applied, self.saturated = 0.0, False
+            self._pending, self._pending_saturated = 0.0, False
             return
         was_enabled = self.state == AMP_ENABLED
         self.state = AMP_ENABLED
         if not was_enabled:
             return  # the frame that enables applies nothing: enabled is seen first
-        limit = self.settings.amplifier_limit
+        s = self.settings
+        if s.command_step > 0.0:
+            command = round(command / s.command_step) * s.command_step
+        limit = s.amplifier_limit
         if abs(command) > limit:
-            self.applied, self.saturated = math.copysign(limit, command), True
+            command, saturated = math.copysign(limit, command), True
         else:
-            self.applied, self.saturated = command, False
+            saturated = False
+        if s.apply_at_sync:
+            self._pending, self._pending_saturated = command, saturated
+        else:
+            self.applied, self.saturated = command, saturated
 
     def _on_sync(self, counter: int) -> None:
         s = self.settings
@@ -225,6 +239,9 @@ class SimRigDevice:
             # In real time a late SYNC means a longer step; keep each sub-step near nominal.
             n = s.substeps if lockstep else max(1, round(s.substeps * dt / s.period_s))
             plant.advance(self.applied * s.motor_sign, dt, n)
+        if s.apply_at_sync and self.state == AMP_ENABLED:
+            # a synchronous drive: what arrived since the last SYNC acts from this one on
+            self.applied, self.saturated = self._pending, self._pending_saturated
         if self.plant_sink is not None:
             self.plant_sink.push(
                 t, plant.velocity, plant.friction_force, self.applied, plant.position

@@ -54,14 +54,38 @@ def test_bring_up_writes_what_it_reads_back_and_logs_each_step() -> None:
     assert up.bus_seconds(1_000_000) < 1.0  # of the bus's time, well inside a second
 
 
+def _settled_max_true_error(out: Path, after_s: float) -> float:
+    truth = {r["t"]: r["velocity"] for r in read_topic(out, topics.PLANT)}
+    control = read_topic(out, topics.CONTROL)
+    return max(abs(r["reference"] - truth[r["t"]]) for r in control if r["t"] >= after_s)
+
+
 def test_the_paper_scenario_runs_through_the_simulated_drive(tmp_path: Path) -> None:
+    """The CiA 402 path differs from the testbed's by its per-mille command, its RPDO acting
+    at the next SYNC and its longer enable sequence: the testbed rig given the first two
+    (sim.amplifier.command_step, apply_at_sync) tracks as the CiA 402 drive does once both
+    are enabled, and the plain testbed path differently."""
     result, out = run(tmp_path, "duration_s=3")
     assert result.stats.stop_reason == "completed" and not result.stats.safe_stop
-    testbed = execute(
-        load_config(None, ["duration_s=3", f"can.channel={uuid.uuid4()}"]), None, record=False
+    like = tmp_path / "like.mcap"
+    testbed_like = execute(
+        load_config(
+            None,
+            [
+                "duration_s=3",
+                f"can.channel={uuid.uuid4()}",
+                "sim.amplifier.command_step=0.001",
+                "sim.amplifier.apply_at_sync=true",
+            ],
+        ),
+        like,
     )
-    # per-mille torque and a cycle more of delay: close to the testbed path, not the same
-    assert 0.5 < result.stats.true_mse / testbed.stats.true_mse < 2.0
+    plain = tmp_path / "plain.mcap"
+    execute(load_config(None, ["duration_s=3", f"can.channel={uuid.uuid4()}"]), plain)
+    ours, theirs = _settled_max_true_error(out, 1.0), _settled_max_true_error(like, 1.0)
+    assert abs(ours / theirs - 1.0) < 0.002
+    assert abs(_settled_max_true_error(plain, 1.0) / ours - 1.0) > 0.002
+    assert 0.9 < result.stats.true_mse / testbed_like.stats.true_mse < 1.1
     ids = {f["id"] for f in read_topic(out, topics.CAN)}
     assert {co.SYNC_ID, 0x181, 0x281, 0x201, 0x701, 0x77F, 0x601, 0x581} <= ids
     device = result.extras["device"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import uuid
 from collections.abc import Iterator
@@ -72,8 +73,7 @@ class Harness:
         return state
 
 
-@pytest.fixture
-def rig() -> Iterator[Harness]:
+def _rig(**settings_changes: object) -> Iterator[Harness]:
     cfg = CanConfig(channel=f"test-{uuid.uuid4()}")
     controller, device_bus = open_bus(cfg), open_bus(cfg)
     clock = [0.0]
@@ -88,10 +88,45 @@ def rig() -> Iterator[Harness]:
         lockstep=True,
         faults=FaultsConfig(),
     )
+    settings = dataclasses.replace(settings, **settings_changes)  # type: ignore[arg-type]
     device = SimRigDevice(device_bus, P, plant, settings, lambda: clock[0])
     yield Harness(controller, device, clock)
     controller.shutdown()
     device_bus.shutdown()
+
+
+@pytest.fixture
+def rig() -> Iterator[Harness]:
+    yield from _rig()
+
+
+def test_a_command_step_rounds_what_the_amplifier_applies() -> None:
+    """sim.amplifier.command_step: the testbed's command as coarse as a CiA 402 drive's per
+    mille, to tell how much of a difference between the protocols that is."""
+    for rig in _rig(command_step=0.001):
+        rig.command(0.0)
+        rig.sync()
+        for command, applied in ((0.0004, 0.0), (0.0006, 0.001), (-0.0126, -0.013), (0.5, 0.5)):
+            rig.command(command)
+            assert rig.sync()[2] == pytest.approx(applied, abs=1e-9)
+
+
+def test_apply_at_sync_acts_one_period_later_as_a_synchronous_drive() -> None:
+    """sim.amplifier.apply_at_sync: a command received after SYNC k moves the plant from SYNC
+    k+1 on; by default it acts on arrival, over the period that ends at SYNC k+1."""
+    moved = {}
+    for at_sync in (False, True):
+        for rig in _rig(apply_at_sync=at_sync):
+            rig.command(0.0)
+            rig.sync()
+            rig.command(0.5)
+            rig.sync()
+            first = rig.device.plant.velocity
+            rig.command(0.5)
+            rig.sync()
+            moved[at_sync] = (first, rig.device.plant.velocity)
+    assert moved[False][0] > 0.0 and moved[False][1] > moved[False][0]
+    assert moved[True][0] == 0.0 and moved[True][1] == pytest.approx(moved[False][0])
 
 
 def test_disabled_until_enable_and_the_enabling_frame_applies_nothing(rig: Harness) -> None:

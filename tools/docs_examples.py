@@ -26,6 +26,17 @@ SIMULATED_RIG = "--config config/rig.yaml --set backend=sim --set can.interface=
 EXAMPLES: dict[str, list[str]] = {
     "check-rig-simulated": [f"rtctl check {SIMULATED_RIG}"],
     "check-backwards-encoder": ["rtctl check --set sim.wiring.encoder_sign=-1"],
+    "check-cia402": ["rtctl check --set protocol=cia402"],
+    "check-cia402-vendor-eds": [
+        "rtctl check --set protocol=cia402 --set cia402.eds=tests/data/eds/yiyou-EuServo-V1.4.eds "
+        "--set cia402.rated_torque_mnm=1000"
+    ],
+    "check-cia402-no-cst": [
+        "rtctl check --set protocol=cia402 --set cia402.eds=tests/data/eds/schunk-PRL120.eds"
+    ],
+    "check-cia402-emcy": [
+        "rtctl check --set protocol=cia402 --set sim.cia402.faults.emcy_at_s=0.3"
+    ],
     "schedule-segments": [
         'rtctl run --duration 20 --set "schedule=[{t: 10.0, set: {observer.kind: none}}]" '
         "--out {tmp}/ab.mcap --control off",

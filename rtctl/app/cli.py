@@ -102,6 +102,13 @@ def _add_paper(sub: Any) -> None:
     paper.add_argument(
         "--jobs", type=number(int, ge=0), default=0, help="worker processes (0: one per core)"
     )
+    paper.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a config key for every run, e.g. --set protocol=cia402 (repeatable)",
+    )
     paper.add_argument("--json", metavar="FILE", help="also write Table II as a docs figure")
     paper.set_defaults(func=commands.cmd_paper)
 

@@ -165,7 +165,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 def cmd_paper(args: argparse.Namespace) -> int:
     from rtctl.app.paper import run_paper
+    from rtctl.config.loading import parse_override
 
+    sets = dict(parse_override(text) for text in args.set)
     return run_paper(
         seeds=args.seeds,
         duration_s=args.duration,
@@ -173,6 +175,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
         jobs=args.jobs,
         first_seed=args.first_seed,
         figure=check_output_file(Path(args.json)) if args.json else None,
+        sets=sets,
     )
 
 

@@ -105,16 +105,18 @@ def run_paper(
     jobs: int = 0,
     first_seed: int = 1,
     figure: Path | None = None,
+    sets: dict[str, Any] | None = None,
 ) -> int:
     """The spec config/paper.yaml, with these seeds and this duration, through `rtctl sweep`
     (results.parquet and the MCAPs under `out_dir`; runs already in its table are not run
-    again), then Table II from its rows."""
+    again), then Table II from its rows. `sets`: dotted keys to values for every run (the
+    protocol, the sensing), beside the scheme's own."""
     from rtctl.app.sweep import plan_spec, sweep
     from rtctl.app.sweep_engines import LocalEngine
 
     spec = yaml.safe_load((config_dir() / "paper.yaml").read_text(encoding="utf-8"))
     spec["seeds"] = list(range(first_seed, first_seed + seeds))
-    spec["set"] = {**(spec.get("set") or {}), "duration_s": duration_s}
+    spec["set"] = {**(spec.get("set") or {}), **(sets or {}), "duration_s": duration_s}
     planned = plan_spec(spec, config_dir())
     workers = jobs or os.cpu_count() or 1
     print(
@@ -152,6 +154,7 @@ def run_paper(
         "command": " ".join(["rtctl", *sys.argv[1:]]) if sys.argv else "rtctl paper",
         "seeds": list(range(first_seed, first_seed + seeds)),
         "duration_s": duration_s,
+        "set": sets or {},
         "paper": {s: {"mse": m * 1e-6, "max_abs_error": x * 1e-4} for _, s, m, x in SCHEMES},
         "runs": runs,
         "table": table.splitlines(),
@@ -159,6 +162,8 @@ def run_paper(
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if figure is not None:
         data = {"seeds": summary["seeds"], "duration_s": duration_s, "runs": runs}
+        if sets:
+            data["sets_text"] = ", with " + ", ".join(f"{k} = {v}" for k, v in sets.items())
         print(f"wrote {write_figure(figure, 'rtctl.app.paper', data)}")
     bad = [r for r in runs if r["stop_reason"] != "completed"]
     return 1 if bad or outcome.failed or len(runs) != len(planned) else 0

@@ -104,10 +104,20 @@ def host() -> dict[str, Any]:
     }
 
 
+def _program(script: Path) -> list[str]:
+    """The program as a user types it: `rtctl` (run as such or as `python -m rtctl`), or
+    `python tools/NAME.py`."""
+    if script.name in ("rtctl", "__main__.py"):
+        return ["rtctl"]
+    if script.parent.name == "tools":
+        return ["python", f"tools/{script.name}"]
+    return [script.name]
+
+
 def stamp(argv: list[str] | None = None) -> dict[str, Any]:
     """The provenance of figures measured now, by the command `argv` (default: this one)."""
     now = datetime.datetime.now(datetime.UTC)
-    command = argv if argv is not None else [Path(sys.argv[0]).name, *sys.argv[1:]]
+    command = argv if argv is not None else [*_program(Path(sys.argv[0])), *sys.argv[1:]]
     return {
         "date": now.strftime("%Y-%m-%d %H:%M UTC"),
         "commit": commit(),

@@ -18,6 +18,11 @@ class AmplifierConfig:
     # The amplifier faults (and its output goes to zero) when no valid command arrives for
     # this long while it is enabled: the device side of the watchdog pair.
     command_timeout_s: float = setting(0.05, gt=0.0, le=10.0, unit="s")
+    # To compare with a drive of coarser command (CiA 402's per mille of the rated torque):
+    # the command rounded to this step (0: as the DBC carries it), and applied from the next
+    # SYNC on, as a synchronous drive applies its RPDO, rather than on arrival.
+    command_step: float = setting(0.0, ge=0.0)
+    apply_at_sync: bool = False
 
 
 @dataclass(frozen=True)
