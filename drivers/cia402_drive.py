@@ -170,10 +170,7 @@ class Cia402Driver(HardwareBase):
     # -- the cycle ---------------------------------------------------------------------------------
     def _read(self) -> Status:
         bus_recv = self.bus.recv
-        msg = bus_recv(0.0)
-        while msg is not None:  # waiting before SYNC: an earlier cycle's, or not ours
-            self._accept(msg, stale=True)
-            msg = bus_recv(0.0)
+        self._drain(stale=True)  # waiting before SYNC: an earlier cycle's, or not ours
         if not self._send(self._sync):
             return _BUS_ERROR
         self.counters.syncs += 1
@@ -203,10 +200,23 @@ class Cia402Driver(HardwareBase):
                 if not waiting:
                     self.measurement.sync_to_feedback_s = time.monotonic() - t_sync
         if polled:
-            while (msg := bus_recv(0.0)) is not None:
-                self._accept(msg, stale=False)
+            self._drain(stale=False)
             self.measurement.sync_to_feedback_s = time.monotonic() - t_sync
         return self._take(sync_t)
+
+    def _drain(self, stale: bool) -> None:
+        """Sort every frame already waiting; an interface's error on one (a frame it could
+        not unpack) is counted, and the next is read."""
+        bus_recv = self.bus.recv
+        while True:
+            try:
+                msg = bus_recv(0.0)
+            except can.CanError:
+                self.counters.error_frames += 1
+                continue
+            if msg is None:
+                return
+            self._accept(msg, stale=stale)
 
     def _take(self, sync_t: float) -> Status:
         status_at = self._where["statusword"]

@@ -55,6 +55,7 @@ class DriveCounters:
     emergencies: int = 0
     watchdog_trips: int = 0
     fault_resets: int = 0
+    bus_errors: int = 0  # the interface could not deliver a frame (real time only)
 
 
 @dataclass(frozen=True)
@@ -200,7 +201,11 @@ class SimCia402Drive:
     def serve_forever(self, stop: threading.Event, poll_s: float = 0.005) -> None:
         """Real time: answer frames until `stop` is set, and beat while no SYNC comes."""
         while not stop.is_set():
-            msg = self.bus.recv(poll_s)
+            try:
+                msg = self.bus.recv(poll_s)
+            except can.CanError:  # a frame the interface could not unpack: not ours to die of
+                self.counters.bus_errors += 1
+                continue
             if msg is not None:
                 self.handle(msg)
             if self._last_sync is None or self.now() - self._last_sync > 0.1:

@@ -50,6 +50,7 @@ class DeviceCounters:
     unsafe_commands: int = 0  # non-zero command while not enabled
     watchdog_trips: int = 0
     fault_resets: int = 0
+    bus_errors: int = 0  # the interface could not deliver a frame (real time only)
 
 
 @dataclass(frozen=True)
@@ -142,7 +143,11 @@ class SimRigDevice:
     def serve_forever(self, stop: threading.Event, poll_s: float = 0.05) -> None:
         """Real time: block on the bus and answer frames until `stop` is set."""
         while not stop.is_set():
-            msg = self.bus.recv(poll_s)
+            try:
+                msg = self.bus.recv(poll_s)
+            except can.CanError:  # a frame the interface could not unpack: not ours to die of
+                self.counters.bus_errors += 1
+                continue
             if msg is not None:
                 self.handle(msg)
 

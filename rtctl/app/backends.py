@@ -89,6 +89,31 @@ def open_sim_backend(
 
 
 @dataclass(frozen=True)
+class SimulatedRig:
+    """The simulated rig alone on a bus other processes share (`rtctl sim-rig`): the device
+    (either protocol's) and how to leave the bus."""
+
+    device: Any
+    close: Callable[[], None]
+
+
+def open_simulated_rig(
+    settings: SimulationSettings, now: Callable[[], float], sinks: BackendSinks
+) -> SimulatedRig:
+    """The rig device on the configured bus, in real time, with no driver beside it: the
+    controller is another process (`rtctl run` with `backend: can`)."""
+    from sim.device import make_rig_device
+
+    bus = open_bus(settings.driver.can)
+    try:
+        device = make_rig_device(settings, bus, now, sinks)
+    except Exception:
+        bus.shutdown()
+        raise
+    return SimulatedRig(device, bus.shutdown)
+
+
+@dataclass(frozen=True)
 class BackendEntry:
     """A backend by name: how its settings section is cut from a run's config, and its
     factory, imported when the backend is chosen (not when rtctl is imported)."""

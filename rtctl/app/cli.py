@@ -58,6 +58,17 @@ def _add_check(sub: Any) -> None:
     check.set_defaults(func=commands.cmd_check)
 
 
+def _add_sim_rig(sub: Any) -> None:
+    rig = sub.add_parser(
+        "sim-rig", help="the simulated rig as its own process on a shared bus (socketcan, ...)"
+    )
+    _config_arguments(rig)
+    rig.add_argument(
+        "--duration", type=number(float, gt=0.0), help="seconds to serve (default: until Ctrl-C)"
+    )
+    rig.set_defaults(func=commands.cmd_sim_rig)
+
+
 def _add_identify(sub: Any) -> None:
     ident = sub.add_parser("identify", help="the rig's friction model from experiments")
     _config_arguments(ident)
@@ -163,6 +174,7 @@ def _add_export(sub: Any) -> None:
 SUBCOMMANDS = (
     _add_run,
     _add_check,
+    _add_sim_rig,
     _add_identify,
     _add_sweep,
     _add_tune,
@@ -177,8 +189,8 @@ SUBCOMMANDS = (
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(
         prog="rtctl",
-        description="The `rtctl` command: run, tune, check, identify, sweep, paper, bench, "
-        "analyze, replay, export.",
+        description="The `rtctl` command: run, tune, check, sim-rig, identify, sweep, paper, "
+        "bench, analyze, replay, export.",
     )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     for add in SUBCOMMANDS:

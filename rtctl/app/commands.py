@@ -88,6 +88,12 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sim_rig(args: argparse.Namespace) -> int:
+    from rtctl.app.sim_rig import run_sim_rig
+
+    return run_sim_rig(_config_from_args(args), args.duration)
+
+
 def cmd_identify(args: argparse.Namespace) -> int:
     from rtctl.app.identify import fragment, identify, report
 

@@ -201,6 +201,9 @@ def set_payload(frame: can.Message, payload: bytes) -> None:
     reduce machinery (about 4 µs a frame). python-can's interfaces read `data` as any
     bytes-like, though it is annotated as bytearray."""
     frame.data = payload  # type: ignore[assignment]
+    # The length goes with it: an interface that serialises frames (udp_multicast) refuses a
+    # frame whose dlc is not its data's length.
+    frame.dlc = len(payload)
 
 
 def payload(frame: can.Message) -> bytes | bytearray:
