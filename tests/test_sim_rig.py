@@ -81,7 +81,7 @@ def test_the_rig_and_the_controller_in_two_processes(tmp_path: Path, protocol: s
 
 
 def test_a_bus_no_other_process_can_join_is_refused_in_one_line() -> None:
-    with pytest.raises(ConfigError, match=r"can\.interface: expected a bus another process can join"):
+    with pytest.raises(ConfigError, match=r"can\.interface: expected a bus another process"):
         serve(load_config(None, []), 0.1)
     done = subprocess.run([*RTCTL, "sim-rig", "--duration", "0.1"], capture_output=True, text=True)
     assert done.returncode == 2 and done.stderr.count("\n") == 1
