@@ -11,7 +11,8 @@ protocol: testbed          # testbed (config/testbed.dbc) | cia402 (a CiA 402 dr
 plant:                     # the plant as the controller knows it (model estimator, observer)
   kind: paper              # paper (J·ω̇ = u − F) | srv02 (Table I DC servo, volts in)
   inertia: 0.63            # J of the paper plant
-  srv02: {km: 0.00767, kb: 0.00767, gear: 70.0, j_load: 2.6583e-5, j_motor: 3.87e-7, ra: 2.6}
+  srv02: {km: 0.00767, kb: 0.00767, gear: 70.0, j_load: 2.6583e-5, j_motor: 3.87e-7, ra: 2.6,
+          amplifier: voltage}  # voltage (V in) | current (a CiA 402 drive in CST: N·m in)
 
 reference:
   kind: filtered-noise     # filtered-noise | constant | sine | steps | levels
@@ -60,7 +61,7 @@ cia402:                    # protocol: cia402, the drive as the controller reach
   controller_heartbeat_ms: 20
   sdo_timeout_s: 0.3
   bootup_timeout_s: 1.0
-  rated_torque_mnm: null   # null: the drive's 0x6076 (mN·m, at the motor)
+  rated_torque_mnm: null   # null: the drive's 0x6076 (mN·m, at the motor); a value: written to it
   gear_ratio: 1.0          # motor turns per load turn
   velocity_unit: increments/s  # of 0x606C: increments/s | rpm (the motor's)
   rpdo: [controlword, target_torque]

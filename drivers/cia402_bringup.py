@@ -429,8 +429,23 @@ class Cia402BringUp:
             )
 
     def read_torque_scale(self) -> None:
-        if self.cfg.rated_torque_mnm is not None:
-            rated = float(self.cfg.rated_torque_mnm)
+        configured = self.cfg.rated_torque_mnm
+        if configured is not None and self._has(0x6076):
+            # The drive's per mille counts from its own 0x6076: the config's value is the
+            # motor's, written where the drive lets it be, else it must agree.
+            if self._writable(0x6076):
+                self.write(0x6076, 0, round(configured), "motor rated torque (mN·m)")
+                rated = float(round(configured))
+            else:
+                rated = float(self.read(0x6076, 0, "motor rated torque (mN·m, read-only)"))
+                if abs(rated - configured) > 0.5:
+                    raise HardwareError(
+                        f"the drive's 0x6076 (motor rated torque) is read-only at {rated:g} "
+                        f"mN·m, cia402.rated_torque_mnm says {configured:g}: its per mille "
+                        "counts from the drive's; set the config to it, or to null"
+                    )
+        elif configured is not None:
+            rated = float(configured)
             self.event(f"rated torque {rated:g} mN·m (cia402.rated_torque_mnm)")
         elif self._has(0x6076):
             rated = float(self.read(0x6076, 0, "motor rated torque (mN·m)"))

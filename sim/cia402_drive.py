@@ -331,6 +331,8 @@ class SimCia402Drive:
             self._consumer = ((value >> 16) & 0x7F, value & 0xFFFF)
         elif index == 0x6072:
             self._most = value
+        elif index == 0x6076 and value > 0:
+            self.dictionary.rated_torque_mnm = float(value)  # the motor data, as set
 
     def _reload(self) -> None:
         """The cycle's settings from the dictionary as it now is."""

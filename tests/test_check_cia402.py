@@ -20,9 +20,8 @@ CHECKS = BRINGUP + LISTENING + DRIVING
 
 
 def lines(*overrides: str, rig: bool = False) -> dict[str, CheckLine]:
-    config = load_config(
-        config_dir() / "rig.yaml" if rig else None, ["protocol=cia402", *overrides]
-    )
+    files = [config_dir() / "rig.yaml", config_dir() / "rig-cia402.yaml"] if rig else None
+    config = load_config(files, ["protocol=cia402", *overrides])
     got = [line for line in run_checks(config) if line.name in CHECKS]
     assert [line.name for line in got] == list(CHECKS)
     return {line.name: line for line in got}

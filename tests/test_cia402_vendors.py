@@ -137,3 +137,26 @@ def test_a_narrow_interpolation_period_is_kept_to_or_the_rate_refused(tmp_path: 
     assert re.search(
         r"0x60C2 allows 1\.\.1 × 10\^-6\.\.-3 s: no interpolation period of 2 ms", str(err.value)
     )
+
+
+def test_a_configured_rated_torque_is_written_or_must_agree_with_a_read_only_one(
+    tmp_path: Path,
+) -> None:
+    """The drive's per mille counts from its own 0x6076: the config's motor rated torque is
+    written where the drive lets it be (and the simulated drive then scales by it), and where
+    0x6076 is read-only it must agree, or bring-up refuses naming both."""
+    up, steps = bring_up(default_eds(), "cia402.rated_torque_mnm=500")
+    assert "wrote 0x6076:0 motor rated torque (mN·m) = 0x1f4, read back 0x1f4" in steps
+    assert up.rated_torque_mnm == 500.0  # type: ignore[attr-defined]
+    result = execute(
+        load_config(None, overrides(default_eds(), "duration_s=2", "cia402.rated_torque_mnm=500")),
+        None,
+        record=False,
+    )
+    assert result.command_resolution == pytest.approx(0.0005)
+    assert result.extras["device"].dictionary.rated_torque_mnm == 500.0  # type: ignore[attr-defined]
+    assert result.stats.stop_reason == "completed"
+    read_only = _variant(tmp_path, {"6076": ("AccessType=rw", "AccessType=ro")})
+    bring_up(read_only, "cia402.rated_torque_mnm=1000")  # agrees: taken
+    with pytest.raises(HardwareError, match=r"0x6076 \(motor rated torque\) is read-only at 1000"):
+        bring_up(read_only, "cia402.rated_torque_mnm=500")

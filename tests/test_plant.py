@@ -20,6 +20,20 @@ def test_srv02_parameters_match_the_paper_notes() -> None:
     assert p.inertia / p.damping == pytest.approx(0.01734, rel=1e-3)
 
 
+def test_srv02_on_a_current_amplifier_takes_torque_with_no_back_emf() -> None:
+    """A CiA 402 drive in CST closes the current loop: the command is the load's torque and
+    the back-EMF no longer damps the motor; the inertia is the same servo's."""
+    voltage = plant_parameters(PlantConfig(kind="srv02"))
+    current = plant_parameters(PlantConfig(kind="srv02", srv02=Srv02Params(amplifier="current")))
+    assert current.inertia == voltage.inertia
+    assert (current.input_gain, current.damping) == (1.0, 0.0)
+    plant = Plant(current, NoFriction())
+    plant.reset(0.0)
+    for _ in range(100):
+        plant.advance(0.01, 1e-3, 10)
+    assert plant.velocity == pytest.approx(0.01 * 0.1 / current.inertia, rel=1e-12)
+
+
 def test_paper_plant_integrates_torque_exactly() -> None:
     plant = Plant(plant_parameters(PlantConfig(inertia=0.63)), NoFriction())
     plant.reset(0.1)

@@ -40,7 +40,9 @@ class Cia402Config:
     controller_heartbeat_ms: int = setting(20, ge=1, le=10000, unit="ms")
     sdo_timeout_s: float = setting(0.3, gt=0.0, le=10.0, unit="s")
     bootup_timeout_s: float = setting(1.0, gt=0.0, le=60.0, unit="s")
-    # null: the drive's rated torque (0x6076); needed where the drive has no 0x6076.
+    # The motor's rated torque, which the per mille counts from: null: the drive's (0x6076);
+    # a value: written to 0x6076 where writable (a read-only one must agree), and needed where
+    # the drive has no 0x6076.
     rated_torque_mnm: float | None = setting(None, gt=0.0, unit="mN·m")
     gear_ratio: float = setting(1.0, gt=0.0)  # motor turns per load turn
     velocity_unit: Literal["increments/s", "rpm"] = "increments/s"  # 0x606C (rpm: the motor's)

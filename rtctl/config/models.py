@@ -73,6 +73,10 @@ class Srv02Params:
     j_load: float = setting(2.6583e-5, gt=0.0, unit="kg·m²")
     j_motor: float = setting(3.87e-7, ge=0.0, unit="kg·m²")
     ra: float = setting(2.6, gt=0.0, unit="Ω")
+    # What the amplifier controls: the armature voltage (the command in volts; back-EMF damps
+    # the motor), or its current, as a CiA 402 drive in cyclic synchronous torque does (the
+    # command a torque at the load, N·m; the current loop cancels the back-EMF).
+    amplifier: Literal["voltage", "current"] = "voltage"
 
 
 @dataclass(frozen=True)
