@@ -8,6 +8,7 @@ import math
 import shutil
 import subprocess
 import sys
+from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -271,9 +272,10 @@ def test_a_file_cut_anywhere_reads_as_a_contiguous_prefix(tmp_path: Path) -> Non
 @pytest.mark.parametrize("suffix", [".asc", ".blf", ".log", ".csv"])
 def test_export_round_trips_through_python_cans_readers(tmp_path: Path, suffix: str) -> None:
     out = tmp_path / f"frames{suffix}"
-    n = export_can(GOLDEN, out)
+    counts = export_can(GOLDEN, out)
     frames = read_topic(GOLDEN, topics.CAN)
-    assert n == len(frames)
+    n = sum(counts.values())
+    assert n == len(frames) and counts == Counter(f["id"] for f in frames)
     back = list(can.LogReader(str(out)))
     assert len(back) == n
     for f, m in zip(frames[:200], back[:200], strict=True):

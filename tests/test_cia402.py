@@ -295,3 +295,25 @@ def test_the_cia402_path_runs_in_real_time_with_bring_up_on_a_notifier() -> None
     assert result.stats.stop_reason == "completed"
     assert result.link.feedback > 0.5 * result.stats.cycles  # a shared host loses some to stalls
     assert result.extras["device"].counters.unsafe_commands == 0  # type: ignore[attr-defined]
+
+
+def test_analyze_and_export_name_the_canopen_frames(tmp_path: Path) -> None:
+    """A CiA 402 run records its protocol's frames: the analysis counts them by name and
+    their bus load from their own lengths (the cycle's 332 bits nominal at 1 kHz, with the
+    heartbeats and bring-up's SDO beside), and the export says what it wrote, by name."""
+    from rtctl.offline.analyze import analyze
+    from rtctl.offline.export import describe_counts, export_can
+
+    _, out = run(tmp_path, "duration_s=2")
+    can = analyze(out)["can"]
+    names = can["frame_names"]
+    assert names["0x080"] == "SYNC"
+    assert names["0x181"] == "TPDO1 (statusword, position, torque)"
+    assert names["0x201"] == "RPDO1 (controlword, target_torque)"
+    assert names["0x77F"] == "controller heartbeat" and names["0x601"] == "SDO request"
+    assert can["frames_per_s"]["0x281"] == pytest.approx(1000.0, rel=0.01)
+    assert 0.332 < can["bus_load_nominal"] < 0.36
+    counts = export_can(out, tmp_path / "run.blf")
+    assert counts[0x080] == 2000
+    text = describe_counts(out, counts)
+    assert "0x080 SYNC 2000" in text and "0x281 TPDO2 (velocity, error_code) 2000" in text

@@ -196,7 +196,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def cmd_analyze(args: argparse.Namespace) -> int:
     import json
 
-    from rtctl.offline.analyze import analyze, format_rows, format_segments
+    from rtctl.offline.analyze import analyze, format_frames, format_rows, format_segments
 
     paths = [check_mcap_file(Path(p)) for p in args.runs]
     if args.t_from is not None and args.t_to is not None and not args.t_from < args.t_to:
@@ -212,6 +212,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     else:
         print(format_rows(results))
         for result in results:
+            print(format_frames(result))
             if "segments" in result:
                 print(f"\n{Path(result['file']).name}: settings changed while running")
                 print(format_segments(result))
@@ -242,7 +243,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 def cmd_export(args: argparse.Namespace) -> int:
     from can.io.logger import MESSAGE_WRITERS  # the formats python-can writes, by suffix
 
-    from rtctl.offline.export import export_can
+    from rtctl.offline.export import describe_counts, export_can
 
     run = check_mcap_file(Path(args.run))
     if args.signals:
@@ -265,9 +266,9 @@ def cmd_export(args: argparse.Namespace) -> int:
         return refuse("export", f"--can: expected a file ending {formats}, found {out}")
     check_output_file(out)
     try:
-        n = export_can(run, out)
+        counts = export_can(run, out)
     except (ValueError, OSError) as exc:
         print(f"rtctl: export: {exc}", file=sys.stderr)
         return 2
-    print(f"wrote {n} frames to {args.can}")
+    print(f"wrote {sum(counts.values())} frames to {args.can}: {describe_counts(run, counts)}")
     return 0

@@ -29,7 +29,7 @@ from rtctl.core.plant_model import plant_parameters
 from rtctl.core.references import Reference, make_reference
 from rtctl.core.retuning import ChangeFeed
 from rtctl.core.stats import LoopStats
-from rtctl.protocol.codec import load_protocol
+from rtctl.protocol.frames import frames_of
 from rtctl.telemetry.recorder import FRAMES_PER_CYCLE, Recorder, RecorderStats
 
 
@@ -121,15 +121,18 @@ class _Signals:
 
 def _make_recorder(config: RunConfig, out: Path, lockstep: bool, rerun: RerunMode) -> Recorder:
     capacity = _recorder_capacity(config)
+    frames = frames_of(config)
     return Recorder(
         out,
         {
             "config": config_to_yaml(config),
             "version": __version__,
-            # the protocol's frames and their lengths: an analysis counts the bus load of the
-            # protocol the file was recorded under, without loading a DBC
-            "can_frames": orjson.dumps(
-                {str(fid): n for fid, n in load_protocol().lengths.items()}
+            # the protocol's frames, their lengths and names: an analysis counts the bus load
+            # of the protocol the file was recorded under, and names its frames, without the
+            # DBC or the drive's dictionary
+            "can_frames": orjson.dumps({str(fid): f.length for fid, f in frames.items()}).decode(),
+            "can_frame_names": orjson.dumps(
+                {str(fid): f.name for fid, f in frames.items()}
             ).decode(),
         },
         cycle_capacity=capacity,

@@ -191,6 +191,12 @@ def _can_section(
             read_topic_bytes(path, [topics.CAN], t_from, t_to)[topics.CAN], known
         )
     can = _can(frames, known, duration, _bitrate(metadata))
+    names = recorded_frame_names(metadata)
+    can["frame_names"] = {
+        key: names[int(key, 16)]
+        for key in can["frames_per_s"]
+        if key != "other" and int(key, 16) in names
+    }
     link = [e for e in events if e["kind"] == "link"]
     if link:
         counters = orjson.loads(link[-1]["message"])
@@ -231,6 +237,17 @@ def _segments(
     return out
 
 
+def format_frames(result: dict[str, Any]) -> str:
+    """The run's frames per second by id, named as its protocol names them."""
+    can = result["can"]
+    names = can.get("frame_names", {})
+    rates = can["frames_per_s"]
+    cells = [f"{key} {names.get(key, '?')} {rates[key]:.0f}/s" for key in rates if key != "other"]
+    if "other" in rates:
+        cells.append(f"ids not the protocol's {rates['other']:.0f}/s")
+    return f"{Path(result['file']).name} frames: " + "; ".join(cells)
+
+
 def format_segments(result: dict[str, Any]) -> str:
     """The segments of one run between its settings changes, one row each."""
     truth = "true_tracking" in result["segments"][0]
@@ -266,6 +283,16 @@ def _protocol_lengths(metadata: dict[str, str]) -> dict[int, int]:
         return {int(fid): int(n) for fid, n in recorded.items()}
     except (KeyError, TypeError, ValueError, AttributeError, orjson.JSONDecodeError):
         return dict(load_protocol().lengths)
+
+
+def recorded_frame_names(metadata: dict[str, str]) -> dict[int, str]:
+    """The frames' names as the run's protocol has them (files from before the run recorded
+    them: the packaged DBC's)."""
+    try:
+        recorded = orjson.loads(metadata["can_frame_names"])
+        return {int(fid): str(name) for fid, name in recorded.items()}
+    except (KeyError, TypeError, ValueError, AttributeError, orjson.JSONDecodeError):
+        return {f.frame_id: f.name for f in load_protocol().frames.values()}
 
 
 def _can(
