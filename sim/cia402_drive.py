@@ -76,9 +76,12 @@ class DriveSimSettings:
 
 
 # The process values a TPDO can carry or an SDO read, by (index << 8 | subindex), to their place
-# in SimCia402Drive._values and their struct code.
+# in SimCia402Drive._values; and the struct code of each object a PDO of rtctl's maps (the RPDO's
+# too: one missing sends every RPDO down the generic path, a struct call per entry).
 LIVE: Final = {0x604100: 0, 0x606400: 1, 0x607700: 2, 0x606C00: 3, 0x603F00: 4, 0x606100: 5}
 _CODES: Final = {
+    0x604000: "H",
+    0x607100: "h",
     0x604100: "H",
     0x606400: "i",
     0x607700: "h",

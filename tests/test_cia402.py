@@ -240,17 +240,11 @@ def test_fuzzed_frames_on_the_drives_cob_ids_never_crash_the_driver_or_unlock_to
     fuzzer = can.Bus(interface="lockstep", channel=cfg.can.channel)
     hw = backend.hardware
     sent: list[tuple[object, bool, int]] = []
-    original = hw._send_rpdo  # type: ignore[attr-defined]
-
-    def recording(controlword: int, torque: int) -> bool:
-        sent.append((hw.state, hw._status_fresh, torque))  # type: ignore[attr-defined]
-        return bool(original(controlword, torque))
-
+    rpdo = co.PdoCodec(0x201, (0x60400010, 0x60710010))
     rng = random.Random(7)
     ids = (0x181, 0x281, 0x081, 0x701, 0x581, 0x77F, 0x080)
     try:
         hw.configure()
-        hw._send_rpdo = recording  # type: ignore[attr-defined]
         hw.activate()
         for k in range(3000):
             clock[0] = k * 1e-3
@@ -261,6 +255,9 @@ def test_fuzzed_frames_on_the_drives_cob_ids_never_crash_the_driver_or_unlock_to
                 )
             hw.read()
             hw.write(0.2 if k % 3 else -0.2)
+            # what went out (the RPDO frame is refilled each cycle) against what the driver saw
+            _, torque = rpdo.unpack(bytes(hw._rpdo_frame.data))  # type: ignore[attr-defined,misc]
+            sent.append((hw.state, hw._status_fresh, torque))  # type: ignore[attr-defined]
     finally:
         fuzzer.shutdown()
         backend.close()
@@ -317,3 +314,35 @@ def test_analyze_and_export_name_the_canopen_frames(tmp_path: Path) -> None:
     assert counts[0x080] == 2000
     text = describe_counts(out, counts)
     assert "0x080 SYNC 2000" in text and "0x281 TPDO2 (velocity, error_code) 2000" in text
+
+
+def test_the_simulated_drives_fast_pdo_paths_agree_with_its_generic_ones() -> None:
+    """The RPDO and TPDOs rtctl maps are packed by one struct; any other mapping goes through
+    the dictionary's generic entries. Both give the same values."""
+    import random
+
+    from sim.cia402_drive import _Rpdo, _Tpdo
+    from sim.cia402_dictionary import pack_entries, signed, unpack_entries
+
+    rpdo = _Rpdo(0x201, (0x60400010, 0x60710010))
+    assert rpdo.known  # the fast path is the one taken
+    tpdo = _Tpdo(0x181, 1, (0x60410010, 0x60640020, 0x60770010))
+    assert tpdo.known
+    rng = random.Random(3)
+    for _ in range(500):
+        data = bytes(rng.randrange(256) for _ in range(4))
+        by_key = unpack_entries(rpdo.entries, data)
+        assert by_key is not None
+        assert rpdo.unpack(data) == (by_key[0x604000], signed(by_key[0x607100], 16))
+        values = (
+            rng.randrange(1 << 16),
+            rng.randrange(-(1 << 31), 1 << 31),
+            rng.randrange(-(1 << 15), 1 << 15),
+            0,
+            0,
+            0,
+        )
+        generic = pack_entries(
+            tpdo.entries, {0x604100: values[0], 0x606400: values[1], 0x607700: values[2]}
+        )
+        assert tpdo.pack(values) == generic

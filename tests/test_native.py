@@ -71,6 +71,12 @@ SCENARIOS = {
         "encoder.counts_per_rev=4096",
         "encoder.velocity_source=model",
     ],
+    "CiA 402, faults on its TPDOs": [
+        "duration_s=3",
+        "protocol=cia402",
+        "sim.faults.drop_feedback=0.02",
+        "sim.faults.seed=5",
+    ],
     "faults on the bus": [
         "duration_s=3",
         "sim.faults.drop_feedback=0.02",
