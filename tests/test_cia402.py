@@ -321,8 +321,8 @@ def test_the_simulated_drives_fast_pdo_paths_agree_with_its_generic_ones() -> No
     the dictionary's generic entries. Both give the same values."""
     import random
 
-    from sim.cia402_drive import _Rpdo, _Tpdo
     from sim.cia402_dictionary import pack_entries, signed, unpack_entries
+    from sim.cia402_drive import _Rpdo, _Tpdo
 
     rpdo = _Rpdo(0x201, (0x60400010, 0x60710010))
     assert rpdo.known  # the fast path is the one taken
