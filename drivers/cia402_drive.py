@@ -26,15 +26,15 @@ from typing import Final
 import can
 
 from drivers.cia402_bringup import BringUp, Cia402BringUp, report
-from rtctl.config.hardware import DriverSettings
-from rtctl.core.hal import (
-    BackendSinks,
-    DriveState,
-    DriveWarning,
-    HardwareBase,
-    Status,
-    Supervision,
+from drivers.cia402_states import (
+    DRIVE_STATES,
+    EMCY_FAULT,
+    LEFT_OPERATIONAL,
+    WATCHDOG_FAULTS,
+    describe_fault,
 )
+from rtctl.config.hardware import DriverSettings
+from rtctl.core.hal import BackendSinks, DriveState, DriveWarning, HardwareBase, Status, Supervision
 from rtctl.errors import HardwareError
 from rtctl.protocol import cia402 as co
 from rtctl.protocol.codec import payload, set_payload
@@ -42,20 +42,6 @@ from rtctl.protocol.codec import payload, set_payload
 _OK: Final = Status.OK
 _NO_FEEDBACK: Final = Status.NO_FEEDBACK
 _BUS_ERROR: Final = Status.BUS_ERROR
-# The CiA 402 states as the HAL's (ready to switch on and switched on are on their way).
-DRIVE_STATES: Final = {
-    co.State.NOT_READY_TO_SWITCH_ON: DriveState.DISABLED,
-    co.State.SWITCH_ON_DISABLED: DriveState.DISABLED,
-    co.State.READY_TO_SWITCH_ON: DriveState.ENABLING,
-    co.State.SWITCHED_ON: DriveState.ENABLING,
-    co.State.OPERATION_ENABLED: DriveState.ENABLED,
-    co.State.QUICK_STOP_ACTIVE: DriveState.DISABLED,
-    co.State.FAULT_REACTION_ACTIVE: DriveState.FAULT,
-    co.State.FAULT: DriveState.FAULT,
-}
-# Faults the driver sees itself, beyond the drive's 16-bit error codes.
-LEFT_OPERATIONAL: Final = 0x10000  # + the NMT state the drive's heartbeat reports
-EMCY_FAULT: Final = 0x20000  # + the EMCY's error code
 
 
 class Cia402Driver(HardwareBase):
@@ -125,7 +111,7 @@ class Cia402Driver(HardwareBase):
         self._emcy_id = co.EMCY_BASE + up.node_id
         self._beat_id = co.HEARTBEAT_BASE + up.node_id
         self._sdo_id = co.SDO_TX_BASE + up.node_id
-        self._where = {name: self._locate(name) for name in co.OBJECTS}
+        self._where = {name: up.locate(name) for name in co.OBJECTS}
         # N·m at the load per per mille: rated torque (mN·m, motor) through the gear
         self._nm_per_permille = up.rated_torque_mnm / 1e6 * cfg.gear_ratio
         self._most = min(up.max_torque_permille, 32767)
@@ -133,14 +119,6 @@ class Cia402Driver(HardwareBase):
             self._rad_s_per_unit = 2.0 * math.pi / 60.0 / cfg.gear_ratio
         else:
             self._rad_s_per_unit = self.rad_per_count
-
-    def _locate(self, name: str) -> tuple[int, int]:
-        """(which TPDO, where in it) a received object sits, or (-1, -1)."""
-        for k, codec in enumerate(self._codecs):
-            at = codec.index(name)
-            if at >= 0:
-                return k, at
-        return -1, -1
 
     def _deactivate(self) -> None:
         self._send_rpdo(co.Command.DISABLE_VOLTAGE, 0)
@@ -405,35 +383,16 @@ class Cia402Driver(HardwareBase):
 
     # -- faults in words -------------------------------------------------------------------------
     def describe_fault(self, code: int) -> str:
-        if code >= EMCY_FAULT:
-            return f"EMCY {co.describe_error(code - EMCY_FAULT)}"
-        if code >= LEFT_OPERATIONAL:
-            state = code - LEFT_OPERATIONAL
-            if state == co.BOOTUP:
-                return "the drive reset itself (boot-up mid-run)"
-            name = co.NMT_STATE_NAMES.get(state, f"0x{state:02X}")
-            return f"the drive left operational (NMT state {name})"
-        return f"error code {co.describe_error(code)}"
+        return describe_fault(code)
 
     @property
     def supervision(self) -> Supervision | None:
         up = getattr(self, "bringup", None)
-        if up is None or up.rpdo is None:
-            return None
-        consumer = self.cfg.heartbeat_consumer_ms if up.heartbeat_consumer else 0
-        return Supervision(
-            up.heartbeat_producer_ms / 1e3,
-            "0x1017 set to",
-            f"the drive's heartbeat producer (0x1017, cia402.heartbeat_producer_ms; frame "
-            f"0x{co.HEARTBEAT_BASE + up.node_id:X})",
-            "commands and the controller's heartbeat stopped",
-            consumer / 1e3 if consumer else None,
-            "the drive's heartbeat consumer (0x1016, cia402.heartbeat_consumer_ms)",
-        )
+        return up.supervision(self.cfg) if up is not None and up.rpdo is not None else None
 
     @property
     def state_name(self) -> str:
         return self.state.name.lower().replace("_", " ")
 
     def is_watchdog_fault(self, code: int) -> bool:
-        return code in (co.HEARTBEAT_ERROR, EMCY_FAULT + co.HEARTBEAT_ERROR)
+        return code in WATCHDOG_FAULTS

@@ -29,7 +29,7 @@ import canopen
 from canopen import SdoAbortedError, objectdictionary
 
 from rtctl.config.cia402_settings import Cia402FaultsConfig
-from rtctl.protocol.cia402 import load_dictionary
+from rtctl.protocol.cia402_eds import load_dictionary
 
 ABORT_TOO_HIGH = 0x06090031
 ABORT_TOO_LOW = 0x06090032

@@ -21,119 +21,21 @@ of `sim.faults` on its TPDOs).
 from __future__ import annotations
 
 import math
-import struct
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Final
 
 import can
 
-from rtctl.config.cia402_settings import Cia402FaultsConfig
-from rtctl.config.sim_settings import FaultsConfig
 from rtctl.core.hal import RowSink
 from rtctl.core.plant import Plant
 from rtctl.protocol import cia402 as co
 from rtctl.protocol.codec import payload, set_payload
-from sim.cia402_dictionary import DriveDictionary, pack_entries, signed, unpack_entries
+from sim.cia402_dictionary import DriveDictionary
+from sim.cia402_drive_settings import DriveCounters, DriveSimSettings
+from sim.cia402_pdos import LIVE, Rpdo, Tpdo
 from sim.faults import FaultInjector
-from sim.sensing import SimEncoder
 
 State = co.State
-
-
-@dataclass
-class DriveCounters:
-    syncs: int = 0
-    rpdos: int = 0
-    bad_rpdos: int = 0  # wrong length
-    sdo_requests: int = 0
-    nmt_commands: int = 0
-    unknown_frames: int = 0
-    unsafe_commands: int = 0  # a non-zero torque while not operation enabled
-    emergencies: int = 0
-    watchdog_trips: int = 0
-    fault_resets: int = 0
-    bus_errors: int = 0  # the interface could not deliver a frame (real time only)
-
-
-@dataclass(frozen=True)
-class DriveSimSettings:
-    node_id: int
-    eds: Path
-    period_s: float
-    substeps: int
-    amplifier_limit: float  # N·m at the load
-    gear_ratio: float
-    velocity_unit: str
-    rated_torque_mnm: float  # where the dictionary has none
-    lockstep: bool
-    encoder: SimEncoder
-    faults: FaultsConfig
-    cia402_faults: Cia402FaultsConfig = field(default_factory=Cia402FaultsConfig)
-    motor_sign: int = 1
-
-
-# The process values a TPDO can carry or an SDO read, by (index << 8 | subindex), to their place
-# in SimCia402Drive._values; and the struct code of each object a PDO of rtctl's maps (the RPDO's
-# too: one missing sends every RPDO down the generic path, a struct call per entry).
-LIVE: Final = {0x604100: 0, 0x606400: 1, 0x607700: 2, 0x606C00: 3, 0x603F00: 4, 0x606100: 5}
-_CODES: Final = {
-    0x604000: "H",
-    0x607100: "h",
-    0x604100: "H",
-    0x606400: "i",
-    0x607700: "h",
-    0x606C00: "i",
-    0x603F00: "H",
-    0x606100: "b",
-}
-
-
-class _Tpdo:
-    """A TPDO as mapped: its entries packed from the drive's process values by one struct."""
-
-    def __init__(self, cob_id: int, kind: int, entries: tuple[int, ...]) -> None:
-        self.cob_id = cob_id
-        self.kind = kind
-        keys = [entry >> 8 for entry in entries]
-        self.known = all(key in LIVE for key in keys)
-        self.at = tuple(LIVE.get(key, 0) for key in keys)
-        self.entries = entries
-        self._struct = struct.Struct("<" + "".join(_CODES.get(key, "x") for key in keys))
-        # Built once and refilled (the wire hands each receiver its own copy).
-        self.frame = can.Message(arbitration_id=cob_id, data=bytearray(), is_extended_id=False)
-
-    def pack(self, values: tuple[int, ...]) -> bytes:
-        if not self.known:  # an object the drive keeps no live value of: its stored value
-            return pack_entries(self.entries, {k: values[i] for k, i in LIVE.items()})
-        data: bytes = self._struct.pack(*[values[i] for i in self.at])
-        return data
-
-
-class _Rpdo:
-    """The RPDO as mapped: (controlword, target torque) out of it, -1 / 0 where not mapped."""
-
-    def __init__(self, cob_id: int, entries: tuple[int, ...]) -> None:
-        self.cob_id = cob_id
-        self.entries = entries
-        keys = [entry >> 8 for entry in entries]
-        self.known = all(key in _CODES for key in keys) and len(keys) == 2
-        self.at_cw = keys.index(0x604000) if 0x604000 in keys else -1
-        self.at_torque = keys.index(0x607100) if 0x607100 in keys else -1
-        self._struct = struct.Struct("<" + "".join(_CODES.get(key, "x") for key in keys))
-
-    def unpack(self, data: bytes) -> tuple[int, int] | None:
-        if self.known and self.at_cw >= 0 and self.at_torque >= 0:
-            if len(data) != self._struct.size:
-                return None
-            values = self._struct.unpack(data)
-            return values[self.at_cw], values[self.at_torque]
-        by_key = unpack_entries(self.entries, data)
-        if by_key is None:
-            return None
-        return by_key.get(0x604000, -1), signed(by_key.get(0x607100, 0), 16)
 
 
 class SimCia402Drive:
@@ -176,8 +78,8 @@ class SimCia402Drive:
         self._controller_seen: float | None = None  # the consumer watches from the first beat
         self._held: list[tuple[int, bytes]] = []  # delayed TPDOs, sent at the next SYNC
         self._timed_done: set[str] = set()
-        self._rpdo: _Rpdo | None = None
-        self._tpdos: list[_Tpdo] = []
+        self._rpdo: Rpdo | None = None
+        self._tpdos: list[Tpdo] = []
         # Settings the cycle reads, kept from the dictionary (re-read at a reset, updated on
         # each write the rules let through): a dictionary lookup a SYNC would cost more than
         # the rest of the drive's cycle.
@@ -274,8 +176,8 @@ class SimCia402Drive:
         compiled into a struct of its entries."""
         d = self.dictionary
         rpdo = d.pdo(0x1400)
-        self._rpdo = _Rpdo(rpdo[0], rpdo[2]) if rpdo is not None else None
-        self._tpdos = [_Tpdo(*t) for n in range(4) if (t := d.pdo(0x1800 + n)) is not None]
+        self._rpdo = Rpdo(rpdo[0], rpdo[2]) if rpdo is not None else None
+        self._tpdos = [Tpdo(*t) for n in range(4) if (t := d.pdo(0x1800 + n)) is not None]
         self._reload()
 
     def _heartbeat(self, t: float) -> None:

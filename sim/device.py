@@ -74,8 +74,9 @@ def make_encoder(settings: SimulationSettings) -> SimEncoder:
 def make_cia402_drive(
     settings: SimulationSettings, bus: can.BusABC, now: Callable[[], float], sinks: BackendSinks
 ) -> SimCia402Drive:
-    from rtctl.protocol.cia402 import default_eds, load_dictionary
-    from sim.cia402_drive import DriveSimSettings, SimCia402Drive
+    from rtctl.protocol.cia402_eds import default_eds, load_dictionary
+    from sim.cia402_drive import SimCia402Drive
+    from sim.cia402_drive_settings import DriveSimSettings
 
     sim, cia402 = settings.sim, settings.driver.cia402
     eds = sim.cia402.eds or cia402.eds

@@ -322,11 +322,11 @@ def test_the_simulated_drives_fast_pdo_paths_agree_with_its_generic_ones() -> No
     import random
 
     from sim.cia402_dictionary import pack_entries, signed, unpack_entries
-    from sim.cia402_drive import _Rpdo, _Tpdo
+    from sim.cia402_pdos import Rpdo, Tpdo
 
-    rpdo = _Rpdo(0x201, (0x60400010, 0x60710010))
+    rpdo = Rpdo(0x201, (0x60400010, 0x60710010))
     assert rpdo.known  # the fast path is the one taken
-    tpdo = _Tpdo(0x181, 1, (0x60410010, 0x60640020, 0x60770010))
+    tpdo = Tpdo(0x181, 1, (0x60410010, 0x60640020, 0x60770010))
     assert tpdo.known
     rng = random.Random(3)
     for _ in range(500):

@@ -15,7 +15,7 @@ from rtctl.app.run import execute
 from rtctl.config import load_config
 from rtctl.core.hal import BackendSinks
 from rtctl.errors import HardwareError, RtctlError
-from rtctl.protocol.cia402 import default_eds
+from rtctl.protocol.cia402_eds import default_eds
 
 EDS = Path(__file__).parent / "data" / "eds"
 

@@ -14,14 +14,11 @@ Facts from CiA 301 and CiA 402; where the drives differ, the driver reads what t
 
 from __future__ import annotations
 
-import functools
 import struct
 from dataclasses import dataclass
 from enum import IntEnum
-from pathlib import Path
-from typing import Any, Final
+from typing import Final
 
-from rtctl.config.shipped import config_dir
 from rtctl.errors import ProtocolError
 
 # -- services (CiA 301): COB-ID = function code + node id ------------------------------------------
@@ -366,38 +363,3 @@ def interpolation_period(seconds: float) -> tuple[int, int]:
         if abs(value - round(value)) < 1e-6 and 1 <= round(value) <= 255:
             return round(value), index
     raise ProtocolError(f"no interpolation period of whole units for {seconds:g} s")
-
-
-# -- dictionaries (EDS / DCF) ------------------------------------------------------------------
-def default_eds() -> Path:
-    """rtctl's own dictionary for its simulated drive: the standard objects only."""
-    return config_dir() / "cia402" / "rtctl-sim-drive.eds"
-
-
-def load_dictionary(path: str | Path | None, node_id: int | None) -> tuple[Any, int]:
-    """The object dictionary of an EDS or DCF (canopen's), and the node id to use: the one
-    given, or the DCF's own. ProtocolError, one line, for a file that cannot be read or a node
-    id nobody names. Parsed once per file, node id and version of the file in a process
-    (the driver and the simulated drive of a run share it; neither changes it)."""
-    source = Path(path) if path is not None else default_eds()
-    try:
-        stamp = source.stat().st_mtime_ns
-    except OSError as exc:
-        raise ProtocolError(f"cannot read the dictionary {source}: {exc.strerror}") from None
-    return _load(str(source), node_id, stamp)
-
-
-@functools.lru_cache(maxsize=16)
-def _load(source: str, node_id: int | None, stamp: int) -> tuple[Any, int]:
-    import canopen  # late: only bring-up and the simulated drive read dictionaries
-
-    try:
-        od = canopen.import_od(source, node_id)
-    except Exception as exc:  # configparser's, canopen's and the OS's own errors
-        raise ProtocolError(f"cannot read the dictionary {source}: {exc}") from None
-    found = node_id if node_id is not None else od.node_id
-    if not isinstance(found, int) or not 1 <= found <= 127:
-        raise ProtocolError(
-            f"{source}: no node id (an EDS names none: set cia402.node_id, or give a DCF)"
-        )
-    return od, found

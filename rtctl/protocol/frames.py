@@ -10,6 +10,7 @@ from rtctl.config import RunConfig
 from rtctl.config.cia402_settings import Cia402Config
 from rtctl.protocol import cia402 as co
 from rtctl.protocol.busload import pdo_bytes
+from rtctl.protocol.cia402_eds import load_dictionary
 from rtctl.protocol.codec import load_protocol
 
 
@@ -22,7 +23,7 @@ class NamedFrame:
 def cia402_frames(cfg: Cia402Config) -> dict[int, NamedFrame]:
     """The CANopen frames of a CiA 402 run: NMT, SYNC, the drive's EMCY, SDO both ways and
     heartbeat, the controller's heartbeat, and the PDOs as configured."""
-    _, node = co.load_dictionary(cfg.eds, cfg.node_id)
+    _, node = load_dictionary(cfg.eds, cfg.node_id)
     frames = {
         co.NMT_ID: NamedFrame("NMT", 2),
         co.SYNC_ID: NamedFrame("SYNC", 0),
