@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 import yaml
 
-from rtctl.app.identify import IdentifyError, fragment, identify, plan, staircase_plan
+from rtctl.app.identify import IdentifyError, fragment, identify
+from rtctl.app.identify_plan import plan, staircase_plan
 from rtctl.config import load_config
 from rtctl.errors import ConfigError
 from rtctl.offline import identify_fit as fit

@@ -95,7 +95,8 @@ def cmd_sim_rig(args: argparse.Namespace) -> int:
 
 
 def cmd_identify(args: argparse.Namespace) -> int:
-    from rtctl.app.identify import fragment, identify, report
+    from rtctl.app.identify import fragment, identify
+    from rtctl.app.identify_report import report
 
     config = _config_from_args(args)
     out = check_output_file(Path(args.out)) if args.out else None

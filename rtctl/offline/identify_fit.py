@@ -18,7 +18,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,11 +26,6 @@ from typing import Any
 import numpy as np
 from scipy.optimize import least_squares
 
-from rtctl.config import FrictionParams
-from rtctl.config.models import GmsParams
-from rtctl.core.plant import Plant
-from rtctl.core.plant_model import PlantParameters
-from rtctl.friction.models import GmsFriction, LuGreFriction
 from rtctl.telemetry import topics
 from rtctl.telemetry.mcap_columns import json_objects, numeric_columns, read_topic_bytes
 
@@ -47,7 +41,8 @@ class Level:
     seconds: float
 
 
-def _columns(path: Path) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:
+def read_columns(path: Path) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:
+    """An experiment's control columns (t, reference, u, position, status) and its events."""
     raw = read_topic_bytes(path, (topics.CONTROL, topics.EVENTS))
     control = numeric_columns(raw[topics.CONTROL], ("t", "reference", "u", "position", "status"))
     return control, json_objects(raw[topics.EVENTS])
@@ -60,7 +55,7 @@ def staircase_levels(
     settle_s: float,
     rad_per_count: float,
 ) -> list[Level]:
-    c, _ = _columns(path)
+    c, _ = read_columns(path)
     t, u, position = c["t"], c["u"], c["position"]
     counts = np.round(position / rad_per_count).astype(np.int64)
     out = []
@@ -235,7 +230,7 @@ def fit_static(levels: list[Level], damping_per_gain: float, fs: float | None = 
 def breakaway(path: Path, rad_per_count: float, counts: int, travel: float) -> float:
     """The command at the cycle the load had moved `travel` (and at least `counts` counts)
     from where it started: past presliding, which gives way gradually, into sliding."""
-    c, _ = _columns(path)
+    c, _ = read_columns(path)
     moved = np.abs(c["position"] - c["position"][0])
     beyond = np.flatnonzero(moved >= max(travel, counts * rad_per_count))
     if beyond.size == 0:
@@ -256,7 +251,7 @@ class Presliding:
 def presliding(
     path: Path, frequency_hz: float, amplitude: float, inertia: float, rad_per_count: float
 ) -> Presliding:
-    c, _ = _columns(path)
+    c, _ = read_columns(path)
     t, x = c["t"], c["position"]
     keep = t >= 1.0 / frequency_hz  # past the first period
     t, x = t[keep], x[keep] - np.mean(x[keep])
@@ -313,130 +308,3 @@ def lugre_passive(sigma1: float, sigma2: float, fs: float, fc: float) -> bool:
     if fs <= fc:
         return True
     return sigma1 < 4.0 * sigma2 * fc / (fs - fc)
-
-
-@dataclass(frozen=True)
-class BreakawayFit:
-    fs: float
-    vs: float
-    stiffness: float  # the contact's: LuGre's σ0, or each GMS element's k
-    samples: int
-
-
-def fit_breakaway(
-    path: Path,
-    rad_per_count: float,
-    fc: float,
-    sigma2: float,
-    plant: PlantParameters,
-    gms: GmsParams | None = None,
-    start_share: float = 0.9,
-    travel_counts: int = 12,
-    substeps: int = 2,
-) -> BreakawayFit:
-    """Fs, vs and the contact's stiffness from one breakaway ramp by simulation: the plant
-    with a LuGre contact (Fc and σ2 held from the staircase, σ1 by the damping choice), or
-    with `gms` a GMS contact of those elements (their damping, attraction and fractions
-    kept, their stiffness fitted), driven by the recorded command, from `start_share`·Fc
-    until the load has moved `travel_counts`.
-
-    Where the staircase cannot hold the slow levels (a coarse encoder), this is what pins
-    Fs down: a slow ramp breaks a LuGre contact away below Fs (it creeps under a sub-Fs
-    force), by an amount that depends on Fs, vs and σ0 together, and the trajectory after
-    it spans many counts even on a coarse encoder.
-
-    What is fitted is the time of each count's first edge, against the time the simulated
-    position crosses that count's boundary (interpolated between cycles). A count edge is
-    the one exact fact a coarse encoder gives, to the cycle; the count itself is a staircase
-    of the parameters, flat almost everywhere, which leaves a least-squares fit of counts
-    stuck where it starts (vs 70 % off at 4 096 counts, where edge times land within 11 %).
-    Where in its first count the load started is unknown, so it is fitted too."""
-    c, _ = _columns(path)
-    x = c["position"] - c["position"][0]
-    u = c["u"]
-    sign = 1.0 if np.max(x) >= -np.min(x) else -1.0  # the ramp's direction, mirrored to +
-    counts, u = np.round(sign * x / rad_per_count), sign * u
-    beyond = np.flatnonzero(counts >= travel_counts)
-    end = int(beyond[0]) + 1 if beyond.size else x.size
-    loaded = np.flatnonzero(u[:end] > start_share * fc)
-    if loaded.size < 10:
-        raise ValueError(f"{path.name}: the ramp never reached {start_share:g}·Fc")
-    start = int(loaded[0])
-    u, counts = u[start:end], counts[start:end] - counts[start]
-    edges = [n for n in range(1, travel_counts + 1) if np.any(counts >= n)]
-    if len(edges) < 4:
-        raise ValueError(f"{path.name}: the load moved {len(edges)} count(s); 4 are needed")
-    edge_times = np.array([np.flatnonzero(counts >= n)[0] for n in edges], dtype=float)
-    levels = np.array(edges, dtype=float) - 0.5  # the encoder rounds: boundaries mid-count
-    period = float(c["t"][1] - c["t"][0])
-    inertia = plant.inertia / plant.input_gain
-    horizon = u.size + 400  # a too-slow candidate still gets a finite residual
-    last_level = levels[-1]
-
-    def contact(fs: float, vs: float, stiffness: float) -> LuGreFriction | GmsFriction:
-        if gms is not None:
-            params = FrictionParams(
-                fs=fs,
-                fc=fc,
-                vs=vs,
-                sigma2=sigma2,
-                gms=dataclasses.replace(gms, stiffness=stiffness),
-            )
-            elements = GmsFriction(params)
-            # from rest under the force held so far: every element stuck, sharing it
-            elements.z = [u[0] / (stiffness * len(elements.z))] * len(elements.z)
-            return elements
-        bristles = LuGreFriction(
-            FrictionParams(
-                fs=fs,
-                fc=fc,
-                vs=vs,
-                sigma0=stiffness,
-                sigma1=lugre_damping(stiffness, inertia),
-                sigma2=sigma2,
-            )
-        )
-        bristles.z = u[0] / stiffness  # the bristles as the force held so far left them
-        return bristles
-
-    def counts_travelled(params: np.ndarray) -> np.ndarray:
-        fs, vs, log_stiffness, offset = params
-        model = contact(fs, vs, 10.0**log_stiffness)
-        sim = Plant(plant, model)  # at rest, the contact as `contact` set it
-        out = np.empty(horizon)
-        out[0] = 0.0
-        last = u.size - 1
-        past_last = (last_level + 1.0 - offset) * rad_per_count
-        k = 1
-        while k < horizon:
-            sim.advance(float(u[min(k - 1, last)]), period, substeps)
-            out[k] = sim.position
-            k += 1
-            if sim.position > past_last:  # every boundary crossed: the rest cannot matter
-                break
-        travelled: np.ndarray = out[:k] / rad_per_count + offset
-        return travelled
-
-    def residual(params: np.ndarray) -> np.ndarray:
-        travelled = np.maximum.accumulate(counts_travelled(params))  # first crossings
-        k = np.searchsorted(travelled, levels, side="left")
-        crossed = k < travelled.size
-        kk = np.clip(k, 1, travelled.size - 1)
-        before, after = travelled[kk - 1], travelled[kk]
-        step = np.where(after > before, after - before, 1.0)
-        when = np.where(k == 0, 0.0, kk - 1 + (levels - before) / step)
-        # never crossed: past the horizon, by how far short it stayed
-        when = np.where(crossed, when, horizon + 100.0 * (levels - travelled[-1]))
-        miss: np.ndarray = (when - edge_times) * period
-        return miss
-
-    fastest = max(10.0 * fc, 1.0)
-    stiff = 3.0 if gms is None else 1.5  # log10: LuGre's σ0 ~1000, a GMS element's k ~30
-    result = least_squares(
-        residual,
-        np.array([1.2 * fc, 0.01, stiff, 0.0]),
-        bounds=([fc, 1e-4, stiff - 2.0, -0.5], [fastest, 1.0, stiff + 3.0, 0.5]),
-        x_scale=[0.05, 0.005, 0.3, 0.2],
-    )
-    fs, vs, log_stiffness, _ = result.x
-    return BreakawayFit(float(fs), float(vs), float(10.0**log_stiffness), int(u.size))

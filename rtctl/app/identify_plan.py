@@ -1,0 +1,167 @@
+"""The experiments of `rtctl identify`, planned from the config and checked against the safety
+section before anything moves (a level beyond safety.max_velocity, a staircase that leaves
+safety.position_window, a plan longer than identify.max_total_s):
+
+1. staircase: the PI (identify.kp, identify.ki) holds log-spaced velocity levels from
+   identify.v_min to identify.v_max, alternating direction so the travel stays near the
+   start; each level's dwell is settle_s plus the longer of min_dwell_s and the time
+   counts_per_level counts take at that speed (a coarse encoder waits longer at low speed);
+2. breakaway: a command ramp from rest each way (rtctl.core.excitations:CommandRamp);
+3. presliding: a command sine below Fc (rtctl.core.excitations:CommandSine), planned once Fc
+   is known.
+
+Each is an ordinary run's config: the observer off, no CAN frames or live view.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from rtctl.config import RunConfig
+from rtctl.config.loading import build_config
+from rtctl.config.schema import set_dotted, to_plain
+from rtctl.errors import ConfigError
+
+# What every experiment sets: the observer off (it is what is being identified), no CAN
+# frames or live view, the MCAP where the experiment puts it.
+EXPERIMENT: dict[str, Any] = {
+    "observer.kind": "none",
+    "log.can_frames": False,
+    "log.rerun": "off",
+    "log.out": None,
+}
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    config: RunConfig
+    seconds: float
+
+
+def derive(base: RunConfig, sets: dict[str, Any]) -> RunConfig:
+    plain = to_plain(base)
+    plain["schedule"] = []
+    for key, value in sets.items():
+        set_dotted(plain, key, value)
+    return build_config(plain)
+
+
+def staircase_plan(config: RunConfig) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    ident = config.identify
+    q = 2.0 * math.pi / config.encoder.counts_per_rev
+    n = ident.levels
+    ratio = (ident.v_max / ident.v_min) ** (1.0 / (n - 1))
+    speeds = [ident.v_min * ratio**i for i in range(n)]
+    levels: list[float] = []
+    dwell: list[float] = []
+    for v in speeds:
+        hold = ident.settle_s + max(ident.min_dwell_s, ident.counts_per_level * q / v)
+        for sign in (1.0, -1.0):
+            levels.append(sign * v)
+            dwell.append(hold)
+    return tuple(levels), tuple(dwell)
+
+
+def plan(config: RunConfig) -> list[Experiment]:
+    """The experiments, checked against the limits; a ConfigError before anything moves."""
+    ident = config.identify
+    safety = config.safety
+    if ident.v_min >= ident.v_max:
+        raise ConfigError("identify.v_min", f"below identify.v_max = {ident.v_max:g}", ident.v_min)
+    if ident.v_max >= safety.max_velocity:
+        raise ConfigError(
+            "identify.v_max",
+            f"a staircase inside safety.max_velocity (< {safety.max_velocity:g} rad/s)",
+            ident.v_max,
+        )
+    if ident.ramp_stop_velocity >= safety.max_velocity:
+        raise ConfigError(
+            "identify.ramp_stop_velocity",
+            f"below safety.max_velocity = {safety.max_velocity:g} rad/s",
+            ident.ramp_stop_velocity,
+        )
+    levels, dwell = staircase_plan(config)
+    if safety.position_window is not None:
+        lo, hi = safety.position_window
+        reach = max(abs(v) * d for v, d in zip(levels, dwell, strict=True))
+        if reach >= min(-lo, hi):
+            raise ConfigError(
+                "identify.v_max",
+                f"a staircase whose longest level ({reach:.3g} rad) stays inside "
+                f"safety.position_window",
+                ident.v_max,
+            )
+    stair_s = sum(dwell)
+    stair = derive(
+        config,
+        {
+            **EXPERIMENT,
+            "duration_s": stair_s,
+            "reference.kind": "levels",
+            "reference.levels": list(levels),
+            "reference.dwell_s": list(dwell),
+            "controller.kind": "pi",
+            "controller.kp": ident.kp,
+            "controller.ki": ident.ki,
+            "controller.params": {},
+        },
+    )
+    ramp_s = 2.0 + config.observer.model.fs * 3.0 / ident.ramp_rate  # to 3x the config's Fs
+    experiments = [Experiment("staircase", stair, stair_s)]
+    for name, direction in (("breakaway+", 1.0), ("breakaway-", -1.0)):
+        experiments.append(
+            Experiment(
+                name,
+                derive(
+                    config,
+                    {
+                        **EXPERIMENT,
+                        "duration_s": ramp_s,
+                        "reference.kind": "constant",
+                        "reference.value": 0.0,
+                        "controller.kind": "rtctl.core.excitations:CommandRamp",
+                        "controller.params": {
+                            "rate": ident.ramp_rate,
+                            "direction": direction,
+                            "stop_velocity": ident.ramp_stop_velocity,
+                            "hold_s": 0.5,
+                        },
+                    },
+                ),
+                ramp_s,
+            )
+        )
+    total = sum(e.seconds for e in experiments) + ident.sine_duration_s
+    if total > ident.max_total_s:
+        raise ConfigError(
+            "identify.max_total_s",
+            f"at least the plan's {total:.0f} s (or fewer levels, a higher v_min, "
+            "fewer counts_per_level)",
+            ident.max_total_s,
+        )
+    return experiments
+
+
+def presliding_experiment(config: RunConfig, fc: float) -> Experiment:
+    ident = config.identify
+    return Experiment(
+        "presliding",
+        derive(
+            config,
+            {
+                **EXPERIMENT,
+                "duration_s": ident.sine_duration_s,
+                "reference.kind": "constant",
+                "reference.value": 0.0,
+                "controller.kind": "rtctl.core.excitations:CommandSine",
+                "controller.params": {
+                    "amplitude": ident.sine_share * fc,
+                    "frequency_hz": ident.sine_frequency_hz,
+                },
+            },
+        ),
+        ident.sine_duration_s,
+    )

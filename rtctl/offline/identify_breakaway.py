@@ -1,0 +1,173 @@
+"""Fs, vs and the contact's stiffness from a breakaway ramp, by simulation: what pins Fs down
+where the staircase cannot hold the slow levels (a coarse encoder).
+
+A slow ramp breaks a LuGre contact away below Fs (it creeps under a sub-Fs force), by an
+amount that depends on Fs, vs and σ0 together, and the trajectory after it spans many counts
+even on a coarse encoder. What is fitted is the time of each count's first edge, against the
+time the simulated position crosses that count's boundary (interpolated between cycles). A
+count edge is the one exact fact a coarse encoder gives, to the cycle; the count itself is a
+staircase of the parameters, flat almost everywhere, which leaves a least-squares fit of
+counts stuck where it starts (vs 70 % off at 4 096 counts, where edge times land within 11 %).
+Where in its first count the load started is unknown, so it is fitted too.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from rtctl.config import FrictionParams
+from rtctl.config.models import GmsParams
+from rtctl.core.plant import Plant
+from rtctl.core.plant_model import PlantParameters
+from rtctl.friction.models import GmsFriction, LuGreFriction
+from rtctl.offline.identify_fit import lugre_damping, read_columns
+
+
+@dataclass(frozen=True)
+class BreakawayFit:
+    fs: float
+    vs: float
+    stiffness: float  # the contact's: LuGre's σ0, or each GMS element's k
+    samples: int
+
+
+@dataclass(frozen=True)
+class BreakawayTrace:
+    """One ramp as the fit sees it, mirrored to positive: the command from where it first
+    exceeded start_share·Fc until the load had moved travel_counts, and the cycle of each
+    count's first edge."""
+
+    u: np.ndarray
+    edge_times: np.ndarray  # in cycles from the start
+    levels: np.ndarray  # the count boundaries crossed (the encoder rounds: mid-count)
+    period: float
+
+    @classmethod
+    def load(
+        cls, path: Path, rad_per_count: float, fc: float, start_share: float, travel_counts: int
+    ) -> BreakawayTrace:
+        c, _ = read_columns(path)
+        x = c["position"] - c["position"][0]
+        sign = 1.0 if np.max(x) >= -np.min(x) else -1.0  # the ramp's direction
+        counts, u = np.round(sign * x / rad_per_count), sign * c["u"]
+        beyond = np.flatnonzero(counts >= travel_counts)
+        end = int(beyond[0]) + 1 if beyond.size else x.size
+        loaded = np.flatnonzero(u[:end] > start_share * fc)
+        if loaded.size < 10:
+            raise ValueError(f"{path.name}: the ramp never reached {start_share:g}·Fc")
+        start = int(loaded[0])
+        u, counts = u[start:end], counts[start:end] - counts[start]
+        edges = [n for n in range(1, travel_counts + 1) if np.any(counts >= n)]
+        if len(edges) < 4:
+            raise ValueError(f"{path.name}: the load moved {len(edges)} count(s); 4 are needed")
+        edge_times = np.array([np.flatnonzero(counts >= n)[0] for n in edges], dtype=float)
+        levels = np.array(edges, dtype=float) - 0.5
+        return cls(u, edge_times, levels, float(c["t"][1] - c["t"][0]))
+
+
+class BreakawaySimulator:
+    """The plant with the contact being identified (LuGre: Fc and σ2 held, σ1 by the damping
+    choice; GMS: the given elements' damping, attraction and fractions kept), driven by the
+    recorded command; `residual` is each edge's time missed, in seconds."""
+
+    def __init__(
+        self,
+        trace: BreakawayTrace,
+        rad_per_count: float,
+        fc: float,
+        sigma2: float,
+        plant: PlantParameters,
+        gms: GmsParams | None,
+        substeps: int,
+    ) -> None:
+        self.trace, self.q, self.fc, self.sigma2 = trace, rad_per_count, fc, sigma2
+        self.plant, self.gms, self.substeps = plant, gms, substeps
+        self.inertia = plant.inertia / plant.input_gain
+        self.horizon = trace.u.size + 400  # a too-slow candidate still gets a finite residual
+
+    def contact(self, fs: float, vs: float, stiffness: float) -> LuGreFriction | GmsFriction:
+        held = float(self.trace.u[0])  # the force held so far, on a contact at rest
+        if self.gms is not None:
+            gms = dataclasses.replace(self.gms, stiffness=stiffness)
+            params = FrictionParams(fs=fs, fc=self.fc, vs=vs, sigma2=self.sigma2, gms=gms)
+            elements = GmsFriction(params)
+            elements.z = [held / (stiffness * len(elements.z))] * len(elements.z)  # all stuck
+            return elements
+        sigma1 = lugre_damping(stiffness, self.inertia)
+        bristles = LuGreFriction(
+            FrictionParams(
+                fs=fs, fc=self.fc, vs=vs, sigma0=stiffness, sigma1=sigma1, sigma2=self.sigma2
+            )
+        )
+        bristles.z = held / stiffness
+        return bristles
+
+    def travelled(self, params: np.ndarray) -> np.ndarray:
+        """The simulated position in counts, cycle by cycle, until every boundary is crossed."""
+        fs, vs, log_stiffness, offset = params
+        sim = Plant(self.plant, self.contact(fs, vs, 10.0**log_stiffness))
+        u, period, substeps = self.trace.u, self.trace.period, self.substeps
+        out = np.empty(self.horizon)
+        out[0] = 0.0
+        last = u.size - 1
+        past_last = (self.trace.levels[-1] + 1.0 - offset) * self.q
+        k = 1
+        while k < self.horizon:
+            sim.advance(float(u[min(k - 1, last)]), period, substeps)
+            out[k] = sim.position
+            k += 1
+            if sim.position > past_last:  # every boundary crossed: the rest cannot matter
+                break
+        travelled: np.ndarray = out[:k] / self.q + offset
+        return travelled
+
+    def residual(self, params: np.ndarray) -> np.ndarray:
+        levels, horizon = self.trace.levels, self.horizon
+        travelled = np.maximum.accumulate(self.travelled(params))  # first crossings
+        k = np.searchsorted(travelled, levels, side="left")
+        crossed = k < travelled.size
+        kk = np.clip(k, 1, travelled.size - 1)
+        before, after = travelled[kk - 1], travelled[kk]
+        step = np.where(after > before, after - before, 1.0)
+        when = np.where(k == 0, 0.0, kk - 1 + (levels - before) / step)
+        # never crossed: past the horizon, by how far short it stayed
+        when = np.where(crossed, when, horizon + 100.0 * (levels - travelled[-1]))
+        miss: np.ndarray = (when - self.trace.edge_times) * self.trace.period
+        return miss
+
+
+def fit_breakaway(
+    path: Path,
+    rad_per_count: float,
+    fc: float,
+    sigma2: float,
+    plant: PlantParameters,
+    gms: GmsParams | None = None,
+    start_share: float = 0.9,
+    travel_counts: int = 12,
+    substeps: int = 2,
+) -> BreakawayFit:
+    """Fs, vs and the contact's stiffness from one breakaway ramp by simulation: the plant
+    with a LuGre contact (Fc and σ2 held from the staircase, σ1 by the damping choice), or
+    with `gms` a GMS contact of those elements (their damping, attraction and fractions
+    kept, their stiffness fitted), driven by the recorded command, from `start_share`·Fc
+    until the load has moved `travel_counts`.
+
+    (The method: this module's docstring.)"""
+    trace = BreakawayTrace.load(path, rad_per_count, fc, start_share, travel_counts)
+    sim = BreakawaySimulator(trace, rad_per_count, fc, sigma2, plant, gms, substeps)
+    fastest = max(10.0 * fc, 1.0)
+    stiff = 3.0 if gms is None else 1.5  # log10: LuGre's σ0 ~1000, a GMS element's k ~30
+    result = least_squares(
+        sim.residual,
+        np.array([1.2 * fc, 0.01, stiff, 0.0]),
+        bounds=([fc, 1e-4, stiff - 2.0, -0.5], [fastest, 1.0, stiff + 3.0, 0.5]),
+        x_scale=[0.05, 0.005, 0.3, 0.2],
+    )
+    fs, vs, log_stiffness, _ = result.x
+    return BreakawayFit(float(fs), float(vs), float(10.0**log_stiffness), int(trace.u.size))
