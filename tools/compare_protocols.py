@@ -25,6 +25,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
@@ -43,18 +45,18 @@ SETTLED_S = 1.0
 
 def _max_after(mcap: str, t0: float) -> float:
     from rtctl.telemetry import topics
-    from rtctl.telemetry.mcap_format import read_topic
+    from rtctl.telemetry.mcap_columns import numeric_columns, read_topic_bytes
 
+    raw = read_topic_bytes(mcap, (topics.CONTROL, topics.PLANT), t0)
+    control = numeric_columns(raw[topics.CONTROL], ("t", "reference"))
+    plant = numeric_columns(raw[topics.PLANT], ("t", "velocity"))
     # the plant's row of a SYNC and the control row of its cycle share the lockstep time
-    truth = {float(r["t"]): float(r["velocity"]) for r in read_topic(mcap, topics.PLANT)}
-    return max(
-        (
-            abs(float(r["reference"]) - truth[float(r["t"])])
-            for r in read_topic(mcap, topics.CONTROL)
-            if float(r["t"]) >= t0 and float(r["t"]) in truth
-        ),
-        default=math.nan,
-    )
+    at = np.searchsorted(plant["t"], control["t"])
+    ok = (at < plant["t"].size) & (plant["t"][np.minimum(at, plant["t"].size - 1)] == control["t"])
+    if not ok.any():
+        return math.nan
+    error = control["reference"][ok] - plant["velocity"][at[ok]]
+    return float(np.max(np.abs(error)))
 
 
 def _geomean(values: list[float]) -> float:
