@@ -153,6 +153,10 @@ def test_a_coarse_encoder_takes_fs_from_the_breakaway_trajectories(tmp_path: Pat
     assert "breakaway trajectories" in result.notes["fs"]
     assert "breakaway trajectories" in result.notes["sigma0"]
     assert result.presliding.counts_peak_to_peak == 0  # inside one count: σ0 not from it
+    assert result.decision is not None and result.decision.determined
+    for name in ("fs", "vs", "fc", "sigma2"):  # the 95 % intervals say how sure: truth inside
+        lo, hi = s.interval[name]
+        assert lo <= truth[name] <= hi, (name, lo, hi)
 
 
 def test_a_coarse_encoder_identifies_a_gms_contact_from_its_breakaway_edges(

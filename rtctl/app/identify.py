@@ -19,8 +19,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
+from rtctl.app.identify_evidence import breakaway_evidence, breakaway_fits, staircase_evidence
 from rtctl.app.identify_plan import Experiment, plan, presliding_experiment
 from rtctl.app.run import RunResult, execute
 from rtctl.config import RunConfig
@@ -29,8 +31,8 @@ from rtctl.config.schema import to_plain
 from rtctl.core.plant_model import plant_parameters
 from rtctl.errors import ConfigError, RtctlError
 from rtctl.offline import identify_fit as fit
-from rtctl.offline.identify_breakaway import BreakawayFit, fit_breakaway
-from rtctl.offline.identify_decide import PathChoice, choose_static_path
+from rtctl.offline.identify_breakaway import BreakawayFit
+from rtctl.offline.identify_decide import Decision, choose_static_path, decide
 from rtctl.offline.identify_decide import resolved as resolved_level
 
 MODELS = ("stribeck", "lugre", "gms")
@@ -55,6 +57,7 @@ class Identified:
     damping_per_gain: float = 0.0
     rig_seconds: float = 0.0
     wall_seconds: float = 0.0
+    decision: Decision | None = None  # which path, what each predicted, what was rejected
 
 
 def _run(exp: Experiment, folder: Path, say: Callable[[str], None]) -> tuple[Path, RunResult]:
@@ -103,46 +106,21 @@ def _observe(
     return Observations(levels, breakaway, files, done)
 
 
-def _from_breakaway(
-    config: RunConfig,
-    model: str,
+def _decided_static(
     obs: Observations,
     static: fit.StaticFit,
-    choice: PathChoice,
-) -> tuple[fit.StaticFit, BreakawayFit, str]:
-    """Fs, vs and the contact's stiffness from the breakaway trajectories, simulated with the
-    contact being identified (a GMS contact's presliding can span counts, so its first count
-    is no breakaway); the rest refitted with Fs held. A GMS contact has equal elements, as
-    the fragment writes them (fractions are not identified)."""
-    q = 2.0 * math.pi / config.encoder.counts_per_rev
-    plant = plant_parameters(config.plant)
-    damping_per_gain = plant.damping / plant.input_gain
-    gms = dataclasses.replace(config.observer.model.gms, fractions=None) if model == "gms" else None
-    fits = [
-        fit_breakaway(obs.files[name], q, static.fc, static.sigma2, plant, gms)
-        for name in obs.breakaway
-    ]
-    trajectory = BreakawayFit(
-        sum(f.fs for f in fits) / len(fits),
-        sum(f.vs for f in fits) / len(fits),
-        sum(f.stiffness for f in fits) / len(fits),
-        fits[0].samples,
-    )
-    spread = {
-        name: (min(values), max(values)) if max(values) > min(values) else NO_INTERVAL
-        for name, values in (("fs", [f.fs for f in fits]), ("vs", [f.vs for f in fits]))
-    }
-    note = (
-        f"from the breakaway trajectories, simulated ({choice.reason}); the interval is the "
-        "two directions' spread (nan where they agree exactly: a fit to edge times of whole "
-        "counts)"
-    )
-    resolved = [lv for lv in obs.levels if resolved_level(lv, q)]
-    refitted = fit.fit_static(resolved, damping_per_gain, fs=trajectory.fs)
-    refitted = dataclasses.replace(
-        refitted, vs=trajectory.vs, interval={**refitted.interval, **spread}
-    )
-    return refitted, trajectory, note
+    decision: Decision,
+    damping_per_gain: float,
+    q: float,
+) -> fit.StaticFit:
+    """The static curve as written: the staircase's, or with the ramps' Fs and vs the rest
+    refitted with Fs held (on the levels resolved on counts); Fs and vs with the decision's
+    intervals, which carry the disagreement between paths."""
+    if decision.path == "breakaway":
+        held_levels = [lv for lv in obs.levels if resolved_level(lv, q)]
+        static = fit.fit_static(held_levels, damping_per_gain, fs=decision.fs)
+        static = dataclasses.replace(static, vs=decision.vs)
+    return dataclasses.replace(static, interval={**static.interval, **decision.interval})
 
 
 def _per_direction(levels: list[fit.Level], damping_per_gain: float) -> dict[str, fit.StaticFit]:
@@ -161,28 +139,32 @@ def _per_direction(levels: list[fit.Level], damping_per_gain: float) -> dict[str
     return out
 
 
-def _stiffness_from_trajectory(
+def _stiffness_from_ramps(
     model: str,
     pre: fit.Presliding,
-    trajectory: BreakawayFit,
+    ramps: dict[str, BreakawayFit],
     inertia: float,
     written: dict[str, Any],
     notes: dict[str, str],
 ) -> None:
-    """Where the presliding sine stayed inside one count, the breakaway trajectories' contact
-    stiffness is written (the sine bounds it only from below)."""
-    if pre.determined or pre.counts_peak_to_peak != 0:
+    """Where the presliding sine did not determine the stiffness (under three counts), the
+    breakaway trajectories' contact stiffness is written (the sine bounds it from below)."""
+    if pre.determined or not ramps:
         return
+    stiffness = float(np.mean([r.stiffness for r in ramps.values()]))
+    lo = min(r.interval["stiffness"][0] for r in ramps.values())
+    hi = max(r.interval["stiffness"][1] for r in ramps.values())
     inside = (
-        "from the breakaway trajectories, simulated: the presliding sine stayed inside one "
-        f"count (it bounds the stiffness only from below, at {pre.interval[0]:.4g})"
+        f"from the breakaway trajectories, simulated, 95 % [{lo:.4g}, {hi:.4g}]: the presliding "
+        f"sine moved {pre.counts_peak_to_peak} count(s) (it bounds the stiffness from below, "
+        f"at {pre.interval[0]:.4g})"
     )
     if model == "lugre":
-        written["sigma0"] = trajectory.stiffness
-        written["sigma1"] = fit.lugre_damping(trajectory.stiffness, inertia)
+        written["sigma0"] = stiffness
+        written["sigma1"] = fit.lugre_damping(stiffness, inertia)
         notes["sigma0"] = inside
     elif model == "gms":
-        written["gms"] = {**written["gms"], "stiffness": trajectory.stiffness}
+        written["gms"] = {**written["gms"], "stiffness": stiffness}
         notes["gms.stiffness"] = inside + " (each element's)"
 
 
@@ -205,11 +187,14 @@ def identify(
     inertia = plant.inertia / plant.input_gain  # in command units per rad/s²
     obs = _observe(config, experiments, folder, say)
     static = fit.fit_static(obs.levels, damping_per_gain)
-    choice = choose_static_path(fit.sliding(obs.levels, damping_per_gain), static, obs.breakaway, q)
-    trajectory = None
-    fs_note = "fitted to the staircase"
-    if choice.path == "breakaway":
-        static, trajectory, fs_note = _from_breakaway(config, model, obs, static, choice)
+    sliding = fit.sliding(obs.levels, damping_per_gain)
+    preferred = choose_static_path(sliding, static, obs.breakaway, q)
+    ramps = breakaway_fits(config, model, obs.files, obs.breakaway, static)
+    paths = {"staircase": staircase_evidence(config, model, obs.files, static, ramps)}
+    if ramps:
+        paths["breakaway"] = breakaway_evidence(config, static, sliding, damping_per_gain, ramps)
+    decision = decide(preferred, paths)
+    static = _decided_static(obs, static, decision, damping_per_gain, q)
     pre_exp = presliding_experiment(config, static.fc)
     pre_path, _ = _run(pre_exp, folder, say)
     obs.done.append({"name": "presliding", "file": str(pre_path)})
@@ -218,10 +203,15 @@ def identify(
         pre_path, ident.sine_frequency_hz, ident.sine_share * static.fc, inertia, q
     )
     written, notes = _written(config, model, static, pre, inertia, q)
-    notes["fs"] = fs_note
-    if trajectory is not None:
-        notes["vs"] = "from the breakaway trajectories, simulated (as fs)"
-        _stiffness_from_trajectory(model, pre, trajectory, inertia, written, notes)
+    how = (
+        "fitted to the staircase"
+        if decision.path == "staircase"
+        else f"from the breakaway trajectories, simulated ({preferred.reason})"
+    )
+    if not decision.determined:
+        how = "NOT DETERMINED (the experiments contradict each other); written: " + how
+    notes["fs"] = notes["vs"] = how
+    _stiffness_from_ramps(model, pre, ramps, inertia, written, notes)
     return Identified(
         model,
         static,
@@ -235,6 +225,7 @@ def identify(
         damping_per_gain,
         total,
         time.perf_counter() - wall0,
+        decision,
     )
 
 
@@ -299,6 +290,9 @@ def fragment(config: RunConfig, result: Identified) -> str:
         if name not in fit.NAMES:
             lines.append(f"#   {name}: {note}")
     lines.append(f"# hold-out rms of the static curve: {s.holdout_rms:.3g} (command units)")
+    if result.decision is not None:
+        lines.append(f"# Fs and vs: the {result.decision.path} path; the evidence:")
+        lines.extend(f"#   {finding}" for finding in result.decision.findings)
     if result.model == "stribeck":
         lines.append("# a static model: written for reference; no dynamic observer uses it")
     return "\n".join(lines) + "\n" + body

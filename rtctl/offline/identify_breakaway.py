@@ -14,8 +14,10 @@ Where in its first count the load started is unknown, so it is fitted too.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -25,7 +27,12 @@ from rtctl.config.models import GmsParams
 from rtctl.core.plant import Plant
 from rtctl.core.plant_model import PlantParameters
 from rtctl.friction.models import GmsFriction, LuGreFriction
-from rtctl.offline.identify_fit import lugre_damping, read_columns
+from rtctl.offline.identify_fit import Z95, lugre_damping, read_columns
+
+DAMPING_RATIO = 0.25  # the bristles' damping ratio the written σ1 assumes (identify_fit)
+# A contact's bristle damping ratio is not seen by these experiments; LuGre contacts run from
+# lightly damped to critically damped (the ratios a validation draws its truths from too).
+PROFILE_DAMPING_RATIOS = (0.1, 1.0)
 
 
 @dataclass(frozen=True)
@@ -34,6 +41,9 @@ class BreakawayFit:
     vs: float
     stiffness: float  # the contact's: LuGre's σ0, or each GMS element's k
     samples: int
+    # 95 %, from the edge times' Jacobian, their scatter floored at a cycle's quantisation
+    interval: dict[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
+    rms: float = math.nan  # the edges' times missed, s
 
 
 @dataclass(frozen=True)
@@ -84,8 +94,10 @@ class BreakawaySimulator:
         plant: PlantParameters,
         gms: GmsParams | None,
         substeps: int,
+        zeta: float = DAMPING_RATIO,
     ) -> None:
         self.trace, self.q, self.fc, self.sigma2 = trace, rad_per_count, fc, sigma2
+        self.zeta = zeta
         self.plant, self.gms, self.substeps = plant, gms, substeps
         self.inertia = plant.inertia / plant.input_gain
         self.horizon = trace.u.size + 400  # a too-slow candidate still gets a finite residual
@@ -98,7 +110,7 @@ class BreakawaySimulator:
             elements = GmsFriction(params)
             elements.z = [held / (stiffness * len(elements.z))] * len(elements.z)  # all stuck
             return elements
-        sigma1 = lugre_damping(stiffness, self.inertia)
+        sigma1 = lugre_damping(stiffness, self.inertia, self.zeta)
         bristles = LuGreFriction(
             FrictionParams(
                 fs=fs, fc=self.fc, vs=vs, sigma0=stiffness, sigma1=sigma1, sigma2=self.sigma2
@@ -170,4 +182,81 @@ def fit_breakaway(
         x_scale=[0.05, 0.005, 0.3, 0.2],
     )
     fs, vs, log_stiffness, _ = result.x
-    return BreakawayFit(float(fs), float(vs), float(10.0**log_stiffness), int(trace.u.size))
+    sd, rms = _edge_spread(result, trace)
+    values = {"fs": [fs], "vs": [vs], "stiffness": [log_stiffness]}
+    if gms is None:
+        # σ1 is chosen, not identified: the fit is repeated at the ends of the bristles'
+        # plausible damping ratios, from where it converged, and the intervals cover them.
+        for zeta in PROFILE_DAMPING_RATIOS:
+            sim.zeta = zeta
+            again = least_squares(
+                sim.residual,
+                result.x,
+                bounds=([fc, 1e-4, stiff - 2.0, -0.5], [fastest, 1.0, stiff + 3.0, 0.5]),
+                x_scale=[0.05, 0.005, 0.3, 0.2],
+            )
+            for name, value in zip(("fs", "vs", "stiffness"), again.x, strict=False):
+                values[name].append(value)
+    interval = {}
+    for k, name in enumerate(("fs", "vs", "stiffness")):
+        lo = min(values[name]) - Z95 * sd[k]
+        hi = max(values[name]) + Z95 * sd[k]
+        interval[name] = (float(lo), float(hi)) if name != "stiffness" else (10.0**lo, 10.0**hi)
+    return BreakawayFit(
+        float(fs), float(vs), float(10.0**log_stiffness), int(trace.u.size), interval, rms
+    )
+
+
+def _edge_spread(result: Any, trace: BreakawayTrace) -> tuple[np.ndarray, float]:
+    """The fit's standard deviations from its Jacobian, the edge times' scatter taken as at
+    least a cycle's quantisation (period/√12): a fit that threads every edge exactly knows
+    the edges only to the cycle they were seen in, not better."""
+    n = result.x.size
+    edges = trace.edge_times.size
+    rms = float(np.sqrt(np.mean(result.fun**2)))
+    scatter2 = max(float(result.fun @ result.fun) / max(1, edges - n), trace.period**2 / 12.0)
+    try:
+        cov = np.linalg.inv(result.jac.T @ result.jac) * scatter2
+        sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    except np.linalg.LinAlgError:
+        sd = np.full(n, math.inf)
+    return sd, rms
+
+
+def predict_breakaway(
+    path: Path,
+    rad_per_count: float,
+    fc: float,
+    sigma2: float,
+    plant: PlantParameters,
+    fs: float,
+    vs: float,
+    stiffness: float,
+    gms: GmsParams | None = None,
+    start_share: float = 0.9,
+    travel_counts: int = 12,
+    substeps: int = 2,
+) -> float:
+    """How well a given contact predicts a ramp's edges: the rms of the edge times missed
+    (s), with only where the load started in its first count fitted. Another path's Fs and vs
+    tested against the breakaway experiments."""
+    trace = BreakawayTrace.load(path, rad_per_count, fc, start_share, travel_counts)
+    sim = BreakawaySimulator(trace, rad_per_count, fc, sigma2, plant, gms, substeps)
+    # What the other path does not determine is fitted: where the load started in its first
+    # count, the contact's stiffness and (LuGre) its damping ratio.
+    lo_k, hi_k = math.log10(stiffness) - 2.0, math.log10(stiffness) + 2.0  # ±100×
+
+    def missed(p: np.ndarray) -> np.ndarray:
+        if gms is None:
+            sim.zeta = float(p[2])
+        return sim.residual(np.array([fs, vs, p[1], p[0]]))
+
+    lower = [-0.5, lo_k, PROFILE_DAMPING_RATIOS[0]]
+    upper = [0.5, hi_k, PROFILE_DAMPING_RATIOS[1]]
+    result = least_squares(
+        missed,
+        np.array([0.0, math.log10(stiffness), DAMPING_RATIO]),
+        bounds=(lower, upper),
+        x_scale=[0.2, 0.3, 0.1],
+    )
+    return float(np.sqrt(np.mean(result.fun**2)))

@@ -1,10 +1,24 @@
-"""Which fit of the static curve `rtctl identify` writes: a pure function of what the
-experiments gave, beside the fits it chooses between (rtctl.offline.identify_fit).
+"""Which fit of Fs and vs `rtctl identify` writes, and how sure it is: a pure function of the
+evidence, beside the fits it chooses between.
 
-The staircase fits all four parameters where it holds the slow levels that pin Fs and vs
-down. A coarse encoder stick-slips there: then Fs, vs and the contact's stiffness come from
-the breakaway ramps, simulated (rtctl.offline.identify_breakaway), and the staircase
-gives Fc and σ2 with Fs held.
+Two paths fit Fs and vs: the staircase (all four static parameters, where it holds the slow
+levels that pin Fs and vs down) and the breakaway ramps (simulated with the contact, Fc and σ2
+held from the staircase: rtctl.offline.identify_breakaway). Each is tested on the experiments
+it was not fitted to, with no truth needed:
+
+- the staircase's Fs and vs predicting the ramps' count edges (what it does not determine,
+  the contact's stiffness and damping and where the load started, fitted), against the
+  breakaway fit's own miss;
+- the breakaway's Fs and vs predicting the staircase's slow sliding levels' mean friction,
+  against the staircase fit's own residuals there;
+- Fc ≤ Fs for each.
+
+A path that predicts the other's experiments within REJECT_RATIO of the other's own error
+stands; of two that stand, the staircase is preferred where it pins Fs down
+(`choose_static_path`), the other's values widen the intervals (they disagree by what the
+model does not capture); of one, it is taken and the other's rejection reported; of none,
+the better predictor is taken, Fs and vs are written as not determined, the intervals span
+both.
 """
 
 from __future__ import annotations
@@ -16,6 +30,7 @@ from rtctl.offline.identify_fit import Level, StaticFit
 
 MIN_COUNT_RATE = 25.0  # counts/s: a slower level is not held smoothly on counts alone
 FS_HALF_WIDTH = 0.03  # the staircase's Fs is taken when its 95 % half-width is within this share
+REJECT_RATIO = 3.0  # a prediction this many times worse than the other path's own fit: rejected
 
 
 @dataclass(frozen=True)
@@ -53,3 +68,92 @@ def choose_static_path(
         )
         return PathChoice("breakaway", slow, why)
     return PathChoice("staircase", slow, "the staircase pins Fs and vs down")
+
+
+@dataclass(frozen=True)
+class PathEvidence:
+    """One path's Fs and vs, their intervals, and how it did on the other's experiments:
+    `cross` its error predicting them, `scale` the other path's own error there (None: no
+    such experiment to test on)."""
+
+    name: str
+    fs: float
+    vs: float
+    fc: float
+    interval: dict[str, tuple[float, float]]  # fs, vs
+    cross: float | None
+    scale: float | None
+
+    def verdict(self) -> str | None:
+        """Why the path is rejected, or None where it stands."""
+        if self.fs < self.fc:
+            return f"its Fs {self.fs:.4g} is below Fc {self.fc:.4g}"
+        if self.cross is None or self.scale is None:
+            return None
+        if not math.isfinite(self.cross) or self.cross > REJECT_RATIO * self.scale:
+            return f"more than {REJECT_RATIO:g}× the other experiments' own error"
+        return None
+
+    def ratio(self) -> float:
+        if self.cross is None or self.scale is None or self.scale <= 0.0:
+            return math.nan
+        return self.cross / self.scale
+
+
+@dataclass(frozen=True)
+class Decision:
+    path: str
+    fs: float
+    vs: float
+    interval: dict[str, tuple[float, float]]  # fs, vs: 95 %, model error included
+    determined: bool  # False: the experiments contradict each other on Fs and vs
+    findings: tuple[str, ...]  # what each path predicted, what was rejected, and why
+
+
+def _hull(*intervals: tuple[float, float]) -> tuple[float, float]:
+    finite = [iv for iv in intervals if all(math.isfinite(x) for x in iv)]
+    if not finite:
+        return (math.nan, math.nan)
+    return (min(lo for lo, _ in finite), max(hi for _, hi in finite))
+
+
+def decide(preferred: PathChoice, paths: dict[str, PathEvidence]) -> Decision:
+    """The written Fs and vs: `preferred` (choose_static_path) where it stands, else the path
+    that stands, else the better predictor, flagged; the intervals span every path that
+    stands (their disagreement is model error), or all of them where none does."""
+    findings = []
+    standing = {}
+    for name, p in paths.items():
+        why = p.verdict()
+        said = (
+            "not tested (no experiment of the other kind)"
+            if p.cross is None
+            else (f"predicts the other experiments {p.ratio():.3g}× its own error there")
+        )
+        stands = "stands" if why is None else f"rejected: {why}"
+        findings.append(f"{name}: Fs {p.fs:.4g}, vs {p.vs:.4g}; {said}; {stands}")
+        if why is None:
+            standing[name] = p
+    if preferred.path in standing:
+        chosen, determined = standing[preferred.path], True
+    elif standing:
+        chosen, determined = next(iter(standing.values())), True
+        findings.append(f"{chosen.name} taken: the path preferred ({preferred.path}) was rejected")
+    else:
+        chosen = min(
+            paths.values(), key=lambda p: p.ratio() if math.isfinite(p.ratio()) else math.inf
+        )
+        determined = False
+        findings.append(
+            "the experiments contradict each other: Fs and vs not determined; "
+            f"{chosen.name}'s written, the intervals span every path"
+        )
+    spanned = standing.values() if determined else paths.values()
+    interval = {
+        name: _hull(
+            *(p.interval[name] for p in spanned),
+            *((getattr(p, name), getattr(p, name)) for p in spanned),
+        )
+        for name in ("fs", "vs")
+    }
+    return Decision(chosen.name, chosen.fs, chosen.vs, interval, determined, tuple(findings))

@@ -1,0 +1,114 @@
+"""The evidence `rtctl identify` decides on (rtctl.offline.identify_decide): each ramp's
+breakaway fit, and each path's Fs and vs tested on the other path's experiments."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+
+from rtctl.config import RunConfig
+from rtctl.config.models import GmsParams
+from rtctl.core.plant_model import PlantParameters, plant_parameters
+from rtctl.offline import identify_fit as fit
+from rtctl.offline.identify_breakaway import BreakawayFit, fit_breakaway, predict_breakaway
+from rtctl.offline.identify_decide import PathEvidence, resolved
+
+
+def breakaway_fits(
+    config: RunConfig,
+    model: str,
+    files: dict[str, Path],
+    commands: dict[str, float],
+    static: fit.StaticFit,
+) -> dict[str, BreakawayFit]:
+    """Each ramp that moved, fitted by simulation with the contact being identified (Fc and
+    σ2 held from the staircase). A GMS contact has equal elements, as the fragment writes
+    them (fractions are not identified)."""
+    q = 2.0 * math.pi / config.encoder.counts_per_rev
+    plant = plant_parameters(config.plant)
+    gms = _gms(config, model)
+    fits = {}
+    for name, command in commands.items():
+        if not math.isfinite(command):
+            continue
+        try:
+            fits[name] = fit_breakaway(files[name], q, static.fc, static.sigma2, plant, gms)
+        except ValueError:
+            continue  # too few counts moved to fit: this ramp gives no trajectory
+    return fits
+
+
+def _gms(config: RunConfig, model: str) -> GmsParams | None:
+    return (
+        dataclasses.replace(config.observer.model.gms, fractions=None) if model == "gms" else None
+    )
+
+
+def staircase_evidence(
+    config: RunConfig,
+    model: str,
+    files: dict[str, Path],
+    static: fit.StaticFit,
+    ramps: dict[str, BreakawayFit],
+) -> PathEvidence:
+    """The staircase's Fs and vs against the ramps' count edges (what it does not determine
+    fitted), next to the breakaway fit's own miss floored at a cycle's quantisation."""
+    cross = scale = None
+    if ramps:
+        q = 2.0 * math.pi / config.encoder.counts_per_rev
+        plant: PlantParameters = plant_parameters(config.plant)
+        misses = [
+            predict_breakaway(
+                files[name],
+                q,
+                static.fc,
+                static.sigma2,
+                plant,
+                max(static.fs, static.fc),
+                static.vs,
+                ramp.stiffness,
+                _gms(config, model),
+            )
+            for name, ramp in ramps.items()
+        ]
+        cross = float(np.mean(misses))
+        period = config.period_s
+        scale = max(float(np.mean([r.rms for r in ramps.values()])), period / math.sqrt(12.0))
+    interval = {k: static.interval[k] for k in ("fs", "vs")}
+    return PathEvidence("staircase", static.fs, static.vs, static.fc, interval, cross, scale)
+
+
+def breakaway_evidence(
+    config: RunConfig,
+    static: fit.StaticFit,
+    sliding: list[fit.Level],
+    damping_per_gain: float,
+    ramps: dict[str, BreakawayFit],
+) -> PathEvidence:
+    """The ramps' Fs and vs (both directions' mean; the intervals span both) against the
+    staircase's slow sliding levels (below 3·vs, resolved on counts), next to the staircase
+    fit's own residuals there, floored at its residual over all levels."""
+    q = 2.0 * math.pi / config.encoder.counts_per_rev
+    fs = float(np.mean([r.fs for r in ramps.values()]))
+    vs = float(np.mean([r.vs for r in ramps.values()]))
+    interval = {
+        name: (
+            min(r.interval[name][0] for r in ramps.values()),
+            max(r.interval[name][1] for r in ramps.values()),
+        )
+        for name in ("fs", "vs")
+    }
+    slow = [lv for lv in sliding if abs(lv.velocity) < 3.0 * vs and resolved(lv, q)]
+    cross = scale = None
+    if len(slow) >= 2:
+        v = np.array([lv.velocity for lv in slow])
+        f = np.array([lv.command - damping_per_gain * lv.velocity for lv in slow])
+        theirs = np.array([static.fc, fs, vs, static.sigma2])
+        ours = np.array([static.fc, static.fs, static.vs, static.sigma2])
+        cross = float(np.sqrt(np.mean((fit.static_curve(theirs, v) - f) ** 2)))
+        own = float(np.sqrt(np.mean((fit.static_curve(ours, v) - f) ** 2)))
+        scale = max(own, static.rms)
+    return PathEvidence("breakaway", fs, vs, static.fc, interval, cross, scale)

@@ -1,0 +1,77 @@
+"""Which Fs and vs `rtctl identify` writes, and whether it says they are determined: the
+decision is a pure function of each path's evidence, so each branch is pinned here."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from rtctl.offline.identify_decide import (
+    REJECT_RATIO,
+    PathChoice,
+    PathEvidence,
+    decide,
+)
+
+
+def evidence(name: str, fs: float, cross: float | None, scale: float | None) -> PathEvidence:
+    half = 0.01 * fs
+    return PathEvidence(
+        name=name,
+        fs=fs,
+        vs=0.01,
+        fc=0.28,
+        interval={"fs": (fs - half, fs + half), "vs": (0.009, 0.011)},
+        cross=cross,
+        scale=scale,
+    )
+
+
+STAIRCASE = PathChoice("staircase", 3, "the staircase pins Fs and vs down")
+BREAKAWAY = PathChoice("breakaway", 0, "the staircase held 0 resolved level(s) below 2·vs")
+
+
+def test_two_paths_that_stand_widen_the_interval_to_both() -> None:
+    paths = {
+        "staircase": evidence("staircase", 0.33, cross=1.5, scale=1.0),
+        "breakaway": evidence("breakaway", 0.34, cross=1.2, scale=1.0),
+    }
+    d = decide(STAIRCASE, paths)
+    assert (d.path, d.fs, d.determined) == ("staircase", 0.33, True)
+    assert d.interval["fs"] == pytest.approx((0.33 * 0.99, 0.34 * 1.01))
+    assert all("stands" in line for line in d.findings)
+
+
+def test_the_preferred_path_rejected_hands_over_to_the_other() -> None:
+    paths = {
+        "staircase": evidence("staircase", 0.5, cross=REJECT_RATIO * 1.01, scale=1.0),
+        "breakaway": evidence("breakaway", 0.33, cross=REJECT_RATIO * 0.99, scale=1.0),
+    }
+    d = decide(STAIRCASE, paths)
+    assert (d.path, d.fs, d.determined) == ("breakaway", 0.33, True)
+    assert d.interval["fs"] == pytest.approx((0.33 * 0.99, 0.33 * 1.01))  # the rejected: out
+    assert any(line.startswith("staircase") and "rejected" in line for line in d.findings)
+    assert any("breakaway taken" in line for line in d.findings)
+
+
+def test_fs_below_fc_is_rejected_whatever_it_predicts() -> None:
+    paths = {
+        "staircase": evidence("staircase", 0.2, cross=None, scale=None),
+        "breakaway": evidence("breakaway", 0.33, cross=None, scale=None),
+    }
+    d = decide(STAIRCASE, paths)
+    assert d.path == "breakaway"
+    assert any("below Fc" in line for line in d.findings)
+    assert any("not tested" in line for line in d.findings)
+
+
+def test_contradicting_experiments_write_the_better_predictor_flagged() -> None:
+    paths = {
+        "staircase": evidence("staircase", 0.40, cross=50.0, scale=1.0),
+        "breakaway": evidence("breakaway", 0.33, cross=math.inf, scale=1.0),
+    }
+    d = decide(BREAKAWAY, paths)
+    assert (d.path, d.determined) == ("staircase", False)
+    assert d.interval["fs"] == pytest.approx((0.33 * 0.99, 0.40 * 1.01))
+    assert any("not determined" in line for line in d.findings)
