@@ -193,6 +193,16 @@ def test_the_slew_limit_acts_and_says_so() -> None:
     assert len(limits) == 1  # rate-limited warning
 
 
+def test_cycles_held_at_the_output_limit_are_counted() -> None:
+    """e = 2.1: u = 4.2 + 0.21·k crosses the limit 5 at k = 4, and is held there."""
+    hw = EchoHardware(velocity=-1.1)
+    loop, _ = _loop(hw)
+    stats = loop.run(10)
+    assert hw.writes[:4] == pytest.approx([4.2, 4.41, 4.62, 4.83])
+    assert hw.writes[4:] == [5.0] * 6
+    assert stats.saturated_cycles == 6
+
+
 def test_tracking_counts_from_the_enabling_cycle_against_truth_and_measurement() -> None:
     """Three cycles disabled (not controlled: not counted), then enabled; the measured error
     is 0.5 throughout and the true one, from the backend's probe, 0.25."""

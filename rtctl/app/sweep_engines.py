@@ -35,6 +35,7 @@ METRICS = (
     "near_zero_cycles",
     "cycles",
     "enabled_cycles",
+    "saturated_cycles",
     "overruns",
     "lost_feedback",
 )

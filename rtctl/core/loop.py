@@ -260,7 +260,9 @@ class ControlLoop:
         self.u_pi = u_pi
         u = u_pi + u_comp
         limit = self.stage.output_limit
-        u = limit if u > limit else (-limit if u < -limit else u)
+        if u > limit or u < -limit:  # counted: a run held at the limit is not tracking
+            u = limit if u > 0.0 else -limit
+            self.stats.saturated_cycles += 1
         command = self.command = self.slew.limit(u)
         if command != u:
             self._warn(t, "limit", "slew limit acting on the command")

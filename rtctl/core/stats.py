@@ -22,6 +22,7 @@ class LoopStats:
     skipped: int = 0
     lost_feedback: int = 0
     failed_writes: int = 0  # commands the bus refused
+    saturated_cycles: int = 0  # the command clamped to the output limit
     # Tracking counts from the cycle the amplifier is enabled: before it nothing is controlled.
     enabled_cycles: int = 0
     sum_sq_error: float = 0.0  # against the measured velocity
