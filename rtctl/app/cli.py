@@ -96,6 +96,50 @@ def _add_sweep(sub: Any) -> None:
     sw.set_defaults(func=commands.cmd_sweep)
 
 
+def _add_autotune(sub: Any) -> None:
+    positive = number(float, gt=0.0)
+    tune = sub.add_parser(
+        "autotune", help="the settings that win on the identified rig, searched in simulation"
+    )
+    _config_arguments(tune)
+    tune.add_argument("--space", metavar="FILE.yaml", help="the settings to search and ranges")
+    tune.add_argument("--trials", type=number(int, ge=1), default=100, help="trials (>= 1)")
+    tune.add_argument("--seeds", type=number(int, ge=1), default=2, help="runs a trial (>= 1)")
+    tune.add_argument(
+        "--robust",
+        default="none",
+        metavar="none|intervals|PCT",
+        help="draw each run's friction from identify's intervals, or ±PCT %%",
+    )
+    tune.add_argument("--duration", type=positive, default=20.0, help="seconds a run")
+    tune.add_argument("--seed", type=number(int, ge=0), default=1, help="the sampler's seed")
+    tune.add_argument(
+        "--max-saturation",
+        type=number(float, ge=0.0),
+        default=0.01,
+        help="share of cycles at the output limit beyond which a trial is infeasible",
+    )
+    tune.add_argument(
+        "--judge-seeds", type=number(int, ge=2), default=8, help="fresh seeds for the winner"
+    )
+    tune.add_argument(
+        "--engine", choices=("local", "ray"), default="local", help="worker processes or Ray"
+    )
+    tune.add_argument("--address", metavar="ADDR", help="a Ray cluster to join")
+    tune.add_argument("--jobs", type=number(int, ge=0), default=0, help="workers (0: per core)")
+    tune.add_argument("--out", default="runs/autotune", metavar="DIR")
+    tune.add_argument("--resume", action="store_true", help="continue the study in DIR")
+    tune.add_argument(
+        "--verify",
+        action="store_true",
+        help="run the current settings, then the winner, on the configured backend",
+    )
+    tune.add_argument(
+        "--verify-seconds", type=positive, default=10.0, help="seconds a verify segment"
+    )
+    tune.set_defaults(func=commands.cmd_autotune)
+
+
 def _add_tune(sub: Any) -> None:
     tune = sub.add_parser("tune", help="change settings of a running run at its next cycle")
     tune.add_argument("changes", nargs="+", metavar="KEY=VALUE", help="e.g. controller.kp=8")
@@ -177,6 +221,7 @@ SUBCOMMANDS = (
     _add_sim_rig,
     _add_identify,
     _add_sweep,
+    _add_autotune,
     _add_tune,
     _add_paper,
     _add_bench,
@@ -189,8 +234,8 @@ SUBCOMMANDS = (
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(
         prog="rtctl",
-        description="The `rtctl` command: run, tune, check, sim-rig, identify, sweep, paper, "
-        "bench, analyze, replay, export.",
+        description="The `rtctl` command: run, tune, check, sim-rig, identify, sweep, autotune, "
+        "paper, bench, analyze, replay, export.",
     )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     for add in SUBCOMMANDS:

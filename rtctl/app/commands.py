@@ -154,6 +154,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 1 if outcome.failed else 0
 
 
+def cmd_autotune(args: argparse.Namespace) -> int:
+    from rtctl.app.autotune_run import main
+
+    return main(args)
+
+
 def cmd_tune(args: argparse.Namespace) -> int:
     from rtctl.app.control import ControlClient, find_socket
     from rtctl.config import parse_override
