@@ -96,7 +96,7 @@ def test_config_values_make_ki_from_the_zero_and_drop_a_gain_without_observer() 
     values = config_values(
         {
             "controller.kp": 8.0,
-            "controller.ki_per_kp": 4.0,
+            "pi_zero": 4.0,
             "observer.kind": "none",
             "observer.gain": 0.3,
         }
@@ -133,7 +133,7 @@ def _request(**kw: Any) -> TuneRequest:
         "space": Space(
             (
                 Dimension("controller.kp", 2.0, 64.0, log=True),
-                Dimension("controller.ki_per_kp", 1.0, 16.0, log=True),
+                Dimension("pi_zero", 1.0, 16.0, log=True),
             )
         ),
         "trials": 6,

@@ -1,93 +1,98 @@
-"""Identification of a simulated rig whose friction is not the paper's, against its truth.
+"""`rtctl identify` over many truths drawn at random: per sensing, each parameter's error
+distribution, the 95 % intervals' coverage and the identified observer's tracking.
 
-For each encoder: identify (lockstep, the model estimator), print truth, estimate and
-interval, then the paper scenario closed-loop with the observer's model exact (the truth)
-and as identified, same seeds and sensing, true-velocity mse.
+Truths are drawn from the ranges rtctl.app.identify_validation states, with `--seed`; each is
+identified at every `--sensing` (COUNTS:ESTIMATOR) and closed-loop checked on the paper
+scenario, the observer exact and as identified. Cases run in parallel worker processes.
 
-    python tools/validate_identify.py [--model lugre|gms] [--counts 65536 4096] [--seeds 2]
+    python tools/validate_identify.py --seed 2027 [--lugre 30] [--gms 15]
+        [--sensing 65536:pll 4096:model 1024:model] [--jobs 2] [--json FILE]
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
-import tempfile
+import multiprocessing as mp
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
-from rtctl.app.identify import identify
-from rtctl.app.run import execute
-from rtctl.config import load_config
+from rtctl.app.identify_validation import (
+    Case,
+    Sensing,
+    draw_truths,
+    format_summary,
+    summary,
+    validate,
+)
 
-TRUTH = {"fs": 0.42, "fc": 0.3, "vs": 0.016, "sigma2": 0.025, "sigma0": 1500.0}
+
+def _sensing(text: str) -> Sensing:
+    counts, _, estimator = text.partition(":")
+    return Sensing(int(counts), estimator or "model")
+
+
+def render(data: dict[str, Any]) -> str:
+    """The docs' figure: the summary as text, the draw named."""
+    return (
+        f"{data['lugre']} LuGre and {data['gms']} GMS truths drawn with seed {data['seed']}; "
+        f"{data['seeds']} closed-loop seeds of {data['duration_s']:g} s each; "
+        f"{data['wall_s']:.0f} s wall on {data['jobs']} workers.\n\n```\n"
+        + format_summary(data["summary"])
+        + "\n```"
+    )
 
 
 def main() -> None:
+    from rtctl.app.provenance import write_figure
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--model", default="lugre", choices=("lugre", "gms"))
-    parser.add_argument("--counts", type=int, nargs="+", default=[65536, 4096])
-    parser.add_argument("--seeds", type=int, default=2)
-    parser.add_argument("--duration", type=float, default=60.0)
+    parser.add_argument("--seed", type=int, required=True, help="the draw's seed")
+    parser.add_argument("--lugre", type=int, default=30)
+    parser.add_argument("--gms", type=int, default=15)
+    parser.add_argument(
+        "--sensing", type=_sensing, nargs="+", default=["65536:pll", "4096:model", "1024:model"]
+    )
+    parser.add_argument("--seeds", type=int, default=2, help="closed-loop seeds a case")
+    parser.add_argument("--duration", type=float, default=40.0, help="closed-loop seconds")
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--json", type=Path, help="write the figure for the docs")
     args = parser.parse_args()
-    truth = dict(TRUTH)
-    if args.model == "gms":
-        truth.pop("sigma0")
-        truth["gms.stiffness"] = 40.0
-    for counts in args.counts:
-        sets = [f"sim.friction.{k}={v}" for k, v in truth.items()]
-        sets += [f"encoder.counts_per_rev={counts}", "encoder.velocity_source=model"]
-        if args.model == "gms":
-            sets += ["sim.friction.kind=gms", "observer.kind=gms"]
-        config = load_config(None, sets)
-        with tempfile.TemporaryDirectory() as tmp:
-            result = identify(config, args.model, Path(tmp), say=lambda line: None)
-            s = result.static
-            print(
-                f"\n{counts} counts/rev, {args.model}: {result.rig_seconds:.0f} s rig time, "
-                f"{result.wall_seconds:.1f} s wall"
+    sensings = [s if isinstance(s, Sensing) else _sensing(s) for s in args.sensing]
+    truths = draw_truths(args.seed, args.lugre, args.gms)
+    t0 = time.perf_counter()
+    cases: list[Case] = []
+    with ProcessPoolExecutor(args.jobs, mp_context=mp.get_context("spawn")) as pool:
+        futures = [
+            pool.submit(validate, truth, sensing, args.seeds, args.duration)
+            for truth in truths
+            for sensing in sensings
+        ]
+        for i, future in enumerate(as_completed(futures), 1):
+            case = future.result()
+            cases.append(case)
+            worst = max((abs(case.relative_error(n)) for n in case.estimate), default=0.0)
+            said = case.error or (
+                f"worst error {100 * worst:.1f} %, tracking {case.tracking_ratio:.2f}×"
             )
-            print(f"  {'':<16}{'truth':>10}{'estimate':>12}  95 % interval / how")
-            for name in ("fc", "fs", "vs", "sigma2"):
-                lo, hi = s.interval[name]
-                value = getattr(s, name)
-                error = 100 * (value / truth[name] - 1)
-                print(
-                    f"  {name:<16}{truth[name]:>10.4g}{value:>12.5g}  [{lo:.5g}, {hi:.5g}] "
-                    f"({error:+.1f} %)"
-                )
-            dyn = "sigma0" if args.model == "lugre" else "gms.stiffness"
-            written = (
-                result.written["sigma0"]
-                if args.model == "lugre"
-                else result.written["gms"]["stiffness"]
-            )
-            lo, hi = result.presliding.interval
-            print(
-                f"  {dyn:<16}{truth[dyn]:>10.4g}{written:>12.5g}  presliding stiffness "
-                f"[{lo:.4g}, {hi:.4g}]: {result.notes.get(dyn, result.notes.get('gms.stiffness'))}"
-            )
-            exact, ident = [], []
-            model_sets = [f"observer.model.{k}={v}" for k, v in truth.items()]
-            written_sets = [
-                f"observer.model.{k}={result.written[k]}" for k in ("fs", "fc", "vs", "sigma2")
-            ]
-            if args.model == "lugre":
-                written_sets += [
-                    f"observer.model.sigma0={result.written['sigma0']}",
-                    f"observer.model.sigma1={result.written['sigma1']}",
-                ]
-            else:
-                written_sets += [f"observer.model.gms.stiffness={written}"]
-            for seed in range(1, args.seeds + 1):
-                run = [*sets, f"reference.seed={seed}", f"duration_s={args.duration}"]
-                run.append("log.can_frames=false")
-                for bucket, extra in ((exact, model_sets), (ident, written_sets)):
-                    cfg = load_config(None, [*run, *extra])
-                    bucket.append(execute(cfg, Path(tmp) / "cl.mcap").stats.true_mse)
-            e, i = statistics.fmean(exact), statistics.fmean(ident)
-            print(
-                f"  closed loop (paper scenario, {args.seeds} seeds x {args.duration:g} s): "
-                f"exact model {e:.3g}, identified {i:.3g} ({i / e:.2f}x)"
-            )
+            print(f"[{i}/{len(futures)}] {case.sensing} {case.truth['kind']}: {said}", flush=True)
+    data = {
+        "seed": args.seed,
+        "lugre": args.lugre,
+        "gms": args.gms,
+        "seeds": args.seeds,
+        "duration_s": args.duration,
+        "jobs": args.jobs,
+        "wall_s": time.perf_counter() - t0,
+        "summary": summary(cases),
+        "cases": [asdict(c) for c in cases],
+    }
+    print()
+    print(render(data))
+    if args.json:
+        print(f"wrote {write_figure(args.json, 'tools/validate_identify.py', data)}")
 
 
 if __name__ == "__main__":

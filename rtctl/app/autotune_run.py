@@ -27,6 +27,10 @@ from rtctl.errors import RtctlError
 TUNING_SEED0 = 501  # tuning seeds 501.., the judging seeds 901..: never the same reference
 JUDGING_SEED0 = 901
 DRAW_SEED = 7  # the friction draws of the search; the judging draws are drawn with 8
+# Trials asked together, per worker: each batch starts the engine's workers afresh (about a
+# second on two cores), so a batch of two a worker halves that cost against one a worker,
+# and two runs a worker in flight keep them busy while the slowest finishes.
+BATCH_PER_WORKER = 2
 JUDGE_DRIFT_PCT = 20.0  # every candidate also judged with its friction ±this off the model
 
 
@@ -50,7 +54,7 @@ def build_request(args: argparse.Namespace) -> tuple[TuneRequest, dict[str, Any]
         trials=args.trials,
         seeds=seeds,
         draws=draws,
-        batch=args.jobs or os.cpu_count() or 1,
+        batch=BATCH_PER_WORKER * (args.jobs or os.cpu_count() or 1),
         sampler_seed=args.seed,
         max_saturation=args.max_saturation,
         robust=mode != "none",

@@ -4,12 +4,12 @@ file, each range checked through the config schema before any run.
 A space file is YAML, dotted keys to a range or a set of choices:
 
     controller.kp: {low: 1, high: 256, log: true}
-    controller.ki_per_kp: {low: 1, high: 256, log: true}   # ki = kp · this (the PI's zero, rad/s)
+    pi_zero: {low: 1, high: 256, log: true}   # ki = kp · this (the PI's zero, rad/s)
     observer.kind: {choices: [none, lugre]}
     observer.gain: {low: 0.005, high: 64, log: true}        # searched where the kind is not none
     encoder.estimator.bandwidth_hz: {low: 5, high: 200, log: true}
 
-`controller.ki_per_kp` is the one key that is not the config's: the PI's zero, which keeps
+`pi_zero` is the one key that is not the config's: the PI's zero, which keeps
 the integral action in proportion as kp moves (a log-uniform search over kp and ki alone
 spends most trials on integrators far too slow or too fast for their kp).
 """
@@ -30,7 +30,7 @@ from rtctl.config.loading import load_config_values
 from rtctl.core.estimators import MAX_BANDWIDTH_PERIODS, default_bandwidth
 from rtctl.errors import ConfigError, ConfigFileError
 
-KI_PER_KP = "controller.ki_per_kp"
+PI_ZERO = "pi_zero"
 OBSERVER_GAIN = "observer.gain"
 OBSERVER_KIND = "observer.kind"
 BANDWIDTH = "encoder.estimator.bandwidth_hz"
@@ -75,8 +75,8 @@ def config_values(params: Mapping[str, Any]) -> dict[str, Any]:
     """A trial's parameters as config keys: ki from kp and the zero; the observer's gain
     dropped where the trial chose no observer."""
     values = dict(params)
-    if KI_PER_KP in values:
-        values["controller.ki"] = float(values.pop(KI_PER_KP)) * float(values["controller.kp"])
+    if PI_ZERO in values:
+        values["controller.ki"] = float(values.pop(PI_ZERO)) * float(values["controller.kp"])
     if values.get(OBSERVER_KIND) == "none":
         values.pop(OBSERVER_GAIN, None)
     return values
@@ -87,7 +87,7 @@ def default_space(config: RunConfig) -> Space:
     the estimator's bandwidth around its derived default where the loop estimates."""
     dims = [
         Dimension("controller.kp", 0.5, 512.0, log=True),
-        Dimension(KI_PER_KP, 0.25, 512.0, log=True),
+        Dimension(PI_ZERO, 0.25, 512.0, log=True),
     ]
     kinds = ("none",) if config.observer.kind == "none" else ("none", config.observer.kind)
     dims.append(Dimension(OBSERVER_KIND, choices=kinds))
@@ -143,15 +143,15 @@ def check_space(space: Space, layers: list[Path], base: dict[str, Any]) -> None:
     if not space.dimensions:
         raise _error("", "at least one setting to search", {})
     keys = space.names()
-    if KI_PER_KP in keys and "controller.kp" not in keys:
-        raise _error(KI_PER_KP, "controller.kp searched with it (ki = kp · this)", keys)
+    if PI_ZERO in keys and "controller.kp" not in keys:
+        raise _error(PI_ZERO, "controller.kp searched with it (ki = kp · this)", keys)
     for dim in space.dimensions:
         probes = list(dim.choices) if dim.choices else [dim.low, dim.high]
         for value in probes:
             if dim.integer:
                 value = int(value)
             values = dict(base)
-            if dim.key == KI_PER_KP:
+            if dim.key == PI_ZERO:
                 kp = float(base.get("controller.kp", 4.0))
                 values["controller.ki"] = kp * float(value)
             else:

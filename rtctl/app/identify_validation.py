@@ -1,0 +1,226 @@
+"""`rtctl identify` over many truths: draw simulated rigs' friction from stated ranges with a
+seed, identify each at a resolution, and score the result against the truth — each value's
+error, whether its 95 % interval holds the truth, and the observer built from it tracking
+against the one with the exact model. tools/validate_identify.py runs it at scale; the tests
+run a small draw on another seed.
+
+The ranges are the plausible rig's (the paper's values sit inside them): Fs 0.15–0.6, Fc/Fs
+0.5–0.95, vs 0.004–0.04, σ0 300–5 000, σ1 from a bristle damping ratio 0.1–1 at the plant's
+inertia, σ2 0.005–0.05; a GMS contact's element stiffness 10–100 and attraction 0.01–0.05.
+Scales that span a decade are drawn log-uniform.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rtctl.app.identify import identify
+from rtctl.app.run import execute
+from rtctl.config import load_config
+
+STATIC = ("fc", "fs", "vs", "sigma2")
+# Within these of the truth a value is right (the issue's: vs 15 %, the others 3 %); at
+# 1 024 counts twice these, or flagged not determined.
+TOLERANCE = {"fc": 0.03, "fs": 0.03, "vs": 0.15, "sigma2": 0.03}
+COARSE_COUNTS = 1024
+TRACKING_TARGET = {"lugre": 1.5, "gms": 2.0}  # identified / exact observer's mse, at most
+
+
+@dataclass(frozen=True)
+class Sensing:
+    counts: int
+    estimator: str  # encoder.velocity_source
+
+    @property
+    def name(self) -> str:
+        return f"{self.counts} {self.estimator}"
+
+
+def _log_uniform(rng: np.random.Generator, lo: float, hi: float) -> float:
+    return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
+
+
+def draw_truths(seed: int, lugre: int, gms: int, inertia: float = 0.63) -> list[dict[str, Any]]:
+    """`lugre` LuGre truths and `gms` GMS ones, as `sim.friction` values with their kind."""
+    rng = np.random.default_rng(seed)
+    truths = []
+    for i in range(lugre + gms):
+        fs = float(rng.uniform(0.15, 0.6))
+        sigma0 = _log_uniform(rng, 300.0, 5000.0)
+        zeta = _log_uniform(rng, 0.1, 1.0)
+        truth: dict[str, Any] = {
+            "kind": "lugre" if i < lugre else "gms",
+            "fs": fs,
+            "fc": fs * float(rng.uniform(0.5, 0.95)),
+            "vs": _log_uniform(rng, 0.004, 0.04),
+            "sigma0": sigma0,
+            "sigma1": 2.0 * zeta * math.sqrt(sigma0 * inertia),
+            "sigma2": _log_uniform(rng, 0.005, 0.05),
+        }
+        if truth["kind"] == "gms":
+            truth["gms.stiffness"] = _log_uniform(rng, 10.0, 100.0)
+            truth["gms.attraction"] = _log_uniform(rng, 0.01, 0.05)
+        truths.append(truth)
+    return truths
+
+
+@dataclass
+class Case:
+    """One truth identified at one sensing, and how it came out."""
+
+    truth: dict[str, Any]
+    sensing: str
+    counts: int
+    estimate: dict[str, float] = field(default_factory=dict)
+    interval: dict[str, tuple[float, float]] = field(default_factory=dict)
+    determined: bool = True
+    tracking_ratio: float = math.nan  # identified observer's true mse / the exact one's
+    wall_s: float = math.nan
+    error: str = ""  # identification refused or failed: why
+
+    def relative_error(self, name: str) -> float:
+        return self.estimate[name] / float(self.truth[name]) - 1.0
+
+    def within(self, name: str) -> bool:
+        """Right within the tolerance (twice it at 1 024 counts, or said not determined)."""
+        tol = TOLERANCE[name] * (2.0 if self.counts <= COARSE_COUNTS else 1.0)
+        ok = abs(self.relative_error(name)) <= tol
+        return ok or (self.counts <= COARSE_COUNTS and not self.determined)
+
+    def covered(self, name: str) -> bool:
+        lo, hi = self.interval[name]
+        return bool(lo <= float(self.truth[name]) <= hi)
+
+    def narrow_miss(self, name: str) -> bool:
+        """An interval narrower than ±5 % that misses the truth by more than its width."""
+        lo, hi = self.interval[name]
+        half, mid = (hi - lo) / 2.0, (hi + lo) / 2.0
+        if not (math.isfinite(half) and half < 0.05 * abs(mid)) or self.covered(name):
+            return False
+        miss = min(abs(float(self.truth[name]) - lo), abs(float(self.truth[name]) - hi))
+        return miss > 2.0 * half
+
+
+def _sets(truth: dict[str, Any]) -> list[str]:
+    return [f"sim.friction.{k}={v}" for k, v in truth.items()]
+
+
+def _observer_sets(values: dict[str, Any], kind: str) -> list[str]:
+    out = [f"observer.kind={kind}"]
+    for k, v in values.items():
+        if k == "kind":
+            continue
+        if isinstance(v, dict):
+            out += [f"observer.model.{k}.{kk}={vv}" for kk, vv in v.items() if vv is not None]
+        else:
+            out.append(f"observer.model.{k}={v}")
+    return out
+
+
+def validate(
+    truth: dict[str, Any], sensing: Sensing, seeds: int = 2, duration_s: float = 40.0
+) -> Case:
+    """Identify the truth at the sensing; then the paper scenario with the observer exact and
+    as identified, on the same seeds and sensing."""
+    kind = truth["kind"]
+    rig = [*_sets(truth), f"encoder.counts_per_rev={sensing.counts}"]
+    rig += [f"encoder.velocity_source={sensing.estimator}", f"observer.kind={kind}"]
+    case = Case(truth, sensing.name, sensing.counts)
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            result = identify(load_config(None, rig), kind, Path(tmp), say=lambda s: None)
+        except Exception as exc:  # a truth identify cannot take is a result, not a crash
+            case.error = f"{type(exc).__name__}: {exc}"
+            return case
+        s = result.static
+        case.estimate = {n: float(getattr(s, n)) for n in STATIC}
+        case.interval = {n: s.interval[n] for n in STATIC}
+        case.determined = result.decision is None or result.decision.determined
+        case.wall_s = result.wall_seconds
+        exact = {k: v for k, v in truth.items() if not k.startswith("gms.")}
+        if kind == "gms":
+            exact["gms"] = {
+                "stiffness": truth["gms.stiffness"],
+                "attraction": truth["gms.attraction"],
+            }
+        mse: dict[str, list[float]] = {"exact": [], "identified": []}
+        for seed in range(1, seeds + 1):
+            run = [*rig, f"reference.seed={seed}", f"duration_s={duration_s}"]
+            run.append("log.can_frames=false")
+            for name, model in (("exact", exact), ("identified", result.written)):
+                config = load_config(None, [*run, *_observer_sets(model, kind)])
+                stats = execute(config, Path(tmp) / "cl.mcap", record=False).stats
+                mse[name].append(stats.true_mse)
+        case.tracking_ratio = statistics.fmean(mse["identified"]) / statistics.fmean(mse["exact"])
+    return case
+
+
+def summary(cases: list[Case]) -> list[dict[str, Any]]:
+    """Per sensing and model, per parameter: the error's median and 90th percentile, the
+    share within tolerance, the intervals' coverage and narrow misses; the tracking."""
+    rows = []
+    groups: dict[tuple[str, str], list[Case]] = {}
+    for c in cases:
+        groups.setdefault((c.sensing, c.truth["kind"]), []).append(c)
+    for (sensing, kind), group in sorted(groups.items()):
+        done = [c for c in group if not c.error]
+        row: dict[str, Any] = {"sensing": sensing, "model": kind, "truths": len(group)}
+        row["failed"] = len(group) - len(done)
+        row["not_determined"] = sum(1 for c in done if not c.determined)
+        for name in STATIC:
+            errors = sorted(abs(c.relative_error(name)) for c in done)
+            row[name] = {
+                "median_error": _quantile(errors, 0.5),
+                "p90_error": _quantile(errors, 0.9),
+                "within": _share([c.within(name) for c in done]),
+                "covered": _share([c.covered(name) for c in done]),
+                "narrow_misses": sum(1 for c in done if c.narrow_miss(name)),
+            }
+        ratios = sorted(c.tracking_ratio for c in done if math.isfinite(c.tracking_ratio))
+        row["tracking_median"] = _quantile(ratios, 0.5)
+        row["tracking_p90"] = _quantile(ratios, 0.9)
+        row["tracking_within"] = _share([r <= TRACKING_TARGET[kind] for r in ratios])
+        row["wall_s_median"] = _quantile(sorted(c.wall_s for c in done), 0.5)
+        rows.append(row)
+    return rows
+
+
+def _quantile(values: list[float], q: float) -> float:
+    return float(np.quantile(values, q)) if values else math.nan
+
+
+def _share(flags: list[bool]) -> float:
+    return sum(flags) / len(flags) if flags else math.nan
+
+
+def format_summary(rows: list[dict[str, Any]]) -> str:
+    lines = []
+    for r in rows:
+        lines.append(
+            f"{r['sensing']}, {r['model']}: {r['truths']} truths ({r['failed']} failed, "
+            f"{r['not_determined']} flagged not determined), identify {r['wall_s_median']:.0f} s "
+            "wall (median)"
+        )
+        lines.append(
+            f"  {'':<8}{'median err':>11}{'p90 err':>10}{'within':>8}{'covered':>9}"
+            f"{'narrow misses':>15}"
+        )
+        for name in STATIC:
+            p = r[name]
+            lines.append(
+                f"  {name:<8}{100 * p['median_error']:>10.2f}%{100 * p['p90_error']:>9.2f}%"
+                f"{100 * p['within']:>7.0f}%{100 * p['covered']:>8.0f}%{p['narrow_misses']:>15}"
+            )
+        lines.append(
+            f"  observer tracking, identified / exact: median {r['tracking_median']:.2f}×, "
+            f"p90 {r['tracking_p90']:.2f}×, within {TRACKING_TARGET[r['model']]:g}× in "
+            f"{100 * r['tracking_within']:.0f} %"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,67 @@
+"""The validation over many truths: its draw holds the stated ranges, its scoring of a case
+(right, covered, a narrow miss) is the closed form, and the summary counts what it should."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from rtctl.app.identify_validation import Case, draw_truths, format_summary, summary
+
+
+def test_the_draw_holds_the_stated_ranges_and_is_the_seed_s() -> None:
+    truths = draw_truths(seed=3, lugre=40, gms=20)
+    assert truths == draw_truths(seed=3, lugre=40, gms=20)
+    assert truths != draw_truths(seed=4, lugre=40, gms=20)
+    assert [t["kind"] for t in truths] == ["lugre"] * 40 + ["gms"] * 20
+    for t in truths:
+        assert 0.15 <= t["fs"] <= 0.6 and 0.5 <= t["fc"] / t["fs"] <= 0.95
+        assert 0.004 <= t["vs"] <= 0.04 and 0.005 <= t["sigma2"] <= 0.05
+        assert 300.0 <= t["sigma0"] <= 5000.0
+        zeta = t["sigma1"] / (2.0 * math.sqrt(t["sigma0"] * 0.63))
+        assert 0.1 <= zeta <= 1.0
+        if t["kind"] == "gms":
+            assert 10.0 <= t["gms.stiffness"] <= 100.0
+            assert 0.01 <= t["gms.attraction"] <= 0.05
+
+
+TRUTH = {"kind": "lugre", "fc": 0.3, "fs": 0.4, "vs": 0.01, "sigma2": 0.02}
+
+
+def _case(counts: int, determined: bool = True, **estimate: float) -> Case:
+    values = {n: TRUTH[n] for n in ("fc", "fs", "vs", "sigma2")}
+    values.update(estimate)
+    return Case(
+        dict(TRUTH),
+        f"{counts} model",
+        counts,
+        estimate=values,
+        interval={n: (v * 0.99, v * 1.01) for n, v in values.items()},
+        determined=determined,
+        tracking_ratio=1.2,
+        wall_s=40.0,
+    )
+
+
+def test_a_case_is_right_covered_or_a_narrow_miss_as_defined() -> None:
+    fine = _case(4096, fs=0.41)  # 2.5 % off: within 3 %; its ±1 % interval misses
+    assert fine.within("fs") and not fine.covered("fs")
+    assert not fine.narrow_miss("fs")  # it misses by 0.0059, under twice its half-width 0.0041
+    wrong = _case(4096, fs=0.42)  # misses by 0.0158, over twice its half-width 0.0042
+    assert wrong.narrow_miss("fs") and not wrong.within("fs")
+    assert _case(4096, vs=0.0114).within("vs") and not _case(4096, vs=0.0116).within("vs")
+    coarse = _case(1024, fs=0.42)  # 5 % off: within twice 3 % at 1 024 counts
+    assert coarse.within("fs") and not _case(4096, fs=0.42).within("fs")
+    assert _case(1024, determined=False, fs=0.6).within("fs")  # flagged: not counted wrong
+
+
+def test_the_summary_counts_shares_and_misses() -> None:
+    cases = [_case(4096), _case(4096, fs=0.41), _case(4096, fs=0.5)]
+    (row,) = summary(cases)
+    assert row["truths"] == 3 and row["failed"] == 0
+    assert row["fs"]["within"] == pytest.approx(2 / 3)
+    assert row["fs"]["covered"] == pytest.approx(1 / 3)
+    assert row["fs"]["narrow_misses"] == 1
+    assert row["fc"]["covered"] == 1.0 and row["tracking_within"] == 1.0
+    assert "4096 model, lugre: 3 truths" in format_summary([row])
