@@ -24,7 +24,9 @@ class Supervisor:
         self.lost_in_row = 0
         self._last_position: float | None = None
         self._still_cycles = 0
-        self._still_travel = 0.0  # travel the reported velocity claims while the count stood
+        # Net travel the reported velocity claims while the count stood: signed, since a load
+        # oscillating within one count (presliding under a small sine) travels nowhere.
+        self._still_travel = 0.0
 
     def apply(self, cfg: SafetyConfig, velocity: float) -> None:
         """A planned change of the section (limits only tighten online: rtctl.config.changes),
@@ -82,10 +84,10 @@ class Supervisor:
             )
         if step == 0.0:
             self._still_cycles += 1
-            self._still_travel += abs(m.velocity) * interval
+            self._still_travel += m.velocity * interval
             if (
                 self._still_cycles >= self.cfg.frozen_encoder_cycles
-                and self._still_travel > 8 * self.rad_per_count
+                and abs(self._still_travel) > 8 * self.rad_per_count
             ):
                 return (
                     f"encoder frozen: no count change in {self._still_cycles} cycles "
