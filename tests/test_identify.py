@@ -40,6 +40,30 @@ def test_the_static_fit_recovers_an_exact_curve_with_tight_intervals() -> None:
     assert result.holdout_rms < 1e-9
 
 
+def test_fast_levels_alone_pin_fc_and_sigma2_once_fs_and_vs_are_held() -> None:
+    """Only levels far above vs (a coarse encoder's staircase): Fs and vs from elsewhere
+    (the breakaway path) held, Fc and σ2 come out exact with finite, tight intervals."""
+    truth = np.array([0.11, 0.15, 0.011, 0.025])
+    rng = np.random.default_rng(5)
+    speeds = np.geomspace(0.08, 1.0, 8)
+    levels = [
+        fit.Level(
+            s * v,
+            s * v,
+            float(fit.static_curve(truth, np.array([s * v]))[0]) + 1e-5 * rng.standard_normal(),
+            100,
+            5.0,
+        )
+        for v in speeds
+        for s in (1.0, -1.0)
+    ]
+    held = fit.fit_static(levels, damping_per_gain=0.0, fs=0.15, vs=0.011)
+    assert (held.fs, held.vs) == (0.15, 0.011)
+    for name, value in (("fc", 0.11), ("sigma2", 0.025)):
+        lo, hi = held.interval[name]
+        assert lo <= value <= hi and hi - lo < 0.01 * value
+
+
 def test_levels_caught_in_stick_slip_or_not_held_are_left_out() -> None:
     truth = np.array([0.3, 0.42, 0.015, 0.025])
     good = [

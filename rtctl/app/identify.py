@@ -113,13 +113,13 @@ def _decided_static(
     damping_per_gain: float,
     q: float,
 ) -> fit.StaticFit:
-    """The static curve as written: the staircase's, or with the ramps' Fs and vs the rest
-    refitted with Fs held (on the levels resolved on counts); Fs and vs with the decision's
-    intervals, which carry the disagreement between paths."""
+    """The static curve as written: the staircase's, or with the ramps' Fs and vs held, Fc
+    and σ2 refitted (on the levels resolved on counts: the fast ones determine them however
+    few slow ones there are); Fs and vs with the decision's intervals, which carry the
+    disagreement between paths."""
     if decision.path == "breakaway":
         held_levels = [lv for lv in obs.levels if resolved_level(lv, q)]
-        static = fit.fit_static(held_levels, damping_per_gain, fs=decision.fs)
-        static = dataclasses.replace(static, vs=decision.vs)
+        static = fit.fit_static(held_levels, damping_per_gain, fs=decision.fs, vs=decision.vs)
     return dataclasses.replace(static, interval={**static.interval, **decision.interval})
 
 

@@ -115,9 +115,13 @@ NAMES = ("fc", "fs", "vs", "sigma2")
 
 
 def _fit(
-    v: np.ndarray, f: np.ndarray, fs: float | None = None
+    v: np.ndarray, f: np.ndarray, fs: float | None = None, vs: float | None = None
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """Bounded least squares of the static curve; with `fs` given, Fs is held there."""
+    """Bounded least squares of the static curve; with `fs` given, Fs is held there, and
+    with `vs` too, vs."""
+    if fs is not None and vs is not None:
+        p2, sd2, rms = _fit_held_both(v, f, fs, vs)
+        return np.array([p2[0], fs, vs, p2[1]]), np.array([sd2[0], 0.0, 0.0, sd2[1]]), rms
     if fs is not None:
         p3, sd3, rms = _fit_held(v, f, fs)
         return (
@@ -181,6 +185,25 @@ def _fit_held(v: np.ndarray, f: np.ndarray, fs: float) -> tuple[np.ndarray, np.n
     return result.x, sd, rms
 
 
+def _fit_held_both(
+    v: np.ndarray, f: np.ndarray, fs: float, vs: float
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Fc and σ2 with Fs and vs held (the breakaway path's): the levels the staircase
+    resolved pin the Coulomb level and the slope even where they cannot pin Fs and vs."""
+    big = float(np.max(np.abs(f)))
+    fastest = float(np.max(np.abs(v)))
+    lower, upper = np.array([0.0, 0.0]), np.array([fs, 10 * big / fastest])
+    x0 = np.clip(np.array([0.9 * fs, 0.0]), lower + 1e-12, upper - 1e-12)
+    result = least_squares(
+        lambda p: static_curve(np.array([p[0], fs, vs, p[1]]), v) - f,
+        x0,
+        bounds=(lower, upper),
+        x_scale="jac",
+    )
+    sd, rms = _spread(result, v.size)
+    return result.x, sd, rms
+
+
 def sliding(levels: list[Level], damping_per_gain: float) -> list[Level]:
     """The held levels that slid: a level whose mean friction is below the Coulomb + viscous
     line of the fast half was caught in stick-slip (stuck, friction is whatever the command
@@ -199,9 +222,15 @@ def sliding(levels: list[Level], damping_per_gain: float) -> list[Level]:
 STICK_SLIP_MARGIN = 0.02
 
 
-def fit_static(levels: list[Level], damping_per_gain: float, fs: float | None = None) -> StaticFit:
+def fit_static(
+    levels: list[Level],
+    damping_per_gain: float,
+    fs: float | None = None,
+    vs: float | None = None,
+) -> StaticFit:
     """The static curve through the sliding levels' friction F = u − (B/b)·v; with `fs`
-    given (from breakaway, when the staircase cannot hold the lowest levels), Fs is held."""
+    given (from breakaway, when the staircase cannot hold the lowest levels), Fs is held,
+    and with `vs` too, vs (Fc and σ2 fitted alone)."""
     moving = sliding(levels, damping_per_gain)
     v = np.array([lv.velocity for lv in moving])
     f = np.array([lv.command - damping_per_gain * lv.velocity for lv in moving])
@@ -209,14 +238,14 @@ def fit_static(levels: list[Level], damping_per_gain: float, fs: float | None = 
         raise ValueError(
             f"only {v.size} of {len(levels)} staircase levels were held: too few to fit"
         )
-    p, sd, rms = _fit(v, f, fs)
+    p, sd, rms = _fit(v, f, fs, vs)
     # hold-out: every third level (by speed, each direction) predicted by a fit without it
     order = np.argsort(np.abs(v))
     left_out = np.zeros(v.size, dtype=bool)
     left_out[order[1::3]] = True
     holdout = math.nan
     if (~left_out).sum() >= 5:
-        q, _, _ = _fit(v[~left_out], f[~left_out], fs)
+        q, _, _ = _fit(v[~left_out], f[~left_out], fs, vs)
         predicted = static_curve(q, v[left_out])
         holdout = float(np.sqrt(np.mean((predicted - f[left_out]) ** 2)))
     interval = {
