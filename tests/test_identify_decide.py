@@ -75,3 +75,13 @@ def test_contradicting_experiments_write_the_better_predictor_flagged() -> None:
     assert (d.path, d.determined) == ("staircase", False)
     assert d.interval["fs"] == pytest.approx((0.33 * 0.99, 0.40 * 1.01))
     assert any("not determined" in line for line in d.findings)
+
+
+def test_a_path_whose_fit_did_not_settle_is_written_not_determined() -> None:
+    unsettled = PathEvidence(
+        "breakaway", 0.3, 0.01, 0.28, {"fs": (0.28, 2.8), "vs": (1e-4, 1.0)}, None, None, False
+    )
+    d = decide(BREAKAWAY, {"breakaway": unsettled})
+    assert (d.path, d.determined) == ("breakaway", False)
+    assert d.interval["fs"] == (0.28, 2.8)  # the range searched, not a tight interval
+    assert any("did not converge" in line for line in d.findings)

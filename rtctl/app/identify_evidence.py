@@ -111,4 +111,5 @@ def breakaway_evidence(
         cross = float(np.sqrt(np.mean((fit.static_curve(theirs, v) - f) ** 2)))
         own = float(np.sqrt(np.mean((fit.static_curve(ours, v) - f) ** 2)))
         scale = max(own, static.rms)
-    return PathEvidence("breakaway", fs, vs, static.fc, interval, cross, scale)
+    converged = all(r.converged for r in ramps.values())
+    return PathEvidence("breakaway", fs, vs, static.fc, interval, cross, scale, converged)

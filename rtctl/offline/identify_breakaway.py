@@ -33,6 +33,12 @@ DAMPING_RATIO = 0.25  # the bristles' damping ratio the written σ1 assumes (ide
 # A contact's bristle damping ratio is not seen by these experiments; LuGre contacts run from
 # lightly damped to critically damped (the ratios a validation draws its truths from too).
 PROFILE_DAMPING_RATIOS = (0.1, 1.0)
+# Each evaluation simulates the ramp (tens of milliseconds): a fit that has not settled in
+# this many is wandering on a flat or rugged stretch of edge times, and more will not help;
+# it is reported not converged and its intervals span the bounds searched. The profile
+# refits start from the fit and move little.
+MAX_EVALUATIONS = 200
+PROFILE_EVALUATIONS = 60
 
 
 @dataclass(frozen=True)
@@ -44,6 +50,8 @@ class BreakawayFit:
     # 95 %, from the edge times' Jacobian, their scatter floored at a cycle's quantisation
     interval: dict[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
     rms: float = math.nan  # the edges' times missed, s
+    converged: bool = True  # False: MAX_EVALUATIONS spent without settling
+    evaluations: int = 0  # simulations of the ramp the fit took, its profile refits included
 
 
 @dataclass(frozen=True)
@@ -175,16 +183,21 @@ def fit_breakaway(
     sim = BreakawaySimulator(trace, rad_per_count, fc, sigma2, plant, gms, substeps)
     fastest = max(10.0 * fc, 1.0)
     stiff = 3.0 if gms is None else 1.5  # log10: LuGre's σ0 ~1000, a GMS element's k ~30
+    lower, upper = [fc, 1e-4, stiff - 2.0, -0.5], [fastest, 1.0, stiff + 3.0, 0.5]
+    scale = [0.05, 0.005, 0.3, 0.2]
     result = least_squares(
         sim.residual,
         np.array([1.2 * fc, 0.01, stiff, 0.0]),
-        bounds=([fc, 1e-4, stiff - 2.0, -0.5], [fastest, 1.0, stiff + 3.0, 0.5]),
-        x_scale=[0.05, 0.005, 0.3, 0.2],
+        bounds=(lower, upper),
+        x_scale=scale,
+        max_nfev=MAX_EVALUATIONS,
     )
+    evaluations = int(result.nfev)
+    converged = bool(result.status > 0)
     fs, vs, log_stiffness, _ = result.x
     sd, rms = _edge_spread(result, trace)
     values = {"fs": [fs], "vs": [vs], "stiffness": [log_stiffness]}
-    if gms is None:
+    if gms is None and converged:
         # σ1 is chosen, not identified: the fit is repeated at the ends of the bristles'
         # plausible damping ratios, from where it converged, and the intervals cover them.
         for zeta in PROFILE_DAMPING_RATIOS:
@@ -192,18 +205,29 @@ def fit_breakaway(
             again = least_squares(
                 sim.residual,
                 result.x,
-                bounds=([fc, 1e-4, stiff - 2.0, -0.5], [fastest, 1.0, stiff + 3.0, 0.5]),
-                x_scale=[0.05, 0.005, 0.3, 0.2],
+                bounds=(lower, upper),
+                x_scale=scale,
+                max_nfev=PROFILE_EVALUATIONS,
             )
+            evaluations += int(again.nfev)
             for name, value in zip(("fs", "vs", "stiffness"), again.x, strict=False):
                 values[name].append(value)
     interval = {}
     for k, name in enumerate(("fs", "vs", "stiffness")):
         lo = min(values[name]) - Z95 * sd[k]
         hi = max(values[name]) + Z95 * sd[k]
+        if not converged:  # not settled: the whole range searched, not a tight lie
+            lo, hi = lower[k], upper[k]
         interval[name] = (float(lo), float(hi)) if name != "stiffness" else (10.0**lo, 10.0**hi)
     return BreakawayFit(
-        float(fs), float(vs), float(10.0**log_stiffness), int(trace.u.size), interval, rms
+        float(fs),
+        float(vs),
+        float(10.0**log_stiffness),
+        int(trace.u.size),
+        interval,
+        rms,
+        converged,
+        evaluations,
     )
 
 

@@ -83,6 +83,7 @@ class PathEvidence:
     interval: dict[str, tuple[float, float]]  # fs, vs
     cross: float | None
     scale: float | None
+    converged: bool = True  # False: its fit spent its evaluations without settling
 
     def verdict(self) -> str | None:
         """Why the path is rejected, or None where it stands."""
@@ -147,6 +148,12 @@ def decide(preferred: PathChoice, paths: dict[str, PathEvidence]) -> Decision:
         findings.append(
             "the experiments contradict each other: Fs and vs not determined; "
             f"{chosen.name}'s written, the intervals span every path"
+        )
+    if determined and not chosen.converged:
+        determined = False
+        findings.append(
+            f"{chosen.name}'s fit did not converge: Fs and vs not determined, the intervals "
+            "span the range searched"
         )
     spanned = standing.values() if determined else paths.values()
     interval = {
