@@ -113,13 +113,18 @@ def _decided_static(
     damping_per_gain: float,
     q: float,
 ) -> fit.StaticFit:
-    """The static curve as written: the staircase's, or with the ramps' Fs and vs held, Fc
-    and σ2 refitted (on the levels resolved on counts: the fast ones determine them however
-    few slow ones there are); Fs and vs with the decision's intervals, which carry the
-    disagreement between paths."""
+    """The static curve as written: the staircase's, or with the ramps' Fs held the rest
+    refitted on the levels resolved on counts (and vs held too where those levels cannot
+    determine it); Fs and vs with the decision's intervals, which carry the disagreement
+    between paths."""
     if decision.path == "breakaway":
         held_levels = [lv for lv in obs.levels if resolved_level(lv, q)]
-        static = fit.fit_static(held_levels, damping_per_gain, fs=decision.fs, vs=decision.vs)
+        static = fit.fit_static(held_levels, damping_per_gain, fs=decision.fs)
+        if not all(math.isfinite(x) for n in ("fc", "sigma2") for x in static.interval[n]):
+            # no level near vs: vs is not in the staircase, and leaving it free there
+            # leaves the fit singular; with it held too, the fast levels pin Fc and σ2
+            static = fit.fit_static(held_levels, damping_per_gain, decision.fs, decision.vs)
+        static = dataclasses.replace(static, vs=decision.vs)
     return dataclasses.replace(static, interval={**static.interval, **decision.interval})
 
 
