@@ -107,9 +107,9 @@ def _add_autotune(sub: Any) -> None:
     tune.add_argument("--seeds", type=number(int, ge=1), default=2, help="runs a trial (>= 1)")
     tune.add_argument(
         "--robust",
-        default="none",
+        default="20",
         metavar="none|intervals|PCT",
-        help="draw each run's friction from identify's intervals, or ±PCT %%",
+        help="draw each run's friction from identify's intervals, or ±PCT %% (default 20)",
     )
     tune.add_argument("--duration", type=positive, default=20.0, help="seconds a run")
     tune.add_argument("--seed", type=number(int, ge=0), default=1, help="the sampler's seed")
