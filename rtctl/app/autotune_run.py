@@ -4,6 +4,7 @@ run, the search, the winner judged on fresh seeds, `tuned.yaml`, `report/` and `
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 from pathlib import Path
 from typing import Any
@@ -20,7 +21,7 @@ from rtctl.app.autotune_plant import (
 from rtctl.app.autotune_report import candidates, judge, tuned_fragment, write_report
 from rtctl.app.autotune_space import check_space, config_values, default_space, read_space
 from rtctl.app.autotune_verify import format_verify, verify
-from rtctl.app.sweep_engines import make_engine
+from rtctl.app.sweep_engines import RayEngine, make_engine
 from rtctl.config import load_config, parse_override
 from rtctl.errors import RtctlError
 
@@ -74,14 +75,16 @@ def main(args: argparse.Namespace) -> int:
         f"{', '.join(request.space.names())}; robust {args.robust}; identification: "
         f"{identification}"
     )
-    records = autotune(request, out, engine, args.resume)
-    best = best_trial(records)
-    if best is None:
-        raise RtctlError("autotune: no trial was feasible (see report/history.csv)")
-    fresh = [JUDGING_SEED0 + i for i in range(args.judge_seeds)]
-    ident = read_identification(request.layers)
-    drawn, _ = friction_draws(config, JUDGE_DRIFT_PCT, ident, len(fresh), DRAW_SEED + 1)
-    judged = judge(request, candidates(config, best), fresh, drawn, out / "judged", engine)
+    session = engine.session() if isinstance(engine, RayEngine) else contextlib.nullcontext()
+    with session:  # Ray joined once, not once a batch
+        records = autotune(request, out, engine, args.resume)
+        best = best_trial(records)
+        if best is None:
+            raise RtctlError("autotune: no trial was feasible (see report/history.csv)")
+        fresh = [JUDGING_SEED0 + i for i in range(args.judge_seeds)]
+        ident = read_identification(request.layers)
+        drawn, _ = friction_draws(config, JUDGE_DRIFT_PCT, ident, len(fresh), DRAW_SEED + 1)
+        judged = judge(request, candidates(config, best), fresh, drawn, out / "judged", engine)
     tuned = out / "tuned.yaml"
     tuned.write_text(tuned_fragment(config, records, judged, identification))
     print(f"wrote {tuned} (use it with --config {tuned} after the rig's config)")

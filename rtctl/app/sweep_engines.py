@@ -10,10 +10,11 @@ metrics are bit-identical whichever ran them.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
@@ -149,44 +150,63 @@ class RayEngine:
     jobs: int
     name: str = "ray"
 
+    @contextlib.contextmanager
+    def session(self) -> Iterator[None]:
+        """Ray up for a caller that executes many batches (autotune), so each batch does not
+        start or join the cluster and leave it again (seconds each)."""
+        ray = import_ray()
+        started_here = not ray.is_initialized()
+        if started_here:
+            self._init(ray)
+        try:
+            yield
+        finally:
+            if started_here:
+                ray.shutdown()
+
     def execute(self, runs: list[PlannedRun], mcap_dir: str, report: Report) -> None:
         ray = import_ray()
         started_here = not ray.is_initialized()
         if started_here:
-            options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
-            if self.address is None:
-                # "local": a cluster of the sweep's own, even where `ray start` left one
-                # running (which a bare ray.init() would join, and refuse num_cpus for).
-                options["num_cpus"] = self.jobs
-            try:
-                ray.init(address=self.address or "local", **options)
-            except (ConnectionError, RuntimeError, ValueError) as exc:
-                where = self.address or "a local cluster"
-                first = (str(exc).strip().splitlines() or [""])[0]
-                raise ConfigFileError(
-                    f"sweep: --engine ray: cannot start or join {where}: "
-                    f"{type(exc).__name__}: {first}"
-                ) from None
+            self._init(ray)
         try:
-            # max_retries covers a worker that dies (a system failure); an exception the
-            # run raises is not retried (retry_exceptions=False), as on the local engine.
-            task = ray.remote(num_cpus=1, max_retries=1, retry_exceptions=False)(run_one)
-            run_of = {task.remote(r, mcap_dir): r for r in runs}
-            pending = list(run_of)
-            while pending:
-                ready, pending = ray.wait(pending, num_returns=1)
-                for ref in ready:
-                    run = run_of.pop(ref)
-                    try:
-                        report(run, ray.get(ref), None)
-                    except ray.exceptions.WorkerCrashedError as exc:
-                        report(run, None, f"worker died twice: {exc}")
-                    except ray.exceptions.RayTaskError as exc:
-                        cause = exc.cause
-                        report(run, None, f"{type(cause).__name__}: {cause}")
+            self._run_all(ray, runs, mcap_dir, report)
         finally:
             if started_here:
                 ray.shutdown()
+
+    def _init(self, ray: Any) -> None:
+        options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+        if self.address is None:
+            # "local": a cluster of the sweep's own, even where `ray start` left one
+            # running (which a bare ray.init() would join, and refuse num_cpus for).
+            options["num_cpus"] = self.jobs
+        try:
+            ray.init(address=self.address or "local", **options)
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            where = self.address or "a local cluster"
+            first = (str(exc).strip().splitlines() or [""])[0]
+            raise ConfigFileError(
+                f"sweep: --engine ray: cannot start or join {where}: {type(exc).__name__}: {first}"
+            ) from None
+
+    def _run_all(self, ray: Any, runs: list[PlannedRun], mcap_dir: str, report: Report) -> None:
+        # max_retries covers a worker that dies (a system failure); an exception the
+        # run raises is not retried (retry_exceptions=False), as on the local engine.
+        task = ray.remote(num_cpus=1, max_retries=1, retry_exceptions=False)(run_one)
+        run_of = {task.remote(r, mcap_dir): r for r in runs}
+        pending = list(run_of)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            for ref in ready:
+                run = run_of.pop(ref)
+                try:
+                    report(run, ray.get(ref), None)
+                except ray.exceptions.WorkerCrashedError as exc:
+                    report(run, None, f"worker died twice: {exc}")
+                except ray.exceptions.RayTaskError as exc:
+                    cause = exc.cause
+                    report(run, None, f"{type(cause).__name__}: {cause}")
 
 
 def import_ray() -> Any:
