@@ -231,6 +231,14 @@ def test_a_killed_search_resumed_asks_the_same_trials_and_finds_the_same_winner(
     assert all(isinstance(r, TrialRecord) for r in resumed)
 
 
+def _small_search(space: Path, out: Path, *extra: str) -> list[str]:
+    """A search of four trials, a run each, two workers, judged on two seeds."""
+    return [
+        "autotune", "--space", str(space), "--trials", "4", "--seeds", "1", "--jobs", "2",
+        "--judge-seeds", "2", "--out", str(out), *extra,
+    ]  # fmt: skip
+
+
 def test_a_short_search_end_to_end_writes_a_fragment_that_loads(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -244,26 +252,7 @@ def test_a_short_search_end_to_end_writes_a_fragment_that_loads(
         )
     )
     out = tmp_path / "tune"
-    args = [
-        "autotune",
-        "--space",
-        str(space),
-        "--trials",
-        "4",
-        "--seeds",
-        "1",
-        "--jobs",
-        "2",
-        "--duration",
-        "2",
-        "--judge-seeds",
-        "2",
-        "--out",
-        str(out),
-        "--verify",
-        "--verify-seconds",
-        "1",
-    ]
+    args = _small_search(space, out, "--duration", "2", "--verify", "--verify-seconds", "1")
     assert main(args) == 0
     said = capsys.readouterr().out
     assert "winner: trial #" in said and "measured mse" in said
@@ -278,3 +267,16 @@ def test_a_short_search_end_to_end_writes_a_fragment_that_loads(
     for name in ("history.csv", "summary.json", "summary.txt", "history.png"):
         assert (out / "report" / name).exists()
     assert len((out / "report" / "history.csv").read_text().splitlines()) == 5
+
+
+def test_a_search_on_ray_joins_once_and_keeps_its_rows(tmp_path: Path) -> None:
+    """The Ray engine (a local cluster of the search's own), held for the whole search."""
+    pytest.importorskip("ray")
+    space = tmp_path / "space.yaml"
+    space.write_text(yaml.safe_dump({"controller.kp": {"low": 2, "high": 64, "log": True}}))
+    out = tmp_path / "tune"
+    args = _small_search(space, out, "--duration", "1", "--engine", "ray")
+    assert main(args) == 0
+    records = read_journal(out / JOURNAL)
+    assert len(records) == 4 and all(r.feasible for r in records)
+    assert (out / "tuned.yaml").exists()
