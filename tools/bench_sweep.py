@@ -107,6 +107,7 @@ def main() -> None:
         spec = args.spec or folder / "spec.yaml"
         if args.spec is None:
             spec.write_text(SPEC)
+        spec_text = spec.read_text()  # the temporary folder goes at the end of this block
         for i in range(args.rounds):
             for k, (name, extra) in enumerate(variants.items()):
                 out = folder / f"{i}-{k}"
@@ -117,7 +118,7 @@ def main() -> None:
                     rate = invoke(spec, out, extra)
                 rates[name].append(rate)
                 print(f"round {i + 1}: {name:<16} {rate:.2f} runs/s", flush=True)
-    data = {"rounds": args.rounds, "jobs": args.jobs, "spec": spec.read_text(), "rates": rates}
+    data = {"rounds": args.rounds, "jobs": args.jobs, "spec": spec_text, "rates": rates}
     data["build"] = native.describe()
     print()
     print(render(data))
