@@ -282,5 +282,6 @@ def predict_breakaway(
         np.array([0.0, math.log10(stiffness), DAMPING_RATIO]),
         bounds=(lower, upper),
         x_scale=[0.2, 0.3, 0.1],
+        max_nfev=MAX_EVALUATIONS,  # where it has not settled, its best miss so far
     )
     return float(np.sqrt(np.mean(result.fun**2)))
