@@ -13,6 +13,7 @@ from rtctl.app import preflight
 from rtctl.app.arguments import check_output_dir
 from rtctl.app.autotune import TuneRequest, autotune, best_trial
 from rtctl.app.autotune_plant import (
+    Identification,
     friction_draws,
     read_identification,
     robust_mode,
@@ -22,7 +23,7 @@ from rtctl.app.autotune_report import candidates, judge, tuned_fragment, write_r
 from rtctl.app.autotune_space import check_space, config_values, default_space, read_space
 from rtctl.app.autotune_verify import format_verify, verify
 from rtctl.app.sweep_engines import RayEngine, make_engine
-from rtctl.config import load_config, parse_override
+from rtctl.config import RunConfig, load_config, parse_override
 from rtctl.errors import RtctlError
 
 TUNING_SEED0 = 501  # tuning seeds 501.., the judging seeds 901..: never the same reference
@@ -35,9 +36,12 @@ BATCH_PER_WORKER = 2
 JUDGE_DRIFT_PCT = 20.0  # every candidate also judged with its friction ±this off the model
 
 
-def build_request(args: argparse.Namespace) -> tuple[TuneRequest, dict[str, Any], str]:
-    """The request, the user's own --set values, and where the identification came from;
-    every config a trial can make is checked at the space's bounds first."""
+def build_request(
+    args: argparse.Namespace,
+) -> tuple[TuneRequest, RunConfig, dict[str, Any], Identification]:
+    """The request, the rig's config, the user's own --set values, and the identification
+    the config carries; every config a trial can make is checked at the space's bounds
+    first."""
     layers = [Path(p) for p in (args.config or [])]
     user = dict(parse_override(s) for s in (args.set or []))
     config = preflight.check(load_config(args.config, list(args.set or [])))
@@ -60,12 +64,11 @@ def build_request(args: argparse.Namespace) -> tuple[TuneRequest, dict[str, Any]
         max_saturation=args.max_saturation,
         robust=mode != "none",
     )
-    return request, user, ident.source
+    return request, config, user, ident
 
 
 def main(args: argparse.Namespace) -> int:
-    request, user, identification = build_request(args)
-    config = preflight.check(load_config(args.config, list(args.set or [])))
+    request, config, user, ident = build_request(args)
     jobs = args.jobs or os.cpu_count() or 1
     engine = make_engine(args.engine, jobs, args.address)
     out = check_output_dir(Path(args.out))
@@ -73,7 +76,7 @@ def main(args: argparse.Namespace) -> int:
         f"autotune: {request.trials} trials × {len(request.seeds)} runs of "
         f"{args.duration:g} s on {jobs} {engine.name} worker(s); space "
         f"{', '.join(request.space.names())}; robust {args.robust}; identification: "
-        f"{identification}"
+        f"{ident.source}"
     )
     session = engine.session() if isinstance(engine, RayEngine) else contextlib.nullcontext()
     with session:  # Ray joined once, not once a batch
@@ -82,11 +85,10 @@ def main(args: argparse.Namespace) -> int:
         if best is None:
             raise RtctlError("autotune: no trial was feasible (see report/history.csv)")
         fresh = [JUDGING_SEED0 + i for i in range(args.judge_seeds)]
-        ident = read_identification(request.layers)
         drawn, _ = friction_draws(config, JUDGE_DRIFT_PCT, ident, len(fresh), DRAW_SEED + 1)
         judged = judge(request, candidates(config, best), fresh, drawn, out / "judged", engine)
     tuned = out / "tuned.yaml"
-    tuned.write_text(tuned_fragment(config, records, judged, identification))
+    tuned.write_text(tuned_fragment(config, records, judged, ident.source))
     print(f"wrote {tuned} (use it with --config {tuned} after the rig's config)")
     for path in write_report(out / "report", request, records, judged):
         print(f"wrote {path}")

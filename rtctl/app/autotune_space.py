@@ -22,13 +22,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from rtctl.app import preflight
 from rtctl.config import RunConfig
-from rtctl.config.loading import load_config_values
+from rtctl.config.loading import load_config_values, read_yaml
 from rtctl.core.estimators import MAX_BANDWIDTH_PERIODS, default_bandwidth
-from rtctl.errors import ConfigError, ConfigFileError
+from rtctl.errors import ConfigError
 
 PI_ZERO = "pi_zero"
 OBSERVER_GAIN = "observer.gain"
@@ -103,12 +101,7 @@ def default_space(config: RunConfig) -> Space:
 
 
 def read_space(path: Path) -> Space:
-    try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigFileError(f"autotune: cannot read {path}: {exc.strerror}") from None
-    except yaml.YAMLError:
-        raise ConfigFileError(f"autotune: {path} is not valid YAML") from None
+    raw = read_yaml(path, "autotune")
     if not isinstance(raw, dict) or not raw:
         raise _error("", "a mapping of dotted keys to {low, high, log} or {choices}", raw)
     return Space(tuple(_dimension(str(k), v) for k, v in raw.items()))

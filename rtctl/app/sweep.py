@@ -35,14 +35,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from rtctl.app import preflight
 from rtctl.app.results import ResultsTable
 from rtctl.app.sweep_engines import Engine, PlannedRun
 from rtctl.config import RunConfig
-from rtctl.config.loading import config_digest, load_config_values
-from rtctl.errors import ConfigError, ConfigFileError
+from rtctl.config.loading import config_digest, load_config_values, read_yaml
+from rtctl.errors import ConfigError
 from rtctl.offline.compare import mean_interval
 
 SPEC_KEYS = ("base", "set", "grid", "zip", "seeds", "keep_mcap")
@@ -58,12 +56,7 @@ def _spec_error(key: str, expected: str, found: object) -> ConfigError:
 
 
 def read_spec(path: Path) -> dict[str, Any]:
-    try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigFileError(f"sweep: cannot read {path}: {exc.strerror}") from None
-    except yaml.YAMLError:
-        raise ConfigFileError(f"sweep: {path} is not valid YAML") from None
+    raw = read_yaml(path, "sweep")
     if not isinstance(raw, dict):
         raise _spec_error("(top level)", "a mapping of " + ", ".join(SPEC_KEYS), raw)
     unknown = [k for k in raw if k not in SPEC_KEYS]

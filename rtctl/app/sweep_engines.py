@@ -165,15 +165,8 @@ class RayEngine:
                 ray.shutdown()
 
     def execute(self, runs: list[PlannedRun], mcap_dir: str, report: Report) -> None:
-        ray = import_ray()
-        started_here = not ray.is_initialized()
-        if started_here:
-            self._init(ray)
-        try:
-            self._run_all(ray, runs, mcap_dir, report)
-        finally:
-            if started_here:
-                ray.shutdown()
+        with self.session():  # within a caller's session, Ray is already up: kept so
+            self._run_all(import_ray(), runs, mcap_dir, report)
 
     def _init(self, ray: Any) -> None:
         options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}

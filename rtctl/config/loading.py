@@ -62,17 +62,23 @@ def build_config(raw: dict[str, Any]) -> RunConfig:
     return config
 
 
-def _read(path: str | Path) -> dict[str, Any]:
+def read_yaml(path: str | Path, who: str) -> Any:
+    """A YAML file's contents; a file that cannot be read or parsed is one line, `who:`
+    first (config, sweep, autotune)."""
     try:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
-        raise ConfigFileError(f"config: cannot read {path}: {exc.strerror}") from None
+        raise ConfigFileError(f"{who}: cannot read {path}: {exc.strerror}") from None
     try:
-        raw = yaml.safe_load(text)
+        return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ConfigFileError(f"config: {path} is not valid YAML{where}") from None
+        raise ConfigFileError(f"{who}: {path} is not valid YAML{where}") from None
+
+
+def _read(path: str | Path) -> dict[str, Any]:
+    raw = read_yaml(path, "config")
     if raw is None:
         return {}
     if not isinstance(raw, dict):
