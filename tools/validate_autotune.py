@@ -26,14 +26,12 @@ from typing import Any
 
 import yaml
 
-from rtctl.app import preflight
 from rtctl.app.autotune_space import config_values
 from rtctl.app.identify import fragment, identify
 from rtctl.app.identify_validation import draw_truths
-from rtctl.app.sweep import run_id, sweep
+from rtctl.app.sweep import planned_run, sweep
 from rtctl.app.sweep_engines import LocalEngine, PlannedRun
 from rtctl.config import load_config
-from rtctl.config.loading import load_config_values
 from rtctl.offline.compare import best_setting, mean_interval, paired_ratio
 
 KPS = [4.0, 8.0, 16.0, 32.0, 64.0]
@@ -70,10 +68,8 @@ def plan(
         runs[name] = []
         for seed in seeds:
             merged = {**values, "reference.seed": seed, "duration_s": duration, "log.out": None}
-            config = preflight.check(load_config_values(layers, merged))
-            runs[name].append(
-                PlannedRun(run_id(config), config, {"point": name, "reference.seed": seed}, False)
-            )
+            swept = {"point": name, "reference.seed": seed}
+            runs[name].append(planned_run(layers, merged, swept))
     return runs
 
 

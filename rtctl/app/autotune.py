@@ -35,11 +35,9 @@ from typing import Any
 
 import optuna
 
-from rtctl.app import preflight
 from rtctl.app.autotune_space import Dimension, Space, config_values
-from rtctl.app.sweep import run_id, sweep
+from rtctl.app.sweep import planned_run, sweep
 from rtctl.app.sweep_engines import Engine, PlannedRun
-from rtctl.config.loading import load_config_values
 from rtctl.errors import ConfigError, ConfigFileError
 
 JOURNAL = "trials.jsonl"
@@ -171,9 +169,8 @@ def trial_runs(request: TuneRequest, number: int, params: dict[str, Any]) -> lis
     for i, seed in enumerate(request.seeds):
         values = {**request.base, **config_values(params), **request.draws[i]}
         values["reference.seed"] = seed
-        config = preflight.check(load_config_values(request.layers, values))
         swept = {"trial": number, **params, "reference.seed": seed, "draw": i}
-        runs.append(PlannedRun(run_id(config), config, swept, False))
+        runs.append(planned_run(request.layers, values, swept))
     return runs
 
 

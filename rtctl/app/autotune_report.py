@@ -17,13 +17,12 @@ from typing import Any
 import optuna
 import yaml
 
-from rtctl.app import preflight
 from rtctl.app.autotune import TrialRecord, TuneRequest, best_trial, rebuild_study
 from rtctl.app.autotune_space import Space, config_values
-from rtctl.app.sweep import run_id, sweep
+from rtctl.app.sweep import planned_run, sweep
 from rtctl.app.sweep_engines import Engine, PlannedRun
 from rtctl.config import RunConfig
-from rtctl.config.loading import config_digest, load_config_values
+from rtctl.config.loading import config_digest
 from rtctl.offline.compare import Interval, mean_interval, paired_ratio
 
 PAPER = {"controller.kp": 4.0, "controller.ki": 16.0, "observer.gain": 0.25}
@@ -81,9 +80,8 @@ def judge(
             runs = []
             for seed, draw in zip(seeds, draws, strict=False):
                 merged = {**request.base, **values, **draw, "reference.seed": seed}
-                config = preflight.check(load_config_values(request.layers, merged))
                 swept = {"candidate": name, "plant": plant, "reference.seed": seed}
-                runs.append(PlannedRun(run_id(config), config, swept, False))
+                runs.append(planned_run(request.layers, merged, swept))
             planned[(name, plant)] = runs
     todo = {r.run_id: r for runs in planned.values() for r in runs}
     rows = {r["run_id"]: r for r in sweep(list(todo.values()), out, engine, True).rows}

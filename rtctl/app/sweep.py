@@ -24,6 +24,7 @@ its run is recorded as failed with the reason.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import math
@@ -49,6 +50,15 @@ SPEC_KEYS = ("base", "set", "grid", "zip", "seeds", "keep_mcap")
 def run_id(config: RunConfig) -> str:
     """A hash of the effective config, where the output goes left out."""
     return config_digest(config)[:16]
+
+
+def planned_run(
+    layers: list[Path], values: dict[str, Any], swept: dict[str, Any], keep_mcap: bool = False
+) -> PlannedRun:
+    """One run: the layers with `values` on top, through the schema and the pre-flight
+    checks (their one-line errors), named by its config's hash."""
+    config = preflight.check(load_config_values(layers, values))
+    return PlannedRun(run_id(config), config, swept, keep_mcap)
 
 
 def _spec_error(key: str, expected: str, found: object) -> ConfigError:
@@ -135,18 +145,13 @@ def plan_spec(spec: dict[str, Any], folder: Path) -> list[PlannedRun]:
         if "base" in values:
             layers += _files(folder, values.pop("base"), "grid.base")
         for seed in _seeds(spec):
-            config = preflight.check(
-                load_config_values(
-                    layers, {**fixed, **values, "reference.seed": seed, "log.out": None}
-                )
-            )
-            rid = run_id(config)
-            if rid in seen:
+            merged = {**fixed, **values, "reference.seed": seed, "log.out": None}
+            run = planned_run(layers, merged, {**point, "reference.seed": seed})
+            if run.run_id in seen:
                 continue  # the same effective config twice (a key the run ignores)
-            seen.add(rid)
-            swept = {**point, "reference.seed": seed}
-            wanted = keep is True or (isinstance(keep, list) and rid in keep)
-            runs.append(PlannedRun(rid, config, swept, wanted))
+            seen.add(run.run_id)
+            wanted = keep is True or (isinstance(keep, list) and run.run_id in keep)
+            runs.append(dataclasses.replace(run, keep_mcap=wanted))
     if not runs:
         raise _spec_error("grid", "at least one run", "none")
     return runs
