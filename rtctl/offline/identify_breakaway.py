@@ -110,6 +110,23 @@ class BreakawaySimulator:
         self.inertia = plant.inertia / plant.input_gain
         self.horizon = trace.u.size + 400  # a too-slow candidate still gets a finite residual
 
+    @classmethod
+    def of_ramp(
+        cls,
+        path: Path,
+        rad_per_count: float,
+        fc: float,
+        sigma2: float,
+        plant: PlantParameters,
+        gms: GmsParams | None,
+        start_share: float,
+        travel_counts: int,
+        substeps: int,
+    ) -> BreakawaySimulator:
+        """The simulator of one recorded ramp (BreakawayTrace.load's stretch of it)."""
+        trace = BreakawayTrace.load(path, rad_per_count, fc, start_share, travel_counts)
+        return cls(trace, rad_per_count, fc, sigma2, plant, gms, substeps)
+
     def contact(self, fs: float, vs: float, stiffness: float) -> LuGreFriction | GmsFriction:
         held = float(self.trace.u[0])  # the force held so far, on a contact at rest
         if self.gms is not None:
@@ -179,8 +196,10 @@ def fit_breakaway(
     until the load has moved `travel_counts`.
 
     (The method: this module's docstring.)"""
-    trace = BreakawayTrace.load(path, rad_per_count, fc, start_share, travel_counts)
-    sim = BreakawaySimulator(trace, rad_per_count, fc, sigma2, plant, gms, substeps)
+    sim = BreakawaySimulator.of_ramp(
+        path, rad_per_count, fc, sigma2, plant, gms, start_share, travel_counts, substeps
+    )
+    trace = sim.trace
     fastest = max(10.0 * fc, 1.0)
     stiff = 3.0 if gms is None else 1.5  # log10: LuGre's σ0 ~1000, a GMS element's k ~30
     lower, upper = [fc, 1e-4, stiff - 2.0, -0.5], [fastest, 1.0, stiff + 3.0, 0.5]
@@ -264,8 +283,9 @@ def predict_breakaway(
     """How well a given contact predicts a ramp's edges: the rms of the edge times missed
     (s), with only where the load started in its first count fitted. Another path's Fs and vs
     tested against the breakaway experiments."""
-    trace = BreakawayTrace.load(path, rad_per_count, fc, start_share, travel_counts)
-    sim = BreakawaySimulator(trace, rad_per_count, fc, sigma2, plant, gms, substeps)
+    sim = BreakawaySimulator.of_ramp(
+        path, rad_per_count, fc, sigma2, plant, gms, start_share, travel_counts, substeps
+    )
     # What the other path does not determine is fitted: where the load started in its first
     # count, the contact's stiffness and (LuGre) its damping ratio.
     lo_k, hi_k = math.log10(stiffness) - 2.0, math.log10(stiffness) + 2.0  # ±100×
