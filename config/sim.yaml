@@ -184,7 +184,8 @@ identify:                  # rtctl identify: the experiments (limits: the safety
   levels: 10               # ... per direction, log-spaced
   settle_s: 1.5            # at each level before averaging
   min_dwell_s: 2.0         # averaging for at least this long ...
-  counts_per_level: 40     # ... and until this many encoder counts went by
+  counts_per_level: 40     # ... and until this many encoder counts went by ...
+  max_dwell_s: 40.0        # ... but no longer (a coarse encoder's slowest levels)
   kp: 20.0                 # the staircase's PI (stiff, to hold the lowest levels)
   ki: 400.0
   ramp_rate: 0.02          # breakaway: command ramp from rest, per second

@@ -4,6 +4,7 @@ the paper's, against its truth."""
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -13,7 +14,9 @@ import yaml
 
 from rtctl.app.identify import IdentifyError, fragment, identify
 from rtctl.app.identify_plan import plan, staircase_plan
+from rtctl.app.run import execute
 from rtctl.config import load_config
+from rtctl.core.excitations import CommandRamp
 from rtctl.errors import ConfigError
 from rtctl.offline import identify_fit as fit
 
@@ -111,6 +114,46 @@ def test_the_staircase_dwell_adapts_to_the_encoder() -> None:
     assert fine[0] == coarse[0]  # the same levels
     assert coarse[1][0] > 4 * fine[1][0]  # the slowest waits longer for its counts
     assert coarse[1][-1] == fine[1][-1]  # the fastest has its counts in the minimum dwell
+
+
+def test_the_slowest_levels_of_a_coarse_encoder_wait_at_most_max_dwell() -> None:
+    coarse = load_config(None, ["encoder.counts_per_rev=1024"])
+    _, dwell = staircase_plan(coarse)
+    ident = coarse.identify
+    # 40 counts at 0.002 rad/s on 1 024 counts would take 123 s
+    assert 40 * 2 * math.pi / 1024 / ident.v_min > 100.0
+    assert dwell[0] == pytest.approx(ident.settle_s + ident.max_dwell_s)
+    assert plan(coarse)  # inside identify.max_total_s with the default limits
+
+
+def test_a_breakaway_ramp_ends_its_run_once_the_load_has_slid_and_coasted(
+    tmp_path: Path,
+) -> None:
+    """The paper's Fs 0.33 at 0.05 a second after a 0.5 s hold: the load slides a little after
+    6.6 s (the contact creeps before Fs), the ramp stops at 0.05 rad/s, and the run ends
+    coast_s later instead of at its planned minute."""
+    ramp = {"rate": 0.05, "direction": -1.0, "stop_velocity": 0.05, "hold_s": 0.5}
+    sets = [
+        "duration_s=60",
+        "reference.kind=constant",
+        "reference.value=0",
+        "controller.kind=rtctl.core.excitations:CommandRamp",
+        f"controller.params={json.dumps({**ramp, 'coast_s': 1.0})}",
+        "observer.kind=none",
+        "log.can_frames=false",
+    ]
+    result = execute(load_config(None, sets), tmp_path / "ramp.mcap", record=False)
+    assert result.stats.stop_reason == "completed" and not result.stats.safe_stop
+    # under Fs it cannot slide (7.1 s), nor long after (the ramp then outruns friction)
+    assert 0.5 + 0.33 / 0.05 + 1.0 < result.simulated_s < 0.5 + 0.33 / 0.05 + 1.0 + 3.0
+    excitation = CommandRamp({**ramp, "coast_s": 1.0})
+    assert excitation.update(0.0, 0.0, 0.01) == 0.0 and not excitation.finished()
+    excitation.update(0.0, -0.06, 0.01)  # the load slides: stopped at t = 0.02 s
+    excitation.update(0.0, 0.0, 0.99)
+    assert not excitation.finished()
+    excitation.update(0.0, 0.0, 0.02)
+    assert excitation.finished()
+    assert not CommandRamp(ramp).finished()  # no coast_s: the run's duration ends it
 
 
 @pytest.mark.parametrize(

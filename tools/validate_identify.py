@@ -73,9 +73,12 @@ def main() -> None:
         for i, future in enumerate(as_completed(futures), 1):
             case = future.result()
             cases.append(case)
-            worst = max((abs(case.relative_error(n)) for n in case.estimate), default=0.0)
+            errors = [
+                f"{n} {100 * case.relative_error(n):+.1f} %" + ("" if case.covered(n) else " out")
+                for n in case.estimate
+            ]
             said = case.error or (
-                f"worst error {100 * worst:.1f} %, tracking {case.tracking_ratio:.2f}×"
+                ", ".join(errors) + f"; tracking {case.tracking_ratio:.2f}×, {case.wall_s:.0f} s"
             )
             print(f"[{i}/{len(futures)}] {case.sensing} {case.truth['kind']}: {said}", flush=True)
     data = {

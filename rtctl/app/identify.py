@@ -83,6 +83,7 @@ class Observations:
     breakaway: dict[str, float]  # each ramp's command at first motion
     files: dict[str, Path]
     done: list[dict[str, Any]]
+    rig_seconds: float  # run, not planned: a ramp ends once its load has slid
 
 
 def _observe(
@@ -90,7 +91,8 @@ def _observe(
 ) -> Observations:
     q = 2.0 * math.pi / config.encoder.counts_per_rev
     ident = config.identify
-    stair_path, _ = _run(experiments[0], folder, say)
+    stair_path, ran = _run(experiments[0], folder, say)
+    rig_seconds = ran.simulated_s
     stair = experiments[0].config.reference
     levels = fit.staircase_levels(stair_path, stair.levels, stair.dwell_s, ident.settle_s, q)
     done: list[dict[str, Any]] = [
@@ -99,11 +101,12 @@ def _observe(
     breakaway: dict[str, float] = {}
     files = {"staircase": stair_path}
     for exp in experiments[1:]:
-        path, _ = _run(exp, folder, say)
+        path, ran = _run(exp, folder, say)
+        rig_seconds += ran.simulated_s
         breakaway[exp.name] = fit.breakaway(path, q, ident.breakaway_counts, ident.breakaway_travel)
         files[exp.name] = path
         done.append({"name": exp.name, "file": str(path)})
-    return Observations(levels, breakaway, files, done)
+    return Observations(levels, breakaway, files, done, rig_seconds)
 
 
 def _decided_static(
@@ -116,15 +119,26 @@ def _decided_static(
     """The static curve as written: the staircase's, or with the ramps' Fs held the rest
     refitted on the levels resolved on counts (and vs held too where those levels cannot
     determine it); Fs and vs with the decision's intervals, which carry the disagreement
-    between paths."""
+    between paths. Fc and σ2 fitted with Fs (and vs) held are only as sure as what was held:
+    they are refitted at the held values' interval ends, and their intervals span those."""
     if decision.path == "breakaway":
         held_levels = [lv for lv in obs.levels if resolved_level(lv, q)]
+        vs: float | None = None
         static = fit.fit_static(held_levels, damping_per_gain, fs=decision.fs)
         if not all(math.isfinite(x) for n in ("fc", "sigma2") for x in static.interval[n]):
             # no level near vs: vs is not in the staircase, and leaving it free there
             # leaves the fit singular; with it held too, the fast levels pin Fc and σ2
-            static = fit.fit_static(held_levels, damping_per_gain, decision.fs, decision.vs)
-        static = dataclasses.replace(static, vs=decision.vs)
+            vs = decision.vs
+            static = fit.fit_static(held_levels, damping_per_gain, decision.fs, vs)
+        spans = {n: [*static.interval[n]] for n in ("fc", "sigma2")}
+        for fs_end in decision.interval["fs"]:
+            for vs_end in (None,) if vs is None else decision.interval["vs"]:
+                with contextlib.suppress(ValueError):
+                    end = fit.fit_static(held_levels, damping_per_gain, fs_end, vs_end)
+                    for n in spans:
+                        spans[n] += [x for x in end.interval[n] if math.isfinite(x)]
+        hulled = {n: (min(v), max(v)) for n, v in spans.items()}
+        static = dataclasses.replace(static, vs=decision.vs, interval={**static.interval, **hulled})
     return dataclasses.replace(static, interval={**static.interval, **decision.interval})
 
 
@@ -181,8 +195,8 @@ def identify(
     experiments = plan(config)
     total = sum(e.seconds for e in experiments) + config.identify.sine_duration_s
     say(
-        f"rtctl identify: {len(experiments) + 1} experiments, {total:.0f} s of rig time "
-        f"({config.clock}); MCAPs in {folder}"
+        f"rtctl identify: {len(experiments) + 1} experiments, at most {total:.0f} s of rig "
+        f"time ({config.clock}); MCAPs in {folder}"
     )
     folder.mkdir(parents=True, exist_ok=True)
     wall0 = time.perf_counter()
@@ -201,7 +215,7 @@ def identify(
     decision = decide(preferred, paths)
     static = _decided_static(obs, static, decision, damping_per_gain, q)
     pre_exp = presliding_experiment(config, static.fc)
-    pre_path, _ = _run(pre_exp, folder, say)
+    pre_path, ran = _run(pre_exp, folder, say)
     obs.done.append({"name": "presliding", "file": str(pre_path)})
     ident = config.identify
     pre = fit.presliding(
@@ -228,7 +242,7 @@ def identify(
         obs.done,
         obs.levels,
         damping_per_gain,
-        total,
+        obs.rig_seconds + ran.simulated_s,
         time.perf_counter() - wall0,
         decision,
     )

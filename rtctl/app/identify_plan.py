@@ -5,7 +5,8 @@ safety.position_window, a plan longer than identify.max_total_s):
 1. staircase: the PI (identify.kp, identify.ki) holds log-spaced velocity levels from
    identify.v_min to identify.v_max, alternating direction so the travel stays near the
    start; each level's dwell is settle_s plus the longer of min_dwell_s and the time
-   counts_per_level counts take at that speed (a coarse encoder waits longer at low speed);
+   counts_per_level counts take at that speed (a coarse encoder waits longer at low speed),
+   at most max_dwell_s;
 2. breakaway: a command ramp from rest each way (rtctl.core.excitations:CommandRamp);
 3. presliding: a command sine below Fc (rtctl.core.excitations:CommandSine), planned once Fc
    is known.
@@ -34,6 +35,12 @@ EXPERIMENT: dict[str, Any] = {
 }
 
 
+# A ramp's run ends this long after its stop, the load at rest again (it coasts to rest from
+# ramp_stop_velocity in a fraction of this); its planned duration, to 3× the config's Fs, is
+# the bound the limits are checked against.
+RAMP_COAST_S = 2.0
+
+
 @dataclass(frozen=True)
 class Experiment:
     name: str
@@ -58,7 +65,8 @@ def staircase_plan(config: RunConfig) -> tuple[tuple[float, ...], tuple[float, .
     levels: list[float] = []
     dwell: list[float] = []
     for v in speeds:
-        hold = ident.settle_s + max(ident.min_dwell_s, ident.counts_per_level * q / v)
+        counting = min(ident.max_dwell_s, ident.counts_per_level * q / v)
+        hold = ident.settle_s + max(ident.min_dwell_s, counting)
         for sign in (1.0, -1.0):
             levels.append(sign * v)
             dwell.append(hold)
@@ -128,6 +136,7 @@ def plan(config: RunConfig) -> list[Experiment]:
                             "direction": direction,
                             "stop_velocity": ident.ramp_stop_velocity,
                             "hold_s": 0.5,
+                            "coast_s": RAMP_COAST_S,
                         },
                     },
                 ),

@@ -200,6 +200,10 @@ class IdentifyConfig:
     settle_s: float = setting(1.5, ge=0.0, unit="s")  # at each level before averaging
     min_dwell_s: float = setting(2.0, gt=0.0, unit="s")  # averaging, at least ...
     counts_per_level: int = setting(40, ge=4)  # ... and until this many counts went by
+    # ... but no longer than this: a coarse encoder's slowest levels would take minutes to
+    # pass counts_per_level counts, and they are not resolved on counts anyway (the breakaway
+    # ramps pin Fs and vs down there)
+    max_dwell_s: float = setting(40.0, gt=0.0, unit="s")
     kp: float = setting(20.0, gt=0.0)  # the staircase's PI: stiff, to hold the low levels
     ki: float = setting(400.0, ge=0.0)
     ramp_rate: float = setting(0.02, gt=0.0, unit="command/s")  # breakaway ramps

@@ -4,7 +4,9 @@ through the same driver, supervisor and recorder as any run, and only the comman
 
 - `CommandRamp`: from rest, the command ramps at `rate` (units/s) in `direction` after
   `hold_s`, until |velocity| exceeds `stop_velocity`: then zero, and the plant coasts to rest
-  (breakaway: the command at which motion starts is the static friction).
+  (breakaway: the command at which motion starts is the static friction); with `coast_s`,
+  the run ends that long after the stop (`finished`), the load at rest again, rather than
+  idling out a duration planned for the largest Fs.
 - `CommandSine`: `offset + amplitude·sin(2π·f·t)` (small reversals in presliding).
 """
 
@@ -21,22 +23,30 @@ class CommandRamp:
         self.direction = 1.0 if float(params.get("direction", 1.0)) >= 0.0 else -1.0
         self.stop_velocity = float(params["stop_velocity"])
         self.hold_s = float(params.get("hold_s", 0.0))
-        if self.rate <= 0.0 or self.stop_velocity <= 0.0:
-            raise ValueError("rate and stop_velocity must be > 0")
+        coast = params.get("coast_s")
+        self.coast_s = math.inf if coast is None else float(coast)
+        if self.rate <= 0.0 or self.stop_velocity <= 0.0 or self.coast_s < 0.0:
+            raise ValueError("rate and stop_velocity must be > 0, coast_s ≥ 0")
         self.t = 0.0
         self.stopped = False
+        self.stopped_at = math.inf
 
     def reset(self, velocity: float) -> None:
         del velocity
-        self.t, self.stopped = 0.0, False
+        self.t, self.stopped, self.stopped_at = 0.0, False, math.inf
 
     def update(self, reference: float, velocity: float, dt: float) -> float:
         del reference
         self.t += dt
         if self.stopped or abs(velocity) > self.stop_velocity:
-            self.stopped = True
+            if not self.stopped:
+                self.stopped, self.stopped_at = True, self.t
             return 0.0
         return self.direction * self.rate * max(0.0, self.t - self.hold_s)
+
+    def finished(self) -> bool:
+        """Stopped, and coast_s have passed since: the experiment has what it came for."""
+        return self.t >= self.stopped_at + self.coast_s
 
 
 class CommandSine:

@@ -115,6 +115,9 @@ class ControlLoop:
         self.events = sinks.events or _no_event
         self.params = sinks.params or _no_param
         self.stop_request = sinks.stop_request
+        # An excitation that knows when it has done its work (a breakaway ramp once the load
+        # slides) ends the run there, completed, instead of idling out its planned duration.
+        self.finished: Callable[[], bool] | None = getattr(self.controller, "finished", None)
         self.supervisor = Supervisor(safety or SafetyConfig(), rad_per_count, period_s)
         self.slew = self.supervisor.slew  # the supervisor's: it retunes it, never replaces it
         self.amplifier = AmplifierHandshake(
@@ -160,6 +163,7 @@ class ControlLoop:
         now = self.clock.now
         stop_flag, stats = self.stop_flag, self.stats
         changes = self.changes
+        finished = self.finished
         k = 0
         self._cycles = cycles
         self.clock.restart()
@@ -196,6 +200,8 @@ class ControlLoop:
                 k = self._skip_missed(k, deadline, after)
             else:
                 self.overruns_in_row = 0
+            if finished is not None and not k & 63 and finished():
+                break
         if not stats.stop_reason:
             stats.stop_reason = "completed"
         if changes is not None:
