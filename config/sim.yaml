@@ -43,6 +43,9 @@ observer:
     sigma1: 20.0
     sigma2: 0.0176
     gms: {elements: 4, stiffness: 25.0, damping: 0.0015, attraction: 0.025, fractions: null}
+    fs_negative: null      # Fs and Fc for v < 0 where they differ (null: fs, fc)
+    fc_negative: null
+    stribeck_exponent: 2.0 # δ in exp(-|v/vs|^δ); 2 is the paper's
 
 can:
   interface: virtual       # python-can interface: virtual (in-process) | socketcan | ...
@@ -88,6 +91,11 @@ sim:
     sigma1: 20.0
     sigma2: 0.0176
     gms: {elements: 4, stiffness: 25.0, damping: 0.0015, attraction: 0.025, fractions: null}
+    fs_negative: null      # a contact that differs by direction: Fs, Fc for v < 0 (null: fs, fc)
+    fc_negative: null
+    stribeck_exponent: 2.0 # δ in exp(-|v/vs|^δ); 2 is the paper's
+    drift_share: 0.0       # the levels drift (warm-up) to 1 + this times the above ...
+    drift_time_s: 600.0    # ... as 1 - exp(-t/this), t from the run's start
   amplifier:
     limit: 10.0            # saturation (ideal for the paper scenario: never reached)
     command_timeout_s: 0.05  # no valid command this long while enabled: amplifier faults

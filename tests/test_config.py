@@ -90,6 +90,11 @@ def test_overrides_take_dotted_keys_and_yaml_values() -> None:
         ("rate_hz=fast", "rate_hz: expected a number >= 10 and <= 10000 Hz, found 'fast'"),
         ("reference.seed=1.5", "reference.seed: expected an integer >= 0, found 1.5"),
         ("sim.friction.fc=1", "sim.friction.fc: expected at most fs = 0.33, found 1.0"),
+        (
+            "sim.friction.fs_negative=0.2",
+            "sim.friction.fc: expected at most fs_negative = 0.2, found 0.28",
+        ),
+        ("sim.friction.drift_share=-1", "sim.friction.drift_share: expected a number > -1"),
         ("sim.plant=3", "sim.plant: expected a mapping of keys to values, found 3"),
         ("log.can_frames=yes please", "log.can_frames: expected true or false"),
         (

@@ -12,15 +12,20 @@ from rtctl.config import FrictionConfig, FrictionParams, PlantConfig
 from rtctl.core.plant import Plant
 from rtctl.core.plant_model import plant_parameters
 from rtctl.friction.models import (
+    DriftingFriction,
     GmsFriction,
     LuGreFriction,
     StaticFriction,
     make_friction,
     relax,
-    stribeck,
 )
 
 P = FrictionParams()
+
+
+def stribeck(v: float, fs: float, fc: float, vs: float, exponent: float = 2.0) -> float:
+    """The closed form: g(v) = Fc + (Fs − Fc)·exp(−|v/vs|^δ)."""
+    return fc + (fs - fc) * math.exp(-(abs(v / vs) ** exponent))
 
 
 def steady(v: float) -> float:
@@ -28,9 +33,63 @@ def steady(v: float) -> float:
 
 
 def test_stribeck_curve_ends() -> None:
-    assert stribeck(0.0, P.fs, P.fc, P.vs) == pytest.approx(P.fs)
-    assert stribeck(1.0, P.fs, P.fc, P.vs) == pytest.approx(P.fc)
-    assert stribeck(P.vs, P.fs, P.fc, P.vs) == pytest.approx(P.fc + (P.fs - P.fc) / math.e)
+    g = LuGreFriction(P).g
+    assert g(0.0) == pytest.approx(P.fs)
+    assert g(1.0) == pytest.approx(P.fc)
+    assert g(P.vs) == pytest.approx(P.fc + (P.fs - P.fc) / math.e)
+    assert g(-P.vs) == g(P.vs)
+
+
+ASYMMETRIC = FrictionParams(fs_negative=0.25, fc_negative=0.2, stribeck_exponent=0.8)
+
+
+@pytest.mark.parametrize("model", [LuGreFriction, GmsFriction, StaticFriction])
+def test_each_direction_and_the_curve_s_shape_are_the_config_s(model: type) -> None:
+    g = model(ASYMMETRIC).g
+    p = ASYMMETRIC
+    for v in (0.3 * p.vs, p.vs, 4.0 * p.vs):
+        assert g(v) == pytest.approx(stribeck(v, p.fs, p.fc, p.vs, 0.8), rel=1e-12)
+        assert g(-v) == pytest.approx(stribeck(v, 0.25, 0.2, p.vs, 0.8), rel=1e-12)
+    # δ = 0.8 keeps more of Fs − Fc at 2·vs than the paper's δ = 2: exp(−1.74) against exp(−4)
+    assert g(2 * p.vs) - p.fc > 5.0 * (LuGreFriction(P).g(2 * p.vs) - p.fc)
+
+
+@pytest.mark.parametrize("kind", ["lugre", "gms", "stribeck"])
+def test_a_steady_slide_has_each_direction_s_friction(kind: str) -> None:
+    """Held at a constant velocity long enough, every model settles on sgn(v)·g(v) + σ2·v
+    with that direction's levels."""
+    p = FrictionConfig(kind=kind, fs_negative=0.25, fc_negative=0.2, stribeck_exponent=1.5)
+    for v, (fs, fc) in ((0.02, (p.fs, p.fc)), (-0.02, (0.25, 0.2))):
+        model = make_friction(p)
+        model.reset(0.0)
+        for _ in range(20000):  # driven hard enough that the static model keeps sliding
+            f = model.step(v, 1e-4, math.copysign(10.0, v))
+        expected = math.copysign(stribeck(v, fs, fc, p.vs, 1.5), v) + p.sigma2 * v
+        assert f == pytest.approx(expected, rel=1e-6)
+
+
+def test_the_static_model_breaks_away_at_each_direction_s_fs() -> None:
+    model = StaticFriction(ASYMMETRIC)
+    assert model.step(0.0, 1e-3, 0.3) == 0.3  # under Fs+ = 0.33: held
+    assert model.step(0.0, 1e-3, -0.3) == -0.25  # beyond Fs− = 0.25: breaks away at it
+    assert model.step(0.0, 1e-3, -0.24) == -0.24
+
+
+def test_a_drift_moves_the_levels_toward_their_share_with_its_time_constant() -> None:
+    """Sliding at a constant speed far past vs (g = Fc): the friction follows
+    Fc·(1 + share·(1 − e^(−t/τ))) + σ2·v (the bristles undamped: σ1·ż would add the slow
+    drift's rate)."""
+    p = FrictionConfig(kind="lugre", sigma1=0.0, drift_share=-0.2, drift_time_s=2.0)
+    model = make_friction(p)
+    assert isinstance(model, DriftingFriction)
+    v, h = 1.0, 1e-3
+    model.reset(v)
+    for k in range(1, 4001):
+        f = model.step(v, h, 0.0)
+        if k in (2000, 4000):
+            level = 1.0 - 0.2 * (1.0 - math.exp(-k * h / 2.0))
+            assert f == pytest.approx(level * p.fc + p.sigma2 * v, rel=1e-5)
+    assert not isinstance(make_friction(FrictionConfig(kind="lugre")), DriftingFriction)
 
 
 @given(z=st.floats(-1, 1), a=st.floats(-10, 10), b=st.floats(0.01, 100), h=st.floats(1e-5, 1))

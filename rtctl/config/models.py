@@ -52,15 +52,33 @@ class FrictionParams:
     sigma1: float = setting(20.0, ge=0.0, unit="N·m·s/rad")  # LuGre bristle damping
     sigma2: float = setting(0.0176, ge=0.0, unit="N·m·s/rad")  # viscous friction
     gms: GmsParams = setting(GmsParams())
+    # A contact that differs by direction: Fs and Fc for v < 0 (None: the same as fs, fc).
+    fs_negative: float | None = setting(None, gt=0.0, unit="N·m")
+    fc_negative: float | None = setting(None, ge=0.0, unit="N·m")
+    # δ in exp(−|v/vs|^δ): 2 is the paper's Gaussian Stribeck curve; real contacts run ~0.5–2.
+    stribeck_exponent: float = setting(2.0, gt=0.0, le=10.0)
 
     def validate(self, path: str) -> None:
+        def key(name: str) -> str:
+            return f"{path}.{name}" if path else name
+
         if self.fc > self.fs:
-            raise ConfigError(f"{path}.fc" if path else "fc", f"at most fs = {self.fs:g}", self.fc)
+            raise ConfigError(key("fc"), f"at most fs = {self.fs:g}", self.fc)
+        fs_negative = self.fs if self.fs_negative is None else self.fs_negative
+        fc_negative = self.fc if self.fc_negative is None else self.fc_negative
+        if fc_negative > fs_negative:
+            name = "fc_negative" if self.fc_negative is not None else "fc"
+            raise ConfigError(key(name), f"at most fs_negative = {fs_negative:g}", fc_negative)
 
 
 @dataclass(frozen=True)
 class FrictionConfig(FrictionParams):
     kind: FrictionKind = "lugre"
+    # A rig's friction drifts as it warms up: the levels (Fc, Fs, both ways) end up
+    # 1 + drift_share times the configured, approached as 1 − exp(−t/drift_time_s) from the
+    # run's start (the simulated rig's; 0: no drift).
+    drift_share: float = setting(0.0, gt=-1.0, le=1.0)
+    drift_time_s: float = setting(600.0, gt=0.0, unit="s")
 
 
 @dataclass(frozen=True)

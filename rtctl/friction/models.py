@@ -8,6 +8,11 @@ explicit Euler on them: over a step with v held, every bristle law here is the l
 Plants also pass `stop_force`, the friction that would bring the velocity to exactly zero at the
 end of the step; only the static model, which has no state to hold it still, uses it (Karnopp's
 stick band).
+
+Every model's static curve is `FrictionModel.g`: the paper's g(v) = Fc + (Fs − Fc)·exp(−(v/vs)²)
+by default, and what a real contact may have instead: levels that differ by direction (Fc−,
+Fs− for v < 0), another Stribeck exponent δ in exp(−|v/vs|^δ), and a factor on the levels
+(`level`) that a slow drift moves (`DriftingFriction`, the simulated rig's warm-up).
 """
 
 from __future__ import annotations
@@ -15,12 +20,6 @@ from __future__ import annotations
 import math
 
 from rtctl.config import FrictionConfig, FrictionParams
-
-
-def stribeck(v: float, fs: float, fc: float, vs: float) -> float:
-    """g(v) = Fc + (Fs − Fc)·exp(−(v/vs)²)."""
-    r = v / vs
-    return fc + (fs - fc) * math.exp(-r * r)
 
 
 def relax(z: float, a: float, b: float, h: float) -> float:
@@ -44,6 +43,29 @@ class FrictionModel:
     def __init__(self) -> None:
         # ∂F/∂v that a plant may treat implicitly (the stiff damping in the bristle law).
         self.implicit_damping = 0.0
+        # The static curve (`g`); a model without one never reads it.
+        self.fs = self.fc = self.fs_negative = self.fc_negative = 0.0
+        self.vs, self.exponent = 1.0, 2.0
+        self.level = 1.0  # the factor a drift puts on the friction levels
+
+    def _curve(self, p: FrictionParams) -> None:
+        self.fs, self.fc, self.vs, self.exponent = p.fs, p.fc, p.vs, p.stribeck_exponent
+        self.fs_negative = p.fs if p.fs_negative is None else p.fs_negative
+        self.fc_negative = p.fc if p.fc_negative is None else p.fc_negative
+
+    def g(self, v: float) -> float:
+        """level·(Fc + (Fs − Fc)·exp(−|v/vs|^δ)), with v < 0 the negative side's Fc and Fs."""
+        if v < 0.0:
+            fs, fc = self.fs_negative, self.fc_negative
+        else:
+            fs, fc = self.fs, self.fc
+        r = abs(v) / self.vs
+        shape = r * r if self.exponent == 2.0 else r**self.exponent
+        return self.level * (fc + (fs - fc) * math.exp(-shape))
+
+    def breakaway(self, force: float) -> float:
+        """The static friction a force of this sign has to overcome from rest."""
+        return self.level * (self.fs if force >= 0.0 else self.fs_negative)
 
     def reset(self, velocity: float) -> None:
         """Put the state where a long run at this constant velocity would leave it."""
@@ -74,19 +96,21 @@ class StaticFriction(FrictionModel):
 
     def __init__(self, p: FrictionParams) -> None:
         super().__init__()
-        self.fs, self.fc, self.vs, self.sigma2 = p.fs, p.fc, p.vs, p.sigma2
+        self._curve(p)
+        self.sigma2 = p.sigma2
 
     def reset(self, velocity: float) -> None:
         pass  # no state: whether it sticks is decided afresh each step
 
     def step(self, v: float, h: float, stop_force: float, injection: float = 0.0) -> float:
-        sliding = _sign(v) * stribeck(v, self.fs, self.fc, self.vs) + self.sigma2 * v
+        sliding = _sign(v) * self.g(v) + self.sigma2 * v
         # Sticking when at rest, or when the sliding force would carry v through zero.
         crossing = v == 0.0 or (stop_force - sliding) * v < 0.0
-        if crossing and abs(stop_force) <= self.fs:
+        held = self.breakaway(stop_force)
+        if crossing and abs(stop_force) <= held:
             return stop_force
         if v == 0.0:
-            return math.copysign(self.fs, stop_force)  # breakaway
+            return math.copysign(held, stop_force)  # breakaway
         return sliding
 
 
@@ -95,24 +119,31 @@ class LuGreFriction(FrictionModel):
 
     def __init__(self, p: FrictionParams) -> None:
         super().__init__()
-        self.fs, self.fc, self.vs = p.fs, p.fc, p.vs
+        self._curve(p)
         self.sigma0, self.sigma1, self.sigma2 = p.sigma0, p.sigma1, p.sigma2
         self.implicit_damping = p.sigma1 + p.sigma2
         self.z = 0.0
+        # The paper's curve, the same both ways: step's arithmetic written out for it.
+        self.symmetric_square = (
+            self.exponent == 2.0 and self.fs == self.fs_negative and self.fc == self.fc_negative
+        )
 
     def steady_z(self, v: float) -> float:
-        return _sign(v) * stribeck(v, self.fs, self.fc, self.vs) / self.sigma0
+        return _sign(v) * self.g(v) / self.sigma0
 
     def reset(self, velocity: float) -> None:
         self.z = self.steady_z(velocity)
 
     def step(self, v: float, h: float, stop_force: float, injection: float = 0.0) -> float:
-        # stribeck() and relax() written out: this runs once per plant sub-step, ten times a
-        # cycle, and the two calls cost more than the arithmetic.
+        # g() (for the paper's curve) and relax() written out: this runs once per plant
+        # sub-step, ten times a cycle, and the two calls cost more than the arithmetic.
         z0 = self.z
         sigma0 = self.sigma0
-        r = v / self.vs
-        g = self.fc + (self.fs - self.fc) * math.exp(-r * r)
+        if self.symmetric_square:
+            r = v / self.vs
+            g = self.level * (self.fc + (self.fs - self.fc) * math.exp(-r * r))
+        else:
+            g = self.g(v)
         b = sigma0 * abs(v) / g
         a = v + injection
         bh = b * h
@@ -135,7 +166,8 @@ class GmsFriction(FrictionModel):
 
     def __init__(self, p: FrictionParams) -> None:
         super().__init__()
-        self.fs, self.fc, self.vs, self.sigma2 = p.fs, p.fc, p.vs, p.sigma2
+        self._curve(p)
+        self.sigma2 = p.sigma2
         g = p.gms
         n = g.elements
         self.alphas = list(g.alphas())
@@ -149,14 +181,14 @@ class GmsFriction(FrictionModel):
 
     def reset(self, velocity: float) -> None:
         s = _sign(velocity)
-        g = stribeck(velocity, self.fs, self.fc, self.vs)
+        g = self.g(velocity)
         for i, alpha in enumerate(self.alphas):
             self.z[i] = s * alpha * g / self.k
             self.slipping[i] = s != 0.0
             self.direction[i] = s
 
     def step(self, v: float, h: float, stop_force: float, injection: float = 0.0) -> float:
-        g = stribeck(v, self.fs, self.fc, self.vs)
+        g = self.g(v)
         s = _sign(v)
         k, c = self.k, self.c
         z, slipping, direction = self.z, self.slipping, self.direction
@@ -181,11 +213,37 @@ class GmsFriction(FrictionModel):
         return k * spring + self.sigma1 * rate / h + self.sigma2 * v
 
 
+class DriftingFriction(FrictionModel):
+    """A model whose friction levels drift as a rig warms up: the factor on Fc and Fs goes
+    from 1 to 1 + share as 1 − exp(−t/τ), t counted from the start of the run in the model's
+    own steps (the simulated rig's `sim.friction.drift_share`, `drift_time_s`)."""
+
+    def __init__(self, inner: FrictionModel, share: float, time_constant_s: float) -> None:
+        super().__init__()
+        self.inner = inner
+        self.share, self.time_constant_s = share, time_constant_s
+        self.implicit_damping = inner.implicit_damping
+        self.t = 0.0
+
+    def reset(self, velocity: float) -> None:
+        self.inner.reset(velocity)
+
+    def step(self, v: float, h: float, stop_force: float, injection: float = 0.0) -> float:
+        self.t += h
+        self.inner.level = 1.0 + self.share * (1.0 - math.exp(-self.t / self.time_constant_s))
+        return self.inner.step(v, h, stop_force, injection)
+
+
 def make_friction(cfg: FrictionConfig) -> FrictionModel:
+    model: FrictionModel
     if cfg.kind == "none":
         return NoFriction()
     if cfg.kind == "stribeck":
-        return StaticFriction(cfg)
-    if cfg.kind == "lugre":
-        return LuGreFriction(cfg)
-    return GmsFriction(cfg)
+        model = StaticFriction(cfg)
+    elif cfg.kind == "lugre":
+        model = LuGreFriction(cfg)
+    else:
+        model = GmsFriction(cfg)
+    if cfg.drift_share != 0.0:
+        return DriftingFriction(model, cfg.drift_share, cfg.drift_time_s)
+    return model
