@@ -7,7 +7,15 @@ import math
 
 import pytest
 
-from rtctl.app.identify_validation import Case, draw_truths, format_summary, summary
+from rtctl.app.identify_validation import (
+    TRACKING_TARGET,
+    Case,
+    Sensing,
+    draw_truths,
+    format_summary,
+    summary,
+    validate,
+)
 
 
 def test_the_draw_holds_the_stated_ranges_and_is_the_seed_s() -> None:
@@ -58,10 +66,29 @@ def test_a_case_is_right_covered_or_a_narrow_miss_as_defined() -> None:
 
 def test_the_summary_counts_shares_and_misses() -> None:
     cases = [_case(4096), _case(4096, fs=0.41), _case(4096, fs=0.5)]
-    (row,) = summary(cases)
+    everything, row = summary(cases)
+    assert everything["variant"] == "all" and everything["truths"] == 3
     assert row["truths"] == 3 and row["failed"] == 0
     assert row["fs"]["within"] == pytest.approx(2 / 3)
     assert row["fs"]["covered"] == pytest.approx(1 / 3)
     assert row["fs"]["narrow_misses"] == 1
     assert row["fc"]["covered"] == 1.0 and row["tracking_within"] == 1.0
-    assert "4096 model, lugre: 3 truths" in format_summary([row])
+    assert "4096 model, lugre, paper's curve: 3 truths" in format_summary([row])
+
+
+def test_a_drawn_truth_that_differs_by_direction_is_identified_both_ways() -> None:
+    """The small validation: the first truth of the test's draw that differs by direction,
+    identified at 4 096 counts with the model estimator, then closed-loop checked. Its
+    directions differ by 3 % in Fc and Fs: beyond the intervals, so both are written and
+    the observer takes them."""
+    truth = draw_truths(seed=3, lugre=3, gms=0)[1]
+    assert "fc_negative" in truth and "stribeck_exponent" not in truth
+    case = validate(truth, Sensing(4096, "model"), seeds=1, duration_s=10.0)
+    assert not case.error
+    assert set(case.estimate) == {"fc", "fs", "vs", "sigma2", "fc_negative", "fs_negative"}
+    for name in ("fc", "fs", "sigma2", "fc_negative", "fs_negative"):
+        assert case.within(name), (name, case.relative_error(name))
+    for name in ("fs", "vs", "fc_negative", "fs_negative"):
+        assert case.covered(name), (name, case.interval[name])
+    assert case.determined and case.asymmetric == ("fc", "fs")
+    assert case.tracking_ratio <= TRACKING_TARGET["lugre"]

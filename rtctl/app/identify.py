@@ -10,7 +10,6 @@ run's safe stop: the MCAP keeps its data, and identification stops naming the ex
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import math
 import time
@@ -22,6 +21,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from rtctl.app import identify_directions as directions
 from rtctl.app.identify_evidence import breakaway_evidence, breakaway_fits, staircase_evidence
 from rtctl.app.identify_plan import Experiment, plan, presliding_experiment
 from rtctl.app.run import RunResult, execute
@@ -58,6 +58,10 @@ class Identified:
     rig_seconds: float = 0.0
     wall_seconds: float = 0.0
     decision: Decision | None = None  # which path, what each predicted, what was rejected
+    # each direction's Fc and Fs, and those whose directions differ beyond their intervals
+    # (then written both ways)
+    sides: dict[str, directions.Side] = field(default_factory=dict)
+    asymmetric: tuple[str, ...] = ()
 
 
 def _run(exp: Experiment, folder: Path, say: Callable[[str], None]) -> tuple[Path, RunResult]:
@@ -130,32 +134,56 @@ def _decided_static(
             # leaves the fit singular; with it held too, the fast levels pin Fc and σ2
             vs = decision.vs
             static = fit.fit_static(held_levels, damping_per_gain, decision.fs, vs)
-        spans = {n: [*static.interval[n]] for n in ("fc", "sigma2")}
-        for fs_end in decision.interval["fs"]:
-            for vs_end in (None,) if vs is None else decision.interval["vs"]:
-                with contextlib.suppress(ValueError):
-                    end = fit.fit_static(held_levels, damping_per_gain, fs_end, vs_end)
-                    for n in spans:
-                        spans[n] += [x for x in end.interval[n] if math.isfinite(x)]
-        hulled = {n: (min(v), max(v)) for n, v in spans.items()}
-        static = dataclasses.replace(static, vs=decision.vs, interval={**static.interval, **hulled})
+        static = fit.widened(
+            static,
+            lambda fs, vs_end: fit.fit_static(held_levels, damping_per_gain, fs, vs_end),
+            decision.interval["fs"],
+            None if vs is None else decision.interval["vs"],
+        )
+        static = dataclasses.replace(static, vs=decision.vs)
     return dataclasses.replace(static, interval={**static.interval, **decision.interval})
 
 
-def _per_direction(levels: list[fit.Level], damping_per_gain: float) -> dict[str, fit.StaticFit]:
-    """The static curve fitted to each direction's levels alone (mirrored to positive)."""
-    out = {}
-    for name, sign in (("positive", 1.0), ("negative", -1.0)):
-        mirrored = [
-            dataclasses.replace(
-                lv, target=abs(lv.target), velocity=sign * lv.velocity, command=sign * lv.command
-            )
-            for lv in levels
-            if lv.target * sign > 0
-        ]
-        with contextlib.suppress(ValueError):
-            out[name] = fit.fit_static(mirrored, damping_per_gain)
-    return out
+def _ramps_fc(
+    levels: list[fit.Level], damping_per_gain: float, q: float, static: fit.StaticFit
+) -> dict[str, float]:
+    """Each ramp's Fc to hold: its direction's where the directions' Fc differ by more than
+    the pooled fit's 95 % interval's width (a ramp fitted with the other side's Fc would put
+    the difference into its Fs); none where they agree."""
+    side_fc = directions.coulomb_sides(levels, damping_per_gain, q, static.fs, static.vs)
+    lo, hi = static.interval["fc"]
+    if len(side_fc) < 2 or abs(side_fc["positive"] - side_fc["negative"]) <= hi - lo:
+        return {}
+    return {ramp: side_fc[name] for name, (ramp, _) in directions.DIRECTIONS.items()}
+
+
+def _write_directions(
+    static: fit.StaticFit,
+    found: dict[str, directions.Side],
+    differ: tuple[str, ...],
+    written: dict[str, Any],
+    notes: dict[str, str],
+) -> fit.StaticFit:
+    """Where the directions differ beyond their intervals, both are written: fc and fs the
+    positive's (the static fit as reported carries them), fc_negative and fs_negative the
+    negative's, each with its interval and how it was got."""
+    if not differ:
+        return static
+    pos, neg = found["positive"], found["negative"]
+    said = ", ".join(differ)
+    for name in directions.COMPARED:
+        lo, hi = neg.interval[name]
+        written[name] = getattr(pos, name)
+        written[f"{name}_negative"] = getattr(neg, name)
+        notes[f"{name}_negative"] = (
+            f"[{lo:.6g}, {hi:.6g}] ({neg.how[name]}; the directions' {said} differ beyond "
+            "their 95 % intervals)"
+        )
+        notes[name] = f"{pos.how[name]} ({notes[name]})"
+    written["fs"] = max(written["fs"], written["fc"])
+    written["fs_negative"] = max(written["fs_negative"], written["fc_negative"])
+    interval = {**static.interval, "fc": pos.interval["fc"], "fs": pos.interval["fs"]}
+    return dataclasses.replace(static, fc=pos.fc, fs=pos.fs, interval=interval)
 
 
 def _stiffness_from_ramps(
@@ -208,13 +236,18 @@ def identify(
     static = fit.fit_static(obs.levels, damping_per_gain)
     sliding = fit.sliding(obs.levels, damping_per_gain)
     preferred = choose_static_path(sliding, static, obs.breakaway, q)
-    ramps = breakaway_fits(config, model, obs.files, obs.breakaway, static)
-    paths = {"staircase": staircase_evidence(config, model, obs.files, static, ramps)}
+    fc_of = _ramps_fc(obs.levels, damping_per_gain, q, static)
+    ramps = breakaway_fits(config, model, obs.files, obs.breakaway, static, fc_of)
+    paths = {"staircase": staircase_evidence(config, model, obs.files, static, ramps, fc_of)}
     if ramps:
         paths["breakaway"] = breakaway_evidence(config, static, sliding, damping_per_gain, ramps)
     decision = decide(preferred, paths)
     static = _decided_static(obs, static, decision, damping_per_gain, q)
-    pre_exp = presliding_experiment(config, static.fc)
+    found = directions.sides(obs.levels, damping_per_gain, q, decision, ramps)
+    differ = directions.differing(found)
+    pre_exp = presliding_experiment(
+        config, min([static.fc, *(found[n].fc for n in found if differ)])
+    )
     pre_path, ran = _run(pre_exp, folder, say)
     obs.done.append({"name": "presliding", "file": str(pre_path)})
     ident = config.identify
@@ -231,10 +264,11 @@ def identify(
         how = "NOT DETERMINED (the experiments contradict each other); written: " + how
     notes["fs"] = notes["vs"] = how
     _stiffness_from_ramps(model, pre, ramps, inertia, written, notes)
+    static = _write_directions(static, found, differ, written, notes)
     return Identified(
         model,
         static,
-        _per_direction(obs.levels, damping_per_gain),
+        directions.per_direction(obs.levels, damping_per_gain),
         obs.breakaway,
         pre,
         written,
@@ -245,6 +279,8 @@ def identify(
         obs.rig_seconds + ran.simulated_s,
         time.perf_counter() - wall0,
         decision,
+        found,
+        differ,
     )
 
 

@@ -23,10 +23,12 @@ def breakaway_fits(
     files: dict[str, Path],
     commands: dict[str, float],
     static: fit.StaticFit,
+    fc_of: dict[str, float],
 ) -> dict[str, BreakawayFit]:
     """Each ramp that moved, fitted by simulation with the contact being identified (Fc and
-    σ2 held from the staircase). A GMS contact has equal elements, as the fragment writes
-    them (fractions are not identified)."""
+    σ2 held from the staircase; Fc the ramp's direction's where `fc_of` names it, the contact
+    differing by direction). A GMS contact has equal elements, as the fragment writes them
+    (fractions are not identified)."""
     q = 2.0 * math.pi / config.encoder.counts_per_rev
     plant = plant_parameters(config.plant)
     gms = _gms(config, model)
@@ -35,7 +37,8 @@ def breakaway_fits(
         if not math.isfinite(command):
             continue
         try:
-            fits[name] = fit_breakaway(files[name], q, static.fc, static.sigma2, plant, gms)
+            fc = fc_of.get(name, static.fc)
+            fits[name] = fit_breakaway(files[name], q, fc, static.sigma2, plant, gms)
         except ValueError:
             continue  # too few counts moved to fit: this ramp gives no trajectory
     return fits
@@ -53,9 +56,11 @@ def staircase_evidence(
     files: dict[str, Path],
     static: fit.StaticFit,
     ramps: dict[str, BreakawayFit],
+    fc_of: dict[str, float],
 ) -> PathEvidence:
     """The staircase's Fs and vs against the ramps' count edges (what it does not determine
-    fitted), next to the breakaway fit's own miss floored at a cycle's quantisation."""
+    fitted; Fc each ramp's as it was fitted with), next to the breakaway fit's own miss
+    floored at a cycle's quantisation."""
     cross = scale = None
     if ramps:
         q = 2.0 * math.pi / config.encoder.counts_per_rev
@@ -64,7 +69,7 @@ def staircase_evidence(
             predict_breakaway(
                 files[name],
                 q,
-                static.fc,
+                fc_of.get(name, static.fc),
                 static.sigma2,
                 plant,
                 max(static.fs, static.fc),

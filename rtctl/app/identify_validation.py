@@ -7,7 +7,11 @@ run a small draw on another seed.
 The ranges are the plausible rig's (the paper's values sit inside them): Fs 0.15–0.6, Fc/Fs
 0.5–0.95, vs 0.004–0.04, σ0 300–5 000, σ1 from a bristle damping ratio 0.1–1 at the plant's
 inertia, σ2 0.005–0.05; a GMS contact's element stiffness 10–100 and attraction 0.01–0.05.
-Scales that span a decade are drawn log-uniform.
+Scales that span a decade are drawn log-uniform. A real contact is not the paper's curve, so
+of every three truths one is (the paper's Gaussian Stribeck curve, the same both ways), one
+differs by direction (Fc− and Fs− each 0.8–1.2 times the positive side's, Fc− ≤ Fs−), and one
+has another Stribeck exponent δ (0.5–4, log-uniform; identification fits δ = 2 there, so its
+vs means another thing and is not scored, its tracking is).
 """
 
 from __future__ import annotations
@@ -21,14 +25,17 @@ from typing import Any
 
 import numpy as np
 
-from rtctl.app.identify import identify
+from rtctl.app.identify import Identified, identify
 from rtctl.app.run import execute
 from rtctl.config import load_config
 
 STATIC = ("fc", "fs", "vs", "sigma2")
-# Within these of the truth a value is right (the issue's: vs 15 %, the others 3 %); at
-# 1 024 counts twice these, or flagged not determined.
+NEGATIVE = ("fc_negative", "fs_negative")  # scored where the truth differs by direction
+SCORED = STATIC + NEGATIVE
+# Within these of the truth a value is right (vs 15 %, the others 3 %); at 1 024 counts twice
+# these, or flagged not determined.
 TOLERANCE = {"fc": 0.03, "fs": 0.03, "vs": 0.15, "sigma2": 0.03}
+TOLERANCE |= {"fc_negative": 0.03, "fs_negative": 0.03}
 COARSE_COUNTS = 1024
 TRACKING_TARGET = {"lugre": 1.5, "gms": 2.0}  # identified / exact observer's mse, at most
 
@@ -67,6 +74,12 @@ def draw_truths(seed: int, lugre: int, gms: int, inertia: float = 0.63) -> list[
         if truth["kind"] == "gms":
             truth["gms.stiffness"] = _log_uniform(rng, 10.0, 100.0)
             truth["gms.attraction"] = _log_uniform(rng, 0.01, 0.05)
+        if i % 3 == 1:  # differs by direction
+            truth["fc_negative"] = truth["fc"] * float(rng.uniform(0.8, 1.2))
+            fs_negative = truth["fs"] * float(rng.uniform(0.8, 1.2))
+            truth["fs_negative"] = max(fs_negative, truth["fc_negative"] / 0.95)
+        elif i % 3 == 2:  # another shape
+            truth["stribeck_exponent"] = _log_uniform(rng, 0.5, 4.0)
         truths.append(truth)
     return truths
 
@@ -81,6 +94,7 @@ class Case:
     estimate: dict[str, float] = field(default_factory=dict)
     interval: dict[str, tuple[float, float]] = field(default_factory=dict)
     determined: bool = True
+    asymmetric: tuple[str, ...] = ()  # written apart by direction (identify's finding)
     tracking_ratio: float = math.nan  # identified observer's true mse / the exact one's
     wall_s: float = math.nan
     error: str = ""  # identification refused or failed: why
@@ -115,7 +129,7 @@ def _sets(truth: dict[str, Any]) -> list[str]:
 def _observer_sets(values: dict[str, Any], kind: str) -> list[str]:
     out = [f"observer.kind={kind}"]
     for k, v in values.items():
-        if k == "kind":
+        if k == "kind" or v is None:
             continue
         if isinstance(v, dict):
             out += [f"observer.model.{k}.{kk}={vv}" for kk, vv in v.items() if vv is not None]
@@ -139,9 +153,7 @@ def validate(
         except Exception as exc:  # a truth identify cannot take is a result, not a crash
             case.error = f"{type(exc).__name__}: {exc}"
             return case
-        s = result.static
-        case.estimate = {n: float(getattr(s, n)) for n in STATIC}
-        case.interval = {n: s.interval[n] for n in STATIC}
+        _score(case, result)
         case.determined = result.decision is None or result.decision.determined
         case.wall_s = result.wall_seconds
         exact = {k: v for k, v in truth.items() if not k.startswith("gms.")}
@@ -162,26 +174,62 @@ def validate(
     return case
 
 
+def _score(case: Case, result: Identified) -> None:
+    """The values identify wrote, against the truth: the static curve's (the positive
+    side's where the directions were written apart), and where the truth differs by
+    direction the negative side's (the pooled values where identify wrote one curve)."""
+    s, truth = result.static, case.truth
+    names = [n for n in STATIC if n != "vs" or truth.get("stribeck_exponent", 2.0) == 2.0]
+    case.estimate = {n: float(getattr(s, n)) for n in names}
+    case.interval = {n: s.interval[n] for n in names}
+    case.asymmetric = result.asymmetric
+    if "fc_negative" not in truth:
+        return
+    negative = result.sides.get("negative")
+    for name in ("fc", "fs"):
+        if negative is not None and result.asymmetric:
+            case.estimate[f"{name}_negative"] = float(getattr(negative, name))
+            case.interval[f"{name}_negative"] = negative.interval[name]
+        else:
+            case.estimate[f"{name}_negative"] = case.estimate[name]
+            case.interval[f"{name}_negative"] = case.interval[name]
+
+
+def variant(truth: dict[str, Any]) -> str:
+    """Which of the draw's three kinds of contact a truth is."""
+    if "fc_negative" in truth:
+        return "by direction"
+    if "stribeck_exponent" in truth:
+        return "another shape"
+    return "paper's curve"
+
+
 def summary(cases: list[Case]) -> list[dict[str, Any]]:
     """Per sensing and model, per parameter: the error's median and 90th percentile, the
     share within tolerance, the intervals' coverage and narrow misses; the tracking."""
     rows = []
-    groups: dict[tuple[str, str], list[Case]] = {}
+    groups: dict[tuple[str, str, str], list[Case]] = {}
     for c in cases:
-        groups.setdefault((c.sensing, c.truth["kind"]), []).append(c)
-    for (sensing, kind), group in sorted(groups.items()):
+        groups.setdefault((c.sensing, c.truth["kind"], variant(c.truth)), []).append(c)
+        groups.setdefault((c.sensing, c.truth["kind"], "all"), []).append(c)
+    for (sensing, kind, shape), group in sorted(groups.items()):
         done = [c for c in group if not c.error]
         row: dict[str, Any] = {"sensing": sensing, "model": kind, "truths": len(group)}
+        row["variant"] = shape
         row["failed"] = len(group) - len(done)
         row["not_determined"] = sum(1 for c in done if not c.determined)
-        for name in STATIC:
-            errors = sorted(abs(c.relative_error(name)) for c in done)
+        for name in SCORED:
+            scored = [c for c in done if name in c.estimate]
+            if not scored:
+                continue
+            errors = sorted(abs(c.relative_error(name)) for c in scored)
             row[name] = {
+                "truths": len(scored),
                 "median_error": _quantile(errors, 0.5),
                 "p90_error": _quantile(errors, 0.9),
-                "within": _share([c.within(name) for c in done]),
-                "covered": _share([c.covered(name) for c in done]),
-                "narrow_misses": sum(1 for c in done if c.narrow_miss(name)),
+                "within": _share([c.within(name) for c in scored]),
+                "covered": _share([c.covered(name) for c in scored]),
+                "narrow_misses": sum(1 for c in scored if c.narrow_miss(name)),
             }
         ratios = sorted(c.tracking_ratio for c in done if math.isfinite(c.tracking_ratio))
         row["tracking_median"] = _quantile(ratios, 0.5)
@@ -204,18 +252,22 @@ def format_summary(rows: list[dict[str, Any]]) -> str:
     lines = []
     for r in rows:
         lines.append(
-            f"{r['sensing']}, {r['model']}: {r['truths']} truths ({r['failed']} failed, "
+            f"{r['sensing']}, {r['model']}, {r['variant']}: {r['truths']} truths "
+            f"({r['failed']} failed, "
             f"{r['not_determined']} flagged not determined), identify {r['wall_s_median']:.0f} s "
             "wall (median)"
         )
         lines.append(
-            f"  {'':<8}{'median err':>11}{'p90 err':>10}{'within':>8}{'covered':>9}"
+            f"  {'':<12}{'truths':>7}{'median err':>11}{'p90 err':>10}{'within':>8}{'covered':>9}"
             f"{'narrow misses':>15}"
         )
-        for name in STATIC:
+        for name in SCORED:
+            if name not in r:
+                continue
             p = r[name]
             lines.append(
-                f"  {name:<8}{100 * p['median_error']:>10.2f}%{100 * p['p90_error']:>9.2f}%"
+                f"  {name:<12}{p['truths']:>7}{100 * p['median_error']:>10.2f}%"
+                f"{100 * p['p90_error']:>9.2f}%"
                 f"{100 * p['within']:>7.0f}%{100 * p['covered']:>8.0f}%{p['narrow_misses']:>15}"
             )
         lines.append(

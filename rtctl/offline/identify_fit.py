@@ -18,7 +18,10 @@
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -254,6 +257,47 @@ def fit_static(
     return StaticFit(
         float(p[0]), float(p[1]), float(p[2]), float(p[3]), interval, rms, holdout, v.size
     )
+
+
+def fit_coulomb_viscous(
+    levels: list[Level], damping_per_gain: float, fs: float, vs: float
+) -> StaticFit:
+    """Fc and σ2 alone, Fs and vs held, through the sliding levels: two parameters, so three
+    levels do (one direction of a coarse encoder's staircase has no more resolved)."""
+    moving = sliding(levels, damping_per_gain)
+    v = np.array([lv.velocity for lv in moving])
+    f = np.array([lv.command - damping_per_gain * lv.velocity for lv in moving])
+    if v.size < 3:
+        raise ValueError(f"only {v.size} of {len(levels)} levels slid: too few for Fc and σ2")
+    p, sd, rms = _fit(v, f, fs, vs)
+    interval = {
+        name: (float(p[i] - Z95 * sd[i]), float(p[i] + Z95 * sd[i])) for i, name in enumerate(NAMES)
+    }
+    return StaticFit(
+        float(p[0]), float(p[1]), float(p[2]), float(p[3]), interval, rms, math.nan, v.size
+    )
+
+
+def widened(
+    fitted: StaticFit,
+    refit: Callable[[float, float | None], StaticFit],
+    fs_interval: tuple[float, float],
+    vs_interval: tuple[float, float] | None,
+) -> StaticFit:
+    """Fc and σ2 fitted with Fs (and vs) held are only as sure as what was held: `refit` at
+    the held values' interval ends (vs None where it was free), and Fc's and σ2's intervals
+    made to span every refit's."""
+    spans = {n: [*fitted.interval[n]] for n in ("fc", "sigma2")}
+    for fs_end in fs_interval:
+        for vs_end in (None,) if vs_interval is None else vs_interval:
+            if not math.isfinite(fs_end) or (vs_end is not None and not math.isfinite(vs_end)):
+                continue
+            with contextlib.suppress(ValueError):
+                end = refit(fs_end, vs_end)
+                for n, span in spans.items():
+                    span += [x for x in end.interval[n] if math.isfinite(x)]
+    hulled = {n: (min(span), max(span)) for n, span in spans.items()}
+    return dataclasses.replace(fitted, interval={**fitted.interval, **hulled})
 
 
 def breakaway(path: Path, rad_per_count: float, counts: int, travel: float) -> float:
