@@ -18,6 +18,7 @@ from rtctl.app.run import execute
 from rtctl.config import load_config
 from rtctl.core.excitations import CommandRamp
 from rtctl.errors import ConfigError
+from rtctl.offline import identify_contact as contact
 from rtctl.offline import identify_fit as fit
 
 
@@ -97,12 +98,12 @@ def test_presliding_stiffness_from_a_sine_and_undetermined_within_a_count(tmp_pa
     )
     execute(config, tmp_path / "sine.mcap")
     q = 2 * math.pi / 4194304
-    pre = fit.presliding(tmp_path / "sine.mcap", 1.0, 0.14, 0.63, q)
+    pre = contact.presliding(tmp_path / "sine.mcap", 1.0, 0.14, 0.63, q)
     assert pre.determined
     assert pre.stiffness == pytest.approx(1000.0, rel=0.1)  # LuGre's σ0, the paper's
-    coarse = fit.presliding(tmp_path / "sine.mcap", 1.0, 0.14, 0.63, 2 * math.pi / 4096)
+    coarse = contact.presliding(tmp_path / "sine.mcap", 1.0, 0.14, 0.63, 2 * math.pi / 4096)
     assert not coarse.determined and coarse.interval[1] == math.inf
-    chosen, why = fit.choose_stiffness(coarse)
+    chosen, why = contact.choose_stiffness(coarse)
     assert "not determined" in why and chosen == coarse.interval[0]
     # the softest the data allow: a motion just under one count at the sine's amplitude
     assert chosen == pytest.approx(0.14 / (math.pi / 4096) + 0.63 * (2 * math.pi) ** 2)

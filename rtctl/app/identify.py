@@ -2,9 +2,10 @@
 
 Each experiment (rtctl.app.identify_plan) is an ordinary run (`execute`: the same loop,
 driver, supervisor, limits and MCAP recorder as `rtctl run`), one MCAP each, with the observer
-off. The fits are rtctl.offline.identify_fit's, the choice between them
-rtctl.offline.identify_decide's; here they are run in order and the result written as a
-config fragment with each value's interval and how it was got. A fault mid-experiment is the
+off. The fits are rtctl.offline.identify_fit's (the static curve) and identify_contact's
+(first motion, presliding), the choice between them rtctl.offline.identify_decide's; here
+they are run in order and the result written as a config fragment with each value's interval
+and how it was got. A fault mid-experiment is the
 run's safe stop: the MCAP keeps its data, and identification stops naming the experiment.
 """
 
@@ -30,6 +31,7 @@ from rtctl.config.loading import config_digest
 from rtctl.config.schema import to_plain
 from rtctl.core.plant_model import plant_parameters
 from rtctl.errors import ConfigError, RtctlError
+from rtctl.offline import identify_contact as contact
 from rtctl.offline import identify_fit as fit
 from rtctl.offline.identify_breakaway import BreakawayFit
 from rtctl.offline.identify_decide import Decision, choose_static_path, decide
@@ -49,7 +51,7 @@ class Identified:
     static: fit.StaticFit
     per_direction: dict[str, fit.StaticFit]
     breakaway: dict[str, float]
-    presliding: fit.Presliding
+    presliding: contact.Presliding
     written: dict[str, Any]  # observer.model values as written
     notes: dict[str, str]  # per parameter: measured, or the documented choice and why
     experiments: list[dict[str, Any]] = field(default_factory=list)
@@ -107,7 +109,9 @@ def _observe(
     for exp in experiments[1:]:
         path, ran = _run(exp, folder, say)
         rig_seconds += ran.simulated_s
-        breakaway[exp.name] = fit.breakaway(path, q, ident.breakaway_counts, ident.breakaway_travel)
+        breakaway[exp.name] = contact.breakaway(
+            path, q, ident.breakaway_counts, ident.breakaway_travel
+        )
         files[exp.name] = path
         done.append({"name": exp.name, "file": str(path)})
     return Observations(levels, breakaway, files, done, rig_seconds)
@@ -188,7 +192,7 @@ def _write_directions(
 
 def _stiffness_from_ramps(
     model: str,
-    pre: fit.Presliding,
+    pre: contact.Presliding,
     ramps: dict[str, BreakawayFit],
     inertia: float,
     written: dict[str, Any],
@@ -208,7 +212,7 @@ def _stiffness_from_ramps(
     )
     if model == "lugre":
         written["sigma0"] = stiffness
-        written["sigma1"] = fit.lugre_damping(stiffness, inertia)
+        written["sigma1"] = contact.lugre_damping(stiffness, inertia)
         notes["sigma0"] = inside
     elif model == "gms":
         written["gms"] = {**written["gms"], "stiffness": stiffness}
@@ -251,7 +255,7 @@ def identify(
     pre_path, ran = _run(pre_exp, folder, say)
     obs.done.append({"name": "presliding", "file": str(pre_path)})
     ident = config.identify
-    pre = fit.presliding(
+    pre = contact.presliding(
         pre_path, ident.sine_frequency_hz, ident.sine_share * static.fc, inertia, q
     )
     written, notes = _written(config, model, static, pre, inertia, q)
@@ -288,7 +292,7 @@ def _written(
     config: RunConfig,
     model: str,
     static: fit.StaticFit,
-    pre: fit.Presliding,
+    pre: contact.Presliding,
     inertia: float,
     q: float,
 ) -> tuple[dict[str, Any], dict[str, str]]:
@@ -298,12 +302,12 @@ def _written(
         {"fc": static.fc, "fs": max(static.fs, static.fc), "vs": static.vs, "sigma2": static.sigma2}
     )
     notes = {k: "fitted to the staircase" for k in ("fc", "fs", "vs", "sigma2")}
-    stiffness, why = fit.choose_stiffness(pre)
+    stiffness, why = contact.choose_stiffness(pre)
     if model == "lugre":
         written["sigma0"] = stiffness
         notes["sigma0"] = why
-        written["sigma1"] = fit.lugre_damping(stiffness, inertia)
-        passive = fit.lugre_passive(written["sigma1"], static.sigma2, static.fs, static.fc)
+        written["sigma1"] = contact.lugre_damping(stiffness, inertia)
+        passive = contact.lugre_passive(written["sigma1"], static.sigma2, static.fs, static.fc)
         notes["sigma1"] = (
             "chosen, not fitted: bristle damping ratio 0.25 at the written σ0 and the plant's "
             f"inertia; the usual passivity condition {'holds' if passive else 'does not hold'}"

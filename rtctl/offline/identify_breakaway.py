@@ -27,9 +27,10 @@ from rtctl.config.models import GmsParams
 from rtctl.core.plant import Plant
 from rtctl.core.plant_model import PlantParameters
 from rtctl.friction.models import GmsFriction, LuGreFriction
-from rtctl.offline.identify_fit import Z95, lugre_damping, read_columns
+from rtctl.offline.identify_contact import lugre_damping
+from rtctl.offline.identify_fit import Z95, read_columns
 
-DAMPING_RATIO = 0.25  # the bristles' damping ratio the written σ1 assumes (identify_fit)
+DAMPING_RATIO = 0.25  # the bristles' damping ratio the written σ1 assumes (identify_contact)
 # A contact's bristle damping ratio is not seen by these experiments; LuGre contacts run from
 # lightly damped to critically damped (the ratios a validation draws its truths from too).
 PROFILE_DAMPING_RATIOS = (0.1, 1.0)
