@@ -44,6 +44,44 @@ def test_the_static_fit_recovers_an_exact_curve_with_tight_intervals() -> None:
     assert result.holdout_rms < 1e-9
 
 
+def _levels(truth: np.ndarray, exponent: float, noise: float, seed: int) -> list[fit.Level]:
+    rng = np.random.default_rng(seed)
+    return [
+        fit.Level(
+            s * v,
+            s * v,
+            float(fit.static_curve(truth, np.array([s * v]), exponent)[0])
+            + noise * rng.standard_normal(),
+            100,
+            5.0,
+        )
+        for v in np.geomspace(0.002, 1.0, 10)
+        for s in (1.0, -1.0)
+    ]
+
+
+@pytest.mark.parametrize("exponent", [0.5, 1.0, 3.0])
+def test_a_curve_of_another_shape_is_fitted_with_its_exponent(exponent: float) -> None:
+    """Levels of a Stribeck curve with δ ≠ 2 (noise 1e-4 of the command): the paper's δ = 2
+    fits them worse beyond chance, so δ is fitted, and every value lands on the truth."""
+    truth = np.array([0.3, 0.42, 0.015, 0.025])
+    result = fit.fit_static(_levels(truth, exponent, 1e-4, 1), 0.0, shape=True)
+    assert result.exponent == pytest.approx(exponent, rel=0.05)
+    assert result.shape.startswith("fitted")
+    for name, value in zip(fit.NAMES, truth, strict=True):
+        assert getattr(result, name) == pytest.approx(value, rel=0.02), name
+    lo, hi = result.interval["stribeck_exponent"]
+    assert lo <= exponent <= hi
+
+
+def test_the_paper_s_shape_is_kept_where_a_free_one_fits_no_better() -> None:
+    truth = np.array([0.3, 0.42, 0.015, 0.025])
+    result = fit.fit_static(_levels(truth, 2.0, 1e-4, 2), 0.0, shape=True)
+    assert result.exponent == 2.0 and result.shape.startswith("the paper's 2")
+    lo, hi = result.interval["stribeck_exponent"]
+    assert lo <= 2.0 <= hi
+
+
 def test_fast_levels_alone_pin_fc_and_sigma2_once_fs_and_vs_are_held() -> None:
     """Only levels far above vs (a coarse encoder's staircase): Fs and vs from elsewhere
     (the breakaway path) held, Fc and σ2 come out exact with finite, tight intervals."""

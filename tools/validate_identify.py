@@ -12,6 +12,7 @@ scenario, the observer exact and as identified. Cases run in parallel worker pro
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing as mp
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -59,6 +60,9 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=40.0, help="closed-loop seconds")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--json", type=Path, help="write the figure for the docs")
+    parser.add_argument(
+        "--cases", type=Path, help="append each case as a JSON line as it ends (kept on a crash)"
+    )
     args = parser.parse_args()
     sensings = [s if isinstance(s, Sensing) else _sensing(s) for s in args.sensing]
     truths = draw_truths(args.seed, args.lugre, args.gms)
@@ -73,12 +77,18 @@ def main() -> None:
         for i, future in enumerate(as_completed(futures), 1):
             case = future.result()
             cases.append(case)
+            if args.cases:
+                with args.cases.open("a") as out:
+                    out.write(json.dumps(asdict(case), default=float) + "\n")
             errors = [
                 f"{n} {100 * case.relative_error(n):+.1f} %" + ("" if case.covered(n) else " out")
                 for n in case.estimate
             ]
+            flags = f"{case.path}{'' if case.determined else ', NOT DETERMINED'}"
+            flags += f", {'/'.join(case.asymmetric)} by direction" if case.asymmetric else ""
             said = case.error or (
-                ", ".join(errors) + f"; tracking {case.tracking_ratio:.2f}×, {case.wall_s:.0f} s"
+                ", ".join(errors)
+                + f"; {flags}; tracking {case.tracking_ratio:.2f}×, {case.wall_s:.0f} s"
             )
             print(f"[{i}/{len(futures)}] {case.sensing} {case.truth['kind']}: {said}", flush=True)
     data = {

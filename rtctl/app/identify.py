@@ -131,20 +131,24 @@ def _decided_static(
     they are refitted at the held values' interval ends, and their intervals span those."""
     if decision.path == "breakaway":
         held_levels = [lv for lv in obs.levels if resolved_level(lv, q)]
+        shape, free = static.exponent, static
         vs: float | None = None
-        static = fit.fit_static(held_levels, damping_per_gain, fs=decision.fs)
+        static = fit.fit_static(held_levels, damping_per_gain, decision.fs, None, shape)
         if not all(math.isfinite(x) for n in ("fc", "sigma2") for x in static.interval[n]):
             # no level near vs: vs is not in the staircase, and leaving it free there
             # leaves the fit singular; with it held too, the fast levels pin Fc and σ2
             vs = decision.vs
-            static = fit.fit_static(held_levels, damping_per_gain, decision.fs, vs)
+            static = fit.fit_static(held_levels, damping_per_gain, decision.fs, vs, shape)
         static = fit.widened(
             static,
-            lambda fs, vs_end: fit.fit_static(held_levels, damping_per_gain, fs, vs_end),
+            lambda fs, vs_end: fit.fit_static(held_levels, damping_per_gain, fs, vs_end, shape),
             decision.interval["fs"],
             None if vs is None else decision.interval["vs"],
         )
-        static = dataclasses.replace(static, vs=decision.vs)
+        kept = {k: v for k, v in free.interval.items() if k == "stribeck_exponent"}
+        static = dataclasses.replace(
+            static, vs=decision.vs, shape=free.shape, interval={**static.interval, **kept}
+        )
     return dataclasses.replace(static, interval={**static.interval, **decision.interval})
 
 
@@ -154,7 +158,7 @@ def _ramps_fc(
     """Each ramp's Fc to hold: its direction's where the directions' Fc differ by more than
     the pooled fit's 95 % interval's width (a ramp fitted with the other side's Fc would put
     the difference into its Fs); none where they agree."""
-    side_fc = directions.coulomb_sides(levels, damping_per_gain, q, static.fs, static.vs)
+    side_fc = directions.coulomb_sides(levels, damping_per_gain, q, static)
     lo, hi = static.interval["fc"]
     if len(side_fc) < 2 or abs(side_fc["positive"] - side_fc["negative"]) <= hi - lo:
         return {}
@@ -237,7 +241,7 @@ def identify(
     damping_per_gain = plant.damping / plant.input_gain
     inertia = plant.inertia / plant.input_gain  # in command units per rad/s²
     obs = _observe(config, experiments, folder, say)
-    static = fit.fit_static(obs.levels, damping_per_gain)
+    static = fit.fit_static(obs.levels, damping_per_gain, shape=True)
     sliding = fit.sliding(obs.levels, damping_per_gain)
     preferred = choose_static_path(sliding, static, obs.breakaway, q)
     fc_of = _ramps_fc(obs.levels, damping_per_gain, q, static)
@@ -247,7 +251,7 @@ def identify(
         paths["breakaway"] = breakaway_evidence(config, static, sliding, damping_per_gain, ramps)
     decision = decide(preferred, paths)
     static = _decided_static(obs, static, decision, damping_per_gain, q)
-    found = directions.sides(obs.levels, damping_per_gain, q, decision, ramps)
+    found = directions.sides(obs.levels, damping_per_gain, q, decision, ramps, static.exponent)
     differ = directions.differing(found)
     pre_exp = presliding_experiment(
         config, min([static.fc, *(found[n].fc for n in found if differ)])
@@ -301,7 +305,10 @@ def _written(
     written.update(
         {"fc": static.fc, "fs": max(static.fs, static.fc), "vs": static.vs, "sigma2": static.sigma2}
     )
+    written["stribeck_exponent"] = static.exponent
     notes = {k: "fitted to the staircase" for k in ("fc", "fs", "vs", "sigma2")}
+    lo, hi = static.interval.get("stribeck_exponent", (math.nan, math.nan))
+    notes["stribeck_exponent"] = f"{static.shape}; a free δ's 95 % [{lo:.3g}, {hi:.3g}]"
     stiffness, why = contact.choose_stiffness(pre)
     if model == "lugre":
         written["sigma0"] = stiffness

@@ -46,15 +46,18 @@ def mirrored(levels: list[fit.Level], sign: float) -> list[fit.Level]:
 
 
 def coulomb_sides(
-    levels: list[fit.Level], damping_per_gain: float, q: float, fs: float, vs: float
+    levels: list[fit.Level], damping_per_gain: float, q: float, pooled: fit.StaticFit
 ) -> dict[str, float]:
-    """Each direction's Fc from its resolved levels with Fs and vs held (the values the
-    breakaway ramps hold while their Fs is fitted); a direction too thin to fit is left out."""
+    """Each direction's Fc from its resolved levels with the pooled fit's Fs, vs and δ held
+    (the values the breakaway ramps hold while their Fs is fitted); a direction too thin to
+    fit is left out."""
     out = {}
     for name, (_, sign) in DIRECTIONS.items():
         own = [lv for lv in mirrored(levels, sign) if resolved(lv, q)]
         with contextlib.suppress(ValueError):
-            out[name] = fit.fit_coulomb_viscous(own, damping_per_gain, fs, vs).fc
+            out[name] = fit.fit_coulomb_viscous(
+                own, damping_per_gain, pooled.fs, pooled.vs, pooled.exponent
+            ).fc
     return out
 
 
@@ -69,8 +72,10 @@ def sides(
     q: float,
     decision: Decision,
     ramps: dict[str, BreakawayFit],
+    exponent: float,
 ) -> dict[str, Side]:
-    """Each direction's Fc and Fs, by the path the decision took."""
+    """Each direction's Fc and Fs, by the path the decision took (δ held at the pooled
+    fit's)."""
     out = {}
     for name, (ramp_name, sign) in DIRECTIONS.items():
         own = mirrored(levels, sign)
@@ -78,7 +83,7 @@ def sides(
         try:
             if decision.path == "breakaway" and ramp is not None:
                 refit = _coulomb_refit(
-                    [lv for lv in own if resolved(lv, q)], damping_per_gain, decision.vs
+                    [lv for lv in own if resolved(lv, q)], damping_per_gain, decision.vs, exponent
                 )
                 side = fit.widened(
                     refit(ramp.fs, decision.vs),
@@ -96,7 +101,7 @@ def sides(
                     },
                 )
             else:
-                side = fit.fit_static(own, damping_per_gain)
+                side = fit.fit_static(own, damping_per_gain, exponent=exponent)
                 interval = {n: side.interval[n] for n in COMPARED}
                 how = {n: f"fitted to the {name} levels" for n in COMPARED}
                 out[name] = Side(side.fc, side.fs, interval, how)
@@ -106,11 +111,11 @@ def sides(
 
 
 def _coulomb_refit(
-    levels: list[fit.Level], damping_per_gain: float, vs: float
+    levels: list[fit.Level], damping_per_gain: float, vs: float, exponent: float
 ) -> Callable[[float, float | None], fit.StaticFit]:
-    """Fc and σ2 through these levels with Fs and vs (default `vs`) held."""
+    """Fc and σ2 through these levels with Fs, vs (default `vs`) and δ held."""
     return lambda fs, vs_end: fit.fit_coulomb_viscous(
-        levels, damping_per_gain, fs, vs if vs_end is None else vs_end
+        levels, damping_per_gain, fs, vs if vs_end is None else vs_end, exponent
     )
 
 

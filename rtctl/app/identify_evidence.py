@@ -38,7 +38,9 @@ def breakaway_fits(
             continue
         try:
             fc = fc_of.get(name, static.fc)
-            fits[name] = fit_breakaway(files[name], q, fc, static.sigma2, plant, gms)
+            fits[name] = fit_breakaway(
+                files[name], q, fc, static.sigma2, plant, gms, exponent=static.exponent
+            )
         except ValueError:
             continue  # too few counts moved to fit: this ramp gives no trajectory
     return fits
@@ -76,6 +78,7 @@ def staircase_evidence(
                 static.vs,
                 ramp.stiffness,
                 _gms(config, model),
+                exponent=static.exponent,
             )
             for name, ramp in ramps.items()
         ]
@@ -113,8 +116,9 @@ def breakaway_evidence(
         f = np.array([lv.command - damping_per_gain * lv.velocity for lv in slow])
         theirs = np.array([static.fc, fs, vs, static.sigma2])
         ours = np.array([static.fc, static.fs, static.vs, static.sigma2])
-        cross = float(np.sqrt(np.mean((fit.static_curve(theirs, v) - f) ** 2)))
-        own = float(np.sqrt(np.mean((fit.static_curve(ours, v) - f) ** 2)))
+        shape = static.exponent
+        cross = float(np.sqrt(np.mean((fit.static_curve(theirs, v, shape) - f) ** 2)))
+        own = float(np.sqrt(np.mean((fit.static_curve(ours, v, shape) - f) ** 2)))
         scale = max(own, static.rms)
     converged = all(r.converged for r in ramps.values())
     return PathEvidence("breakaway", fs, vs, static.fc, interval, cross, scale, converged)

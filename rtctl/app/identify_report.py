@@ -42,7 +42,7 @@ def report(result: Identified, folder: Path) -> list[Path]:
     v = np.geomspace(1e-4, 2.0, 300)
     fig, ax = plt.subplots(figsize=(7, 4))
     p = np.array([s.fc, s.fs, s.vs, s.sigma2])
-    ax.semilogx(v, fit.static_curve(p, v), "k", label="fit")
+    ax.semilogx(v, fit.static_curve(p, v, s.exponent), "k", label="fit")
     for sign, marker in ((1.0, "o"), (-1.0, "s")):
         pts = [lv for lv in result.levels if lv.target * sign > 0 and lv.velocity != 0.0]
         ax.semilogx(
@@ -55,7 +55,7 @@ def report(result: Identified, folder: Path) -> list[Path]:
         )
     for name, d in result.per_direction.items():
         q = np.array([d.fc, d.fs, d.vs, d.sigma2])
-        ax.semilogx(v, fit.static_curve(q, v), "--", lw=0.8, label=f"fit, {name} only")
+        ax.semilogx(v, fit.static_curve(q, v, d.exponent), "--", lw=0.8, label=f"fit, {name} only")
     for name, u in result.breakaway.items():
         if math.isfinite(u):
             ax.axhline(abs(u), color="tab:red", lw=0.6, ls=":", label=f"{name} at |u| {abs(u):.3g}")

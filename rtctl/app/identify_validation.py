@@ -10,8 +10,8 @@ inertia, σ2 0.005–0.05; a GMS contact's element stiffness 10–100 and attrac
 Scales that span a decade are drawn log-uniform. A real contact is not the paper's curve, so
 of every three truths one is (the paper's Gaussian Stribeck curve, the same both ways), one
 differs by direction (Fc− and Fs− each 0.8–1.2 times the positive side's, Fc− ≤ Fs−), and one
-has another Stribeck exponent δ (0.5–4, log-uniform; identification fits δ = 2 there, so its
-vs means another thing and is not scored, its tracking is).
+has another Stribeck exponent δ (0.5–4, log-uniform; identify fits δ where the staircase
+shows the paper's δ = 2 does not fit, and δ is scored too).
 """
 
 from __future__ import annotations
@@ -31,11 +31,12 @@ from rtctl.config import load_config
 
 STATIC = ("fc", "fs", "vs", "sigma2")
 NEGATIVE = ("fc_negative", "fs_negative")  # scored where the truth differs by direction
-SCORED = STATIC + NEGATIVE
+SHAPE = "stribeck_exponent"  # scored where the truth's is not the paper's
+SCORED = (*STATIC, *NEGATIVE, SHAPE)
 # Within these of the truth a value is right (vs 15 %, the others 3 %); at 1 024 counts twice
 # these, or flagged not determined.
 TOLERANCE = {"fc": 0.03, "fs": 0.03, "vs": 0.15, "sigma2": 0.03}
-TOLERANCE |= {"fc_negative": 0.03, "fs_negative": 0.03}
+TOLERANCE |= {"fc_negative": 0.03, "fs_negative": 0.03, SHAPE: 0.15}
 COARSE_COUNTS = 1024
 TRACKING_TARGET = {"lugre": 1.5, "gms": 2.0}  # identified / exact observer's mse, at most
 
@@ -95,6 +96,7 @@ class Case:
     interval: dict[str, tuple[float, float]] = field(default_factory=dict)
     determined: bool = True
     asymmetric: tuple[str, ...] = ()  # written apart by direction (identify's finding)
+    path: str = ""  # the path identify wrote Fs and vs from
     tracking_ratio: float = math.nan  # identified observer's true mse / the exact one's
     wall_s: float = math.nan
     error: str = ""  # identification refused or failed: why
@@ -179,10 +181,13 @@ def _score(case: Case, result: Identified) -> None:
     side's where the directions were written apart), and where the truth differs by
     direction the negative side's (the pooled values where identify wrote one curve)."""
     s, truth = result.static, case.truth
-    names = [n for n in STATIC if n != "vs" or truth.get("stribeck_exponent", 2.0) == 2.0]
-    case.estimate = {n: float(getattr(s, n)) for n in names}
-    case.interval = {n: s.interval[n] for n in names}
+    case.estimate = {n: float(getattr(s, n)) for n in STATIC}
+    case.interval = {n: s.interval[n] for n in STATIC}
     case.asymmetric = result.asymmetric
+    case.path = result.decision.path if result.decision is not None else ""
+    if SHAPE in truth:
+        case.estimate[SHAPE] = s.exponent
+        case.interval[SHAPE] = s.interval.get(SHAPE, (s.exponent, s.exponent))
     if "fc_negative" not in truth:
         return
     negative = result.sides.get("negative")

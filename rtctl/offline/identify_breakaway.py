@@ -104,9 +104,10 @@ class BreakawaySimulator:
         gms: GmsParams | None,
         substeps: int,
         zeta: float = DAMPING_RATIO,
+        exponent: float = 2.0,
     ) -> None:
         self.trace, self.q, self.fc, self.sigma2 = trace, rad_per_count, fc, sigma2
-        self.zeta = zeta
+        self.zeta, self.exponent = zeta, exponent
         self.plant, self.gms, self.substeps = plant, gms, substeps
         self.inertia = plant.inertia / plant.input_gain
         self.horizon = trace.u.size + 400  # a too-slow candidate still gets a finite residual
@@ -123,23 +124,37 @@ class BreakawaySimulator:
         start_share: float,
         travel_counts: int,
         substeps: int,
+        exponent: float,
     ) -> BreakawaySimulator:
         """The simulator of one recorded ramp (BreakawayTrace.load's stretch of it)."""
         trace = BreakawayTrace.load(path, rad_per_count, fc, start_share, travel_counts)
-        return cls(trace, rad_per_count, fc, sigma2, plant, gms, substeps)
+        return cls(trace, rad_per_count, fc, sigma2, plant, gms, substeps, exponent=exponent)
 
     def contact(self, fs: float, vs: float, stiffness: float) -> LuGreFriction | GmsFriction:
         held = float(self.trace.u[0])  # the force held so far, on a contact at rest
         if self.gms is not None:
             gms = dataclasses.replace(self.gms, stiffness=stiffness)
-            params = FrictionParams(fs=fs, fc=self.fc, vs=vs, sigma2=self.sigma2, gms=gms)
+            params = FrictionParams(
+                fs=fs,
+                fc=self.fc,
+                vs=vs,
+                sigma2=self.sigma2,
+                gms=gms,
+                stribeck_exponent=self.exponent,
+            )
             elements = GmsFriction(params)
             elements.z = [held / (stiffness * len(elements.z))] * len(elements.z)  # all stuck
             return elements
         sigma1 = lugre_damping(stiffness, self.inertia, self.zeta)
         bristles = LuGreFriction(
             FrictionParams(
-                fs=fs, fc=self.fc, vs=vs, sigma0=stiffness, sigma1=sigma1, sigma2=self.sigma2
+                fs=fs,
+                fc=self.fc,
+                vs=vs,
+                sigma0=stiffness,
+                sigma1=sigma1,
+                sigma2=self.sigma2,
+                stribeck_exponent=self.exponent,
             )
         )
         bristles.z = held / stiffness
@@ -189,6 +204,7 @@ def fit_breakaway(
     start_share: float = 0.9,
     travel_counts: int = 12,
     substeps: int = 2,
+    exponent: float = 2.0,
 ) -> BreakawayFit:
     """Fs, vs and the contact's stiffness from one breakaway ramp by simulation: the plant
     with a LuGre contact (Fc and σ2 held from the staircase, σ1 by the damping choice), or
@@ -198,7 +214,7 @@ def fit_breakaway(
 
     (The method: this module's docstring.)"""
     sim = BreakawaySimulator.of_ramp(
-        path, rad_per_count, fc, sigma2, plant, gms, start_share, travel_counts, substeps
+        path, rad_per_count, fc, sigma2, plant, gms, start_share, travel_counts, substeps, exponent
     )
     trace = sim.trace
     fastest = max(10.0 * fc, 1.0)
@@ -280,12 +296,13 @@ def predict_breakaway(
     start_share: float = 0.9,
     travel_counts: int = 12,
     substeps: int = 2,
+    exponent: float = 2.0,
 ) -> float:
     """How well a given contact predicts a ramp's edges: the rms of the edge times missed
     (s), with only where the load started in its first count fitted. Another path's Fs and vs
     tested against the breakaway experiments."""
     sim = BreakawaySimulator.of_ramp(
-        path, rad_per_count, fc, sigma2, plant, gms, start_share, travel_counts, substeps
+        path, rad_per_count, fc, sigma2, plant, gms, start_share, travel_counts, substeps, exponent
     )
     # What the other path does not determine is fitted: where the load started in its first
     # count, the contact's stiffness and (LuGre) its damping ratio.

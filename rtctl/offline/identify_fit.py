@@ -80,9 +80,11 @@ def staircase_levels(
     return out
 
 
-def static_curve(p: np.ndarray, v: np.ndarray) -> np.ndarray:
-    fc, fs, vs, s2 = p
-    curve: np.ndarray = np.sign(v) * (fc + (fs - fc) * np.exp(-((v / vs) ** 2))) + s2 * v
+def static_curve(p: np.ndarray, v: np.ndarray, exponent: float = 2.0) -> np.ndarray:
+    """sign(v)·(Fc + (Fs − Fc)·exp(−|v/vs|^δ)) + σ2·v, p = (Fc, Fs, vs, σ2)."""
+    fc, fs, vs, s2 = p[:4]
+    shape = np.abs(v / vs) ** exponent
+    curve: np.ndarray = np.sign(v) * (fc + (fs - fc) * np.exp(-shape)) + s2 * v
     return curve
 
 
@@ -96,6 +98,8 @@ class StaticFit:
     rms: float  # of the fit's residuals
     holdout_rms: float  # predicting the levels left out
     levels: int
+    exponent: float = 2.0  # the Stribeck curve's δ: the paper's 2 unless the levels ask for another
+    shape: str = "held at the paper's 2"  # how δ was got
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -103,6 +107,8 @@ class StaticFit:
             "fs": self.fs,
             "vs": self.vs,
             "sigma2": self.sigma2,
+            "stribeck_exponent": self.exponent,
+            "shape": self.shape,
             "interval_95": {k: list(v) for k, v in self.interval.items()},
             "rms": self.rms,
             "holdout_rms": self.holdout_rms,
@@ -114,15 +120,19 @@ NAMES = ("fc", "fs", "vs", "sigma2")
 
 
 def _fit(
-    v: np.ndarray, f: np.ndarray, fs: float | None = None, vs: float | None = None
+    v: np.ndarray,
+    f: np.ndarray,
+    fs: float | None = None,
+    vs: float | None = None,
+    exponent: float = 2.0,
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """Bounded least squares of the static curve; with `fs` given, Fs is held there, and
-    with `vs` too, vs."""
+    """Bounded least squares of the static curve of Stribeck exponent `exponent`; with `fs`
+    given, Fs is held there, and with `vs` too, vs."""
     if fs is not None and vs is not None:
-        p2, sd2, rms = _fit_held_both(v, f, fs, vs)
+        p2, sd2, rms = _fit_held_both(v, f, fs, vs, exponent)
         return np.array([p2[0], fs, vs, p2[1]]), np.array([sd2[0], 0.0, 0.0, sd2[1]]), rms
     if fs is not None:
-        p3, sd3, rms = _fit_held(v, f, fs)
+        p3, sd3, rms = _fit_held(v, f, fs, exponent)
         return (
             np.array([p3[0], fs, p3[1], p3[2]]),
             np.array([sd3[0], 0.0, sd3[1], sd3[2]]),
@@ -137,10 +147,46 @@ def _fit(
     upper = np.array([10 * big, 10 * big, fastest, 10 * big / fastest])
     x0 = np.clip(x0, lower + 1e-12, upper - 1e-12)
     result = least_squares(
-        lambda p: static_curve(p, v) - f, x0, bounds=(lower, upper), x_scale="jac"
+        lambda p: static_curve(p, v, exponent) - f, x0, bounds=(lower, upper), x_scale="jac"
     )
     sd, rms = _spread(result, v.size)
     return result.x, sd, rms
+
+
+SHAPE_BOUNDS = (0.2, 8.0)  # the Stribeck exponents a free fit may take
+# A free δ is taken when the F-test's p-value is below SHAPE_SIGNIFICANCE and it cuts the
+# residual rms to SHAPE_GAIN of the paper's shape's or less: the levels' errors are not
+# independent noise (the loop's own dynamics near vs leave small systematic misfits), so
+# significance alone over-reads them; a contact of another shape misses the paper's curve by
+# many times the noise.
+SHAPE_SIGNIFICANCE = 0.01
+SHAPE_GAIN = 0.25
+
+
+def _fit_shape(
+    v: np.ndarray, f: np.ndarray, start: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """All four and δ free, from the δ = 2 fit `start`: the parameters, their standard
+    deviations, the residual rms, and the F-test's p-value for δ = 2 against this fit (small:
+    the paper's shape does not fit the levels)."""
+    from scipy.stats import f as f_distribution
+
+    big = float(np.max(np.abs(f)))
+    fastest = float(np.max(np.abs(v)))
+    lower = np.array([0.0, 0.0, 1e-6, 0.0, SHAPE_BOUNDS[0]])
+    upper = np.array([10 * big, 10 * big, fastest, 10 * big / fastest, SHAPE_BOUNDS[1]])
+    x0 = np.clip(np.append(start, 2.0), lower + 1e-12, upper - 1e-12)
+    result = least_squares(
+        lambda p: static_curve(p, v, p[4]) - f, x0, bounds=(lower, upper), x_scale="jac"
+    )
+    sd, rms = _spread(result, v.size)
+    paper = static_curve(start, v) - f
+    free_ss, paper_ss = float(result.fun @ result.fun), float(paper @ paper)
+    dof = v.size - 5
+    if dof < 1 or free_ss <= 0.0:
+        return result.x, sd, rms, 0.0 if paper_ss > free_ss else 1.0
+    statistic = max(0.0, (paper_ss - free_ss) / (free_ss / dof))
+    return result.x, sd, rms, float(f_distribution.sf(statistic, 1, dof))
 
 
 def _spread(result: Any, samples: int) -> tuple[np.ndarray, float]:
@@ -169,13 +215,15 @@ def held(level: Level) -> bool:
     )
 
 
-def _fit_held(v: np.ndarray, f: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray, float]:
+def _fit_held(
+    v: np.ndarray, f: np.ndarray, fs: float, exponent: float
+) -> tuple[np.ndarray, np.ndarray, float]:
     big = float(np.max(np.abs(f)))
     fastest = float(np.max(np.abs(v)))
     lower, upper = np.array([0.0, 1e-6, 0.0]), np.array([fs, fastest, 10 * big / fastest])
     x0 = np.clip(np.array([0.9 * fs, 0.1 * fastest, 0.0]), lower + 1e-12, upper - 1e-12)
     result = least_squares(
-        lambda p: static_curve(np.array([p[0], fs, p[1], p[2]]), v) - f,
+        lambda p: static_curve(np.array([p[0], fs, p[1], p[2]]), v, exponent) - f,
         x0,
         bounds=(lower, upper),
         x_scale="jac",
@@ -185,7 +233,7 @@ def _fit_held(v: np.ndarray, f: np.ndarray, fs: float) -> tuple[np.ndarray, np.n
 
 
 def _fit_held_both(
-    v: np.ndarray, f: np.ndarray, fs: float, vs: float
+    v: np.ndarray, f: np.ndarray, fs: float, vs: float, exponent: float
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Fc and σ2 with Fs and vs held (the breakaway path's): the levels the staircase
     resolved pin the Coulomb level and the slope even where they cannot pin Fs and vs."""
@@ -194,7 +242,7 @@ def _fit_held_both(
     lower, upper = np.array([0.0, 0.0]), np.array([fs, 10 * big / fastest])
     x0 = np.clip(np.array([0.9 * fs, 0.0]), lower + 1e-12, upper - 1e-12)
     result = least_squares(
-        lambda p: static_curve(np.array([p[0], fs, vs, p[1]]), v) - f,
+        lambda p: static_curve(np.array([p[0], fs, vs, p[1]]), v, exponent) - f,
         x0,
         bounds=(lower, upper),
         x_scale="jac",
@@ -226,10 +274,15 @@ def fit_static(
     damping_per_gain: float,
     fs: float | None = None,
     vs: float | None = None,
+    exponent: float = 2.0,
+    shape: bool = False,
 ) -> StaticFit:
     """The static curve through the sliding levels' friction F = u − (B/b)·v; with `fs`
     given (from breakaway, when the staircase cannot hold the lowest levels), Fs is held,
-    and with `vs` too, vs (Fc and σ2 fitted alone)."""
+    and with `vs` too, vs (Fc and σ2 fitted alone), the curve's δ held at `exponent`. With
+    `shape` (and nothing held), δ is fitted too, and taken where the paper's δ = 2 fits the
+    levels significantly worse (an F-test at SHAPE_SIGNIFICANCE); its interval is the free
+    fit's either way."""
     moving = sliding(levels, damping_per_gain)
     v = np.array([lv.velocity for lv in moving])
     f = np.array([lv.command - damping_per_gain * lv.velocity for lv in moving])
@@ -237,26 +290,54 @@ def fit_static(
         raise ValueError(
             f"only {v.size} of {len(levels)} staircase levels were held: too few to fit"
         )
-    p, sd, rms = _fit(v, f, fs, vs)
+    p, sd, rms = _fit(v, f, fs, vs, exponent)
+    shape_interval: dict[str, tuple[float, float]] = {}
+    how = "held at the paper's 2" if exponent == 2.0 else "held"
+    if shape and fs is None and vs is None and v.size > 5:
+        free, free_sd, free_rms, p_value = _fit_shape(v, f, p)
+        lo, hi = free[4] - Z95 * free_sd[4], free[4] + Z95 * free_sd[4]
+        shape_interval = {"stribeck_exponent": (float(lo), float(hi))}
+        gain = free_rms / rms if rms > 0.0 else 1.0
+        if p_value < SHAPE_SIGNIFICANCE and gain <= SHAPE_GAIN:
+            p, sd, rms, exponent = free[:4], free_sd[:4], free_rms, float(free[4])
+            how = (
+                f"fitted: the paper's δ = 2 misses the levels {1 / gain:.3g}× as far "
+                f"(F-test p = {p_value:.2g})"
+            )
+        else:
+            how = (
+                f"the paper's 2: a free δ fits the levels not much better (rms ×{gain:.3g}, "
+                f"p = {p_value:.2g})"
+            )
     # hold-out: every third level (by speed, each direction) predicted by a fit without it
     order = np.argsort(np.abs(v))
     left_out = np.zeros(v.size, dtype=bool)
     left_out[order[1::3]] = True
     holdout = math.nan
     if (~left_out).sum() >= 5:
-        q, _, _ = _fit(v[~left_out], f[~left_out], fs, vs)
-        predicted = static_curve(q, v[left_out])
+        q, _, _ = _fit(v[~left_out], f[~left_out], fs, vs, exponent)
+        predicted = static_curve(q, v[left_out], exponent)
         holdout = float(np.sqrt(np.mean((predicted - f[left_out]) ** 2)))
     interval = {
         name: (float(p[i] - Z95 * sd[i]), float(p[i] + Z95 * sd[i])) for i, name in enumerate(NAMES)
     }
+    interval.update(shape_interval)
     return StaticFit(
-        float(p[0]), float(p[1]), float(p[2]), float(p[3]), interval, rms, holdout, v.size
+        float(p[0]),
+        float(p[1]),
+        float(p[2]),
+        float(p[3]),
+        interval,
+        rms,
+        holdout,
+        v.size,
+        exponent,
+        how,
     )
 
 
 def fit_coulomb_viscous(
-    levels: list[Level], damping_per_gain: float, fs: float, vs: float
+    levels: list[Level], damping_per_gain: float, fs: float, vs: float, exponent: float = 2.0
 ) -> StaticFit:
     """Fc and σ2 alone, Fs and vs held, through the sliding levels: two parameters, so three
     levels do (one direction of a coarse encoder's staircase has no more resolved)."""
@@ -265,12 +346,20 @@ def fit_coulomb_viscous(
     f = np.array([lv.command - damping_per_gain * lv.velocity for lv in moving])
     if v.size < 3:
         raise ValueError(f"only {v.size} of {len(levels)} levels slid: too few for Fc and σ2")
-    p, sd, rms = _fit(v, f, fs, vs)
+    p, sd, rms = _fit(v, f, fs, vs, exponent)
     interval = {
         name: (float(p[i] - Z95 * sd[i]), float(p[i] + Z95 * sd[i])) for i, name in enumerate(NAMES)
     }
     return StaticFit(
-        float(p[0]), float(p[1]), float(p[2]), float(p[3]), interval, rms, math.nan, v.size
+        float(p[0]),
+        float(p[1]),
+        float(p[2]),
+        float(p[3]),
+        interval,
+        rms,
+        math.nan,
+        v.size,
+        exponent,
     )
 
 
@@ -282,7 +371,8 @@ def widened(
 ) -> StaticFit:
     """Fc and σ2 fitted with Fs (and vs) held are only as sure as what was held: `refit` at
     the held values' interval ends (vs None where it was free), and Fc's and σ2's intervals
-    made to span every refit's."""
+    made to span every refit's values. (Values, not the refits' own intervals: at an end far
+    off, a held value the levels contradict, a refit's Jacobian can be near singular.)"""
     spans = {n: [*fitted.interval[n]] for n in ("fc", "sigma2")}
     for fs_end in fs_interval:
         for vs_end in (None,) if vs_interval is None else vs_interval:
@@ -291,6 +381,7 @@ def widened(
             with contextlib.suppress(ValueError):
                 end = refit(fs_end, vs_end)
                 for n, span in spans.items():
-                    span += [x for x in end.interval[n] if math.isfinite(x)]
+                    value = float(getattr(end, n))
+                    span += [value] if math.isfinite(value) else []
     hulled = {n: (min(span), max(span)) for n, span in spans.items()}
     return dataclasses.replace(fitted, interval={**fitted.interval, **hulled})
