@@ -3,6 +3,7 @@ decision is a pure function of each path's evidence, so each branch is pinned he
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -85,3 +86,23 @@ def test_a_path_whose_fit_did_not_settle_is_written_not_determined() -> None:
     assert (d.path, d.determined) == ("breakaway", False)
     assert d.interval["fs"] == (0.28, 2.8)  # the range searched, not a tight interval
     assert any("did not converge" in line for line in d.findings)
+
+
+def test_fs_the_ramps_first_motion_contradicts_is_rejected_and_the_written_one_bounded() -> None:
+    """The ramps first moved at |u| = 0.33 and slid at 0.34: an Fs below the first (a slow
+    ramp cannot hold a contact beyond Fs) or over twice the second (a fit run off where Fs
+    hardly acts) is rejected; with neither path standing, the Fs written is kept within
+    those bounds, flagged."""
+    ramps = {"first_motion": 0.33, "slid_at": 0.34}
+    low = dataclasses.replace(evidence("staircase", 0.30, 1.0, 1.0), **ramps)
+    high = dataclasses.replace(evidence("breakaway", 1.2, None, None), **ramps)
+    assert "below the command the ramps first moved at" in (low.verdict() or "")
+    assert "over 2× the command the ramps' loads slid at" in (high.verdict() or "")
+    d = decide(BREAKAWAY, {"staircase": low, "breakaway": high})
+    assert not d.determined
+    # the better predictor (the staircase) written, its Fs raised to the lower bound
+    assert d.path == "staircase" and d.fs == pytest.approx(0.33 / 1.05)
+    assert any("kept within what the ramps allow" in line for line in d.findings)
+    assert d.interval["fs"][0] <= d.fs <= d.interval["fs"][1]
+    fine = dataclasses.replace(evidence("breakaway", 0.34, None, None), **ramps)
+    assert fine.verdict() is None

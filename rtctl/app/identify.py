@@ -87,6 +87,7 @@ class Observations:
 
     levels: list[fit.Level]
     breakaway: dict[str, float]  # each ramp's command at first motion
+    slid_at: dict[str, float]  # ... and where its load slid (its peak)
     files: dict[str, Path]
     done: list[dict[str, Any]]
     rig_seconds: float  # run, not planned: a ramp ends once its load has slid
@@ -105,6 +106,7 @@ def _observe(
         {"name": "staircase", "file": str(stair_path), "levels": len(levels)}
     ]
     breakaway: dict[str, float] = {}
+    slid: dict[str, float] = {}
     files = {"staircase": stair_path}
     for exp in experiments[1:]:
         path, ran = _run(exp, folder, say)
@@ -112,9 +114,10 @@ def _observe(
         breakaway[exp.name] = contact.breakaway(
             path, q, ident.breakaway_counts, ident.breakaway_travel
         )
+        slid[exp.name] = contact.slid_at(path) if math.isfinite(breakaway[exp.name]) else math.nan
         files[exp.name] = path
         done.append({"name": exp.name, "file": str(path)})
-    return Observations(levels, breakaway, files, done, rig_seconds)
+    return Observations(levels, breakaway, slid, files, done, rig_seconds)
 
 
 def _decided_static(
@@ -246,9 +249,14 @@ def identify(
     preferred = choose_static_path(sliding, static, obs.breakaway, q)
     fc_of = _ramps_fc(obs.levels, damping_per_gain, q, static)
     ramps = breakaway_fits(config, model, obs.files, obs.breakaway, static, fc_of)
-    paths = {"staircase": staircase_evidence(config, model, obs.files, static, ramps, fc_of)}
+    moved, slid = obs.breakaway, obs.slid_at
+    paths = {
+        "staircase": staircase_evidence(config, model, obs.files, static, ramps, fc_of, moved, slid)
+    }
     if ramps:
-        paths["breakaway"] = breakaway_evidence(config, static, sliding, damping_per_gain, ramps)
+        paths["breakaway"] = breakaway_evidence(
+            config, static, sliding, damping_per_gain, ramps, moved, slid
+        )
     decision = decide(preferred, paths)
     static = _decided_static(obs, static, decision, damping_per_gain, q)
     found = directions.sides(obs.levels, damping_per_gain, q, decision, ramps, static.exponent)

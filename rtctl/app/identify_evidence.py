@@ -59,6 +59,8 @@ def staircase_evidence(
     static: fit.StaticFit,
     ramps: dict[str, BreakawayFit],
     fc_of: dict[str, float],
+    commands: dict[str, float],
+    peaks: dict[str, float],
 ) -> PathEvidence:
     """The staircase's Fs and vs against the ramps' count edges (what it does not determine
     fitted; Fc each ramp's as it was fitted with), next to the breakaway fit's own miss
@@ -86,7 +88,10 @@ def staircase_evidence(
         period = config.period_s
         scale = max(float(np.mean([r.rms for r in ramps.values()])), period / math.sqrt(12.0))
     interval = {k: static.interval[k] for k in ("fs", "vs")}
-    return PathEvidence("staircase", static.fs, static.vs, static.fc, interval, cross, scale)
+    moved, slid = _mean_abs(commands), _mean_abs(peaks)
+    return PathEvidence(
+        "staircase", static.fs, static.vs, static.fc, interval, cross, scale, True, moved, slid
+    )
 
 
 def breakaway_evidence(
@@ -95,6 +100,8 @@ def breakaway_evidence(
     sliding: list[fit.Level],
     damping_per_gain: float,
     ramps: dict[str, BreakawayFit],
+    commands: dict[str, float],
+    peaks: dict[str, float],
 ) -> PathEvidence:
     """The ramps' Fs and vs (both directions' mean; the intervals span both) against the
     staircase's slow sliding levels (below 3·vs, resolved on counts), next to the staircase
@@ -121,4 +128,14 @@ def breakaway_evidence(
         own = float(np.sqrt(np.mean((fit.static_curve(ours, v, shape) - f) ** 2)))
         scale = max(own, static.rms)
     converged = all(r.converged for r in ramps.values())
-    return PathEvidence("breakaway", fs, vs, static.fc, interval, cross, scale, converged)
+    moved, slid = _mean_abs(commands), _mean_abs(peaks)
+    return PathEvidence(
+        "breakaway", fs, vs, static.fc, interval, cross, scale, converged, moved, slid
+    )
+
+
+def _mean_abs(commands: dict[str, float]) -> float:
+    """The ramps' |command| (at first motion, or where they slid), their mean; nan where
+    none moved."""
+    moved = [abs(u) for u in commands.values() if math.isfinite(u)]
+    return float(np.mean(moved)) if moved else math.nan

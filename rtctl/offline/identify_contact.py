@@ -31,6 +31,13 @@ def breakaway(path: Path, rad_per_count: float, counts: int, travel: float) -> f
     return float(c["u"][beyond[0]])
 
 
+def slid_at(path: Path) -> float:
+    """The ramp's largest |command|: where the load slid past the ramp's stop velocity (the
+    ramp stops there), beyond presliding whatever the contact's stiffness."""
+    c, _ = read_columns(path)
+    return float(np.max(np.abs(c["u"]))) if c["u"].size else math.nan
+
+
 @dataclass(frozen=True)
 class Presliding:
     amplitude: float  # of the command

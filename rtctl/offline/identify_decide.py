@@ -11,7 +11,14 @@ it was not fitted to, with no truth needed:
   breakaway fit's own miss;
 - the breakaway's Fs and vs predicting the staircase's slow sliding levels' mean friction,
   against the staircase fit's own residuals there;
-- Fc ≤ Fs for each.
+- Fc ≤ Fs for each, and Fs against the ramps: a slow ramp cannot hold a contact much beyond
+  its Fs, so the command at which the load first moved bounds Fs from below
+  (FIRST_MOTION_LOW); the load slid past the ramp's stop velocity at a command above Fc, and
+  Fs/Fc is at most 2 on any plausible contact, so twice that command bounds it from above
+  (SLID_HIGH): an Fs beyond is a fit run off along a direction the ramps do not see (a vs so
+  small that Fs hardly acts), not a measurement. Where no path stands, the Fs written is kept
+  inside those bounds (an observer handed an Fs several times what the rig needs to slide
+  fights the loop), flagged.
 
 A path that predicts the other's experiments within REJECT_RATIO of the other's own error
 stands; of two that stand, the staircase is preferred where it pins Fs down
@@ -31,6 +38,8 @@ from rtctl.offline.identify_fit import Level, StaticFit
 MIN_COUNT_RATE = 25.0  # counts/s: a slower level is not held smoothly on counts alone
 FS_HALF_WIDTH = 0.03  # the staircase's Fs is taken when its 95 % half-width is within this share
 REJECT_RATIO = 3.0  # a prediction this many times worse than the other path's own fit: rejected
+FIRST_MOTION_LOW = 1.0 / 1.05  # Fs below this share of the first motion's command: rejected
+SLID_HIGH = 2.0  # ... and above this multiple of the command at which the load slid
 
 
 @dataclass(frozen=True)
@@ -84,11 +93,24 @@ class PathEvidence:
     cross: float | None
     scale: float | None
     converged: bool = True  # False: its fit spent its evaluations without settling
+    first_motion: float = math.nan  # |command| at which the ramps first moved, their mean
+    slid_at: float = math.nan  # |command| at which their loads slid (the ramps' peak), mean
 
     def verdict(self) -> str | None:
         """Why the path is rejected, or None where it stands."""
         if self.fs < self.fc:
             return f"its Fs {self.fs:.4g} is below Fc {self.fc:.4g}"
+        moved = self.first_motion
+        if math.isfinite(moved) and self.fs < FIRST_MOTION_LOW * moved:
+            return (
+                f"its Fs {self.fs:.4g} is below the command the ramps first moved at, {moved:.4g}"
+            )
+        slid = self.slid_at
+        if math.isfinite(slid) and self.fs > SLID_HIGH * slid:
+            return (
+                f"its Fs {self.fs:.4g} is over {SLID_HIGH:g}× the command the ramps' loads "
+                f"slid at, {slid:.4g}"
+            )
         if self.cross is None or self.scale is None:
             return None
         if not math.isfinite(self.cross) or self.cross > REJECT_RATIO * self.scale:
@@ -155,6 +177,18 @@ def decide(preferred: PathChoice, paths: dict[str, PathEvidence]) -> Decision:
             f"{chosen.name}'s fit did not converge: Fs and vs not determined, the intervals "
             "span the range searched"
         )
+    fs = chosen.fs
+    moved, slid = chosen.first_motion, chosen.slid_at
+    if not determined:
+        if math.isfinite(moved):
+            fs = max(fs, FIRST_MOTION_LOW * moved, chosen.fc)
+        if math.isfinite(slid):
+            fs = min(fs, SLID_HIGH * slid)
+        if fs != chosen.fs:
+            findings.append(
+                f"Fs written {fs:.4g}, not {chosen.fs:.4g}: kept within what the ramps allow "
+                f"(first motion at {moved:.4g}, sliding at {slid:.4g})"
+            )
     spanned = standing.values() if determined else paths.values()
     interval = {
         name: _hull(
@@ -163,4 +197,6 @@ def decide(preferred: PathChoice, paths: dict[str, PathEvidence]) -> Decision:
         )
         for name in ("fs", "vs")
     }
-    return Decision(chosen.name, chosen.fs, chosen.vs, interval, determined, tuple(findings))
+    if not determined:
+        interval["fs"] = _hull(interval["fs"], (fs, fs))
+    return Decision(chosen.name, fs, chosen.vs, interval, determined, tuple(findings))
