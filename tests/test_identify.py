@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
+from rtctl.app import identify_directions as directions
 from rtctl.app.identify import IdentifyError, fragment, identify
 from rtctl.app.identify_plan import plan, staircase_plan
 from rtctl.app.run import execute
@@ -280,3 +281,17 @@ def test_a_coarse_encoder_identifies_a_gms_contact_from_its_breakaway_edges(
     assert_static_within_targets(s, truth)
     assert "breakaway trajectories" in result.notes["fs"]
     assert result.written["gms"]["stiffness"] == pytest.approx(40.0, rel=0.35)
+
+
+def test_sides_are_written_apart_only_beyond_their_intervals_and_two_percent() -> None:
+    def side(fc: float, fs: float, half: float) -> directions.Side:
+        interval = {"fc": (fc - half, fc + half), "fs": (fs - half, fs + half)}
+        return directions.Side(fc, fs, interval, {"fc": "", "fs": ""})
+
+    apart = {"positive": side(0.30, 0.40, 0.001), "negative": side(0.27, 0.40, 0.001)}
+    assert directions.differing(apart) == ("fc",)
+    overlapping = {"positive": side(0.30, 0.40, 0.02), "negative": side(0.27, 0.40, 0.02)}
+    assert directions.differing(overlapping) == ()
+    close = {"positive": side(0.300, 0.40, 0.0001), "negative": side(0.297, 0.40, 0.0001)}
+    assert directions.differing(close) == ()  # disjoint, but 1 % apart
+    assert directions.differing({"positive": apart["positive"]}) == ()

@@ -9,7 +9,8 @@ between
     <!-- /figure -->
 
 is replaced by that rendering and one line saying when, at which commit, from which build, on
-what host and by which command it was measured.
+what host and by which command it was measured. `NAME@VIEW` renders the same data by the
+tool's `render_VIEW(data)` (a short view for the README, say).
 
     python tools/render_docs.py            # rewrite the pages
     python tools/render_docs.py --check    # exit 1 if a page differs from its data (CI, tests)
@@ -29,7 +30,7 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT / "docs" / "data"
-BLOCK = re.compile(r"(<!-- figure: ([\w.-]+) -->\n)(.*?)(<!-- /figure -->)", re.S)
+BLOCK = re.compile(r"(<!-- figure: ([\w.@-]+) -->\n)(.*?)(<!-- /figure -->)", re.S)
 
 
 def pages() -> list[Path]:
@@ -49,6 +50,8 @@ def _module(name: str) -> ModuleType:
 
 
 def load(name: str) -> dict[str, Any]:
+    """The figure's data (a view, NAME@VIEW, is of NAME's)."""
+    name = name.partition("@")[0]
     path = DATA / f"{name}.json"
     if not path.exists():
         raise SystemExit(f"render_docs: no data for figure {name!r} ({path.relative_to(ROOT)})")
@@ -60,8 +63,10 @@ def rendered(name: str) -> str:
     """The figure's markdown and its provenance line, as the page holds it."""
     from rtctl.app.provenance import describe
 
+    view = name.partition("@")[2]
     figure = load(name)
-    text: str = _module(figure["renderer"]).render(figure["data"]).rstrip()
+    renderer = getattr(_module(figure["renderer"]), f"render_{view}" if view else "render")
+    text: str = renderer(figure["data"]).rstrip()
     return f"{text}\n\n*{describe(figure['provenance'])}*\n"
 
 

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from rtctl.app.identify_validation import (
+    SCORED,
     Case,
     Sensing,
     draw_truths,
@@ -44,6 +45,42 @@ def render(data: dict[str, Any]) -> str:
         + format_summary(data["summary"])
         + "\n```"
     )
+
+
+def render_table(data: dict[str, Any]) -> str:
+    """The README's view: per sensing and model, every kind of contact together."""
+    rows = [r for r in data["summary"] if r["variant"] == "all"]
+    cases = data["cases"]
+    lines = [
+        f"{data['lugre']} LuGre and {data['gms']} GMS truths drawn with seed {data['seed']} "
+        "(a third each the paper's curve, differing by direction, another Stribeck exponent); "
+        "the share within tolerance (Fc, Fs, σ2 3 %, vs 15 %; at 1 024 counts twice, or "
+        "flagged), the 95 % intervals' coverage over every (truth, parameter), and the "
+        "identified observer's tracking within 1.5× (GMS 2×) of the exact one's:",
+        "",
+        "| sensing | model | truths | Fc | Fs | vs | σ2 | coverage | narrow misses "
+        "| tracking | flagged |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        group = [
+            c
+            for c in cases
+            if c["sensing"] == r["sensing"] and c["truth"]["kind"] == r["model"] and not c["error"]
+        ]
+        pairs = [
+            lo <= float(c["truth"][n]) <= hi for c in group for n, (lo, hi) in c["interval"].items()
+        ]
+        coverage = sum(pairs) / len(pairs) if pairs else float("nan")
+        misses = sum(r[n]["narrow_misses"] for n in SCORED if n in r)
+        within = " | ".join(
+            f"{100 * r[n]['within']:.0f} %" if n in r else "–" for n in ("fc", "fs", "vs", "sigma2")
+        )
+        lines.append(
+            f"| {r['sensing']} | {r['model']} | {r['truths']} | {within} | {100 * coverage:.0f} % "
+            f"| {misses} | {100 * r['tracking_within']:.0f} % | {r['not_determined']} |"
+        )
+    return "\n".join(lines)
 
 
 def main() -> None:

@@ -135,18 +135,29 @@ def _decided_static(
     if decision.path == "breakaway":
         held_levels = [lv for lv in obs.levels if resolved_level(lv, q)]
         shape, free = static.exponent, static
+
+        def refit(fs: float, vs: float | None) -> fit.StaticFit:
+            try:
+                return fit.fit_static(held_levels, damping_per_gain, fs, vs, shape)
+            except ValueError:  # under five levels resolved: Fc and σ2 alone, vs held too
+                held_vs = decision.vs if vs is None else vs
+                return fit.fit_coulomb_viscous(held_levels, damping_per_gain, fs, held_vs, shape)
+
         vs: float | None = None
-        static = fit.fit_static(held_levels, damping_per_gain, decision.fs, None, shape)
+        try:
+            static = refit(decision.fs, None)
+        except ValueError as exc:
+            raise IdentifyError(
+                f"the staircase resolved too few levels on counts to fit Fc and σ2 ({exc}); "
+                "more levels (identify.levels) or a higher identify.v_max resolve more"
+            ) from None
         if not all(math.isfinite(x) for n in ("fc", "sigma2") for x in static.interval[n]):
             # no level near vs: vs is not in the staircase, and leaving it free there
             # leaves the fit singular; with it held too, the fast levels pin Fc and σ2
             vs = decision.vs
-            static = fit.fit_static(held_levels, damping_per_gain, decision.fs, vs, shape)
+            static = refit(decision.fs, vs)
         static = fit.widened(
-            static,
-            lambda fs, vs_end: fit.fit_static(held_levels, damping_per_gain, fs, vs_end, shape),
-            decision.interval["fs"],
-            None if vs is None else decision.interval["vs"],
+            static, refit, decision.interval["fs"], None if vs is None else decision.interval["vs"]
         )
         kept = {k: v for k, v in free.interval.items() if k == "stribeck_exponent"}
         static = dataclasses.replace(

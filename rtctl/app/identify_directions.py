@@ -24,6 +24,9 @@ from rtctl.offline.identify_decide import Decision, resolved
 # direction → its breakaway ramp's experiment, and the sign of its velocities
 DIRECTIONS = {"positive": ("breakaway+", 1.0), "negative": ("breakaway-", -1.0)}
 COMPARED = ("fc", "fs")
+# Sides closer than this share are written as one: the intervals carry the levels' noise, not
+# every systematic error of a fit, and a difference this small is not worth a parameter.
+MIN_DIFFERENCE = 0.02
 
 
 @dataclass(frozen=True)
@@ -120,11 +123,17 @@ def _coulomb_refit(
 
 
 def differing(found: dict[str, Side]) -> tuple[str, ...]:
-    """The parameters whose two directions' intervals do not overlap."""
+    """The parameters whose two directions' intervals do not overlap and which differ by
+    MIN_DIFFERENCE or more."""
     if len(found) < 2:
         return ()
     pos, neg = found["positive"], found["negative"]
-    return tuple(n for n in COMPARED if disjoint(pos.interval[n], neg.interval[n]))
+    return tuple(
+        n
+        for n in COMPARED
+        if disjoint(pos.interval[n], neg.interval[n])
+        and abs(getattr(pos, n) - getattr(neg, n)) >= MIN_DIFFERENCE * abs(getattr(pos, n))
+    )
 
 
 def per_direction(levels: list[fit.Level], damping_per_gain: float) -> dict[str, fit.StaticFit]:

@@ -154,6 +154,7 @@ def _fit(
 
 
 SHAPE_BOUNDS = (0.2, 8.0)  # the Stribeck exponents a free fit may take
+SHAPE_STARTS = (0.6, 2.0, 4.0)  # ... and where it starts from
 # A free δ is taken when the F-test's p-value is below SHAPE_SIGNIFICANCE and it cuts the
 # residual rms to SHAPE_GAIN of the paper's shape's or less: the levels' errors are not
 # independent noise (the loop's own dynamics near vs leave small systematic misfits), so
@@ -166,18 +167,27 @@ SHAPE_GAIN = 0.25
 def _fit_shape(
     v: np.ndarray, f: np.ndarray, start: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """All four and δ free, from the δ = 2 fit `start`: the parameters, their standard
-    deviations, the residual rms, and the F-test's p-value for δ = 2 against this fit (small:
-    the paper's shape does not fit the levels)."""
+    """All four and δ free, from the δ = 2 fit `start` and δ at each of SHAPE_STARTS (the
+    cost is not convex in δ: from 2 alone a fit can stop on a shoulder), the best kept: the
+    parameters, their standard deviations, the residual rms, and the F-test's p-value for
+    δ = 2 against this fit (small: the paper's shape does not fit the levels)."""
     from scipy.stats import f as f_distribution
 
     big = float(np.max(np.abs(f)))
     fastest = float(np.max(np.abs(v)))
     lower = np.array([0.0, 0.0, 1e-6, 0.0, SHAPE_BOUNDS[0]])
     upper = np.array([10 * big, 10 * big, fastest, 10 * big / fastest, SHAPE_BOUNDS[1]])
-    x0 = np.clip(np.append(start, 2.0), lower + 1e-12, upper - 1e-12)
-    result = least_squares(
-        lambda p: static_curve(p, v, p[4]) - f, x0, bounds=(lower, upper), x_scale="jac"
+    result = min(
+        (
+            least_squares(
+                lambda p: static_curve(p, v, p[4]) - f,
+                np.clip(np.append(start, delta), lower + 1e-12, upper - 1e-12),
+                bounds=(lower, upper),
+                x_scale="jac",
+            )
+            for delta in SHAPE_STARTS
+        ),
+        key=lambda r: float(r.cost),
     )
     sd, rms = _spread(result, v.size)
     paper = static_curve(start, v) - f
