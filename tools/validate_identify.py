@@ -56,11 +56,13 @@ def render_table(data: dict[str, Any]) -> str:
         "(a third each the paper's curve, differing by direction, another Stribeck exponent); "
         "the share within tolerance (Fc, Fs, σ2 3 %, vs 15 %; at 1 024 counts twice, or "
         "flagged), the 95 % intervals' coverage over every (truth, parameter), and the "
-        "identified observer's tracking within 1.5× (GMS 2×) of the exact one's:",
+        "identified observer's tracking within 1.5× (GMS 2×) of the exact one's; flagged: "
+        "Fs and vs said not determined; failed: identify refused, saying why; "
+        f"{data['wall_s'] / 60:.0f} minutes on {data['jobs']} workers:",
         "",
         "| sensing | model | truths | Fc | Fs | vs | σ2 | coverage | narrow misses "
-        "| tracking | flagged |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| tracking | flagged | failed |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         group = [
@@ -78,7 +80,8 @@ def render_table(data: dict[str, Any]) -> str:
         )
         lines.append(
             f"| {r['sensing']} | {r['model']} | {r['truths']} | {within} | {100 * coverage:.0f} % "
-            f"| {misses} | {100 * r['tracking_within']:.0f} % | {r['not_determined']} |"
+            f"| {misses} | {100 * r['tracking_within']:.0f} % | {r['not_determined']} "
+            f"| {r['failed']} |"
         )
     return "\n".join(lines)
 
