@@ -111,10 +111,9 @@ def _observe(
     for exp in experiments[1:]:
         path, ran = _run(exp, folder, say)
         rig_seconds += ran.simulated_s
-        breakaway[exp.name] = contact.breakaway(
+        breakaway[exp.name], slid[exp.name] = contact.ramp_motion(
             path, q, ident.breakaway_counts, ident.breakaway_travel
         )
-        slid[exp.name] = contact.slid_at(path) if math.isfinite(breakaway[exp.name]) else math.nan
         files[exp.name] = path
         done.append({"name": exp.name, "file": str(path)})
     return Observations(levels, breakaway, slid, files, done, rig_seconds)
@@ -141,7 +140,7 @@ def _decided_static(
                 return fit.fit_static(held_levels, damping_per_gain, fs, vs, shape)
             except ValueError:  # under five levels resolved: Fc and σ2 alone, vs held too
                 held_vs = decision.vs if vs is None else vs
-                return fit.fit_coulomb_viscous(held_levels, damping_per_gain, fs, held_vs, shape)
+                return fit.fit_static(held_levels, damping_per_gain, fs, held_vs, shape)
 
         vs: float | None = None
         try:
@@ -270,7 +269,10 @@ def identify(
         )
     decision = decide(preferred, paths)
     static = _decided_static(obs, static, decision, damping_per_gain, q)
-    found = directions.sides(obs.levels, damping_per_gain, q, decision, ramps, static.exponent)
+    whole = directions.per_direction(obs.levels, damping_per_gain, static.exponent)
+    found = directions.sides(
+        obs.levels, damping_per_gain, q, decision, ramps, static.exponent, whole
+    )
     differ = directions.differing(found)
     pre_exp = presliding_experiment(
         config, min([static.fc, *(found[n].fc for n in found if differ)])
@@ -295,7 +297,7 @@ def identify(
     return Identified(
         model,
         static,
-        directions.per_direction(obs.levels, damping_per_gain),
+        whole,
         obs.breakaway,
         pre,
         written,

@@ -58,7 +58,7 @@ def coulomb_sides(
     for name, (_, sign) in DIRECTIONS.items():
         own = [lv for lv in mirrored(levels, sign) if resolved(lv, q)]
         with contextlib.suppress(ValueError):
-            out[name] = fit.fit_coulomb_viscous(
+            out[name] = fit.fit_static(
                 own, damping_per_gain, pooled.fs, pooled.vs, pooled.exponent
             ).fc
     return out
@@ -76,9 +76,10 @@ def sides(
     decision: Decision,
     ramps: dict[str, BreakawayFit],
     exponent: float,
+    whole: dict[str, fit.StaticFit],
 ) -> dict[str, Side]:
     """Each direction's Fc and Fs, by the path the decision took (δ held at the pooled
-    fit's)."""
+    fit's): on the staircase path its whole curve (`whole`, per_direction's)."""
     out = {}
     for name, (ramp_name, sign) in DIRECTIONS.items():
         own = mirrored(levels, sign)
@@ -103,8 +104,8 @@ def sides(
                         "fs": f"from the {ramp_name} ramp's trajectory, simulated",
                     },
                 )
-            else:
-                side = fit.fit_static(own, damping_per_gain, exponent=exponent)
+            elif name in whole:
+                side = whole[name]
                 interval = {n: side.interval[n] for n in COMPARED}
                 how = {n: f"fitted to the {name} levels" for n in COMPARED}
                 out[name] = Side(side.fc, side.fs, interval, how)
@@ -117,7 +118,7 @@ def _coulomb_refit(
     levels: list[fit.Level], damping_per_gain: float, vs: float, exponent: float
 ) -> Callable[[float, float | None], fit.StaticFit]:
     """Fc and σ2 through these levels with Fs, vs (default `vs`) and δ held."""
-    return lambda fs, vs_end: fit.fit_coulomb_viscous(
+    return lambda fs, vs_end: fit.fit_static(
         levels, damping_per_gain, fs, vs if vs_end is None else vs_end, exponent
     )
 
@@ -136,10 +137,13 @@ def differing(found: dict[str, Side]) -> tuple[str, ...]:
     )
 
 
-def per_direction(levels: list[fit.Level], damping_per_gain: float) -> dict[str, fit.StaticFit]:
-    """The whole static curve fitted to each direction's levels alone, for the report."""
+def per_direction(
+    levels: list[fit.Level], damping_per_gain: float, exponent: float
+) -> dict[str, fit.StaticFit]:
+    """The whole static curve (δ held at `exponent`) fitted to each direction's levels
+    alone: the staircase path's sides, and the report's."""
     out = {}
     for name, (_, sign) in DIRECTIONS.items():
         with contextlib.suppress(ValueError):
-            out[name] = fit.fit_static(mirrored(levels, sign), damping_per_gain)
+            out[name] = fit.fit_static(mirrored(levels, sign), damping_per_gain, exponent=exponent)
     return out

@@ -28,19 +28,19 @@ class CommandRamp:
         if self.rate <= 0.0 or self.stop_velocity <= 0.0 or self.coast_s < 0.0:
             raise ValueError("rate and stop_velocity must be > 0, coast_s ≥ 0")
         self.t = 0.0
-        self.stopped = False
-        self.stopped_at = math.inf
+        self.stopped_at = math.inf  # finite once the load has slid past stop_velocity
 
     def reset(self, velocity: float) -> None:
         del velocity
-        self.t, self.stopped, self.stopped_at = 0.0, False, math.inf
+        self.t, self.stopped_at = 0.0, math.inf
 
     def update(self, reference: float, velocity: float, dt: float) -> float:
         del reference
         self.t += dt
-        if self.stopped or abs(velocity) > self.stop_velocity:
-            if not self.stopped:
-                self.stopped, self.stopped_at = True, self.t
+        if self.stopped_at < math.inf:
+            return 0.0
+        if abs(velocity) > self.stop_velocity:
+            self.stopped_at = self.t
             return 0.0
         return self.direction * self.rate * max(0.0, self.t - self.hold_s)
 

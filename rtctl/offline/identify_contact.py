@@ -20,22 +20,20 @@ import numpy as np
 from rtctl.offline.identify_fit import read_columns
 
 
-def breakaway(path: Path, rad_per_count: float, counts: int, travel: float) -> float:
-    """The command at the cycle the load had moved `travel` (and at least `counts` counts)
-    from where it started: past presliding, which gives way gradually, into sliding."""
+def ramp_motion(
+    path: Path, rad_per_count: float, counts: int, travel: float
+) -> tuple[float, float]:
+    """A breakaway ramp's two commands: at the cycle the load had moved `travel` (and at
+    least `counts` counts) from where it started, past presliding, which gives way gradually,
+    into sliding; and its largest |command|, where the load slid past the ramp's stop
+    velocity (the ramp stops there), beyond presliding whatever the contact's stiffness.
+    Both nan where the load never moved that far."""
     c, _ = read_columns(path)
     moved = np.abs(c["position"] - c["position"][0])
     beyond = np.flatnonzero(moved >= max(travel, counts * rad_per_count))
     if beyond.size == 0:
-        return math.nan
-    return float(c["u"][beyond[0]])
-
-
-def slid_at(path: Path) -> float:
-    """The ramp's largest |command|: where the load slid past the ramp's stop velocity (the
-    ramp stops there), beyond presliding whatever the contact's stiffness."""
-    c, _ = read_columns(path)
-    return float(np.max(np.abs(c["u"]))) if c["u"].size else math.nan
+        return math.nan, math.nan
+    return float(c["u"][beyond[0]]), float(np.max(np.abs(c["u"])))
 
 
 @dataclass(frozen=True)

@@ -289,16 +289,20 @@ def fit_static(
 ) -> StaticFit:
     """The static curve through the sliding levels' friction F = u − (B/b)·v; with `fs`
     given (from breakaway, when the staircase cannot hold the lowest levels), Fs is held,
-    and with `vs` too, vs (Fc and σ2 fitted alone), the curve's δ held at `exponent`. With
+    and with `vs` too, vs (Fc and σ2 fitted alone: two parameters, so three levels do, as
+    one direction of a coarse encoder's staircase has), the curve's δ held at `exponent`. With
     `shape` (and nothing held), δ is fitted too, and taken where the paper's δ = 2 fits the
     levels significantly worse (an F-test at SHAPE_SIGNIFICANCE); its interval is the free
     fit's either way."""
     moving = sliding(levels, damping_per_gain)
     v = np.array([lv.velocity for lv in moving])
     f = np.array([lv.command - damping_per_gain * lv.velocity for lv in moving])
-    if v.size < 5:
+    coulomb_only = fs is not None and vs is not None
+    if v.size < (3 if coulomb_only else 5):
         raise ValueError(
-            f"only {v.size} of {len(levels)} staircase levels were held: too few to fit"
+            f"only {v.size} of {len(levels)} levels slid: too few for Fc and σ2"
+            if coulomb_only
+            else f"only {v.size} of {len(levels)} staircase levels were held: too few to fit"
         )
     p, sd, rms = _fit(v, f, fs, vs, exponent)
     shape_interval: dict[str, tuple[float, float]] = {}
@@ -343,33 +347,6 @@ def fit_static(
         v.size,
         exponent,
         how,
-    )
-
-
-def fit_coulomb_viscous(
-    levels: list[Level], damping_per_gain: float, fs: float, vs: float, exponent: float = 2.0
-) -> StaticFit:
-    """Fc and σ2 alone, Fs and vs held, through the sliding levels: two parameters, so three
-    levels do (one direction of a coarse encoder's staircase has no more resolved)."""
-    moving = sliding(levels, damping_per_gain)
-    v = np.array([lv.velocity for lv in moving])
-    f = np.array([lv.command - damping_per_gain * lv.velocity for lv in moving])
-    if v.size < 3:
-        raise ValueError(f"only {v.size} of {len(levels)} levels slid: too few for Fc and σ2")
-    p, sd, rms = _fit(v, f, fs, vs, exponent)
-    interval = {
-        name: (float(p[i] - Z95 * sd[i]), float(p[i] + Z95 * sd[i])) for i, name in enumerate(NAMES)
-    }
-    return StaticFit(
-        float(p[0]),
-        float(p[1]),
-        float(p[2]),
-        float(p[3]),
-        interval,
-        rms,
-        math.nan,
-        v.size,
-        exponent,
     )
 
 
