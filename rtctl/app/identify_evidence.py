@@ -8,12 +8,18 @@ import math
 from pathlib import Path
 
 import numpy as np
+from scipy.optimize import least_squares
 
 from rtctl.config import RunConfig
 from rtctl.config.models import GmsParams
 from rtctl.core.plant_model import PlantParameters, plant_parameters
 from rtctl.offline import identify_fit as fit
-from rtctl.offline.identify_breakaway import BreakawayFit, fit_breakaway, predict_breakaway
+from rtctl.offline.identify_breakaway import (
+    BreakawayFit,
+    fit_breakaway,
+    predict_breakaway,
+    travel_counts,
+)
 from rtctl.offline.identify_decide import PathEvidence, resolved
 
 
@@ -39,7 +45,14 @@ def breakaway_fits(
         try:
             fc = fc_of.get(name, static.fc)
             fits[name] = fit_breakaway(
-                files[name], q, fc, static.sigma2, plant, gms, exponent=static.exponent
+                files[name],
+                q,
+                fc,
+                static.sigma2,
+                plant,
+                gms,
+                travel_counts=travel_counts(q),
+                exponent=static.exponent,
             )
         except ValueError:
             continue  # too few counts moved to fit: this ramp gives no trajectory
@@ -80,7 +93,10 @@ def staircase_evidence(
                 static.vs,
                 ramp.stiffness,
                 _gms(config, model),
+                travel_counts=travel_counts(q),
                 exponent=static.exponent,
+                fs_range=static.interval["fs"],
+                vs_range=static.interval["vs"],
             )
             for name, ramp in ramps.items()
         ]
@@ -121,10 +137,9 @@ def breakaway_evidence(
     if len(slow) >= 2:
         v = np.array([lv.velocity for lv in slow])
         f = np.array([lv.command - damping_per_gain * lv.velocity for lv in slow])
-        theirs = np.array([static.fc, fs, vs, static.sigma2])
         ours = np.array([static.fc, static.fs, static.vs, static.sigma2])
         shape = static.exponent
-        cross = float(np.sqrt(np.mean((fit.static_curve(theirs, v, shape) - f) ** 2)))
+        cross = _within(static, fs, vs, interval, v, f)
         own = float(np.sqrt(np.mean((fit.static_curve(ours, v, shape) - f) ** 2)))
         scale = max(own, static.rms)
     converged = all(r.converged for r in ramps.values())
@@ -132,6 +147,34 @@ def breakaway_evidence(
     return PathEvidence(
         "breakaway", fs, vs, static.fc, interval, cross, scale, converged, moved, slid
     )
+
+
+def _within(
+    static: fit.StaticFit,
+    fs: float,
+    vs: float,
+    interval: dict[str, tuple[float, float]],
+    v: np.ndarray,
+    f: np.ndarray,
+) -> float:
+    """The rms miss of the slow levels' friction by the ramps' Fs and vs, each free inside
+    its 95 % interval (what a path says is its value up to that; predict_breakaway does the
+    same the other way)."""
+    point = np.array([fs, vs])
+    lo = np.array([interval["fs"][0], max(interval["vs"][0], 1e-6)])
+    hi = np.array([interval["fs"][1], interval["vs"][1]])
+
+    def missed(p: np.ndarray) -> np.ndarray:
+        curve = fit.static_curve(
+            np.array([static.fc, p[0], p[1], static.sigma2]), v, static.exponent
+        )
+        out: np.ndarray = curve - f
+        return out
+
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi > lo)):
+        return float(np.sqrt(np.mean(missed(point) ** 2)))
+    result = least_squares(missed, np.clip(point, lo, hi), bounds=(lo, hi))
+    return float(np.sqrt(np.mean(result.fun**2)))
 
 
 def _mean_abs(commands: dict[str, float]) -> float:

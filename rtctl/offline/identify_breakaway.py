@@ -8,7 +8,10 @@ time the simulated position crosses that count's boundary (interpolated between 
 count edge is the one exact fact a coarse encoder gives, to the cycle; the count itself is a
 staircase of the parameters, flat almost everywhere, which leaves a least-squares fit of
 counts stuck where it starts (vs 70 % off at 4 096 counts, where edge times land within 11 %).
-Where in its first count the load started is unknown, so it is fitted too.
+Where in its first count the load started is unknown, so it is fitted too, and for LuGre the
+bristles' damping ratio (the edges after breakaway see it, and trade it against vs). A LuGre
+contact is simulated as the continuous model (rtctl.offline.breakaway_ode), a GMS one by the
+plant's fixed steps.
 """
 
 from __future__ import annotations
@@ -26,13 +29,14 @@ from rtctl.config import FrictionParams
 from rtctl.config.models import GmsParams
 from rtctl.core.plant import Plant
 from rtctl.core.plant_model import PlantParameters
-from rtctl.friction.models import GmsFriction, LuGreFriction
+from rtctl.friction.models import GmsFriction
+from rtctl.offline import breakaway_ode as ode
 from rtctl.offline.identify_contact import lugre_damping
 from rtctl.offline.identify_fit import Z95, read_columns
 
 DAMPING_RATIO = 0.25  # the bristles' damping ratio the written σ1 assumes (identify_contact)
-# A contact's bristle damping ratio is not seen by these experiments; LuGre contacts run from
-# lightly damped to critically damped (the ratios a validation draws its truths from too).
+# LuGre contacts run from lightly damped to critically damped (the ratios a validation draws
+# its truths from too): a fit's damping ratio, and another path's prediction's, stay inside.
 PROFILE_DAMPING_RATIOS = (0.1, 1.0)
 # Each evaluation simulates the ramp (tens of milliseconds): a fit that has not settled in
 # this many is wandering on a flat or rugged stretch of edge times, and more will not help;
@@ -40,6 +44,32 @@ PROFILE_DAMPING_RATIOS = (0.1, 1.0)
 # refits start from the fit and move little.
 MAX_EVALUATIONS = 200
 PROFILE_EVALUATIONS = 60
+# A fit whose edges miss by this many cycles (rms) has stopped in a valley of the wrong vs (a
+# threading one misses by a third of a cycle): it is started again from the next vs, and the
+# best kept. The edges trade vs against Fs and σ0; from vs 0.01 most fits find the floor.
+STUCK_CYCLES = 5.0
+VS_STARTS = (0.01, 0.003, 0.03)
+# What the edges cannot show: the simulated contact is a model of the rig's, integrated
+# another way. Against the simulated rig (its own fixed steps) a fit that threads the edges
+# still lands up to 2 % off in vs at 65 536 counts and 9 % at 4 096, a cycle's quantisation
+# apart from the truth's; no interval is narrower than these shares of its value (log10 σ0:
+# ±0.05, 12 %).
+MODEL_SHARE = {"fs": 0.002, "vs": 0.10}
+MODEL_LOG_STIFFNESS = 0.05
+# The trajectory fitted: until the load has moved this far (at least MIN_, at most MAX_
+# counts): at 65 536 counts twelve counts are 1.2 mrad of creep, which hardly sees vs.
+TRAVEL_RAD = 0.005
+MIN_TRAVEL_COUNTS, MAX_TRAVEL_COUNTS = 12, 48
+
+
+def travel_counts(rad_per_count: float) -> int:
+    """The counts of travel a breakaway fit follows at this resolution."""
+    return max(MIN_TRAVEL_COUNTS, min(MAX_TRAVEL_COUNTS, round(TRAVEL_RAD / rad_per_count)))
+
+
+# The Jacobian's finite differences, relative: above the adaptive integrator's own error
+# (rtctl.offline.breakaway_ode), which at the default step of ~1e-8 is all they would see.
+DIFF_STEP = 1e-5
 
 
 @dataclass(frozen=True)
@@ -52,7 +82,7 @@ class BreakawayFit:
     interval: dict[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
     rms: float = math.nan  # the edges' times missed, s
     converged: bool = True  # False: MAX_EVALUATIONS spent without settling
-    evaluations: int = 0  # simulations of the ramp the fit took, its profile refits included
+    evaluations: int = 0  # simulations of the ramp the fit took
 
 
 @dataclass(frozen=True)
@@ -130,45 +160,46 @@ class BreakawaySimulator:
         trace = BreakawayTrace.load(path, rad_per_count, fc, start_share, travel_counts)
         return cls(trace, rad_per_count, fc, sigma2, plant, gms, substeps, exponent=exponent)
 
-    def contact(self, fs: float, vs: float, stiffness: float) -> LuGreFriction | GmsFriction:
-        held = float(self.trace.u[0])  # the force held so far, on a contact at rest
-        if self.gms is not None:
-            gms = dataclasses.replace(self.gms, stiffness=stiffness)
-            params = FrictionParams(
-                fs=fs,
-                fc=self.fc,
-                vs=vs,
-                sigma2=self.sigma2,
-                gms=gms,
-                stribeck_exponent=self.exponent,
-            )
-            elements = GmsFriction(params)
-            elements.z = [held / (stiffness * len(elements.z))] * len(elements.z)  # all stuck
-            return elements
-        sigma1 = lugre_damping(stiffness, self.inertia, self.zeta)
-        bristles = LuGreFriction(
-            FrictionParams(
-                fs=fs,
-                fc=self.fc,
-                vs=vs,
-                sigma0=stiffness,
-                sigma1=sigma1,
-                sigma2=self.sigma2,
-                stribeck_exponent=self.exponent,
-            )
+    def elements(self, fs: float, vs: float, stiffness: float) -> GmsFriction:
+        """The GMS contact at rest holding the trace's first command, every element stuck."""
+        assert self.gms is not None
+        held = float(self.trace.u[0])
+        gms = dataclasses.replace(self.gms, stiffness=stiffness)
+        params = FrictionParams(
+            fs=fs, fc=self.fc, vs=vs, sigma2=self.sigma2, gms=gms, stribeck_exponent=self.exponent
         )
-        bristles.z = held / stiffness
-        return bristles
+        elements = GmsFriction(params)
+        elements.z = [held / (stiffness * len(elements.z))] * len(elements.z)
+        return elements
 
     def travelled(self, params: np.ndarray) -> np.ndarray:
-        """The simulated position in counts, cycle by cycle, until every boundary is crossed."""
-        fs, vs, log_stiffness, offset = params
-        sim = Plant(self.plant, self.contact(fs, vs, 10.0**log_stiffness))
+        """The simulated position in counts, cycle by cycle, until every boundary is crossed:
+        params (Fs, vs, log10 stiffness, where in its first count the load started), and for
+        LuGre the bristles' damping ratio where it is fitted too (else `zeta`)."""
+        fs, vs, log_stiffness, offset = params[:4]
+        past_last = (self.trace.levels[-1] + 1.0 - offset) * self.q
+        if self.gms is None:
+            zeta = float(params[4]) if params.size > 4 else self.zeta
+            sigma0 = 10.0**log_stiffness
+            bristles = ode.LuGreContact(
+                fs=fs,
+                fc=self.fc,
+                vs=vs,
+                sigma0=sigma0,
+                sigma1=lugre_damping(sigma0, self.inertia, zeta),
+                sigma2=self.sigma2,
+                exponent=self.exponent,
+            )
+            position = ode.travelled(
+                bristles, self.plant, self.trace.u, self.trace.period, self.horizon, past_last
+            )
+            counts: np.ndarray = position / self.q + offset
+            return counts
+        sim = Plant(self.plant, self.elements(fs, vs, 10.0**log_stiffness))
         u, period, substeps = self.trace.u, self.trace.period, self.substeps
         out = np.empty(self.horizon)
         out[0] = 0.0
         last = u.size - 1
-        past_last = (self.trace.levels[-1] + 1.0 - offset) * self.q
         k = 1
         while k < self.horizon:
             sim.advance(float(u[min(k - 1, last)]), period, substeps)
@@ -221,21 +252,35 @@ def fit_breakaway(
     stiff = 3.0 if gms is None else 1.5  # log10: LuGre's σ0 ~1000, a GMS element's k ~30
     lower, upper = [fc, 1e-4, stiff - 2.0, -0.5], [fastest, 1.0, stiff + 3.0, 0.5]
     scale = [0.05, 0.005, 0.3, 0.2]
-    result = least_squares(
-        sim.residual,
-        np.array([1.2 * fc, 0.01, stiff, 0.0]),
-        bounds=(lower, upper),
-        x_scale=scale,
-        max_nfev=MAX_EVALUATIONS,
-    )
-    evaluations = int(result.nfev)
+    evaluations = 0
+    result = None
+    # the GMS contact is stepped by the plant's fixed scheme: smooth to the default difference
+    diff_step = DIFF_STEP if gms is None else None
+    for vs_start in VS_STARTS if gms is None else VS_STARTS[:1]:
+        tried = least_squares(
+            sim.residual,
+            np.array([1.2 * fc, vs_start, stiff, 0.0]),
+            bounds=(lower, upper),
+            x_scale=scale,
+            max_nfev=MAX_EVALUATIONS,
+            diff_step=diff_step,
+        )
+        evaluations += int(tried.nfev)
+        if result is None or tried.cost < result.cost:
+            result = tried
+        if math.sqrt(2.0 * result.cost / result.fun.size) < STUCK_CYCLES * trace.period:
+            break  # threads the edges: no other start needed
+    assert result is not None
     converged = bool(result.status > 0)
-    fs, vs, log_stiffness, _ = result.x
     sd, rms = _edge_spread(result, trace)
-    values = {"fs": [fs], "vs": [vs], "stiffness": [log_stiffness]}
+    values = {"fs": [result.x[0]], "vs": [result.x[1]], "stiffness": [result.x[2]]}
     if gms is None and converged:
-        # σ1 is chosen, not identified: the fit is repeated at the ends of the bristles'
-        # plausible damping ratios, from where it converged, and the intervals cover them.
+        # The bristles' damping ratio is not pinned by every ramp (at coarse counts the edges
+        # trade it against vs and σ0 along a valley a fit of all five wanders in, from the
+        # start): the fit is repeated at the ends of the plausible ratios and with the ratio
+        # free, each from where the held fit converged; the best is taken (at 65 536 counts
+        # the ratio held at 0.25 on a truth's 0.33 put vs 64 % low), and the intervals cover
+        # them all.
         for zeta in PROFILE_DAMPING_RATIOS:
             sim.zeta = zeta
             again = least_squares(
@@ -244,14 +289,31 @@ def fit_breakaway(
                 bounds=(lower, upper),
                 x_scale=scale,
                 max_nfev=PROFILE_EVALUATIONS,
+                diff_step=DIFF_STEP,
             )
             evaluations += int(again.nfev)
             for name, value in zip(("fs", "vs", "stiffness"), again.x, strict=False):
                 values[name].append(value)
+        free = least_squares(
+            sim.residual,
+            np.append(result.x, DAMPING_RATIO),
+            bounds=([*lower, PROFILE_DAMPING_RATIOS[0]], [*upper, PROFILE_DAMPING_RATIOS[1]]),
+            x_scale=[*scale, 0.1],
+            max_nfev=PROFILE_EVALUATIONS,
+            diff_step=DIFF_STEP,
+        )
+        evaluations += int(free.nfev)
+        for name, value in zip(("fs", "vs", "stiffness"), free.x, strict=False):
+            values[name].append(value)
+        if free.cost < result.cost:
+            result = free
+            sd, rms = _edge_spread(free, trace)
+    fs, vs, log_stiffness = result.x[:3]
     interval = {}
     for k, name in enumerate(("fs", "vs", "stiffness")):
-        lo = min(values[name]) - Z95 * sd[k]
-        hi = max(values[name]) + Z95 * sd[k]
+        floor = MODEL_LOG_STIFFNESS if name == "stiffness" else MODEL_SHARE[name] * result.x[k]
+        lo = min(min(values[name]) - Z95 * sd[k], result.x[k] - floor)
+        hi = max(max(values[name]) + Z95 * sd[k], result.x[k] + floor)
         if not converged:  # not settled: the whole range searched, not a tight lie
             lo, hi = lower[k], upper[k]
         interval[name] = (float(lo), float(hi)) if name != "stiffness" else (10.0**lo, 10.0**hi)
@@ -275,6 +337,13 @@ def _edge_spread(result: Any, trace: BreakawayTrace) -> tuple[np.ndarray, float]
     edges = trace.edge_times.size
     rms = float(np.sqrt(np.mean(result.fun**2)))
     scatter2 = max(float(result.fun @ result.fun) / max(1, edges - n), trace.period**2 / 12.0)
+    # Misses that run together (what the model does not capture drifts from edge to edge)
+    # are fewer independent facts than edges: the variance grows by (1 + ρ)/(1 − ρ), ρ
+    # their lag-one correlation (at 65 536 counts a fit 2 % off had an interval of ±0.1 %).
+    miss = result.fun - np.mean(result.fun)
+    if edges > 3 and float(miss @ miss) > 0.0:
+        rho = min(max(float(miss[1:] @ miss[:-1]) / float(miss @ miss), 0.0), 0.95)
+        scatter2 *= (1.0 + rho) / (1.0 - rho)
     try:
         cov = np.linalg.inv(result.jac.T @ result.jac) * scatter2
         sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
@@ -297,29 +366,52 @@ def predict_breakaway(
     travel_counts: int = 12,
     substeps: int = 2,
     exponent: float = 2.0,
+    fs_range: tuple[float, float] | None = None,
+    vs_range: tuple[float, float] | None = None,
 ) -> float:
     """How well a given contact predicts a ramp's edges: the rms of the edge times missed
-    (s), with only where the load started in its first count fitted. Another path's Fs and vs
-    tested against the breakaway experiments."""
+    (s). Another path's Fs and vs tested against the breakaway experiments: each is what
+    that path says only up to its 95 % interval (`fs_range`, `vs_range`), so each is free
+    inside it (a breakaway's timing moves 10 ms for 0.01 % of Fs at the default ramp: a
+    staircase's Fs 1 % off, inside its interval, would otherwise be rejected by 50×)."""
     sim = BreakawaySimulator.of_ramp(
         path, rad_per_count, fc, sigma2, plant, gms, start_share, travel_counts, substeps, exponent
     )
     # What the other path does not determine is fitted: where the load started in its first
     # count, the contact's stiffness and (LuGre) its damping ratio.
     lo_k, hi_k = math.log10(stiffness) - 2.0, math.log10(stiffness) + 2.0  # ±100×
+    free = [(i, r) for i, r in ((0, fs_range), (1, vs_range)) if _spans(r)]
 
     def missed(p: np.ndarray) -> np.ndarray:
         if gms is None:
             sim.zeta = float(p[2])
-        return sim.residual(np.array([fs, vs, p[1], p[0]]))
+        contact = np.array([fs, vs, p[1], p[0]])
+        for j, (i, _) in enumerate(free):
+            contact[i] = p[3 + j]
+        return sim.residual(contact)
 
+    start = [0.0, math.log10(stiffness), DAMPING_RATIO]
     lower = [-0.5, lo_k, PROFILE_DAMPING_RATIOS[0]]
     upper = [0.5, hi_k, PROFILE_DAMPING_RATIOS[1]]
+    scale = [0.2, 0.3, 0.1]
+    for i, r in free:
+        assert r is not None
+        lo, hi = max(r[0], 1e-6), r[1]
+        start.append(min(max((fs, vs)[i], lo), hi))
+        lower.append(lo)
+        upper.append(hi)
+        scale.append(0.25 * (hi - lo))
     result = least_squares(
         missed,
-        np.array([0.0, math.log10(stiffness), DAMPING_RATIO]),
+        np.array(start),
         bounds=(lower, upper),
-        x_scale=[0.2, 0.3, 0.1],
+        x_scale=scale,
         max_nfev=MAX_EVALUATIONS,  # where it has not settled, its best miss so far
+        diff_step=DIFF_STEP if gms is None else None,
     )
     return float(np.sqrt(np.mean(result.fun**2)))
+
+
+def _spans(r: tuple[float, float] | None) -> bool:
+    """An interval to move a value in: finite, and wider than nothing."""
+    return r is not None and all(math.isfinite(x) for x in r) and r[1] > max(r[0], 1e-6)

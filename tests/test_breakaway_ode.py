@@ -1,0 +1,77 @@
+"""The continuous LuGre contact the breakaway fit simulates, against closed forms and the
+plant's own fixed-step scheme run fine."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rtctl.config import FrictionParams
+from rtctl.core.plant import Plant
+from rtctl.core.plant_model import PlantParameters
+from rtctl.friction.models import LuGreFriction
+from rtctl.offline import breakaway_ode as ode
+
+PERIOD = 1e-3
+PLANT = PlantParameters(inertia=0.63, input_gain=1.0, damping=0.0)
+
+
+def test_a_stiff_contact_slides_as_coulomb_friction_under_a_constant_command() -> None:
+    """Stiff bristles and a tiny vs: LuGre is Coulomb friction, so under a constant command
+    above Fs (applied from the first cycle on, the contact unloaded before) the load
+    accelerates at (u − Fc)/J from rest: x = ½·a·t², t from the command's step (the line
+    through the holds' midpoints puts it at the first cycle's end)."""
+    contact = ode.LuGreContact(fs=0.3, fc=0.2, vs=1e-4, sigma0=1e6, sigma1=0.0, sigma2=0.0)
+    u = np.full(1001, 0.5)
+    u[0] = 0.0
+    x = ode.travelled(contact, PLANT, u, PERIOD, 1000, stop_at=math.inf)
+    t = np.arange(x.size) * PERIOD - PERIOD
+    a = (0.5 - 0.2) / PLANT.inertia
+    assert x[-1] == pytest.approx(0.5 * a * t[-1] ** 2, rel=2e-3)
+    assert x[500] == pytest.approx(0.5 * a * t[500] ** 2, rel=5e-3)
+
+
+def test_viscous_sliding_settles_at_the_static_curve_s_velocity() -> None:
+    """Far above vs the load settles where u = Fc + σ2·v: v = (u − Fc)/σ2, approached with the
+    time constant J/σ2."""
+    contact = ode.LuGreContact(fs=0.3, fc=0.2, vs=0.01, sigma0=1000.0, sigma1=10.0, sigma2=0.5)
+    u = np.full(20000, 0.35)
+    u[0] = 0.0
+    x = ode.travelled(contact, PLANT, u, PERIOD, 20000, stop_at=math.inf)
+    v_end = (x[-1] - x[-101]) / (100 * PERIOD)
+    assert v_end == pytest.approx((0.35 - 0.2) / 0.5, rel=1e-3)
+
+
+def test_below_coulomb_the_contact_holds_with_its_bristles_deflected() -> None:
+    """A command ramped to half of Fc and held: the load only deflects the bristles, by
+    Δu/σ0 from where it started (the creep at half Fc is a fraction of that)."""
+    contact = ode.LuGreContact(fs=0.3, fc=0.2, vs=0.01, sigma0=2000.0, sigma1=40.0, sigma2=0.01)
+    u = np.concatenate([np.linspace(0.0, 0.1, 2000), np.full(2000, 0.1)])
+    x = ode.travelled(contact, PLANT, u, PERIOD, u.size, stop_at=math.inf)
+    assert x[-1] == pytest.approx(0.1 / 2000.0, rel=0.5)
+    assert abs(x[-1] - x[-500]) < 1e-7  # held, not sliding
+
+
+def test_it_agrees_with_the_plant_s_fixed_step_scheme_run_fine_through_a_breakaway() -> None:
+    """A slow ramp through Fs: the adaptive solution and the plant's scheme at 40 sub-steps a
+    cycle (converged to within a cycle) cross each position within two cycles of each
+    other, and it stops one sample past `stop_at`."""
+    params = FrictionParams(fs=0.33, fc=0.28, vs=0.01, sigma0=1000.0, sigma1=20.0, sigma2=0.0176)
+    contact = ode.LuGreContact(0.33, 0.28, 0.01, 1000.0, 20.0, 0.0176)
+    u = 0.25 + 0.02 * np.arange(6000) * PERIOD
+    stop = 0.02
+    x = ode.travelled(contact, PLANT, u, PERIOD, u.size, stop_at=stop)
+    bristles = LuGreFriction(params)
+    bristles.z = u[0] / params.sigma0
+    plant = Plant(PLANT, bristles)
+    fine = [0.0]
+    for k in range(x.size - 1):
+        plant.advance(float(u[k]), PERIOD, 40)
+        fine.append(plant.position)
+    assert x[-1] > stop and x[-2] <= stop  # one sample past, no more
+    for level in (0.001, 0.005, 0.01, 0.019):
+        ours = int(np.argmax(x >= level))
+        theirs = int(np.argmax(np.asarray(fine) >= level))
+        assert abs(ours - theirs) <= 2, level
