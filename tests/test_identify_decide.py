@@ -78,6 +78,19 @@ def test_contradicting_experiments_write_the_better_predictor_flagged() -> None:
     assert any("not determined" in line for line in d.findings)
 
 
+def test_contradicting_experiments_keep_the_preferred_path_unless_far_worse() -> None:
+    """Both rejected: the preferred path's values are written (flagged) while it predicts
+    within REJECT_RATIO of the other's prediction; beyond, the better predictor's."""
+    close = {
+        "staircase": evidence("staircase", 0.40, cross=23.0, scale=1.0),
+        "breakaway": evidence("breakaway", 0.33, cross=20.0, scale=1.0),
+    }
+    d = decide(STAIRCASE, close)
+    assert (d.path, d.fs, d.determined) == ("staircase", 0.40, False)
+    far = {**close, "staircase": evidence("staircase", 0.40, cross=61.0, scale=1.0)}
+    assert decide(STAIRCASE, far).path == "breakaway"
+
+
 def test_a_path_whose_fit_did_not_settle_is_written_not_determined() -> None:
     unsettled = PathEvidence(
         "breakaway", 0.3, 0.01, 0.28, {"fs": (0.28, 2.8), "vs": (1e-4, 1.0)}, None, None, False

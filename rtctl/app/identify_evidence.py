@@ -14,13 +14,8 @@ from rtctl.config import RunConfig
 from rtctl.config.models import GmsParams
 from rtctl.core.plant_model import PlantParameters, plant_parameters
 from rtctl.offline import identify_fit as fit
-from rtctl.offline.identify_breakaway import (
-    BreakawayFit,
-    fit_breakaway,
-    predict_breakaway,
-    travel_counts,
-)
-from rtctl.offline.identify_decide import PathEvidence, resolved
+from rtctl.offline.identify_breakaway import BreakawayFit, fit_breakaway, predict_breakaway
+from rtctl.offline.identify_decide import PathEvidence, benefit, resolved
 
 
 def breakaway_fits(
@@ -51,7 +46,6 @@ def breakaway_fits(
                 static.sigma2,
                 plant,
                 gms,
-                travel_counts=travel_counts(q),
                 exponent=static.exponent,
             )
         except ValueError:
@@ -93,10 +87,9 @@ def staircase_evidence(
                 static.vs,
                 ramp.stiffness,
                 _gms(config, model),
-                travel_counts=travel_counts(q),
                 exponent=static.exponent,
-                fs_range=static.interval["fs"],
-                vs_range=static.interval["vs"],
+                fs_range=benefit(static.fs, static.interval["fs"]),
+                vs_range=benefit(static.vs, static.interval["vs"]),
             )
             for name, ramp in ramps.items()
         ]
@@ -158,11 +151,13 @@ def _within(
     f: np.ndarray,
 ) -> float:
     """The rms miss of the slow levels' friction by the ramps' Fs and vs, each free inside
-    its 95 % interval (what a path says is its value up to that; predict_breakaway does the
+    its 95 % interval as far as identify_decide.benefit allows (predict_breakaway does the
     same the other way)."""
     point = np.array([fs, vs])
-    lo = np.array([interval["fs"][0], max(interval["vs"][0], 1e-6)])
-    hi = np.array([interval["fs"][1], interval["vs"][1]])
+    # each free inside its range, or held (a range of nothing, which the bounds need open)
+    ranges = [benefit(x, interval[n]) or (x, x) for x, n in ((fs, "fs"), (vs, "vs"))]
+    lo = np.array([max(r[0], 1e-6) for r in ranges])
+    hi = np.maximum(np.array([r[1] for r in ranges]), lo * (1.0 + 1e-12) + 1e-15)
 
     def missed(p: np.ndarray) -> np.ndarray:
         curve = fit.static_curve(
@@ -171,7 +166,7 @@ def _within(
         out: np.ndarray = curve - f
         return out
 
-    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi > lo)):
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
         return float(np.sqrt(np.mean(missed(point) ** 2)))
     result = least_squares(missed, np.clip(point, lo, hi), bounds=(lo, hi))
     return float(np.sqrt(np.mean(result.fun**2)))

@@ -56,15 +56,6 @@ VS_STARTS = (0.01, 0.003, 0.03)
 # ±0.05, 12 %).
 MODEL_SHARE = {"fs": 0.002, "vs": 0.10}
 MODEL_LOG_STIFFNESS = 0.05
-# The trajectory fitted: until the load has moved this far (at least MIN_, at most MAX_
-# counts): at 65 536 counts twelve counts are 1.2 mrad of creep, which hardly sees vs.
-TRAVEL_RAD = 0.005
-MIN_TRAVEL_COUNTS, MAX_TRAVEL_COUNTS = 12, 48
-
-
-def travel_counts(rad_per_count: float) -> int:
-    """The counts of travel a breakaway fit follows at this resolution."""
-    return max(MIN_TRAVEL_COUNTS, min(MAX_TRAVEL_COUNTS, round(TRAVEL_RAD / rad_per_count)))
 
 
 # The Jacobian's finite differences, relative: above the adaptive integrator's own error
@@ -371,9 +362,10 @@ def predict_breakaway(
 ) -> float:
     """How well a given contact predicts a ramp's edges: the rms of the edge times missed
     (s). Another path's Fs and vs tested against the breakaway experiments: each is what
-    that path says only up to its 95 % interval (`fs_range`, `vs_range`), so each is free
-    inside it (a breakaway's timing moves 10 ms for 0.01 % of Fs at the default ramp: a
-    staircase's Fs 1 % off, inside its interval, would otherwise be rejected by 50×)."""
+    that path says only up to its 95 % interval, so each is free inside `fs_range`,
+    `vs_range` (identify_decide.benefit's): a breakaway's timing moves 10 ms for 0.01 % of
+    Fs at the default ramp, and a staircase's Fs 1 % off, inside its interval, would
+    otherwise be rejected by 50×."""
     sim = BreakawaySimulator.of_ramp(
         path, rad_per_count, fc, sigma2, plant, gms, start_share, travel_counts, substeps, exponent
     )

@@ -24,8 +24,8 @@ A path that predicts the other's experiments within REJECT_RATIO of the other's 
 stands; of two that stand, the staircase is preferred where it pins Fs down
 (`choose_static_path`), the other's values widen the intervals (they disagree by what the
 model does not capture); of one, it is taken and the other's rejection reported; of none,
-the better predictor is taken, Fs and vs are written as not determined, the intervals span
-both.
+the preferred is taken unless the other predicts REJECT_RATIO times better, Fs and vs are
+written as not determined, the intervals span both.
 """
 
 from __future__ import annotations
@@ -40,6 +40,21 @@ FS_HALF_WIDTH = 0.03  # the staircase's Fs is taken when its 95 % half-width is 
 REJECT_RATIO = 3.0  # a prediction this many times worse than the other path's own fit: rejected
 FIRST_MOTION_LOW = 1.0 / 1.05  # Fs below this share of the first motion's command: rejected
 SLID_HIGH = 2.0  # ... and above this multiple of the command at which the load slid
+# A path's Fs and vs predict the other's experiments free inside their 95 % intervals (what a
+# path says is its value up to that), but no further than this share of the value: a fit
+# that pinned nothing (vs 1 rad/s, the bound searched, its interval ±6·10⁴×) would predict
+# anything and stand.
+BENEFIT_SHARE = 0.5
+
+
+def benefit(value: float, interval: tuple[float, float]) -> tuple[float, float] | None:
+    """Where a path's value is tested: its 95 % interval, within ±BENEFIT_SHARE of the value;
+    None where the interval is not finite."""
+    lo, hi = interval
+    if not (math.isfinite(lo) and math.isfinite(hi) and math.isfinite(value)):
+        return None
+    reach = BENEFIT_SHARE * abs(value)
+    return (max(lo, value - reach), min(hi, value + reach))
 
 
 @dataclass(frozen=True)
@@ -142,8 +157,9 @@ def _hull(*intervals: tuple[float, float]) -> tuple[float, float]:
 
 def decide(preferred: PathChoice, paths: dict[str, PathEvidence]) -> Decision:
     """The written Fs and vs: `preferred` (choose_static_path) where it stands, else the path
-    that stands, else the better predictor, flagged; the intervals span every path that
-    stands (their disagreement is model error), or all of them where none does."""
+    that stands, else the preferred one (or a far better predictor), flagged; the intervals
+    span every path that stands (their disagreement is model error), or all of them where
+    none does."""
     findings = []
     standing = {}
     for name, p in paths.items():
@@ -163,9 +179,16 @@ def decide(preferred: PathChoice, paths: dict[str, PathEvidence]) -> Decision:
         chosen, determined = next(iter(standing.values())), True
         findings.append(f"{chosen.name} taken: the path preferred ({preferred.path}) was rejected")
     else:
+        # the preferred path's values unless the other predicts better by REJECT_RATIO or
+        # more: both rejected, which is the better is decided by no more than that (at
+        # 65 536 counts a staircase 1 % off in Fs and a breakaway fit 60 % off in vs predicted
+        # each other 23× and 20× their own errors)
         chosen = min(
             paths.values(), key=lambda p: p.ratio() if math.isfinite(p.ratio()) else math.inf
         )
+        own = paths.get(preferred.path)
+        if own is not None and own.ratio() <= REJECT_RATIO * chosen.ratio():
+            chosen = own
         determined = False
         findings.append(
             "the experiments contradict each other: Fs and vs not determined; "
