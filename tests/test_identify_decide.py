@@ -12,6 +12,7 @@ from rtctl.offline.identify_decide import (
     REJECT_RATIO,
     PathChoice,
     PathEvidence,
+    benefit,
     decide,
 )
 
@@ -119,3 +120,10 @@ def test_fs_the_ramps_first_motion_contradicts_is_rejected_and_the_written_one_b
     assert d.interval["fs"][0] <= d.fs <= d.interval["fs"][1]
     fine = dataclasses.replace(evidence("breakaway", 0.34, None, None), **ramps)
     assert fine.verdict() is None
+
+
+def test_a_value_is_tested_inside_its_interval_but_no_further_than_half_of_it() -> None:
+    assert benefit(0.01, (0.009, 0.012)) == (0.009, 0.012)
+    assert benefit(0.01, (-600.0, 640.0)) == pytest.approx((0.005, 0.015))  # pinned nothing
+    assert benefit(0.01, (math.nan, math.nan)) is None
+    assert benefit(0.01, (0.02, 0.03)) is None  # nothing to move in: tested as it is

@@ -154,21 +154,23 @@ def _within(
     its 95 % interval as far as identify_decide.benefit allows (predict_breakaway does the
     same the other way)."""
     point = np.array([fs, vs])
-    # each free inside its range, or held (a range of nothing, which the bounds need open)
-    ranges = [benefit(x, interval[n]) or (x, x) for x, n in ((fs, "fs"), (vs, "vs"))]
-    lo = np.array([max(r[0], 1e-6) for r in ranges])
-    hi = np.maximum(np.array([r[1] for r in ranges]), lo * (1.0 + 1e-12) + 1e-15)
+    ranges = (benefit(fs, interval["fs"]), benefit(vs, interval["vs"]))
+    free = [i for i, r in enumerate(ranges) if r is not None]
 
     def missed(p: np.ndarray) -> np.ndarray:
+        fs_vs = point.copy()
+        fs_vs[free] = p
         curve = fit.static_curve(
-            np.array([static.fc, p[0], p[1], static.sigma2]), v, static.exponent
+            np.array([static.fc, fs_vs[0], fs_vs[1], static.sigma2]), v, static.exponent
         )
         out: np.ndarray = curve - f
         return out
 
-    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
-        return float(np.sqrt(np.mean(missed(point) ** 2)))
-    result = least_squares(missed, np.clip(point, lo, hi), bounds=(lo, hi))
+    if not free:
+        return float(np.sqrt(np.mean(missed(np.empty(0)) ** 2)))
+    lo = np.array([r[0] for r in ranges if r is not None])
+    hi = np.array([r[1] for r in ranges if r is not None])
+    result = least_squares(missed, np.clip(point[free], lo, hi), bounds=(lo, hi))
     return float(np.sqrt(np.mean(result.fun**2)))
 
 

@@ -56,8 +56,6 @@ VS_STARTS = (0.01, 0.003, 0.03)
 # ±0.05, 12 %).
 MODEL_SHARE = {"fs": 0.002, "vs": 0.10}
 MODEL_LOG_STIFFNESS = 0.05
-
-
 # The Jacobian's finite differences, relative: above the adaptive integrator's own error
 # (rtctl.offline.breakaway_ode), which at the default step of ~1e-8 is all they would see.
 DIFF_STEP = 1e-5
@@ -151,8 +149,40 @@ class BreakawaySimulator:
         trace = BreakawayTrace.load(path, rad_per_count, fc, start_share, travel_counts)
         return cls(trace, rad_per_count, fc, sigma2, plant, gms, substeps, exponent=exponent)
 
-    def elements(self, fs: float, vs: float, stiffness: float) -> GmsFriction:
-        """The GMS contact at rest holding the trace's first command, every element stuck."""
+    def travelled(self, params: np.ndarray) -> np.ndarray:
+        """The simulated position in counts, cycle by cycle, until every boundary is crossed:
+        params (Fs, vs, log10 stiffness, where in its first count the load started), and for
+        LuGre the bristles' damping ratio where it is fitted too (else `zeta`)."""
+        fs, vs, log_stiffness, offset = params[:4]
+        past_last = (self.trace.levels[-1] + 1.0 - offset) * self.q
+        stiffness = 10.0**log_stiffness
+        if self.gms is None:
+            zeta = float(params[4]) if params.size > 4 else self.zeta
+            position = self._bristles(fs, vs, stiffness, zeta, past_last)
+        else:
+            position = self._elements(fs, vs, stiffness, past_last)
+        counts: np.ndarray = position / self.q + offset
+        return counts
+
+    def _bristles(
+        self, fs: float, vs: float, sigma0: float, zeta: float, past_last: float
+    ) -> np.ndarray:
+        """LuGre, as the continuous model (rtctl.offline.breakaway_ode): position in rad."""
+        bristles = ode.LuGreContact(
+            fs=fs,
+            fc=self.fc,
+            vs=vs,
+            sigma0=sigma0,
+            sigma1=lugre_damping(sigma0, self.inertia, zeta),
+            sigma2=self.sigma2,
+            exponent=self.exponent,
+        )
+        trace = self.trace
+        return ode.travelled(bristles, self.plant, trace.u, trace.period, self.horizon, past_last)
+
+    def _elements(self, fs: float, vs: float, stiffness: float, past_last: float) -> np.ndarray:
+        """GMS, by the plant's fixed steps, from rest with every element stuck holding the
+        trace's first command: position in rad, one sample past `past_last` at most."""
         assert self.gms is not None
         held = float(self.trace.u[0])
         gms = dataclasses.replace(self.gms, stiffness=stiffness)
@@ -161,32 +191,7 @@ class BreakawaySimulator:
         )
         elements = GmsFriction(params)
         elements.z = [held / (stiffness * len(elements.z))] * len(elements.z)
-        return elements
-
-    def travelled(self, params: np.ndarray) -> np.ndarray:
-        """The simulated position in counts, cycle by cycle, until every boundary is crossed:
-        params (Fs, vs, log10 stiffness, where in its first count the load started), and for
-        LuGre the bristles' damping ratio where it is fitted too (else `zeta`)."""
-        fs, vs, log_stiffness, offset = params[:4]
-        past_last = (self.trace.levels[-1] + 1.0 - offset) * self.q
-        if self.gms is None:
-            zeta = float(params[4]) if params.size > 4 else self.zeta
-            sigma0 = 10.0**log_stiffness
-            bristles = ode.LuGreContact(
-                fs=fs,
-                fc=self.fc,
-                vs=vs,
-                sigma0=sigma0,
-                sigma1=lugre_damping(sigma0, self.inertia, zeta),
-                sigma2=self.sigma2,
-                exponent=self.exponent,
-            )
-            position = ode.travelled(
-                bristles, self.plant, self.trace.u, self.trace.period, self.horizon, past_last
-            )
-            counts: np.ndarray = position / self.q + offset
-            return counts
-        sim = Plant(self.plant, self.elements(fs, vs, 10.0**log_stiffness))
+        sim = Plant(self.plant, elements)
         u, period, substeps = self.trace.u, self.trace.period, self.substeps
         out = np.empty(self.horizon)
         out[0] = 0.0
@@ -198,8 +203,8 @@ class BreakawaySimulator:
             k += 1
             if sim.position > past_last:  # every boundary crossed: the rest cannot matter
                 break
-        travelled: np.ndarray = out[:k] / self.q + offset
-        return travelled
+        position: np.ndarray = out[:k]
+        return position
 
     def residual(self, params: np.ndarray) -> np.ndarray:
         levels, horizon = self.trace.levels, self.horizon
@@ -372,7 +377,7 @@ def predict_breakaway(
     # What the other path does not determine is fitted: where the load started in its first
     # count, the contact's stiffness and (LuGre) its damping ratio.
     lo_k, hi_k = math.log10(stiffness) - 2.0, math.log10(stiffness) + 2.0  # ±100×
-    free = [(i, r) for i, r in ((0, fs_range), (1, vs_range)) if _spans(r)]
+    free = [(i, r) for i, r in ((0, fs_range), (1, vs_range)) if r is not None]
 
     def missed(p: np.ndarray) -> np.ndarray:
         if gms is None:
@@ -386,9 +391,7 @@ def predict_breakaway(
     lower = [-0.5, lo_k, PROFILE_DAMPING_RATIOS[0]]
     upper = [0.5, hi_k, PROFILE_DAMPING_RATIOS[1]]
     scale = [0.2, 0.3, 0.1]
-    for i, r in free:
-        assert r is not None
-        lo, hi = max(r[0], 1e-6), r[1]
+    for i, (lo, hi) in free:
         start.append(min(max((fs, vs)[i], lo), hi))
         lower.append(lo)
         upper.append(hi)
@@ -402,8 +405,3 @@ def predict_breakaway(
         diff_step=DIFF_STEP if gms is None else None,
     )
     return float(np.sqrt(np.mean(result.fun**2)))
-
-
-def _spans(r: tuple[float, float] | None) -> bool:
-    """An interval to move a value in: finite, and wider than nothing."""
-    return r is not None and all(math.isfinite(x) for x in r) and r[1] > max(r[0], 1e-6)

@@ -48,13 +48,15 @@ BENEFIT_SHARE = 0.5
 
 
 def benefit(value: float, interval: tuple[float, float]) -> tuple[float, float] | None:
-    """Where a path's value is tested: its 95 % interval, within ±BENEFIT_SHARE of the value;
-    None where the interval is not finite."""
+    """Where a path's value is tested: its 95 % interval, within ±BENEFIT_SHARE of the value
+    (so a positive value's range stays positive); None where that leaves nothing to move in
+    (an interval not finite, or empty there): the value is tested as it is."""
     lo, hi = interval
     if not (math.isfinite(lo) and math.isfinite(hi) and math.isfinite(value)):
         return None
     reach = BENEFIT_SHARE * abs(value)
-    return (max(lo, value - reach), min(hi, value + reach))
+    lo, hi = max(lo, value - reach), min(hi, value + reach)
+    return (lo, hi) if hi > lo else None
 
 
 @dataclass(frozen=True)
