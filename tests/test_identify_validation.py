@@ -92,3 +92,20 @@ def test_a_drawn_truth_that_differs_by_direction_is_identified_both_ways() -> No
         assert case.covered(name), (name, case.interval[name])
     assert case.determined and case.asymmetric == ("fc", "fs")
     assert case.tracking_ratio <= TRACKING_TARGET["lugre"]
+
+
+def test_a_fine_encoder_splits_an_asymmetric_contact_on_the_staircase() -> None:
+    """65 536 counts, the PLL estimator: the staircase resolves each direction's curve
+    (here Fs− 9 % below Fs+, Fc− 15 % above Fc+), so each ramp is predicted from its own
+    direction's and the staircase's values stand; vs and σ2 are the directions' combined, not
+    one curve's through both (which missed vs by 2.8× and Fc by 15 %); every interval holds
+    the truth."""
+    truth = draw_truths(seed=3, lugre=8, gms=0)[7]
+    assert "fc_negative" in truth
+    case = validate(truth, Sensing(65536, "pll"), seeds=1, duration_s=10.0)
+    assert not case.error
+    assert case.path == "staircase" and case.determined and case.asymmetric == ("fc", "fs")
+    for name in case.estimate:
+        assert case.within(name), (name, case.relative_error(name))
+        assert case.covered(name), (name, case.interval[name])
+    assert case.tracking_ratio <= TRACKING_TARGET["lugre"]

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from rtctl.app import identify_bootstrap as bootstrap
 from rtctl.app import identify_directions as directions
 from rtctl.app.identify_evidence import breakaway_evidence, breakaway_fits, staircase_evidence
 from rtctl.app.identify_plan import Experiment, plan, presliding_experiment
@@ -119,6 +120,29 @@ def _observe(
     return Observations(levels, breakaway, slid, files, done, rig_seconds)
 
 
+def _fs_spread(side: fit.StaticFit) -> float:
+    lo, hi = side.interval["fs"]
+    return (hi - lo) / abs(side.fs) if side.fs else math.inf
+
+
+def _presliding(
+    config: RunConfig,
+    fc: float,
+    obs: Observations,
+    folder: Path,
+    say: Callable[[str], None],
+) -> tuple[contact.Presliding, RunResult]:
+    """The presliding sine, at identify.sine_share of `fc`, run and read."""
+    experiment = presliding_experiment(config, fc)
+    path, ran = _run(experiment, folder, say)
+    obs.done.append({"name": "presliding", "file": str(path)})
+    ident, plant = config.identify, plant_parameters(config.plant)
+    inertia = plant.inertia / plant.input_gain
+    q = 2.0 * math.pi / config.encoder.counts_per_rev
+    amplitude = ident.sine_share * fc
+    return contact.presliding(path, ident.sine_frequency_hz, amplitude, inertia, q), ran
+
+
 def _decided_static(
     obs: Observations,
     static: fit.StaticFit,
@@ -207,6 +231,28 @@ def _write_directions(
     return dataclasses.replace(static, fc=pos.fc, fs=pos.fs, interval=interval)
 
 
+def _contact(
+    model: str,
+    pre: contact.Presliding,
+    ramps: dict[str, BreakawayFit],
+    inertia: float,
+    config: RunConfig,
+) -> dict[str, Any]:
+    """The contact as identify will write it (the sine's stiffness, or the ramps' where the
+    sine stayed inside a count; the damping chosen), as observer.model values."""
+    if pre.determined or not ramps:
+        stiffness = contact.choose_stiffness(pre)[0]
+        per_element = stiffness / config.observer.model.gms.elements
+    else:
+        stiffness = per_element = float(np.mean([r.stiffness for r in ramps.values()]))
+    if model == "gms":
+        gms = {**to_plain(config.observer.model.gms), "stiffness": per_element}
+        return {"gms": gms | {"fractions": None}}
+    if model == "lugre":
+        return {"sigma0": stiffness, "sigma1": contact.lugre_damping(stiffness, inertia)}
+    return {}
+
+
 def _stiffness_from_ramps(
     model: str,
     pre: contact.Presliding,
@@ -256,33 +302,60 @@ def identify(
     obs = _observe(config, experiments, folder, say)
     static = fit.fit_static(obs.levels, damping_per_gain, shape=True)
     sliding = fit.sliding(obs.levels, damping_per_gain)
-    preferred = choose_static_path(sliding, static, obs.breakaway, q)
-    fc_of = _ramps_fc(obs.levels, damping_per_gain, q, static)
-    ramps = breakaway_fits(config, model, obs.files, obs.breakaway, static, fc_of)
+    whole = directions.per_direction(obs.levels, damping_per_gain, static.exponent)
+    split = directions.staircase_split(whole)
+    # where the directions are split, the pooled curve is no one's: the staircase pins Fs
+    # down as well as its less sure direction does
+    basis = max(whole.values(), key=_fs_spread) if split else static
+    preferred = choose_static_path(sliding, basis, obs.breakaway, q)
+    fc_of = {} if split else _ramps_fc(obs.levels, damping_per_gain, q, static)
+    ramps = breakaway_fits(
+        config, model, obs.files, obs.breakaway, directions.ramp_curves(static, whole, fc_of)
+    )
+    # the presliding sine inside the softest side's Coulomb level
+    pre, ran = _presliding(
+        config, min([static.fc, *(w.fc for w in whole.values())]), obs, folder, say
+    )
+    # where the staircase is the path preferred, its intervals widened by its own bias
+    # before they are tested on the ramps (the rig simulated with the contact as the sine or
+    # the ramps found it); where it is not, it resolved too little for a bias to mean much
+    stair_bias: dict[str, float] = {}
+    if preferred.path == "staircase":
+        static, whole, stair_bias = bootstrap.widen_staircase(
+            config,
+            model,
+            static,
+            whole,
+            split,
+            damping_per_gain,
+            _contact(model, pre, ramps, inertia, config),
+        )
+    curve_of = directions.ramp_curves(static, whole, fc_of)
     moved, slid = obs.breakaway, obs.slid_at
     paths = {
-        "staircase": staircase_evidence(config, model, obs.files, static, ramps, fc_of, moved, slid)
+        "staircase": staircase_evidence(
+            config, model, obs.files, static, ramps, curve_of, moved, slid
+        )
     }
     if ramps:
         paths["breakaway"] = breakaway_evidence(
-            config, static, sliding, damping_per_gain, ramps, moved, slid
+            config,
+            static,
+            sliding,
+            damping_per_gain,
+            ramps,
+            curve_of if split else None,
+            moved,
+            slid,
         )
     decision = decide(preferred, paths)
+    if decision.path == "staircase":
+        static = directions.shared(static, whole)
     static = _decided_static(obs, static, decision, damping_per_gain, q)
-    whole = directions.per_direction(obs.levels, damping_per_gain, static.exponent)
     found = directions.sides(
         obs.levels, damping_per_gain, q, decision, ramps, static.exponent, whole
     )
     differ = directions.differing(found)
-    pre_exp = presliding_experiment(
-        config, min([static.fc, *(found[n].fc for n in found if differ)])
-    )
-    pre_path, ran = _run(pre_exp, folder, say)
-    obs.done.append({"name": "presliding", "file": str(pre_path)})
-    ident = config.identify
-    pre = contact.presliding(
-        pre_path, ident.sine_frequency_hz, ident.sine_share * static.fc, inertia, q
-    )
     written, notes = _written(config, model, static, pre, inertia, q)
     how = (
         "fitted to the staircase"
@@ -292,6 +365,10 @@ def identify(
     if not decision.determined:
         how = "NOT DETERMINED (the experiments contradict each other); written: " + how
     notes["fs"] = notes["vs"] = how
+    if decision.path == "staircase":
+        for name, bias in stair_bias.items():
+            if name in notes:
+                notes[name] += f"; interval widened by the staircase's bias at its fit, {bias:+.3g}"
     _stiffness_from_ramps(model, pre, ramps, inertia, written, notes)
     static = _write_directions(static, found, differ, written, notes)
     return Identified(

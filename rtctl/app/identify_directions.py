@@ -23,6 +23,7 @@ from rtctl.offline.identify_decide import Decision, resolved
 
 # direction → its breakaway ramp's experiment, and the sign of its velocities
 DIRECTIONS = {"positive": ("breakaway+", 1.0), "negative": ("breakaway-", -1.0)}
+RAMP_SIGN = {ramp: sign for ramp, sign in DIRECTIONS.values()}
 COMPARED = ("fc", "fs")
 # Sides closer than this share are written as one: the intervals carry the levels' noise, not
 # every systematic error of a fit, and a difference this small is not worth a parameter.
@@ -105,13 +106,73 @@ def sides(
                     },
                 )
             elif name in whole:
-                side = whole[name]
-                interval = {n: side.interval[n] for n in COMPARED}
-                how = {n: f"fitted to the {name} levels" for n in COMPARED}
-                out[name] = Side(side.fc, side.fs, interval, how)
+                out[name] = _staircase_side(name, whole[name])
         except ValueError:
             continue
     return out
+
+
+def _staircase_side(name: str, side: fit.StaticFit) -> Side:
+    interval = {n: side.interval[n] for n in COMPARED}
+    how = {n: f"fitted to the {name} levels" for n in COMPARED}
+    return Side(side.fc, side.fs, interval, how)
+
+
+def staircase_split(whole: dict[str, fit.StaticFit]) -> bool:
+    """The staircase's own fits of each direction differ beyond their intervals: where it
+    resolves the slow levels (a fine encoder) each direction's curve is known apart, before
+    any ramp is fitted."""
+    return bool(differing({name: _staircase_side(name, side) for name, side in whole.items()}))
+
+
+def ramp_curves(
+    static: fit.StaticFit, whole: dict[str, fit.StaticFit], fc_of: dict[str, float]
+) -> dict[str, fit.StaticFit]:
+    """The static curve each breakaway ramp is fitted with and predicted from: its
+    direction's own (`whole`) where the staircase splits the directions (a ramp predicted
+    from the pooled curve of an asymmetric contact misses by the difference, and its fit
+    puts that into vs); else the pooled one with the ramp's Fc (`fc_of`, coulomb_sides')."""
+    split = staircase_split(whole)
+    out = {}
+    for name, (ramp, _) in DIRECTIONS.items():
+        if split and name in whole:
+            out[ramp] = whole[name]
+        else:
+            out[ramp] = dataclasses.replace(static, fc=fc_of.get(ramp, static.fc))
+    return out
+
+
+def shared(static: fit.StaticFit, whole: dict[str, fit.StaticFit]) -> fit.StaticFit:
+    """Where the staircase splits the directions, the pooled fit's vs and σ2 (one curve
+    through both directions' levels, biased by their difference) replaced by each
+    direction's own, combined (`combined`)."""
+    if not staircase_split(whole):
+        return static
+    return combined(static, whole)
+
+
+def combined(static: fit.StaticFit, whole: dict[str, fit.StaticFit]) -> fit.StaticFit:
+    """vs and σ2 as each direction's fit (`whole`) has them, combined by inverse variance;
+    the interval at least spans both directions' values (their difference is model error
+    too). A value whose directions' intervals are not finite is kept as `static` has it."""
+    values: dict[str, float] = {}
+    interval = dict(static.interval)
+    for n in ("vs", "sigma2"):
+        points = [getattr(side, n) for side in whole.values()]
+        sds = [(s.interval[n][1] - s.interval[n][0]) / (2.0 * fit.Z95) for s in whole.values()]
+        if not sds or not all(math.isfinite(sd) and sd > 0.0 for sd in sds):
+            continue
+        weights = [1.0 / sd**2 for sd in sds]
+        mean = sum(w * x for w, x in zip(weights, points, strict=True)) / sum(weights)
+        half = max(fit.Z95 / math.sqrt(sum(weights)), (max(points) - min(points)) / 2.0)
+        values[n] = mean
+        interval[n] = (mean - half, mean + half)
+    return dataclasses.replace(
+        static,
+        vs=values.get("vs", static.vs),
+        sigma2=values.get("sigma2", static.sigma2),
+        interval=interval,
+    )
 
 
 def _coulomb_refit(

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 
+from rtctl.app.identify_directions import RAMP_SIGN, mirrored
 from rtctl.config import RunConfig
 from rtctl.config.models import GmsParams
 from rtctl.core.plant_model import PlantParameters, plant_parameters
@@ -23,13 +24,11 @@ def breakaway_fits(
     model: str,
     files: dict[str, Path],
     commands: dict[str, float],
-    static: fit.StaticFit,
-    fc_of: dict[str, float],
+    curve_of: dict[str, fit.StaticFit],
 ) -> dict[str, BreakawayFit]:
-    """Each ramp that moved, fitted by simulation with the contact being identified (Fc and
-    σ2 held from the staircase; Fc the ramp's direction's where `fc_of` names it, the contact
-    differing by direction). A GMS contact has equal elements, as the fragment writes them
-    (fractions are not identified)."""
+    """Each ramp that moved, fitted by simulation with the contact being identified (Fc, σ2
+    and δ held from its static curve, `curve_of`: identify_directions.ramp_curves). A GMS
+    contact has equal elements, as the fragment writes them (fractions are not identified)."""
     q = 2.0 * math.pi / config.encoder.counts_per_rev
     plant = plant_parameters(config.plant)
     gms = _gms(config, model)
@@ -37,16 +36,10 @@ def breakaway_fits(
     for name, command in commands.items():
         if not math.isfinite(command):
             continue
+        curve = curve_of[name]
         try:
-            fc = fc_of.get(name, static.fc)
             fits[name] = fit_breakaway(
-                files[name],
-                q,
-                fc,
-                static.sigma2,
-                plant,
-                gms,
-                exponent=static.exponent,
+                files[name], q, curve.fc, curve.sigma2, plant, gms, exponent=curve.exponent
             )
         except ValueError:
             continue  # too few counts moved to fit: this ramp gives no trajectory
@@ -65,34 +58,37 @@ def staircase_evidence(
     files: dict[str, Path],
     static: fit.StaticFit,
     ramps: dict[str, BreakawayFit],
-    fc_of: dict[str, float],
+    curve_of: dict[str, fit.StaticFit],
     commands: dict[str, float],
     peaks: dict[str, float],
 ) -> PathEvidence:
-    """The staircase's Fs and vs against the ramps' count edges (what it does not determine
-    fitted; Fc each ramp's as it was fitted with), next to the breakaway fit's own miss
-    floored at a cycle's quantisation."""
+    """The staircase's Fs and vs against the ramps' count edges, each ramp predicted from its
+    static curve (`curve_of`: its direction's where the staircase splits them; what the
+    staircase does not determine fitted), next to the breakaway fit's own miss floored at a
+    cycle's quantisation."""
     cross = scale = None
     if ramps:
         q = 2.0 * math.pi / config.encoder.counts_per_rev
         plant: PlantParameters = plant_parameters(config.plant)
-        misses = [
-            predict_breakaway(
-                files[name],
-                q,
-                fc_of.get(name, static.fc),
-                static.sigma2,
-                plant,
-                max(static.fs, static.fc),
-                static.vs,
-                ramp.stiffness,
-                _gms(config, model),
-                exponent=static.exponent,
-                fs_range=benefit(static.fs, static.interval["fs"]),
-                vs_range=benefit(static.vs, static.interval["vs"]),
+        misses = []
+        for name, ramp in ramps.items():
+            curve = curve_of[name]
+            misses.append(
+                predict_breakaway(
+                    files[name],
+                    q,
+                    curve.fc,
+                    curve.sigma2,
+                    plant,
+                    max(curve.fs, curve.fc),
+                    curve.vs,
+                    ramp.stiffness,
+                    _gms(config, model),
+                    exponent=curve.exponent,
+                    fs_range=benefit(curve.fs, curve.interval["fs"]),
+                    vs_range=benefit(curve.vs, curve.interval["vs"]),
+                )
             )
-            for name, ramp in ramps.items()
-        ]
         cross = float(np.mean(misses))
         period = config.period_s
         scale = max(float(np.mean([r.rms for r in ramps.values()])), period / math.sqrt(12.0))
@@ -109,12 +105,16 @@ def breakaway_evidence(
     sliding: list[fit.Level],
     damping_per_gain: float,
     ramps: dict[str, BreakawayFit],
+    curve_of: dict[str, fit.StaticFit] | None,
     commands: dict[str, float],
     peaks: dict[str, float],
 ) -> PathEvidence:
     """The ramps' Fs and vs (both directions' mean; the intervals span both) against the
     staircase's slow sliding levels (below 3·vs, resolved on counts), next to the staircase
-    fit's own residuals there, floored at its residual over all levels."""
+    fit's own residuals there, floored at its residual over all levels. Where the staircase
+    splits the directions (`curve_of` each ramp's own curve, None where it does not), each
+    ramp is tested on its direction's levels against that direction's fit, and the misses
+    averaged."""
     q = 2.0 * math.pi / config.encoder.counts_per_rev
     fs = float(np.mean([r.fs for r in ramps.values()]))
     vs = float(np.mean([r.vs for r in ramps.values()]))
@@ -125,21 +125,48 @@ def breakaway_evidence(
         )
         for name in ("fs", "vs")
     }
-    slow = [lv for lv in sliding if abs(lv.velocity) < 3.0 * vs and resolved(lv, q)]
+    if curve_of is None:
+        groups = [(sliding, static, fs, vs, interval)]
+    else:
+        groups = [
+            (mirrored(sliding, RAMP_SIGN[name]), curve_of[name], r.fs, r.vs, r.interval)
+            for name, r in ramps.items()
+        ]
+    tested = [
+        _tested(lv, curve, g_fs, g_vs, g_iv, damping_per_gain, q)
+        for lv, curve, g_fs, g_vs, g_iv in groups
+    ]
+    found = [t for t in tested if t is not None]
     cross = scale = None
-    if len(slow) >= 2:
-        v = np.array([lv.velocity for lv in slow])
-        f = np.array([lv.command - damping_per_gain * lv.velocity for lv in slow])
-        ours = np.array([static.fc, static.fs, static.vs, static.sigma2])
-        shape = static.exponent
-        cross = _within(static, fs, vs, interval, v, f)
-        own = float(np.sqrt(np.mean((fit.static_curve(ours, v, shape) - f) ** 2)))
-        scale = max(own, static.rms)
+    if found:
+        cross = float(np.mean([c for c, _ in found]))
+        scale = float(np.mean([s for _, s in found]))
     converged = all(r.converged for r in ramps.values())
     moved, slid = _mean_abs(commands), _mean_abs(peaks)
     return PathEvidence(
         "breakaway", fs, vs, static.fc, interval, cross, scale, converged, moved, slid
     )
+
+
+def _tested(
+    sliding: list[fit.Level],
+    curve: fit.StaticFit,
+    fs: float,
+    vs: float,
+    interval: dict[str, tuple[float, float]],
+    damping_per_gain: float,
+    q: float,
+) -> tuple[float, float] | None:
+    """Fs and vs against the slow sliding levels of `curve`'s fit: their miss, and the
+    curve's own there (floored at its residual over all levels); None with under two."""
+    slow = [lv for lv in sliding if abs(lv.velocity) < 3.0 * vs and resolved(lv, q)]
+    if len(slow) < 2:
+        return None
+    v = np.array([lv.velocity for lv in slow])
+    f = np.array([lv.command - damping_per_gain * lv.velocity for lv in slow])
+    ours = np.array([curve.fc, curve.fs, curve.vs, curve.sigma2])
+    own = float(np.sqrt(np.mean((fit.static_curve(ours, v, curve.exponent) - f) ** 2)))
+    return _within(curve, fs, vs, interval, v, f), max(own, curve.rms)
 
 
 def _within(

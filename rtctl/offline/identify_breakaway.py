@@ -44,6 +44,11 @@ PROFILE_DAMPING_RATIOS = (0.1, 1.0)
 # refits start from the fit and move little.
 MAX_EVALUATIONS = 200
 PROFILE_EVALUATIONS = 60
+# Another path's values tested on a ramp (predict_breakaway) start where that path's fit
+# put them and move only inside its intervals: this many evaluations tell a prediction that
+# threads the edges from one that does not (an interval widened by a staircase's bias at a
+# coarse encoder otherwise had them search 500 simulations a ramp).
+PREDICT_EVALUATIONS = 60
 # A fit whose edges miss by this many cycles (rms) has stopped in a valley of the wrong vs (a
 # threading one misses by a third of a cycle): it is started again from the next vs, and the
 # best kept. The edges trade vs against Fs and σ0; from vs 0.01 most fits find the floor.
@@ -401,7 +406,7 @@ def predict_breakaway(
         np.array(start),
         bounds=(lower, upper),
         x_scale=scale,
-        max_nfev=MAX_EVALUATIONS,  # where it has not settled, its best miss so far
+        max_nfev=PREDICT_EVALUATIONS,  # where it has not settled, its best miss so far
         diff_step=DIFF_STEP if gms is None else None,
     )
     return float(np.sqrt(np.mean(result.fun**2)))
