@@ -75,6 +75,20 @@ def test_a_curve_of_another_shape_is_fitted_with_its_exponent(exponent: float) -
     assert lo <= exponent <= hi
 
 
+@pytest.mark.parametrize("seed", [1, 2])
+def test_a_heavy_tailed_curve_in_noise_is_fitted_with_its_exponent(seed: int) -> None:
+    """δ = 0.7 under noise 6e-3: δ = 2 misses the levels only about twice as far as a free
+    δ does (not SHAPE_GAIN's four times), as a paper's contact's can by the loop's misfits;
+    but the free δ's interval leaves 2 far out, so it is taken."""
+    truth = np.array([0.3, 0.45, 0.02, 0.02])
+    result = fit.fit_static(_levels(truth, 0.7, 6e-3, seed), 0.0, shape=True)
+    assert result.shape.startswith("fitted")
+    times = float(result.shape.split("misses the levels ")[1].split("×")[0])
+    assert times < 1.0 / fit.SHAPE_GAIN  # taken by the interval, not by the gain
+    lo, hi = result.interval["stribeck_exponent"]
+    assert lo <= 0.7 <= hi and hi < 2.0 * (1.0 - fit.SHAPE_FAR)
+
+
 def test_the_paper_s_shape_is_kept_where_a_free_one_fits_no_better() -> None:
     truth = np.array([0.3, 0.42, 0.015, 0.025])
     result = fit.fit_static(_levels(truth, 2.0, 1e-4, 2), 0.0, shape=True)

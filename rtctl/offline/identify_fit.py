@@ -162,6 +162,11 @@ SHAPE_STARTS = (0.6, 2.0, 4.0)  # ... and where it starts from
 # many times the noise.
 SHAPE_SIGNIFICANCE = 0.01
 SHAPE_GAIN = 0.25
+# ... or where (significant still) its 95 % interval leaves the paper's 2 out and it lies this
+# share of 2 away or further: a heavy-tailed contact (δ 0.6-0.8) was missed by δ = 2 only
+# 2-4× as far as by its own curve, as a paper's contact can be by the loop's misfits, but the
+# paper's contact's free δ lies within 5 % of 2.
+SHAPE_FAR = 0.25
 
 
 def _fit_shape(
@@ -292,8 +297,9 @@ def fit_static(
     and with `vs` too, vs (Fc and σ2 fitted alone: two parameters, so three levels do, as
     one direction of a coarse encoder's staircase has), the curve's δ held at `exponent`. With
     `shape` (and nothing held), δ is fitted too, and taken where the paper's δ = 2 fits the
-    levels significantly worse (an F-test at SHAPE_SIGNIFICANCE); its interval is the free
-    fit's either way."""
+    levels significantly worse (an F-test at SHAPE_SIGNIFICANCE) and either by far
+    (SHAPE_GAIN) or against a free δ far from 2 (SHAPE_FAR); its interval is the free fit's
+    either way."""
     moving = sliding(levels, damping_per_gain)
     v = np.array([lv.velocity for lv in moving])
     f = np.array([lv.command - damping_per_gain * lv.velocity for lv in moving])
@@ -312,7 +318,8 @@ def fit_static(
         lo, hi = free[4] - Z95 * free_sd[4], free[4] + Z95 * free_sd[4]
         shape_interval = {"stribeck_exponent": (float(lo), float(hi))}
         gain = free_rms / rms if rms > 0.0 else 1.0
-        if p_value < SHAPE_SIGNIFICANCE and gain <= SHAPE_GAIN:
+        far = not lo <= 2.0 <= hi and abs(free[4] / 2.0 - 1.0) >= SHAPE_FAR
+        if p_value < SHAPE_SIGNIFICANCE and (gain <= SHAPE_GAIN or far):
             p, sd, rms, exponent = free[:4], free_sd[:4], free_rms, float(free[4])
             how = (
                 f"fitted: the paper's δ = 2 misses the levels {1 / gain:.3g}× as far "
