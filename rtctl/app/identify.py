@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import multiprocessing
 import time
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -231,20 +233,13 @@ def _write_directions(
     return dataclasses.replace(static, fc=pos.fc, fs=pos.fs, interval=interval)
 
 
-def _contact(
-    model: str,
-    pre: contact.Presliding,
-    ramps: dict[str, BreakawayFit],
-    inertia: float,
-    config: RunConfig,
-) -> dict[str, Any]:
-    """The contact as identify will write it (the sine's stiffness, or the ramps' where the
-    sine stayed inside a count; the damping chosen), as observer.model values."""
-    if pre.determined or not ramps:
-        stiffness = contact.choose_stiffness(pre)[0]
-        per_element = stiffness / config.observer.model.gms.elements
-    else:
-        stiffness = per_element = float(np.mean([r.stiffness for r in ramps.values()]))
+def _contact(model: str, pre: contact.Presliding, config: RunConfig) -> dict[str, Any]:
+    """The contact as the presliding sine found it (measured, or the softest the data allow
+    where it stayed inside a count; the damping chosen), as observer.model values."""
+    plant = plant_parameters(config.plant)
+    inertia = plant.inertia / plant.input_gain
+    stiffness = contact.choose_stiffness(pre)[0]
+    per_element = stiffness / config.observer.model.gms.elements
     if model == "gms":
         gms = {**to_plain(config.observer.model.gms), "stiffness": per_element}
         return {"gms": gms | {"fractions": None}}
@@ -309,27 +304,28 @@ def identify(
     basis = max(whole.values(), key=_fs_spread) if split else static
     preferred = choose_static_path(sliding, basis, obs.breakaway, q)
     fc_of = {} if split else _ramps_fc(obs.levels, damping_per_gain, q, static)
-    ramps = breakaway_fits(
-        config, model, obs.files, obs.breakaway, directions.ramp_curves(static, whole, fc_of)
-    )
     # the presliding sine inside the softest side's Coulomb level
     pre, ran = _presliding(
         config, min([static.fc, *(w.fc for w in whole.values())]), obs, folder, say
     )
-    # where the staircase is the path preferred, its intervals widened by its own bias
-    # before they are tested on the ramps (the rig simulated with the contact as the sine or
-    # the ramps found it); where it is not, it resolved too little for a bias to mean much
+    curves = directions.ramp_curves(static, whole, fc_of)
+    # where the staircase is the path preferred, its intervals widened by its own bias before
+    # they are tested on the ramps: the rig as fitted (the contact as the sine found it)
+    # simulated under the staircase in a worker process while the ramps are fitted here;
+    # where it is not preferred, it resolved too little for a bias to mean much
     stair_bias: dict[str, float] = {}
     if preferred.path == "staircase":
+        boot = bootstrap.planned(config, static, whole, split, _contact(model, pre, config))
+        spawn = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=1, mp_context=spawn) as worker:
+            simulated = worker.submit(bootstrap.simulated_levels, config, model, boot.rig)
+            ramps = breakaway_fits(config, model, obs.files, obs.breakaway, curves)
+            levels = simulated.result()
         static, whole, stair_bias = bootstrap.widen_staircase(
-            config,
-            model,
-            static,
-            whole,
-            split,
-            damping_per_gain,
-            _contact(model, pre, ramps, inertia, config),
+            static, whole, boot, levels, damping_per_gain
         )
+    else:
+        ramps = breakaway_fits(config, model, obs.files, obs.breakaway, curves)
     curve_of = directions.ramp_curves(static, whole, fc_of)
     moved, slid = obs.breakaway, obs.slid_at
     paths = {

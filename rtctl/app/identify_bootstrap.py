@@ -19,6 +19,7 @@ import dataclasses
 import math
 import tempfile
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -67,15 +68,10 @@ def identified_rig(config: RunConfig, model: str, written: dict[str, Any]) -> Ru
     return derive(config, sets)
 
 
-def staircase_bias(
-    config: RunConfig,
-    model: str,
-    written: dict[str, Any],
-    measure: Measure,
-    values: dict[str, float],
-) -> dict[str, float]:
-    """What `measure` (the staircase's levels → the values identify writes) misses `values`
-    by on the identified rig's staircase: measured − given, per value."""
+def simulated_levels(config: RunConfig, model: str, written: dict[str, Any]) -> list[fit.Level]:
+    """The staircase's levels on the identified rig (`identified_rig`); none where its run
+    stopped. A function of its arguments alone: it runs in a worker process beside the
+    ramps' fits."""
     rig = identified_rig(config, model, written)
     stair = plan(rig)[0]
     q = 2.0 * math.pi / rig.encoder.counts_per_rev
@@ -83,16 +79,35 @@ def staircase_bias(
         path = Path(tmp) / "staircase.mcap"
         result = execute(stair.config, path)
         if result.stats.safe_stop or result.interrupted:
-            return {}
+            return []
         reference = stair.config.reference
-        levels = fit.staircase_levels(
+        return fit.staircase_levels(
             path, reference.levels, reference.dwell_s, rig.identify.settle_s, q
         )
+
+
+def bias_of(
+    levels: list[fit.Level], measure: Measure, values: dict[str, float]
+) -> dict[str, float]:
+    """What `measure` (the staircase's levels → the values identify writes) misses `values`
+    by on the simulated rig's levels: measured − given, per value; none where they do not
+    fit."""
     try:
         measured = measure(levels)
     except ValueError:
         return {}
     return {n: measured[n] - values[n] for n in values if n in measured}
+
+
+def staircase_bias(
+    config: RunConfig,
+    model: str,
+    written: dict[str, Any],
+    measure: Measure,
+    values: dict[str, float],
+) -> dict[str, float]:
+    """`bias_of` the identified rig's staircase, run here."""
+    return bias_of(simulated_levels(config, model, written), measure, values)
 
 
 def widened(interval: tuple[float, float], bias: float) -> tuple[float, float]:
@@ -143,21 +158,27 @@ def staircase_measure(damping_per_gain: float, exponent: float, split: bool) -> 
     return measure
 
 
-def widen_staircase(
+@dataclass(frozen=True)
+class Bootstrap:
+    """What the staircase's bootstrap simulates (`rig`, observer.model values) and what its
+    fit of the simulated rig is compared with (`given`, by name)."""
+
+    rig: dict[str, Any]
+    given: dict[str, float]
+    split: bool  # each direction's curve apart
+
+
+def planned(
     config: RunConfig,
-    model: str,
     static: fit.StaticFit,
     whole: dict[str, fit.StaticFit],
     split: bool,
-    damping_per_gain: float,
     contact: dict[str, Any],
-) -> tuple[fit.StaticFit, dict[str, fit.StaticFit], dict[str, float]]:
-    """The staircase's fits with their intervals widened by the staircase's bias at them,
-    before they are tested on the ramps (an interval that leaves out the bias leaves out
-    the values that predict the ramps): the pooled fit's, or where the directions are split
-    each direction's (Fc and Fs its own; vs and σ2 the combined). The contact the staircase
+) -> Bootstrap:
+    """The rig as the staircase fitted it: the pooled curve, or where the directions are
+    split each direction's Fc and Fs and their combined vs and σ2. The contact the staircase
     does not pin down is `contact`'s (σ0 and σ1, or a GMS's elements, as observer.model
-    values: what identify writes), the rest the config's. Also the biases, by name."""
+    values), the rest the config's."""
     given = {n: float(getattr(static, n)) for n in fit.NAMES}
     if split and len(whole) == 2:
         pos, neg = whole["positive"], whole["negative"]
@@ -174,9 +195,23 @@ def widen_staircase(
         rig["fc_negative"] = rig["fs_negative"] = None
     else:
         rig["fs_negative"] = max(given["fs_negative"], given["fc_negative"])
-    measure = staircase_measure(damping_per_gain, static.exponent, split)
-    bias = staircase_bias(config, model, rig, measure, given)
-    if not split:
+    return Bootstrap(rig, given, split)
+
+
+def widen_staircase(
+    static: fit.StaticFit,
+    whole: dict[str, fit.StaticFit],
+    boot: Bootstrap,
+    levels: list[fit.Level],
+    damping_per_gain: float,
+) -> tuple[fit.StaticFit, dict[str, fit.StaticFit], dict[str, float]]:
+    """The staircase's fits with their intervals widened by its bias at them (the simulated
+    rig's `levels` fitted the same way), before they are tested on the ramps: an interval
+    that leaves out the bias leaves out the values that predict the ramps. The pooled fit's,
+    or where the directions are split each direction's. Also the biases, by name."""
+    measure = staircase_measure(damping_per_gain, static.exponent, boot.split)
+    bias = bias_of(levels, measure, boot.given)
+    if not boot.split:
         return widen_static(static, bias), whole, bias
     sided = {
         "positive": {n: bias[n] for n in fit.NAMES if n in bias},
