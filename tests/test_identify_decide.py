@@ -14,6 +14,7 @@ from rtctl.offline.identify_decide import (
     PathEvidence,
     benefit,
     decide,
+    overshoot,
 )
 
 
@@ -120,6 +121,19 @@ def test_fs_the_ramps_first_motion_contradicts_is_rejected_and_the_written_one_b
     assert d.interval["fs"][0] <= d.fs <= d.interval["fs"][1]
     fine = dataclasses.replace(evidence("breakaway", 0.34, None, None), **ramps)
     assert fine.verdict() is None
+    # the ramp's rise while the load took up its travel lowers the bound by as much
+    risen = dataclasses.replace(low, overshoot=0.33 - 0.30 * 1.05 + 1e-9)
+    assert risen.verdict() is None
+    assert dataclasses.replace(low, overshoot=0.33 - 0.30 * 1.05 - 1e-6).verdict() is not None
+
+
+def test_a_ramp_rises_past_fs_by_the_closed_form_of_a_load_taking_up_its_travel() -> None:
+    """J·ẍ = r·t from rest: x = r·t³/(6J); at x = d the ramp has risen r·t."""
+    inertia, travel, rate = 0.63, 1e-3, 0.02
+    t = (6.0 * inertia * travel / rate) ** (1.0 / 3.0)
+    assert rate * t**3 / (6.0 * inertia) == pytest.approx(travel)
+    assert overshoot(inertia, travel, rate) == pytest.approx(rate * t)
+    assert overshoot(inertia, 8.0 * travel, rate) == pytest.approx(2.0 * rate * t)
 
 
 def test_a_value_is_tested_inside_its_interval_but_no_further_than_half_of_it() -> None:

@@ -16,7 +16,7 @@ from rtctl.config.models import GmsParams
 from rtctl.core.plant_model import PlantParameters, plant_parameters
 from rtctl.offline import identify_fit as fit
 from rtctl.offline.identify_breakaway import BreakawayFit, fit_breakaway, predict_breakaway
-from rtctl.offline.identify_decide import PathEvidence, benefit, resolved
+from rtctl.offline.identify_decide import PathEvidence, benefit, overshoot, resolved
 
 
 def breakaway_fits(
@@ -95,7 +95,17 @@ def staircase_evidence(
     interval = {k: static.interval[k] for k in ("fs", "vs")}
     moved, slid = _mean_abs(commands), _mean_abs(peaks)
     return PathEvidence(
-        "staircase", static.fs, static.vs, static.fc, interval, cross, scale, True, moved, slid
+        "staircase",
+        static.fs,
+        static.vs,
+        static.fc,
+        interval,
+        cross,
+        scale,
+        True,
+        moved,
+        slid,
+        _overshoot(config),
     )
 
 
@@ -144,8 +154,28 @@ def breakaway_evidence(
     converged = all(r.converged for r in ramps.values())
     moved, slid = _mean_abs(commands), _mean_abs(peaks)
     return PathEvidence(
-        "breakaway", fs, vs, static.fc, interval, cross, scale, converged, moved, slid
+        "breakaway",
+        fs,
+        vs,
+        static.fc,
+        interval,
+        cross,
+        scale,
+        converged,
+        moved,
+        slid,
+        _overshoot(config),
     )
+
+
+def _overshoot(config: RunConfig) -> float:
+    """identify_decide.overshoot at this rig's ramps: its inertia (command units per rad/s²)
+    and the travel that counts as moving (identify_contact.ramp_motion's)."""
+    plant = plant_parameters(config.plant)
+    ident = config.identify
+    q = 2.0 * math.pi / config.encoder.counts_per_rev
+    travel = max(ident.breakaway_travel, ident.breakaway_counts * q)
+    return overshoot(plant.inertia / plant.input_gain, travel, ident.ramp_rate)
 
 
 def _tested(

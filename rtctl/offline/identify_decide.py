@@ -12,7 +12,8 @@ it was not fitted to, with no truth needed:
 - the breakaway's Fs and vs predicting the staircase's slow sliding levels' mean friction,
   against the staircase fit's own residuals there;
 - Fc ≤ Fs for each, and Fs against the ramps: a slow ramp cannot hold a contact much beyond
-  its Fs, so the command at which the load first moved bounds Fs from below
+  its Fs, so the command at which the load first moved, less how far the ramp rose while the
+  load took up the travel that counts as moving (`overshoot`), bounds Fs from below
   (FIRST_MOTION_LOW); the load slid past the ramp's stop velocity at a command above Fc, and
   Fs/Fc is at most 2 on any plausible contact, so twice that command bounds it from above
   (SLID_HIGH): an Fs beyond is a fit run off along a direction the ramps do not see (a vs so
@@ -57,6 +58,15 @@ def benefit(value: float, interval: tuple[float, float]) -> tuple[float, float] 
     reach = BENEFIT_SHARE * abs(value)
     lo, hi = max(lo, value - reach), min(hi, value + reach)
     return (lo, hi) if hi > lo else None
+
+
+def overshoot(inertia: float, travel: float, ramp_rate: float) -> float:
+    """How far a ramp's command can rise past Fs before the load has moved `travel` from
+    breakaway: with friction at most Fs once it slides, the net force grows no slower than
+    the ramp, J·ẍ ≥ r·t, so x ≥ r·t³/(6J) and the command has risen r·t ≤ (6·J·d·r²)^(1/3).
+    At the default ramp (0.02/s, 1 mrad, J 0.63) 0.011: 7 % of an Fs of 0.15, which a fixed
+    share of the first motion's command alone had read as a contradiction."""
+    return float((6.0 * inertia * travel * ramp_rate**2) ** (1.0 / 3.0))
 
 
 @dataclass(frozen=True)
@@ -112,15 +122,22 @@ class PathEvidence:
     converged: bool = True  # False: its fit spent its evaluations without settling
     first_motion: float = math.nan  # |command| at which the ramps first moved, their mean
     slid_at: float = math.nan  # |command| at which their loads slid (the ramps' peak), mean
+    overshoot: float = 0.0  # how far past Fs a ramp can have got by then (`overshoot`)
+
+    def motion_floor(self) -> float:
+        """The least Fs the ramps' first motion allows (nan where none moved)."""
+        return FIRST_MOTION_LOW * (self.first_motion - self.overshoot)
 
     def verdict(self) -> str | None:
         """Why the path is rejected, or None where it stands."""
         if self.fs < self.fc:
             return f"its Fs {self.fs:.4g} is below Fc {self.fc:.4g}"
         moved = self.first_motion
-        if math.isfinite(moved) and self.fs < FIRST_MOTION_LOW * moved:
+        if math.isfinite(moved) and self.fs < self.motion_floor():
             return (
-                f"its Fs {self.fs:.4g} is below the command the ramps first moved at, {moved:.4g}"
+                f"its Fs {self.fs:.4g} is below the command the ramps first moved at, "
+                f"{moved:.4g}, less the ramp's rise while the load took up its travel, "
+                f"{self.overshoot:.2g}"
             )
         slid = self.slid_at
         if math.isfinite(slid) and self.fs > SLID_HIGH * slid:
@@ -206,7 +223,7 @@ def decide(preferred: PathChoice, paths: dict[str, PathEvidence]) -> Decision:
     moved, slid = chosen.first_motion, chosen.slid_at
     if not determined:
         if math.isfinite(moved):
-            fs = max(fs, FIRST_MOTION_LOW * moved, chosen.fc)
+            fs = max(fs, chosen.motion_floor(), chosen.fc)
         if math.isfinite(slid):
             fs = min(fs, SLID_HIGH * slid)
         if fs != chosen.fs:
