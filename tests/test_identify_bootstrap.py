@@ -110,3 +110,8 @@ def test_the_identified_rig_is_simulated_whatever_the_rig_s_backend() -> None:
     assert simulated.backend == "sim" and simulated.can.interface == "virtual"
     assert simulated.sim.friction.fs == 0.3 and simulated.sim.friction.fs_negative is None
     assert simulated.encoder == rig.encoder and simulated.plant == rig.plant
+    # a rehearsal's plant mismatch and injected faults are not the rig as identified
+    rehearsal = ["sim.faults.drop_feedback=0.2", "sim.plant={inertia: 0.7}"]
+    simulated = bootstrap.identified_rig(load_config(None, rehearsal), "lugre", written)
+    assert simulated.sim.plant is None
+    assert simulated.sim.faults == load_config(None, []).sim.faults

@@ -51,12 +51,15 @@ Measure = Callable[[list[fit.Level]], dict[str, float]]
 
 def identified_rig(config: RunConfig, model: str, written: dict[str, Any]) -> RunConfig:
     """The rig as identified: simulated (lockstep, the in-process bus), the written friction
-    its contact's, with no drift (a drift is not identified); the plant, the encoder and the
-    protocol the rig's."""
+    its contact's, with no drift (a drift is not identified); the plant the model the
+    controller knows (`plant`: a sim.plant apart from it is a rehearsal's, not known), no
+    injected faults; the encoder and the protocol the rig's."""
     sets: dict[str, Any] = {
         "backend": "sim",
         "clock": "lockstep",
         "can.interface": "virtual",
+        "sim.plant": None,
+        "sim.faults": {},
         "sim.friction.kind": model,
         "sim.friction.drift_share": 0.0,
         "sim.friction.fc_negative": None,
