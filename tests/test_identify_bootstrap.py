@@ -57,11 +57,11 @@ def test_each_ramp_is_fitted_from_its_direction_s_curve_where_the_staircase_spli
         "negative": _fit(0.25, 0.35, 0.01, 0.02, 0.001),
     }
     assert directions.staircase_split(apart)
-    curves = directions.ramp_curves(pooled, apart, {"breakaway+": 0.5})
+    curves = directions.ramp_curves(pooled, apart, {"breakaway+": 0.5}, split=True)
     assert curves == {"breakaway+": apart["positive"], "breakaway-": apart["negative"]}
     overlapping = {name: _fit(s.fc, s.fs, s.vs, s.sigma2, 0.2) for name, s in apart.items()}
     assert not directions.staircase_split(overlapping)
-    curves = directions.ramp_curves(pooled, overlapping, {"breakaway+": 0.29})
+    curves = directions.ramp_curves(pooled, overlapping, {"breakaway+": 0.29}, split=False)
     assert curves["breakaway+"].fc == 0.29 and curves["breakaway+"].fs == pooled.fs
     assert curves["breakaway-"] == pooled
 
@@ -95,7 +95,8 @@ def test_the_bootstrap_of_the_rig_s_own_friction_is_the_staircase_fit_s_own_miss
     given = {n: float(truth[n]) for n in missed}
     written = {**truth, "sigma1": config.sim.friction.sigma1}
     # the rig's config as a user's would be: its sim section the default, not the truth
-    bias = bootstrap.staircase_bias(load_config(None, sensing), "lugre", written, measure, given)
+    simulated = bootstrap.simulated_levels(load_config(None, sensing), "lugre", written)
+    bias = bootstrap.bias_of(simulated, measure, given)
     assert set(bias) == set(missed)
     assert set(bias) == {*fit.NAMES, "fc_negative", "fs_negative", "stribeck_exponent"}
     for name, value in missed.items():

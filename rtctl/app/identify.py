@@ -133,14 +133,14 @@ def _presliding(
     obs: Observations,
     folder: Path,
     say: Callable[[str], None],
+    inertia: float,
+    q: float,
 ) -> tuple[contact.Presliding, RunResult]:
     """The presliding sine, at identify.sine_share of `fc`, run and read."""
     experiment = presliding_experiment(config, fc)
     path, ran = _run(experiment, folder, say)
     obs.done.append({"name": "presliding", "file": str(path)})
-    ident, plant = config.identify, plant_parameters(config.plant)
-    inertia = plant.inertia / plant.input_gain
-    q = 2.0 * math.pi / config.encoder.counts_per_rev
+    ident = config.identify
     amplitude = ident.sine_share * fc
     return contact.presliding(path, ident.sine_frequency_hz, amplitude, inertia, q), ran
 
@@ -233,11 +233,12 @@ def _write_directions(
     return dataclasses.replace(static, fc=pos.fc, fs=pos.fs, interval=interval)
 
 
-def _contact(model: str, pre: contact.Presliding, config: RunConfig) -> dict[str, Any]:
+def _contact(
+    model: str, pre: contact.Presliding, config: RunConfig, inertia: float
+) -> dict[str, Any]:
     """The contact as the presliding sine found it (measured, or the softest the data allow
-    where it stayed inside a count; the damping chosen), as observer.model values."""
-    plant = plant_parameters(config.plant)
-    inertia = plant.inertia / plant.input_gain
+    where it stayed inside a count; the damping chosen), as observer.model values: what the
+    fragment writes unless the ramps' stiffness replaces it (_stiffness_from_ramps)."""
     stiffness = contact.choose_stiffness(pre)[0]
     per_element = stiffness / config.observer.model.gms.elements
     if model == "gms":
@@ -305,17 +306,17 @@ def identify(
     preferred = choose_static_path(sliding, basis, obs.breakaway, q)
     fc_of = {} if split else _ramps_fc(obs.levels, damping_per_gain, q, static)
     # the presliding sine inside the softest side's Coulomb level
-    pre, ran = _presliding(
-        config, min([static.fc, *(w.fc for w in whole.values())]), obs, folder, say
-    )
-    curves = directions.ramp_curves(static, whole, fc_of)
+    softest = min([static.fc, *(w.fc for w in whole.values())])
+    pre, ran = _presliding(config, softest, obs, folder, say, inertia, q)
+    curves = directions.ramp_curves(static, whole, fc_of, split)
     # where the staircase is the path preferred, its intervals widened by its own bias before
     # they are tested on the ramps: the rig as fitted (the contact as the sine found it)
     # simulated under the staircase in a worker process while the ramps are fitted here;
     # where it is not preferred, it resolved too little for a bias to mean much
     stair_bias: dict[str, float] = {}
     if preferred.path == "staircase":
-        boot = bootstrap.planned(config, static, whole, split, _contact(model, pre, config))
+        sine_contact = _contact(model, pre, config, inertia)
+        boot = bootstrap.planned(config, static, whole, split, sine_contact)
         spawn = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=1, mp_context=spawn) as worker:
             simulated = worker.submit(bootstrap.simulated_levels, config, model, boot.rig)
@@ -326,7 +327,7 @@ def identify(
         )
     else:
         ramps = breakaway_fits(config, model, obs.files, obs.breakaway, curves)
-    curve_of = directions.ramp_curves(static, whole, fc_of)
+    curve_of = directions.ramp_curves(static, whole, fc_of, split)  # widened intervals
     moved, slid = obs.breakaway, obs.slid_at
     paths = {
         "staircase": staircase_evidence(
@@ -345,8 +346,8 @@ def identify(
             slid,
         )
     decision = decide(preferred, paths)
-    if decision.path == "staircase":
-        static = directions.shared(static, whole)
+    if decision.path == "staircase" and split:
+        static = directions.combined(static, whole)
     static = _decided_static(obs, static, decision, damping_per_gain, q)
     found = directions.sides(
         obs.levels, damping_per_gain, q, decision, ramps, static.exponent, whole
@@ -394,8 +395,7 @@ def _written(
     inertia: float,
     q: float,
 ) -> tuple[dict[str, Any], dict[str, str]]:
-    base = to_plain(config.observer.model)
-    written: dict[str, Any] = dict(base)
+    written: dict[str, Any] = dict(to_plain(config.observer.model))
     written.update(
         {"fc": static.fc, "fs": max(static.fs, static.fc), "vs": static.vs, "sigma2": static.sigma2}
     )
@@ -403,22 +403,18 @@ def _written(
     notes = {k: "fitted to the staircase" for k in ("fc", "fs", "vs", "sigma2")}
     lo, hi = static.interval.get("stribeck_exponent", (math.nan, math.nan))
     notes["stribeck_exponent"] = f"{static.shape}; a free δ's 95 % [{lo:.3g}, {hi:.3g}]"
-    stiffness, why = contact.choose_stiffness(pre)
+    why = contact.choose_stiffness(pre)[1]
+    written.update(_contact(model, pre, config, inertia))
     if model == "lugre":
-        written["sigma0"] = stiffness
         notes["sigma0"] = why
-        written["sigma1"] = contact.lugre_damping(stiffness, inertia)
         passive = contact.lugre_passive(written["sigma1"], static.sigma2, static.fs, static.fc)
         notes["sigma1"] = (
             "chosen, not fitted: bristle damping ratio 0.25 at the written σ0 and the plant's "
             f"inertia; the usual passivity condition {'holds' if passive else 'does not hold'}"
         )
     elif model == "gms":
-        gms = dict(base["gms"])
-        gms["stiffness"] = stiffness / gms["elements"]
-        gms["fractions"] = None
-        written["gms"] = gms
-        notes["gms.stiffness"] = f"{why} (the total shared by {gms['elements']} equal elements)"
+        elements = written["gms"]["elements"]
+        notes["gms.stiffness"] = f"{why} (the total shared by {elements} equal elements)"
         notes["gms.attraction"] = "kept from the config: not identified by these experiments"
         notes["gms.damping"] = "kept from the config: not identified by these experiments"
     return written, notes

@@ -102,17 +102,6 @@ def bias_of(
     return {n: measured[n] - values[n] for n in values if n in measured}
 
 
-def staircase_bias(
-    config: RunConfig,
-    model: str,
-    written: dict[str, Any],
-    measure: Measure,
-    values: dict[str, float],
-) -> dict[str, float]:
-    """`bias_of` the identified rig's staircase, run here."""
-    return bias_of(simulated_levels(config, model, written), measure, values)
-
-
 def widened(interval: tuple[float, float], bias: float) -> tuple[float, float]:
     """An interval reaching towards the value less its bias, (1 + CORRECTION_DOUBT)·|bias|
     beyond its own end on that side."""

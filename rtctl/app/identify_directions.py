@@ -126,13 +126,16 @@ def staircase_split(whole: dict[str, fit.StaticFit]) -> bool:
 
 
 def ramp_curves(
-    static: fit.StaticFit, whole: dict[str, fit.StaticFit], fc_of: dict[str, float]
+    static: fit.StaticFit,
+    whole: dict[str, fit.StaticFit],
+    fc_of: dict[str, float],
+    split: bool,
 ) -> dict[str, fit.StaticFit]:
     """The static curve each breakaway ramp is fitted with and predicted from: its
-    direction's own (`whole`) where the staircase splits the directions (a ramp predicted
-    from the pooled curve of an asymmetric contact misses by the difference, and its fit
-    puts that into vs); else the pooled one with the ramp's Fc (`fc_of`, coulomb_sides')."""
-    split = staircase_split(whole)
+    direction's own (`whole`) where the staircase splits the directions (`split`,
+    staircase_split's of the staircase's own fits; a ramp predicted from the pooled curve of
+    an asymmetric contact misses by the difference, and its fit puts that into vs); else the
+    pooled one with the ramp's Fc (`fc_of`, coulomb_sides')."""
     out = {}
     for name, (ramp, _) in DIRECTIONS.items():
         if split and name in whole:
@@ -142,17 +145,10 @@ def ramp_curves(
     return out
 
 
-def shared(static: fit.StaticFit, whole: dict[str, fit.StaticFit]) -> fit.StaticFit:
-    """Where the staircase splits the directions, the pooled fit's vs and σ2 (one curve
-    through both directions' levels, biased by their difference) replaced by each
-    direction's own, combined (`combined`)."""
-    if not staircase_split(whole):
-        return static
-    return combined(static, whole)
-
-
 def combined(static: fit.StaticFit, whole: dict[str, fit.StaticFit]) -> fit.StaticFit:
-    """vs and σ2 as each direction's fit (`whole`) has them, combined by inverse variance;
+    """vs and σ2 as each direction's fit (`whole`) has them, combined by inverse variance,
+    in place of the pooled fit's (one curve through both directions' levels, biased by their
+    difference where the staircase splits them);
     the interval at least spans both directions' values (their difference is model error
     too). A value whose directions' intervals are not finite is kept as `static` has it."""
     values: dict[str, float] = {}
