@@ -134,6 +134,37 @@ def test_levels_caught_in_stick_slip_or_not_held_are_left_out() -> None:
     assert fit.fit_static([*good, stuck, slow], 0.0).fs == pytest.approx(0.42, rel=1e-6)
 
 
+def test_a_level_still_settling_is_left_out_unless_its_drift_is_within_counting() -> None:
+    truth = np.array([0.3, 0.42, 0.015, 0.025])
+    good = [
+        fit.Level(v, v, float(fit.static_curve(truth, np.array([v]))[0]), 100, 5.0)
+        for v in np.geomspace(0.002, 1.0, 10)
+    ]
+    # mean velocity 10 % of its target apart between the window's halves: still settling
+    settling = fit.Level(0.004, 0.0039, 0.36, 100, 2.0, drift_velocity=0.1)
+    creeping = fit.Level(0.006, 0.006, 0.37, 100, 2.0, drift_command=-0.05)
+    # 10 % apart too, but with 20 counts a half is known to a count in ten: kept
+    coarse = fit.Level(0.005, 0.005, 0.40, 20, 2.0, drift_velocity=0.1)
+    kept = fit.sliding([*good, settling, creeping, coarse], 0.0)
+    assert settling not in kept and creeping not in kept and coarse in kept
+
+
+def test_a_window_s_drift_is_its_halves_difference() -> None:
+    rad_per_count, dt = 0.001, 0.001
+    t = np.arange(0.0, 2.0, dt)
+    steady = np.floor(0.05 * t / rad_per_count)  # 50 counts/s throughout
+    level = fit.window_level(0.05, t, steady, np.full(t.size, 0.3), rad_per_count)
+    assert level.velocity == pytest.approx(0.05, rel=1e-3)
+    assert abs(level.drift_velocity) < 1e-2 and level.drift_command == 0.0
+    # 40 counts/s in the first second, 60 in the second; the command 0.30 then 0.33
+    position = np.where(t < 1.0, 0.04 * t, 0.04 + 0.06 * (t - 1.0))
+    u = np.where(t < 1.0, 0.30, 0.33)
+    level = fit.window_level(0.05, t, np.floor(position / rad_per_count), u, rad_per_count)
+    assert level.drift_velocity == pytest.approx(0.02 / 0.05, rel=0.05)
+    assert level.drift_command == pytest.approx(0.03 / 0.315, rel=0.02)
+    assert not fit.held(level)
+
+
 def test_presliding_stiffness_from_a_sine_and_undetermined_within_a_count(tmp_path: Path) -> None:
     # a stiffness a fine encoder resolves; inertia's share J·ω² taken out
     from rtctl.app.run import execute

@@ -38,6 +38,10 @@ class Level:
     command: float  # mean command over the same window
     counts: int  # count changes in the window
     seconds: float
+    # the window's second half less its first, relative to the whole window's: its mean
+    # velocity's and its mean command's (a level still settling drifts between them)
+    drift_velocity: float = 0.0
+    drift_command: float = 0.0
 
 
 def read_columns(path: Path) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:
@@ -65,19 +69,40 @@ def staircase_levels(
         window = (t >= lo) & (t < hi)
         if window.sum() < 2:
             continue
-        tw, cw = t[window], counts[window]
-        edges = np.flatnonzero(np.diff(cw) != 0) + 1  # the samples where the count changed
-        if edges.size >= 2:
-            first, last = edges[0], edges[-1]
-            moved = int(cw[last] - cw[first])
-            seconds = float(tw[last] - tw[first])
-            velocity = moved * rad_per_count / seconds if seconds > 0 else 0.0
-            command = float(np.mean(u[window][first:last]))
-        else:
-            moved, seconds, velocity = 0, float(tw[-1] - tw[0]), 0.0
-            command = float(np.mean(u[window]))
-        out.append(Level(target, velocity, command, abs(moved), seconds))
+        out.append(window_level(target, t[window], counts[window], u[window], rad_per_count))
     return out
+
+
+def window_level(
+    target: float, t: np.ndarray, counts: np.ndarray, u: np.ndarray, rad_per_count: float
+) -> Level:
+    """One level from its averaging window's samples (times, counts, commands): its mean
+    velocity and command (`_edge_mean`), and how far its halves drift apart (the velocity's
+    not judged where a half did not count twice)."""
+    moved, seconds, velocity, command = _edge_mean(t, counts, u, rad_per_count)
+    half = t.size // 2
+    early = _edge_mean(t[:half], counts[:half], u[:half], rad_per_count)
+    late = _edge_mean(t[half:], counts[half:], u[half:], rad_per_count)
+    counted = early[0] != 0 and late[0] != 0
+    drift_v = (late[2] - early[2]) / velocity if velocity and counted else 0.0
+    drift_u = (abs(late[3]) - abs(early[3])) / abs(command) if command else 0.0
+    return Level(target, velocity, command, abs(moved), seconds, drift_v, drift_u)
+
+
+def _edge_mean(
+    t: np.ndarray, counts: np.ndarray, u: np.ndarray, rad_per_count: float
+) -> tuple[int, float, float, float]:
+    """Counts moved, seconds, mean velocity and mean command between a window's first and
+    last count change (a velocity exact to a cycle whatever the resolution); where the count
+    changed under twice, none moved and the command is the window's mean."""
+    edges = np.flatnonzero(np.diff(counts) != 0) + 1  # the samples where the count changed
+    if edges.size < 2:
+        return 0, float(t[-1] - t[0]) if t.size else 0.0, 0.0, float(np.mean(u)) if u.size else 0.0
+    first, last = edges[0], edges[-1]
+    moved = int(counts[last] - counts[first])
+    seconds = float(t[last] - t[first])
+    velocity = moved * rad_per_count / seconds if seconds > 0 else 0.0
+    return moved, seconds, velocity, float(np.mean(u[first:last]))
 
 
 def static_curve(p: np.ndarray, v: np.ndarray, exponent: float = 2.0) -> np.ndarray:
@@ -218,15 +243,24 @@ def _spread(result: Any, samples: int) -> tuple[np.ndarray, float]:
 
 
 HELD = 0.2  # a level whose mean velocity is this far off its target was not held
+# ... or whose window's halves differ by more than this share in mean velocity or command:
+# still settling. At 65 536 counts (45 drawn rigs' slow levels) every level flagged so was
+# off the true curve by over 1 %, and of those not flagged one LuGre level in 277 by 3 %.
+SETTLED = 0.02
 
 
 def held(level: Level) -> bool:
-    """The loop held the level: it moved, and at the speed asked (a level caught in
-    stick-slip, or still settling after a reversal, averages a friction it never had)."""
+    """The loop held the level: it moved, at the speed asked, and settled (a level caught in
+    stick-slip, or still settling after a reversal, averages a friction it never had). A
+    half-window's velocity is known to a count in half the level's: a drift under two of
+    those is not told from counting."""
+    counted = 4.0 / level.counts if level.counts else math.inf
     return (
         level.counts >= 2
         and level.velocity * level.target > 0.0
         and abs(level.velocity - level.target) <= HELD * abs(level.target)
+        and abs(level.drift_velocity) <= max(SETTLED, counted)
+        and abs(level.drift_command) <= SETTLED
     )
 
 
