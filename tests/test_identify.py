@@ -134,6 +134,22 @@ def test_levels_caught_in_stick_slip_or_not_held_are_left_out() -> None:
     assert fit.fit_static([*good, stuck, slow], 0.0).fs == pytest.approx(0.42, rel=1e-6)
 
 
+def test_a_contact_softer_one_way_keeps_that_way_s_levels_and_loses_only_the_stuck() -> None:
+    positive = np.array([0.3, 0.42, 0.015, 0.025])
+    negative = np.array([0.285, 0.40, 0.015, 0.025])  # 5 % softer: beyond the 2 % margin
+    speeds = np.geomspace(0.002, 1.0, 10)
+    good = [
+        fit.Level(v, v, float(fit.static_curve(positive, np.array([v]))[0]), 100, 5.0)
+        for v in speeds
+    ] + [
+        fit.Level(-v, -v, float(fit.static_curve(negative, np.array([-v]))[0]), 100, 5.0)
+        for v in speeds
+    ]
+    stuck = fit.Level(-0.004, -0.004, -0.2, 30, 5.0)
+    kept = fit.sliding([*good, stuck], 0.0)
+    assert kept == good
+
+
 def test_a_level_still_settling_is_left_out_unless_its_drift_is_within_counting() -> None:
     truth = np.array([0.3, 0.42, 0.015, 0.025])
     good = [

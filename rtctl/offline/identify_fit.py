@@ -302,17 +302,29 @@ def _fit_held_both(
 
 def sliding(levels: list[Level], damping_per_gain: float) -> list[Level]:
     """The held levels that slid: a level whose mean friction is below the Coulomb + viscous
-    line of the fast half was caught in stick-slip (stuck, friction is whatever the command
-    is, so the mean says nothing of the curve) and is left out."""
+    line of its direction's fast half was caught in stick-slip (stuck, friction is whatever
+    the command is, so the mean says nothing of the curve) and is left out. Each direction
+    is judged on its own line where it has four levels or more: one line through both would
+    take a contact 5 % softer one way for stuck that way at every speed."""
     moving = [lv for lv in levels if held(lv)]
-    if len(moving) < 4:
-        return moving
-    v = np.array([abs(lv.velocity) for lv in moving])
-    f = np.array([abs(lv.command - damping_per_gain * lv.velocity) for lv in moving])
+    sides = [[lv for lv in moving if lv.velocity > 0], [lv for lv in moving if lv.velocity < 0]]
+    if min(len(side) for side in sides) < 4:
+        sides = [moving]
+    kept = {id(lv) for side in sides for lv in _above_fast_line(side, damping_per_gain)}
+    return [lv for lv in moving if id(lv) in kept]
+
+
+def _above_fast_line(levels: list[Level], damping_per_gain: float) -> list[Level]:
+    """The levels whose mean friction is not below the line through their fast half's, less
+    STICK_SLIP_MARGIN (all of them where under four: too few for a line to judge by)."""
+    if len(levels) < 4:
+        return levels
+    v = np.array([abs(lv.velocity) for lv in levels])
+    f = np.array([abs(lv.command - damping_per_gain * lv.velocity) for lv in levels])
     fast = v >= np.median(v)
     slope, intercept = np.polyfit(v[fast], f[fast], 1)
     floor = (intercept + slope * v) * (1.0 - STICK_SLIP_MARGIN)
-    return [lv for lv, fi, fl in zip(moving, f, floor, strict=True) if fi >= fl]
+    return [lv for lv, fi, fl in zip(levels, f, floor, strict=True) if fi >= fl]
 
 
 STICK_SLIP_MARGIN = 0.02
