@@ -93,6 +93,21 @@ def test_contradicting_experiments_keep_the_preferred_path_unless_far_worse() ->
     assert decide(STAIRCASE, far).path == "breakaway"
 
 
+def test_of_paths_all_rejected_one_whose_fs_the_ramps_make_impossible_is_not_written() -> None:
+    """The preferred staircase predicts as well as the breakaway fit, but its Fs is over
+    twice the command the ramps' loads slid at; the breakaway's Fs is not: the breakaway's
+    is written (flagged), though preferred and close it would otherwise be kept."""
+    ramps = {"first_motion": 0.30, "slid_at": 0.46}
+    runaway = dataclasses.replace(evidence("staircase", 1.0, 20.0, 1.0), **ramps)
+    plausible = dataclasses.replace(evidence("breakaway", 0.47, 20.0, 1.0), **ramps)
+    assert runaway.impossible() is not None and plausible.impossible() is None
+    d = decide(STAIRCASE, {"staircase": runaway, "breakaway": plausible})
+    assert (d.path, d.fs, d.determined) == ("breakaway", 0.47, False)
+    # where every path's Fs is impossible, the rule among them is the usual one
+    both = {"staircase": runaway, "breakaway": dataclasses.replace(runaway, name="breakaway")}
+    assert decide(STAIRCASE, both).path == "staircase"
+
+
 def test_a_path_whose_fit_did_not_settle_is_written_not_determined() -> None:
     unsettled = PathEvidence(
         "breakaway", 0.3, 0.01, 0.28, {"fs": (0.28, 2.8), "vs": (1e-4, 1.0)}, None, None, False

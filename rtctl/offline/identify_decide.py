@@ -25,8 +25,9 @@ A path that predicts the other's experiments within REJECT_RATIO of the other's 
 stands; of two that stand, the staircase is preferred where it pins Fs down
 (`choose_static_path`), the other's values widen the intervals (they disagree by what the
 model does not capture); of one, it is taken and the other's rejection reported; of none,
-the preferred is taken unless the other predicts REJECT_RATIO times better, Fs and vs are
-written as not determined, the intervals span both.
+the preferred is taken unless the other predicts REJECT_RATIO times better or the ramps
+make the preferred's Fs impossible and not the other's, Fs and vs are written as not
+determined, the intervals span both.
 """
 
 from __future__ import annotations
@@ -130,6 +131,18 @@ class PathEvidence:
 
     def verdict(self) -> str | None:
         """Why the path is rejected, or None where it stands."""
+        impossible = self.impossible()
+        if impossible is not None:
+            return impossible
+        if self.cross is None or self.scale is None:
+            return None
+        if not math.isfinite(self.cross) or self.cross > REJECT_RATIO * self.scale:
+            return f"more than {REJECT_RATIO:g}× the other experiments' own error"
+        return None
+
+    def impossible(self) -> str | None:
+        """Why the path's Fs cannot be the contact's (below Fc, below the ramps' first
+        motion, far above where they slid), or None."""
         if self.fs < self.fc:
             return f"its Fs {self.fs:.4g} is below Fc {self.fc:.4g}"
         moved = self.first_motion
@@ -145,10 +158,6 @@ class PathEvidence:
                 f"its Fs {self.fs:.4g} is over {SLID_HIGH:g}× the command the ramps' loads "
                 f"slid at, {slid:.4g}"
             )
-        if self.cross is None or self.scale is None:
-            return None
-        if not math.isfinite(self.cross) or self.cross > REJECT_RATIO * self.scale:
-            return f"more than {REJECT_RATIO:g}× the other experiments' own error"
         return None
 
     def ratio(self) -> float:
@@ -198,14 +207,16 @@ def decide(preferred: PathChoice, paths: dict[str, PathEvidence]) -> Decision:
         chosen, determined = next(iter(standing.values())), True
         findings.append(f"{chosen.name} taken: the path preferred ({preferred.path}) was rejected")
     else:
-        # the preferred path's values unless the other predicts better by REJECT_RATIO or
-        # more: both rejected, which is the better is decided by no more than that (at
-        # 65 536 counts a staircase 1 % off in Fs and a breakaway fit 60 % off in vs predicted
-        # each other 23× and 20× their own errors)
+        # a path whose Fs the ramps make impossible is written only where every path's is;
+        # of the rest, the preferred path's values unless another predicts better by
+        # REJECT_RATIO or more: both rejected, which is the better is decided by no more than
+        # that (at 65 536 counts a staircase 1 % off in Fs and a breakaway fit 60 % off in vs
+        # predicted each other 23× and 20× their own errors)
+        possible = {n: p for n, p in paths.items() if p.impossible() is None} or paths
         chosen = min(
-            paths.values(), key=lambda p: p.ratio() if math.isfinite(p.ratio()) else math.inf
+            possible.values(), key=lambda p: p.ratio() if math.isfinite(p.ratio()) else math.inf
         )
-        own = paths.get(preferred.path)
+        own = possible.get(preferred.path)
         if own is not None and own.ratio() <= REJECT_RATIO * chosen.ratio():
             chosen = own
         determined = False
