@@ -257,6 +257,38 @@ def test_a_breakaway_ramp_ends_its_run_once_the_load_has_slid_and_coasted(
     assert not CommandRamp(ramp).finished()  # no coast_s: the run's duration ends it
 
 
+def test_a_soft_contact_s_ramp_is_traced_from_where_it_reaches_its_share_of_fc(
+    tmp_path: Path,
+) -> None:
+    """σ0 300 at 65 536 counts: presliding alone carries the load past 12 counts before the
+    ramp reaches 0.9·Fc, so the trace counts its travel from there, not from the run's start
+    (from which the fit had no samples at all)."""
+    from rtctl.offline.identify_breakaway import BreakawayTrace
+
+    q = 2.0 * math.pi / 65536
+    ramp = {"rate": 0.05, "direction": 1.0, "stop_velocity": 0.05, "hold_s": 0.5}
+    sets = [
+        "duration_s=20",
+        "reference.kind=constant",
+        "reference.value=0",
+        "controller.kind=rtctl.core.excitations:CommandRamp",
+        f"controller.params={json.dumps({**ramp, 'coast_s': 0.5})}",
+        "observer.kind=none",
+        "log.can_frames=false",
+        "encoder.counts_per_rev=65536",
+        "sim.friction.sigma0=300",
+    ]
+    config = load_config(None, sets)
+    fc = config.sim.friction.fc
+    execute(config, tmp_path / "ramp.mcap")
+    control, _ = fit.read_columns(tmp_path / "ramp.mcap")
+    moved = np.round(control["position"] / q)
+    assert moved[np.flatnonzero(control["u"] > 0.9 * fc)[0]] > 12  # before the trace starts
+    trace = BreakawayTrace.load(tmp_path / "ramp.mcap", q, fc, 0.9, 12)
+    assert trace.u[0] > 0.9 * fc and trace.edge_times.size == 12
+    assert np.all(np.diff(trace.edge_times) > 0)
+
+
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
@@ -356,3 +388,21 @@ def test_sides_are_written_apart_only_beyond_their_intervals_and_two_percent() -
     close = {"positive": side(0.300, 0.40, 0.0001), "negative": side(0.297, 0.40, 0.0001)}
     assert directions.differing(close) == ()  # disjoint, but 1 % apart
     assert directions.differing({"positive": apart["positive"]}) == ()
+
+
+def test_a_direction_s_loose_fs_takes_its_ramp_s_where_pinned_else_the_pooled_flagged() -> None:
+    from rtctl.offline.identify_breakaway import BreakawayFit
+
+    loose = directions.Side(
+        0.29, 1.72, {"fc": (0.289, 0.291), "fs": (-776.0, 780.0)}, {"fc": "", "fs": ""}
+    )
+    pinned = directions.Side(0.29, 0.49, {"fc": (0.289, 0.291), "fs": (0.48, 0.50)}, loose.how)
+    assert directions._pinned_or_not(pinned, None, "breakaway-", 0.43) == pinned
+    ramp = BreakawayFit(0.495, 0.01, 700.0, 100, {"fs": (0.49, 0.50)})
+    by_ramp = directions._pinned_or_not(loose, ramp, "breakaway-", 0.43)
+    assert (by_ramp.fs, by_ramp.interval["fs"]) == (0.495, (0.49, 0.50))
+    assert "breakaway- ramp" in by_ramp.how["fs"]
+    unsure = BreakawayFit(0.33, 0.05, 700.0, 100, {"fs": (-math.inf, math.inf)})
+    pooled = directions._pinned_or_not(loose, unsure, "breakaway-", 0.43)
+    assert pooled.fs == 0.43 and pooled.interval["fs"] == (0.29, 780.0)
+    assert pooled.how["fs"].startswith("NOT DETERMINED") and pooled.fc == 0.29

@@ -350,7 +350,7 @@ def identify(
         static = directions.combined(static, whole)
     static = _decided_static(obs, static, decision, damping_per_gain, q)
     found = directions.sides(
-        obs.levels, damping_per_gain, q, decision, ramps, static.exponent, whole
+        obs.levels, damping_per_gain, q, decision, ramps, static.exponent, whole, static.fs
     )
     differ = directions.differing(found)
     written, notes = _written(config, model, static, pre, inertia, q)

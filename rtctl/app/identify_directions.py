@@ -78,9 +78,11 @@ def sides(
     ramps: dict[str, BreakawayFit],
     exponent: float,
     whole: dict[str, fit.StaticFit],
+    pooled_fs: float,
 ) -> dict[str, Side]:
     """Each direction's Fc and Fs, by the path the decision took (δ held at the pooled
-    fit's): on the staircase path its whole curve (`whole`, per_direction's)."""
+    fit's): on the staircase path its whole curve (`whole`, per_direction's), its Fs where
+    that direction's levels pin it down (`_pinned_or_not`)."""
     out = {}
     for name, (ramp_name, sign) in DIRECTIONS.items():
         own = mirrored(levels, sign)
@@ -106,10 +108,41 @@ def sides(
                     },
                 )
             elif name in whole:
-                out[name] = _staircase_side(name, whole[name])
+                own_side = _staircase_side(name, whole[name])
+                out[name] = _pinned_or_not(own_side, ramp, ramp_name, pooled_fs)
         except ValueError:
             continue
     return out
+
+
+# A direction's Fs whose 95 % half-width is over this share of it is not pinned down (a
+# drawn rig's negative staircase Fs came out 1.72 ± 780, 3.5× the truth).
+LOOSE_SHARE = 0.5
+
+
+def _pinned(value: float, interval: tuple[float, float]) -> bool:
+    lo, hi = interval
+    return math.isfinite(lo) and math.isfinite(hi) and (hi - lo) / 2 <= LOOSE_SHARE * value
+
+
+def _pinned_or_not(side: Side, ramp: BreakawayFit | None, ramp_name: str, pooled: float) -> Side:
+    """The staircase's side; where its own levels leave its Fs loose (LOOSE_SHARE), its
+    ramp's Fs where that is pinned, else the pooled curve's Fs, said to be not determined,
+    the interval the loose one from the side's Fc up."""
+    loose = side.interval["fs"]
+    if _pinned(side.fs, loose):
+        return side
+    lo, hi = loose
+    said = f"that direction's levels leave it loose, [{lo:.3g}, {hi:.3g}]"
+    if ramp is not None and _pinned(ramp.fs, ramp.interval["fs"]):
+        how = f"from the {ramp_name} ramp's trajectory, simulated ({said})"
+        return Side(
+            side.fc, ramp.fs, {**side.interval, "fs": ramp.interval["fs"]}, {**side.how, "fs": how}
+        )
+    how = f"NOT DETERMINED ({said}); written: the pooled curve's"
+    fs = max(pooled, side.fc)
+    interval = (side.fc, max(hi, fs) if math.isfinite(hi) else math.inf)
+    return Side(side.fc, fs, {**side.interval, "fs": interval}, {**side.how, "fs": how})
 
 
 def _staircase_side(name: str, side: fit.StaticFit) -> Side:

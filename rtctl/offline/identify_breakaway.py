@@ -98,13 +98,16 @@ class BreakawayTrace:
         x = c["position"] - c["position"][0]
         sign = 1.0 if np.max(x) >= -np.min(x) else -1.0  # the ramp's direction
         counts, u = np.round(sign * x / rad_per_count), sign * c["u"]
-        beyond = np.flatnonzero(counts >= travel_counts)
-        end = int(beyond[0]) + 1 if beyond.size else x.size
-        loaded = np.flatnonzero(u[:end] > start_share * fc)
+        # counted from where the trace starts: a soft contact's presliding can carry the
+        # load travel_counts before the ramp reaches start_share·Fc (σ0 300 at 65 536 counts)
+        loaded = np.flatnonzero(u > start_share * fc)
         if loaded.size < 10:
             raise ValueError(f"{path.name}: the ramp never reached {start_share:g}·Fc")
         start = int(loaded[0])
-        u, counts = u[start:end], counts[start:end] - counts[start]
+        counts = counts[start:] - counts[start]
+        beyond = np.flatnonzero(counts >= travel_counts)
+        end = int(beyond[0]) + 1 if beyond.size else counts.size
+        u, counts = u[start : start + end], counts[:end]
         edges = [n for n in range(1, travel_counts + 1) if np.any(counts >= n)]
         if len(edges) < 4:
             raise ValueError(f"{path.name}: the load moved {len(edges)} count(s); 4 are needed")
