@@ -108,6 +108,24 @@ def test_of_paths_all_rejected_one_whose_fs_the_ramps_make_impossible_is_not_wri
     assert decide(STAIRCASE, both).path == "staircase"
 
 
+def test_fs_not_determined_has_an_interval_reaching_what_the_ramps_allow() -> None:
+    """Both paths rejected on prediction, each sure of its own Fs (±1 %): the truth may be
+    neither's, so the interval written reaches the ramps' bounds, first motion (0.33, less
+    its 5 %) to twice where the loads slid (0.35)."""
+    ramps = {"first_motion": 0.33, "slid_at": 0.35}
+    paths = {
+        "staircase": dataclasses.replace(evidence("staircase", 0.40, 20.0, 1.0), **ramps),
+        "breakaway": dataclasses.replace(evidence("breakaway", 0.42, 20.0, 1.0), **ramps),
+    }
+    d = decide(STAIRCASE, paths)
+    assert not d.determined and d.fs == 0.40
+    assert d.interval["fs"] == pytest.approx((0.33 / 1.05, 0.70))
+    assert d.interval["vs"] == pytest.approx((0.009, 0.011))  # the ramps bound Fs alone
+    # determined, the interval is the paths' own
+    sure = {**paths, "staircase": dataclasses.replace(paths["staircase"], cross=1.0)}
+    assert decide(STAIRCASE, sure).interval["fs"] == pytest.approx((0.40 * 0.99, 0.40 * 1.01))
+
+
 def test_a_path_whose_fit_did_not_settle_is_written_not_determined() -> None:
     unsettled = PathEvidence(
         "breakaway", 0.3, 0.01, 0.28, {"fs": (0.28, 2.8), "vs": (1e-4, 1.0)}, None, None, False

@@ -27,7 +27,7 @@ stands; of two that stand, the staircase is preferred where it pins Fs down
 model does not capture); of one, it is taken and the other's rejection reported; of none,
 the preferred is taken unless the other predicts REJECT_RATIO times better or the ramps
 make the preferred's Fs impossible and not the other's, Fs and vs are written as not
-determined, the intervals span both.
+determined, the intervals span both, and Fs's what the ramps allow.
 """
 
 from __future__ import annotations
@@ -176,6 +176,13 @@ class Decision:
     findings: tuple[str, ...]  # what each path predicted, what was rejected, and why
 
 
+def _ramp_bounds(path: PathEvidence) -> tuple[float, float]:
+    """The least and the most Fs the ramps allow (nan where they did not move): their first
+    motion's floor (not below Fc) and SLID_HIGH times where their loads slid."""
+    floor = max(path.motion_floor(), path.fc) if math.isfinite(path.first_motion) else math.nan
+    return floor, SLID_HIGH * path.slid_at
+
+
 def _hull(*intervals: tuple[float, float]) -> tuple[float, float]:
     finite = [iv for iv in intervals if all(math.isfinite(x) for x in iv)]
     if not finite:
@@ -251,5 +258,9 @@ def decide(preferred: PathChoice, paths: dict[str, PathEvidence]) -> Decision:
         for name in ("fs", "vs")
     }
     if not determined:
-        interval["fs"] = _hull(interval["fs"], (fs, fs))
+        # the widest honest interval: every path's, and what the ramps allow (an Fs no
+        # path found is still inside their bounds: at 1 024 counts both paths missed Fs
+        # on half the truths flagged, by up to 47 %)
+        bounds = [fs, *(b for b in _ramp_bounds(chosen) if math.isfinite(b))]
+        interval["fs"] = _hull(interval["fs"], (min(bounds), max(bounds)))
     return Decision(chosen.name, fs, chosen.vs, interval, determined, tuple(findings))
