@@ -16,6 +16,7 @@ from rtctl.config.models import GmsParams
 from rtctl.core.plant_model import PlantParameters, plant_parameters
 from rtctl.offline import identify_fit as fit
 from rtctl.offline.identify_breakaway import BreakawayFit, fit_breakaway, predict_breakaway
+from rtctl.offline.identify_contact import moving_travel
 from rtctl.offline.identify_decide import PathEvidence, benefit, overshoot, resolved
 
 
@@ -174,7 +175,7 @@ def _overshoot(config: RunConfig) -> float:
     plant = plant_parameters(config.plant)
     ident = config.identify
     q = 2.0 * math.pi / config.encoder.counts_per_rev
-    travel = max(ident.breakaway_travel, ident.breakaway_counts * q)
+    travel = moving_travel(q, ident.breakaway_counts, ident.breakaway_travel)
     return overshoot(plant.inertia / plant.input_gain, travel, ident.ramp_rate)
 
 

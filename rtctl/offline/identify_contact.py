@@ -20,6 +20,11 @@ import numpy as np
 from rtctl.offline.identify_fit import read_columns
 
 
+def moving_travel(rad_per_count: float, counts: int, travel: float) -> float:
+    """The travel from rest that counts as moving: `travel`, and at least `counts` counts."""
+    return max(travel, counts * rad_per_count)
+
+
 def ramp_motion(
     path: Path, rad_per_count: float, counts: int, travel: float
 ) -> tuple[float, float]:
@@ -30,7 +35,7 @@ def ramp_motion(
     Both nan where the load never moved that far."""
     c, _ = read_columns(path)
     moved = np.abs(c["position"] - c["position"][0])
-    beyond = np.flatnonzero(moved >= max(travel, counts * rad_per_count))
+    beyond = np.flatnonzero(moved >= moving_travel(rad_per_count, counts, travel))
     if beyond.size == 0:
         return math.nan, math.nan
     return float(c["u"][beyond[0]]), float(np.max(np.abs(c["u"])))

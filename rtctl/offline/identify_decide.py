@@ -238,16 +238,16 @@ def decide(preferred: PathChoice, paths: dict[str, PathEvidence]) -> Decision:
             "span the range searched"
         )
     fs = chosen.fs
-    moved, slid = chosen.first_motion, chosen.slid_at
+    floor, ceiling = _ramp_bounds(chosen)
     if not determined:
-        if math.isfinite(moved):
-            fs = max(fs, chosen.motion_floor(), chosen.fc)
-        if math.isfinite(slid):
-            fs = min(fs, SLID_HIGH * slid)
+        if math.isfinite(floor):
+            fs = max(fs, floor)
+        if math.isfinite(ceiling):
+            fs = min(fs, ceiling)
         if fs != chosen.fs:
             findings.append(
                 f"Fs written {fs:.4g}, not {chosen.fs:.4g}: kept within what the ramps allow "
-                f"(first motion at {moved:.4g}, sliding at {slid:.4g})"
+                f"(first motion at {chosen.first_motion:.4g}, sliding at {chosen.slid_at:.4g})"
             )
     spanned = standing.values() if determined else paths.values()
     interval = {
@@ -261,6 +261,6 @@ def decide(preferred: PathChoice, paths: dict[str, PathEvidence]) -> Decision:
         # the widest honest interval: every path's, and what the ramps allow (an Fs no
         # path found is still inside their bounds: at 1 024 counts both paths missed Fs
         # on half the truths flagged, by up to 47 %)
-        bounds = [fs, *(b for b in _ramp_bounds(chosen) if math.isfinite(b))]
+        bounds = [fs, *(b for b in (floor, ceiling) if math.isfinite(b))]
         interval["fs"] = _hull(interval["fs"], (min(bounds), max(bounds)))
     return Decision(chosen.name, fs, chosen.vs, interval, determined, tuple(findings))

@@ -20,7 +20,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -79,30 +79,37 @@ def window_level(
     """One level from its averaging window's samples (times, counts, commands): its mean
     velocity and command (`_edge_mean`), and how far its halves drift apart (the velocity's
     not judged where a half did not count twice)."""
-    moved, seconds, velocity, command = _edge_mean(t, counts, u, rad_per_count)
+    whole = _edge_mean(t, counts, u, rad_per_count)
     half = t.size // 2
     early = _edge_mean(t[:half], counts[:half], u[:half], rad_per_count)
     late = _edge_mean(t[half:], counts[half:], u[half:], rad_per_count)
-    counted = early[0] != 0 and late[0] != 0
-    drift_v = (late[2] - early[2]) / velocity if velocity and counted else 0.0
-    drift_u = (abs(late[3]) - abs(early[3])) / abs(command) if command else 0.0
-    return Level(target, velocity, command, abs(moved), seconds, drift_v, drift_u)
+    velocity, command = whole.velocity, whole.command
+    counted = early.moved != 0 and late.moved != 0
+    drift_v = (late.velocity - early.velocity) / velocity if velocity and counted else 0.0
+    drift_u = (abs(late.command) - abs(early.command)) / abs(command) if command else 0.0
+    return Level(target, velocity, command, abs(whole.moved), whole.seconds, drift_v, drift_u)
 
 
-def _edge_mean(
-    t: np.ndarray, counts: np.ndarray, u: np.ndarray, rad_per_count: float
-) -> tuple[int, float, float, float]:
+class _EdgeMean(NamedTuple):
+    moved: int  # counts, signed
+    seconds: float
+    velocity: float
+    command: float
+
+
+def _edge_mean(t: np.ndarray, counts: np.ndarray, u: np.ndarray, rad_per_count: float) -> _EdgeMean:
     """Counts moved, seconds, mean velocity and mean command between a window's first and
     last count change (a velocity exact to a cycle whatever the resolution); where the count
     changed under twice, none moved and the command is the window's mean."""
     edges = np.flatnonzero(np.diff(counts) != 0) + 1  # the samples where the count changed
     if edges.size < 2:
-        return 0, float(t[-1] - t[0]) if t.size else 0.0, 0.0, float(np.mean(u)) if u.size else 0.0
+        seconds = float(t[-1] - t[0]) if t.size else 0.0
+        return _EdgeMean(0, seconds, 0.0, float(np.mean(u)) if u.size else 0.0)
     first, last = edges[0], edges[-1]
     moved = int(counts[last] - counts[first])
     seconds = float(t[last] - t[first])
     velocity = moved * rad_per_count / seconds if seconds > 0 else 0.0
-    return moved, seconds, velocity, float(np.mean(u[first:last]))
+    return _EdgeMean(moved, seconds, velocity, float(np.mean(u[first:last])))
 
 
 def static_curve(p: np.ndarray, v: np.ndarray, exponent: float = 2.0) -> np.ndarray:
