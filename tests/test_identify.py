@@ -15,6 +15,7 @@ import yaml
 from rtctl.app import identify_directions as directions
 from rtctl.app.identify import IdentifyError, fragment, identify
 from rtctl.app.identify_plan import plan, staircase_plan
+from rtctl.app.identify_precision import PRECISION
 from rtctl.app.run import execute
 from rtctl.config import load_config
 from rtctl.core.excitations import CommandRamp
@@ -129,9 +130,13 @@ def test_levels_caught_in_stick_slip_or_not_held_are_left_out() -> None:
     ]
     stuck = fit.Level(0.004, 0.004, 0.2, 30, 5.0)  # below Coulomb: stuck half the time
     slow = fit.Level(0.008, 0.004, 0.35, 30, 5.0)  # half the speed asked: not held
-    kept = fit.sliding([*good, stuck, slow], 0.0)
-    assert stuck not in kept and slow not in kept and len(kept) == len(good)
-    assert fit.fit_static([*good, stuck, slow], 0.0).fs == pytest.approx(0.42, rel=1e-6)
+    # on the curve's mean speed and above Coulomb, but its counts went back: it vibrated
+    # through zero speed (a coarse encoder's slowest levels), so its mean is no one's
+    back = fit.Level(0.003, 0.003, 0.33, 40, 15.0, reversals=12)
+    kept = fit.sliding([*good, stuck, slow, back], 0.0)
+    assert stuck not in kept and slow not in kept and back not in kept
+    assert len(kept) == len(good)
+    assert fit.fit_static([*good, stuck, slow, back], 0.0).fs == pytest.approx(0.42, rel=1e-6)
 
 
 def test_a_contact_softer_one_way_keeps_that_way_s_levels_and_loses_only_the_stuck() -> None:
@@ -150,6 +155,40 @@ def test_a_contact_softer_one_way_keeps_that_way_s_levels_and_loses_only_the_stu
     assert kept == good
 
 
+def test_a_contact_softer_one_way_keeps_its_few_fast_levels() -> None:
+    """1 024 counts: only the three fastest levels each way count fast enough to be fitted.
+    A contact 15 % softer one way keeps all six (a line through both ways had marked the
+    softer way's as stuck, and identify refused the rig)."""
+    positive = np.array([0.18, 0.3, 0.01, 0.006])
+    negative = np.array([0.21, 0.3, 0.01, 0.006])
+    speeds = (0.25, 0.5, 1.0)
+    levels = [
+        fit.Level(s * v, s * v, float(fit.static_curve(p, np.array([s * v]))[0]), 100, 2.0)
+        for p, s in ((positive, 1.0), (negative, -1.0))
+        for v in speeds
+    ]
+    assert fit.sliding(levels, 0.0) == levels
+
+
+def test_a_large_vs_keeps_the_levels_just_above_it() -> None:
+    """vs 0.035 rad/s: the levels at 0.016 and 0.032 rad/s are still on the Stribeck curve.
+    The Coulomb + viscous line is drawn through the fastest levels alone, so those and the
+    ones above vs are kept, and only the slow levels caught in stick-slip (their mean friction
+    below Coulomb's) are screened out. (One fast level was not held, as at 4 096 counts.)"""
+    truth = np.array([0.0965, 0.162, 0.035, 0.012])
+    speeds = [v for v in np.geomspace(0.002, 1.0, 10) if not 0.4 < v < 0.6]
+
+    def on_curve(v: float, share: float = 1.0) -> fit.Level:
+        return fit.Level(v, v, share * float(fit.static_curve(truth, np.array([v]))[0]), 100, 5.0)
+
+    good = [on_curve(s * v) for v in speeds if v > 0.01 for s in (1.0, -1.0)]
+    stuck = [on_curve(s * v, 0.55) for v in speeds if v < 0.01 for s in (1.0, -1.0)]
+    kept = fit.sliding([*stuck, *good], 0.0)
+    assert kept == good
+    result = fit.fit_static([*stuck, *good], 0.0)
+    assert result.vs == pytest.approx(0.035, rel=1e-3)
+
+
 def test_a_level_still_settling_is_left_out_unless_its_drift_is_within_counting() -> None:
     truth = np.array([0.3, 0.42, 0.015, 0.025])
     good = [
@@ -163,6 +202,16 @@ def test_a_level_still_settling_is_left_out_unless_its_drift_is_within_counting(
     coarse = fit.Level(0.005, 0.005, 0.40, 20, 2.0, drift_velocity=0.1)
     kept = fit.sliding([*good, settling, creeping, coarse], 0.0)
     assert settling not in kept and creeping not in kept and coarse in kept
+
+
+def test_a_window_counts_its_steps_against_the_target_as_reversals() -> None:
+    t = np.arange(0.0, 1.0, 0.001)
+    forward = np.floor(20.0 * t)
+    wobbly = forward.copy()
+    wobbly[510:530] -= 1  # back a count for 20 ms, then on again: one step back
+    for target, sign in ((0.02, 1.0), (-0.02, -1.0)):
+        assert fit.window_level(target, t, sign * forward, np.ones(t.size), 0.001).reversals == 0
+        assert fit.window_level(target, t, sign * wobbly, np.ones(t.size), 0.001).reversals == 1
 
 
 def test_a_window_s_drift_is_its_halves_difference() -> None:
@@ -337,6 +386,11 @@ def test_a_rig_unlike_the_paper_is_identified_within_the_targets(tmp_path: Path)
     layered = load_config([out], sets)
     assert layered.observer.model.fs == pytest.approx(s.fs)
     assert "95 % intervals" in out.read_text()
+    # a value is named uncertain exactly where its interval is wider than it is held to
+    for name in fit.NAMES:
+        wide = fit.half_width(getattr(s, name), s.interval[name]) > PRECISION[name]
+        assert (name in result.uncertain) == wide, name
+    assert ("UNCERTAIN" in out.read_text()) == bool(result.uncertain)
 
 
 def test_a_coarse_encoder_takes_fs_from_the_breakaway_trajectories(tmp_path: Path) -> None:

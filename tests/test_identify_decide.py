@@ -46,6 +46,31 @@ def test_two_paths_that_stand_widen_the_interval_to_both() -> None:
     assert all("stands" in line for line in d.findings)
 
 
+def test_vs_is_taken_from_a_standing_staircase_that_pins_it_down_better_than_the_ramps() -> None:
+    stair = dataclasses.replace(
+        evidence("staircase", 0.33, cross=1.5, scale=1.0),
+        vs=0.016,
+        interval={"fs": (0.31, 0.35), "vs": (0.015, 0.017)},  # Fs loose, vs ±6 %
+    )
+    ramps = dataclasses.replace(
+        evidence("breakaway", 0.331, cross=1.2, scale=1.0),
+        vs=0.032,
+        interval={"fs": (0.3305, 0.3315), "vs": (0.02, 0.05)},  # vs ±47 %
+    )
+    d = decide(BREAKAWAY, {"staircase": stair, "breakaway": ramps})
+    assert (d.path, d.fs, d.vs, d.vs_path) == ("breakaway", 0.331, 0.016, "staircase")
+    assert d.interval["vs"] == (0.015, 0.05)  # both paths', as for any two that stand
+    assert any("vs from the staircase path" in line for line in d.findings)
+    # the ramps' vs the sharper: theirs stays; the staircase rejected: never its vs
+    sharp = dataclasses.replace(ramps, interval={**ramps.interval, "vs": (0.031, 0.033)})
+    assert decide(BREAKAWAY, {"staircase": stair, "breakaway": sharp}).vs == 0.032
+    wrong = dataclasses.replace(stair, cross=REJECT_RATIO * 1.01)
+    kept = decide(BREAKAWAY, {"staircase": wrong, "breakaway": ramps})
+    assert (kept.vs, kept.vs_path) == (0.032, "")
+    # a staircase written keeps its own vs whatever the ramps'
+    assert decide(STAIRCASE, {"staircase": stair, "breakaway": sharp}).vs == 0.016
+
+
 def test_the_preferred_path_rejected_hands_over_to_the_other() -> None:
     paths = {
         "staircase": evidence("staircase", 0.5, cross=REJECT_RATIO * 1.01, scale=1.0),

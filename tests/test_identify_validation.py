@@ -76,6 +76,16 @@ def test_the_summary_counts_shares_and_misses() -> None:
     assert "4096 model, lugre, paper's curve: 3 truths" in format_summary([row])
 
 
+def test_tracking_beyond_target_counts_in_the_issue_s_terms_only_where_a_value_is_named() -> None:
+    poor, named, fine = _case(4096), _case(4096), _case(4096)
+    poor.tracking_ratio = named.tracking_ratio = 3.0
+    named.uncertain = ("vs",)
+    _, row = summary([poor, named, fine])
+    assert row["tracking_within"] == pytest.approx(1 / 3)
+    assert row["tracking_within_or_named"] == pytest.approx(2 / 3)
+    assert "uncertain value named in 67 %" in format_summary([row])
+
+
 def test_a_drawn_truth_that_differs_by_direction_is_identified_both_ways() -> None:
     """The small validation: the first truth of the test's draw that differs by direction,
     identified at 4 096 counts with the model estimator, then closed-loop checked. Its

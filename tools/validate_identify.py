@@ -56,7 +56,8 @@ def render_table(data: dict[str, Any]) -> str:
         "(a third each the paper's curve, differing by direction, another Stribeck exponent); "
         "the share within tolerance (Fc, Fs, σ2 3 %, vs 15 %; at 1 024 counts twice, or "
         "flagged), the 95 % intervals' coverage over every (truth, parameter), and the "
-        "identified observer's tracking within 1.5× (GMS 2×) of the exact one's; flagged: "
+        "identified observer's tracking within 1.5× (GMS 2×) of the exact one's (in brackets: "
+        "within, or the report names a value uncertain); flagged: "
         "Fs and vs said not determined; failed: identify refused, saying why; "
         f"{data['wall_s'] / 60:.0f} minutes on {data['jobs']} workers:",
         "",
@@ -80,10 +81,16 @@ def render_table(data: dict[str, Any]) -> str:
         )
         lines.append(
             f"| {r['sensing']} | {r['model']} | {r['truths']} | {within} | {100 * coverage:.0f} % "
-            f"| {misses} | {100 * r['tracking_within']:.0f} % | {r['not_determined']} "
+            f"| {misses} | {100 * r['tracking_within']:.0f} %{_named(r)} | {r['not_determined']} "
             f"| {r['failed']} |"
         )
     return "\n".join(lines)
+
+
+def _named(row: dict[str, Any]) -> str:
+    """The share within or named uncertain, in brackets (figures from before it: none)."""
+    named = row.get("tracking_within_or_named")
+    return "" if named is None else f" ({100 * named:.0f} %)"
 
 
 def main() -> None:
@@ -126,6 +133,7 @@ def main() -> None:
             ]
             flags = f"{case.path}{'' if case.determined else ', NOT DETERMINED'}"
             flags += f", {'/'.join(case.asymmetric)} by direction" if case.asymmetric else ""
+            flags += f", uncertain {'/'.join(case.uncertain)}" if case.uncertain else ""
             said = case.error or (
                 ", ".join(errors)
                 + f"; {flags}; tracking {case.tracking_ratio:.2f}×, {case.wall_s:.0f} s"

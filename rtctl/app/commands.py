@@ -117,6 +117,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
     for name, note in result.notes.items():
         if name not in ("fc", "fs", "vs", "sigma2"):
             print(f"  {name}: {note}")
+    for name, why in result.uncertain.items():
+        print(f"  UNCERTAIN {name}: {why}")
     text = fragment(config, result)
     if out is not None:
         out.write_text(text)

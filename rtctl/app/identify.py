@@ -28,6 +28,7 @@ from rtctl.app import identify_bootstrap as bootstrap
 from rtctl.app import identify_directions as directions
 from rtctl.app.identify_evidence import breakaway_evidence, breakaway_fits, staircase_evidence
 from rtctl.app.identify_plan import Experiment, plan, presliding_experiment
+from rtctl.app.identify_precision import NOT_DETERMINED, uncertain
 from rtctl.app.run import RunResult, execute
 from rtctl.config import RunConfig
 from rtctl.config.loading import config_digest
@@ -67,6 +68,8 @@ class Identified:
     # (then written both ways)
     sides: dict[str, directions.Side] = field(default_factory=dict)
     asymmetric: tuple[str, ...] = ()
+    # the values known no better than identify is held to, and why (identify_precision)
+    uncertain: dict[str, str] = field(default_factory=dict)
 
 
 def _run(exp: Experiment, folder: Path, say: Callable[[str], None]) -> tuple[Path, RunResult]:
@@ -360,8 +363,10 @@ def identify(
         else f"from the breakaway trajectories, simulated ({preferred.reason})"
     )
     if not decision.determined:
-        how = "NOT DETERMINED (the experiments contradict each other); written: " + how
+        how = f"{NOT_DETERMINED} (the experiments contradict each other); written: {how}"
     notes["fs"] = notes["vs"] = how
+    if decision.vs_path:
+        notes["vs"] = "fitted to the staircase (both paths stand, its vs interval the narrower)"
     if decision.path == "staircase":
         for name, bias in stair_bias.items():
             if name in notes:
@@ -384,7 +389,24 @@ def identify(
         decision,
         found,
         differ,
+        _uncertain(static, found, differ, notes),
     )
+
+
+def _uncertain(
+    static: fit.StaticFit,
+    found: dict[str, directions.Side],
+    differ: tuple[str, ...],
+    notes: dict[str, str],
+) -> dict[str, str]:
+    values = {name: float(getattr(static, name)) for name in fit.NAMES}
+    intervals = {name: static.interval[name] for name in fit.NAMES}
+    if differ:
+        negative = found["negative"]
+        for name in directions.COMPARED:
+            values[f"{name}_negative"] = float(getattr(negative, name))
+            intervals[f"{name}_negative"] = negative.interval[name]
+    return uncertain(values, intervals, notes)
 
 
 def _written(
@@ -446,6 +468,9 @@ def fragment(config: RunConfig, result: Identified) -> str:
         if name not in fit.NAMES:
             lines.append(f"#   {name}: {note}")
     lines.append(f"# hold-out rms of the static curve: {s.holdout_rms:.3g} (command units)")
+    if result.uncertain:
+        lines.append("# UNCERTAIN (the observer may track worse than with the exact model):")
+        lines.extend(f"#   {name}: {why}" for name, why in result.uncertain.items())
     if result.decision is not None:
         lines.append(f"# Fs and vs: the {result.decision.path} path; the evidence:")
         lines.extend(f"#   {finding}" for finding in result.decision.findings)

@@ -17,6 +17,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from rtctl.app.identify_precision import NOT_DETERMINED
 from rtctl.offline import identify_fit as fit
 from rtctl.offline.identify_breakaway import BreakawayFit
 from rtctl.offline.identify_decide import Decision, resolved
@@ -121,8 +122,7 @@ LOOSE_SHARE = 0.5
 
 
 def _pinned(value: float, interval: tuple[float, float]) -> bool:
-    lo, hi = interval
-    return math.isfinite(lo) and math.isfinite(hi) and (hi - lo) / 2 <= LOOSE_SHARE * value
+    return fit.half_width(value, interval) <= LOOSE_SHARE
 
 
 def _pinned_or_not(side: Side, ramp: BreakawayFit | None, ramp_name: str, pooled: float) -> Side:
@@ -139,7 +139,7 @@ def _pinned_or_not(side: Side, ramp: BreakawayFit | None, ramp_name: str, pooled
         return Side(
             side.fc, ramp.fs, {**side.interval, "fs": ramp.interval["fs"]}, {**side.how, "fs": how}
         )
-    how = f"NOT DETERMINED ({said}); written: the pooled curve's"
+    how = f"{NOT_DETERMINED} ({said}); written: the pooled curve's"
     fs = max(pooled, side.fc)
     interval = (side.fc, max(hi, fs) if math.isfinite(hi) else math.inf)
     return Side(side.fc, fs, {**side.interval, "fs": interval}, {**side.how, "fs": how})

@@ -30,6 +30,7 @@ def report(result: Identified, folder: Path) -> list[Path]:
         "presliding": dataclasses.asdict(result.presliding),
         "written": result.written,
         "notes": result.notes,
+        "uncertain": result.uncertain,
         "experiments": result.experiments,
         "levels": [dataclasses.asdict(lv) for lv in result.levels],
         "rig_seconds": result.rig_seconds,

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from rtctl.app.identify import Identified, identify
+from rtctl.app.identify_precision import PRECISION
 from rtctl.app.run import execute
 from rtctl.config import load_config
 
@@ -33,10 +34,10 @@ STATIC = ("fc", "fs", "vs", "sigma2")
 NEGATIVE = ("fc_negative", "fs_negative")  # scored where the truth differs by direction
 SHAPE = "stribeck_exponent"  # scored where the truth's is not the paper's
 SCORED = (*STATIC, *NEGATIVE, SHAPE)
-# Within these of the truth a value is right (vs 15 %, the others 3 %); at 1 024 counts twice
-# these, or flagged not determined.
-TOLERANCE = {"fc": 0.03, "fs": 0.03, "vs": 0.15, "sigma2": 0.03}
-TOLERANCE |= {"fc_negative": 0.03, "fs_negative": 0.03, SHAPE: 0.15}
+# Within these of the truth a value is right (vs 15 %, the others 3 %: the precision identify
+# is held to, and names a value uncertain beyond); at 1 024 counts twice these, or flagged not
+# determined.
+TOLERANCE = {**PRECISION, SHAPE: 0.15}
 COARSE_COUNTS = 1024
 TRACKING_TARGET = {"lugre": 1.5, "gms": 2.0}  # identified / exact observer's mse, at most
 
@@ -97,6 +98,7 @@ class Case:
     determined: bool = True
     asymmetric: tuple[str, ...] = ()  # written apart by direction (identify's finding)
     path: str = ""  # the path identify wrote Fs and vs from
+    uncertain: tuple[str, ...] = ()  # the values identify named uncertain
     tracking_ratio: float = math.nan  # identified observer's true mse / the exact one's
     wall_s: float = math.nan
     error: str = ""  # identification refused or failed: why
@@ -124,7 +126,8 @@ class Case:
         return miss > 2.0 * half
 
 
-def _sets(truth: dict[str, Any]) -> list[str]:
+def truth_sets(truth: dict[str, Any]) -> list[str]:
+    """A drawn truth as `--set` overrides of the simulated rig's friction."""
     return [f"sim.friction.{k}={v}" for k, v in truth.items()]
 
 
@@ -146,7 +149,7 @@ def validate(
     """Identify the truth at the sensing; then the paper scenario with the observer exact and
     as identified, on the same seeds and sensing."""
     kind = truth["kind"]
-    rig = [*_sets(truth), f"encoder.counts_per_rev={sensing.counts}"]
+    rig = [*truth_sets(truth), f"encoder.counts_per_rev={sensing.counts}"]
     rig += [f"encoder.velocity_source={sensing.estimator}", f"observer.kind={kind}"]
     case = Case(truth, sensing.name, sensing.counts)
     with tempfile.TemporaryDirectory() as tmp:
@@ -185,6 +188,7 @@ def _score(case: Case, result: Identified) -> None:
     case.interval = {n: s.interval[n] for n in STATIC}
     case.asymmetric = result.asymmetric
     case.path = result.decision.path if result.decision is not None else ""
+    case.uncertain = tuple(result.uncertain)
     if SHAPE in truth:
         case.estimate[SHAPE] = s.exponent
         case.interval[SHAPE] = s.interval.get(SHAPE, (s.exponent, s.exponent))
@@ -240,6 +244,14 @@ def summary(cases: list[Case]) -> list[dict[str, Any]]:
         row["tracking_median"] = _quantile(ratios, 0.5)
         row["tracking_p90"] = _quantile(ratios, 0.9)
         row["tracking_within"] = _share([r <= TRACKING_TARGET[kind] for r in ratios])
+        # the issue's terms: within, or the report names the value that is uncertain
+        row["tracking_within_or_named"] = _share(
+            [
+                c.tracking_ratio <= TRACKING_TARGET[kind] or bool(c.uncertain)
+                for c in done
+                if math.isfinite(c.tracking_ratio)
+            ]
+        )
         row["wall_s_median"] = _quantile(sorted(c.wall_s for c in done), 0.5)
         rows.append(row)
     return rows
@@ -279,5 +291,10 @@ def format_summary(rows: list[dict[str, Any]]) -> str:
             f"  observer tracking, identified / exact: median {r['tracking_median']:.2f}×, "
             f"p90 {r['tracking_p90']:.2f}×, within {TRACKING_TARGET[r['model']]:g}× in "
             f"{100 * r['tracking_within']:.0f} %"
+            + (
+                f"; within or an uncertain value named in {100 * named:.0f} %"
+                if (named := r.get("tracking_within_or_named")) is not None
+                else ""
+            )
         )
     return "\n".join(lines)

@@ -35,7 +35,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from rtctl.offline.identify_fit import Level, StaticFit
+from rtctl.offline.identify_fit import Level, StaticFit, half_width
 
 MIN_COUNT_RATE = 25.0  # counts/s: a slower level is not held smoothly on counts alone
 FS_HALF_WIDTH = 0.03  # the staircase's Fs is taken when its 95 % half-width is within this share
@@ -174,6 +174,7 @@ class Decision:
     interval: dict[str, tuple[float, float]]  # fs, vs: 95 %, model error included
     determined: bool  # False: the experiments contradict each other on Fs and vs
     findings: tuple[str, ...]  # what each path predicted, what was rejected, and why
+    vs_path: str = ""  # the path vs was taken from, where not `path` (`_sharpest_vs`)
 
 
 def _ramp_bounds(path: PathEvidence) -> tuple[float, float]:
@@ -237,6 +238,12 @@ def decide(preferred: PathChoice, paths: dict[str, PathEvidence]) -> Decision:
             f"{chosen.name}'s fit did not converge: Fs and vs not determined, the intervals "
             "span the range searched"
         )
+    vs_from = _sharpest_vs(chosen, standing) if determined else chosen
+    if vs_from is not chosen:
+        findings.append(
+            f"vs from the {vs_from.name} path ({vs_from.vs:.4g}, not {chosen.vs:.4g}): both "
+            "stand, and its vs interval is the narrower"
+        )
     fs = chosen.fs
     floor, ceiling = _ramp_bounds(chosen)
     if not determined:
@@ -263,4 +270,21 @@ def decide(preferred: PathChoice, paths: dict[str, PathEvidence]) -> Decision:
         # on half the truths flagged, by up to 47 %)
         bounds = [fs, *(b for b in (floor, ceiling) if math.isfinite(b))]
         interval["fs"] = _hull(interval["fs"], (min(bounds), max(bounds)))
-    return Decision(chosen.name, fs, chosen.vs, interval, determined, tuple(findings))
+    vs_path = "" if vs_from is chosen else vs_from.name
+    return Decision(chosen.name, fs, vs_from.vs, interval, determined, tuple(findings), vs_path)
+
+
+def _sharpest_vs(chosen: PathEvidence, standing: dict[str, PathEvidence]) -> PathEvidence:
+    """The path vs is written from: where the breakaway path is written and the staircase
+    stands too with a narrower vs interval (relative to its value), the staircase; else
+    `chosen`. Both are consistent with every experiment, and the one that pins vs down is
+    the one whose data see it: on a coarse encoder the breakaway path is taken for its Fs,
+    but where vs is large the staircase's levels just above it see the Stribeck curve that
+    the ramps' edges, a few counts past breakaway, hardly do (dev seed 2030 at 4 096 counts:
+    vs within 15 % on 24 → 28 of 45 truths, none worse). The staircase written is not
+    given the ramps' vs: its curve is fitted whole, and it was preferred for pinning vs."""
+    stair = standing.get("staircase")
+    if chosen.name != "breakaway" or stair is None:
+        return chosen
+    ours, theirs = (half_width(p.vs, p.interval["vs"]) for p in (stair, chosen))
+    return stair if ours < theirs else chosen

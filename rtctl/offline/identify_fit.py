@@ -42,6 +42,10 @@ class Level:
     # velocity's and its mean command's (a level still settling drifts between them)
     drift_velocity: float = 0.0
     drift_command: float = 0.0
+    # count changes against the target's direction: the load went back (an encoder's count
+    # goes back only where the shaft does), so its velocity, and the friction with it,
+    # changed sign within the level
+    reversals: int = 0
 
 
 def read_columns(path: Path) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:
@@ -87,7 +91,10 @@ def window_level(
     counted = early.moved != 0 and late.moved != 0
     drift_v = (late.velocity - early.velocity) / velocity if velocity and counted else 0.0
     drift_u = (abs(late.command) - abs(early.command)) / abs(command) if command else 0.0
-    return Level(target, velocity, command, abs(whole.moved), whole.seconds, drift_v, drift_u)
+    reversals = int(np.count_nonzero(np.diff(counts) * np.sign(target) < 0))
+    return Level(
+        target, velocity, command, abs(whole.moved), whole.seconds, drift_v, drift_u, reversals
+    )
 
 
 class _EdgeMean(NamedTuple):
@@ -149,6 +156,14 @@ class StaticFit:
 
 
 NAMES = ("fc", "fs", "vs", "sigma2")
+
+
+def half_width(value: float, interval: tuple[float, float]) -> float:
+    """An interval's half-width relative to its value (inf where it is not finite)."""
+    lo, hi = interval
+    if not (math.isfinite(lo) and math.isfinite(hi)) or value == 0.0:
+        return math.inf
+    return (hi - lo) / 2.0 / abs(value)
 
 
 def _fit(
@@ -257,13 +272,14 @@ SETTLED = 0.02
 
 
 def held(level: Level) -> bool:
-    """The loop held the level: it moved, at the speed asked, and settled (a level caught in
-    stick-slip, or still settling after a reversal, averages a friction it never had). A
-    half-window's velocity is known to a count in half the level's: a drift under two of
-    those is not told from counting."""
+    """The loop held the level: it moved, at the speed asked, never back, and settled (a
+    level caught in stick-slip, vibrating through zero speed, or still settling after a
+    reversal, averages a friction it never had). A half-window's velocity is known to a count
+    in half the level's: a drift under two of those is not told from counting."""
     counted = 4.0 / level.counts if level.counts else math.inf
     return (
         level.counts >= 2
+        and level.reversals == 0
         and level.velocity * level.target > 0.0
         and abs(level.velocity - level.target) <= HELD * abs(level.target)
         and abs(level.drift_velocity) <= max(SETTLED, counted)
@@ -311,30 +327,36 @@ def sliding(levels: list[Level], damping_per_gain: float) -> list[Level]:
     """The held levels that slid: a level whose mean friction is below the Coulomb + viscous
     line of its direction's fast half was caught in stick-slip (stuck, friction is whatever
     the command is, so the mean says nothing of the curve) and is left out. Each direction
-    is judged on its own line where it has four levels or more: one line through both would
-    take a contact 5 % softer one way for stuck that way at every speed."""
+    is judged on its own line (not at all under four levels): one line through both takes a
+    contact 5 % softer one way for stuck that way at every speed, and at 1 024 counts, where
+    only the three fastest levels a way count fast enough to be fitted, one 15 % softer one
+    way lost all but two of its six and identify refused the rig."""
     moving = [lv for lv in levels if held(lv)]
     sides = [[lv for lv in moving if lv.velocity > 0], [lv for lv in moving if lv.velocity < 0]]
-    if min(len(side) for side in sides) < 4:
-        sides = [moving]
     kept = {id(lv) for side in sides for lv in _above_fast_line(side, damping_per_gain)}
     return [lv for lv in moving if id(lv) in kept]
 
 
 def _above_fast_line(levels: list[Level], damping_per_gain: float) -> list[Level]:
-    """The levels whose mean friction is not below the line through their fast half's, less
-    STICK_SLIP_MARGIN (all of them where under four: too few for a line to judge by)."""
+    """The levels whose mean friction is not below the line through their FAST_LEVELS
+    fastest's, less STICK_SLIP_MARGIN (all of them where under four: too few for a line to
+    judge by). The fastest alone: a line through the faster half takes in levels still on
+    the Stribeck curve where vs is large (0.032 rad/s of the default plan, for vs 0.035),
+    tilts down and marks the good levels just above vs as stuck."""
     if len(levels) < 4:
         return levels
     v = np.array([abs(lv.velocity) for lv in levels])
     f = np.array([abs(lv.command - damping_per_gain * lv.velocity) for lv in levels])
-    fast = v >= np.median(v)
+    fast = np.argsort(v)[-FAST_LEVELS:]
     slope, intercept = np.polyfit(v[fast], f[fast], 1)
     floor = (intercept + slope * v) * (1.0 - STICK_SLIP_MARGIN)
     return [lv for lv, fi, fl in zip(levels, f, floor, strict=True) if fi >= fl]
 
 
 STICK_SLIP_MARGIN = 0.02
+# The staircase's fastest levels, far above any vs the plan allows (v_max/4 and up by
+# default: over 6·vs for vs up to 0.04 rad/s), that draw the Coulomb + viscous line.
+FAST_LEVELS = 3
 
 
 def fit_static(

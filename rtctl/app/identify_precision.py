@@ -1,0 +1,42 @@
+"""Which identified values are uncertain: those whose 95 % interval is wider than the
+precision identify is held to, or that the experiments did not determine.
+
+The precision is the one the validation (rtctl.app.identify_validation) scores identify by:
+±3 % on Fc, Fs and σ2, ±15 % on vs. A value known no better than that may well be within it,
+but nothing in the data says so, and an observer built from it can track worse than one with
+the exact model. The report names each such value and why, so that a user who sees the
+observer track poorly knows which parameter to measure again (a finer encoder, a slower ramp,
+more levels).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+from rtctl.offline.identify_fit import half_width
+
+PRECISION = {"fc": 0.03, "fs": 0.03, "vs": 0.15, "sigma2": 0.03}
+# the negative direction's, where it was written apart, as the positive's
+PRECISION |= {"fc_negative": 0.03, "fs_negative": 0.03}
+NOT_DETERMINED = "NOT DETERMINED"
+
+
+def uncertain(
+    values: Mapping[str, float],
+    intervals: Mapping[str, tuple[float, float]],
+    notes: Mapping[str, str],
+) -> dict[str, str]:
+    """Name → why, for each value of PRECISION's given whose note says it was not determined
+    or whose interval is wider than its precision."""
+    out = {}
+    for name, precision in PRECISION.items():
+        if name not in values:
+            continue
+        share = half_width(values[name], intervals.get(name, (math.nan, math.nan)))
+        shown = "unbounded" if math.isinf(share) else f"±{100 * share:.0f} %"
+        if NOT_DETERMINED in notes.get(name, ""):
+            out[name] = f"written not determined (its note says why); 95 % interval {shown}"
+        elif share > precision:
+            out[name] = f"95 % interval {shown}, wider than the ±{100 * precision:.0f} % held to"
+    return out

@@ -1,0 +1,38 @@
+"""Which identified values the report names uncertain: wider than the precision identify is
+held to, unbounded, or written not determined; the rest are not named."""
+
+import math
+
+import pytest
+
+from rtctl.app.identify_precision import PRECISION, uncertain
+from rtctl.offline.identify_fit import half_width
+
+
+def test_half_width_is_relative_and_unbounded_where_not_finite() -> None:
+    assert half_width(0.4, (0.388, 0.412)) == pytest.approx(0.03)
+    assert math.isinf(half_width(0.4, (math.nan, math.nan)))
+    assert math.isinf(half_width(0.01, (-math.inf, 0.02)))
+
+
+def test_values_wider_than_their_precision_or_not_determined_are_named() -> None:
+    values = {"fc": 0.3, "fs": 0.4, "vs": 0.01, "sigma2": 0.02}
+    intervals = {
+        "fc": (0.297, 0.303),  # ±1 %: known
+        "fs": (0.39, 0.41),  # ±2.5 %: known
+        "vs": (0.008, 0.012),  # ±20 %: beyond vs's 15 %
+        "sigma2": (math.nan, math.nan),  # no interval at all
+    }
+    notes = {"fs": "fitted to the staircase", "fc": "fitted to the staircase"}
+    named = uncertain(values, intervals, notes)
+    assert set(named) == {"vs", "sigma2"}
+    assert "±20 %" in named["vs"] and "unbounded" in named["sigma2"]
+    # an Fs written not determined is named whatever its interval
+    flagged = uncertain(values, intervals, {"fs": "NOT DETERMINED (the ramps disagree)"})
+    assert "fs" in flagged and "not determined" in flagged["fs"]
+    # a value just inside its precision is not named; just outside it is
+    edge = {"vs": 0.01}
+    inside = 0.01 * (1.0 - 0.99 * PRECISION["vs"]), 0.01 * (1.0 + 0.99 * PRECISION["vs"])
+    outside = 0.01 * (1.0 - 1.01 * PRECISION["vs"]), 0.01 * (1.0 + 1.01 * PRECISION["vs"])
+    assert uncertain(edge, {"vs": inside}, {}) == {}
+    assert set(uncertain(edge, {"vs": outside}, {})) == {"vs"}
