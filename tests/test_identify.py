@@ -98,6 +98,59 @@ def test_the_paper_s_shape_is_kept_where_a_free_one_fits_no_better() -> None:
     assert lo <= 2.0 <= hi
 
 
+def test_a_shape_kept_at_the_paper_s_widens_the_values_to_what_the_levels_allow(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Levels of δ 1.3 in noise 5e-3 (seed 2) that a free δ fits no significantly better:
+    δ is kept at 2, and Fs fitted with it misses the truth by more than its own interval;
+    refitted at the δ ends the levels do not reject, Fs's interval reaches the truth."""
+    truth = np.array([0.3, 0.42, 0.015, 0.025])
+    levels = _levels(truth, 1.3, 5e-3, 2)
+    profiled = fit.fit_static(levels, 0.0, shape=True)
+    monkeypatch.setattr(fit, "PLAUSIBLE_SHAPES", (2.0, 2.0))  # no δ end to refit at
+    held = fit.fit_static(levels, 0.0, shape=True)
+    assert held.exponent == profiled.exponent == 2.0
+    lo, hi = held.interval["fs"]
+    assert not lo <= truth[1] <= hi
+    lo, hi = profiled.interval["fs"]
+    assert lo <= truth[1] <= hi
+    for name in fit.NAMES:  # the profile only ever widens
+        assert profiled.interval[name][0] <= held.interval[name][0]
+        assert profiled.interval[name][1] >= held.interval[name][1]
+
+
+def test_the_shape_s_ends_are_its_interval_inside_the_plausible_exponents() -> None:
+    low, high = fit.PLAUSIBLE_SHAPES
+    assert fit.shape_ends(2.0, None) == (low, high)  # δ not fitted: every plausible one
+    assert fit.shape_ends(2.0, (-1e6, 1e6)) == (low, high)
+    assert fit.shape_ends(2.0, (-math.inf, math.nan)) == (low, high)
+    assert fit.shape_ends(2.0, (1.0, 3.0)) == (1.0, 3.0)
+    assert fit.shape_ends(2.0, (1.95, 2.06)) == ()  # too close to move anything
+    assert fit.shape_ends(1.0, (0.99, 3.0)) == (3.0,)
+
+
+def test_a_shape_profile_keeps_what_the_data_allow_and_tries_halfway() -> None:
+    tried: list[float] = []
+
+    def standing(shape: float) -> float | None:
+        tried.append(shape)
+        return shape if 1.0 <= shape <= 3.0 else None
+
+    assert fit.shape_profile(2.0, (0.5, 4.0), standing) == [1.0, pytest.approx(8.0**0.5)]
+    assert tried == [0.5, 1.0, 4.0, pytest.approx(8.0**0.5)]
+    assert fit.shape_profile(2.0, (0.5, 4.0), standing, halfway=False) == []
+    assert fit.shape_profile(2.0, (0.1, 3.0), standing) == [3.0]  # halfway (0.45) rejected
+
+
+def test_a_fit_held_elsewhere_stands_by_the_f_test() -> None:
+    assert fit.fits_as_well(1.0, 1.0, 10)
+    # F(1, 10) at 95 % is 4.96: the sum of squares may grow by 4.96 / 10 of the variance
+    assert fit.fits_as_well(math.sqrt(1.49), 1.0, 10)
+    assert not fit.fits_as_well(math.sqrt(1.51), 1.0, 10)
+    assert not fit.fits_as_well(math.nan, 1.0, 10)
+    assert not fit.fits_as_well(1.0, 1.0, 0)
+
+
 def test_fast_levels_alone_pin_fc_and_sigma2_once_fs_and_vs_are_held() -> None:
     """Only levels far above vs (a coarse encoder's staircase): Fs and vs from elsewhere
     (the breakaway path) held, Fc and σ2 come out exact with finite, tight intervals."""

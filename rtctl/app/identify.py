@@ -184,8 +184,23 @@ def _decided_static(
             # leaves the fit singular; with it held too, the fast levels pin Fc and σ2
             vs = decision.vs
             static = refit(decision.fs, vs)
+        held_vs = vs
+
+        def at_shape(exponent: float) -> fit.StaticFit:
+            try:
+                return fit.fit_static(held_levels, damping_per_gain, decision.fs, held_vs, exponent)
+            except ValueError:
+                return fit.fit_static(
+                    held_levels, damping_per_gain, decision.fs, decision.vs, exponent
+                )
+
         static = fit.widened(
-            static, refit, decision.interval["fs"], None if vs is None else decision.interval["vs"]
+            static,
+            refit,
+            decision.interval["fs"],
+            None if vs is None else decision.interval["vs"],
+            at_shape,
+            fit.shape_ends(shape, free.interval.get("stribeck_exponent")),
         )
         kept = {k: v for k, v in free.interval.items() if k == "stribeck_exponent"}
         static = dataclasses.replace(
@@ -312,6 +327,7 @@ def identify(
     softest = min([static.fc, *(w.fc for w in whole.values())])
     pre, ran = _presliding(config, softest, obs, folder, say, inertia, q)
     curves = directions.ramp_curves(static, whole, fc_of, split)
+    shapes = fit.shape_ends(static.exponent, static.interval.get("stribeck_exponent"))
     # where the staircase is the path preferred, its intervals widened by its own bias before
     # they are tested on the ramps: the rig as fitted (the contact as the sine found it)
     # simulated under the staircase in a worker process while the ramps are fitted here;
@@ -323,13 +339,13 @@ def identify(
         spawn = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=1, mp_context=spawn) as worker:
             simulated = worker.submit(bootstrap.simulated_levels, config, model, boot.rig)
-            ramps = breakaway_fits(config, model, obs.files, obs.breakaway, curves)
+            ramps = breakaway_fits(config, model, obs.files, obs.breakaway, curves, shapes)
             levels = simulated.result()
         static, whole, stair_bias = bootstrap.widen_staircase(
             static, whole, boot, levels, damping_per_gain
         )
     else:
-        ramps = breakaway_fits(config, model, obs.files, obs.breakaway, curves)
+        ramps = breakaway_fits(config, model, obs.files, obs.breakaway, curves, shapes)
     curve_of = directions.ramp_curves(static, whole, fc_of, split)  # widened intervals
     moved, slid = obs.breakaway, obs.slid_at
     paths = {

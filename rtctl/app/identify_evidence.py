@@ -26,10 +26,13 @@ def breakaway_fits(
     files: dict[str, Path],
     commands: dict[str, float],
     curve_of: dict[str, fit.StaticFit],
+    shapes: tuple[float, ...] = (),
 ) -> dict[str, BreakawayFit]:
     """Each ramp that moved, fitted by simulation with the contact being identified (Fc, σ2
     and δ held from its static curve, `curve_of`: identify_directions.ramp_curves). A GMS
-    contact has equal elements, as the fragment writes them (fractions are not identified)."""
+    contact has equal elements, as the fragment writes them (fractions are not identified).
+    Each fit is repeated at the Stribeck exponents `shapes` (identify_fit.shape_ends of the
+    staircase's δ), and its intervals span them."""
     q = 2.0 * math.pi / config.encoder.counts_per_rev
     plant = plant_parameters(config.plant)
     gms = _gms(config, model)
@@ -40,7 +43,14 @@ def breakaway_fits(
         curve = curve_of[name]
         try:
             fits[name] = fit_breakaway(
-                files[name], q, curve.fc, curve.sigma2, plant, gms, exponent=curve.exponent
+                files[name],
+                q,
+                curve.fc,
+                curve.sigma2,
+                plant,
+                gms,
+                exponent=curve.exponent,
+                shapes=shapes,
             )
         except ValueError:
             continue  # too few counts moved to fit: this ramp gives no trajectory

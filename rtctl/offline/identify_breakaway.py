@@ -32,7 +32,7 @@ from rtctl.core.plant_model import PlantParameters
 from rtctl.friction.models import GmsFriction
 from rtctl.offline import breakaway_ode as ode
 from rtctl.offline.identify_contact import lugre_damping
-from rtctl.offline.identify_fit import Z95, read_columns
+from rtctl.offline.identify_fit import Z95, read_columns, shape_profile
 
 DAMPING_RATIO = 0.25  # the bristles' damping ratio the written σ1 assumes (identify_contact)
 # LuGre contacts run from lightly damped to critically damped (the ratios a validation draws
@@ -44,6 +44,10 @@ PROFILE_DAMPING_RATIOS = (0.1, 1.0)
 # refits start from the fit and move little.
 MAX_EVALUATIONS = 200
 PROFILE_EVALUATIONS = 60
+# A refit at another Stribeck exponent moves further than one at another damping ratio and
+# rarely settles inside the profile refits' budget; what it reached by this many is a bound
+# on the best the edges allow at that δ, kept where the edges do not reject even that.
+SHAPE_EVALUATIONS = 30
 # Another path's values tested on a ramp (predict_breakaway) start where that path's fit
 # put them and move only inside its intervals: this many evaluations tell a prediction that
 # threads the edges from one that does not (an interval widened by a staircase's bias at a
@@ -64,6 +68,7 @@ MODEL_LOG_STIFFNESS = 0.05
 # The Jacobian's finite differences, relative: above the adaptive integrator's own error
 # (rtctl.offline.breakaway_ode), which at the default step of ~1e-8 is all they would see.
 DIFF_STEP = 1e-5
+CHI2_ONE_95 = 3.841459  # χ² of one degree of freedom at 95 %: a profile likelihood's bound
 
 
 @dataclass(frozen=True)
@@ -240,6 +245,7 @@ def fit_breakaway(
     travel_counts: int = 12,
     substeps: int = 2,
     exponent: float = 2.0,
+    shapes: tuple[float, ...] = (),
 ) -> BreakawayFit:
     """Fs, vs and the contact's stiffness from one breakaway ramp by simulation: the plant
     with a LuGre contact (Fc and σ2 held from the staircase, σ1 by the damping choice), or
@@ -285,6 +291,7 @@ def fit_breakaway(
         # free, each from where the held fit converged; the best is taken (at 65 536 counts
         # the ratio held at 0.25 on a truth's 0.33 put vs 64 % low), and the intervals cover
         # them all.
+        held_zeta = sim.zeta
         for zeta in PROFILE_DAMPING_RATIOS:
             sim.zeta = zeta
             again = least_squares(
@@ -309,9 +316,46 @@ def fit_breakaway(
         evaluations += int(free.nfev)
         for name, value in zip(("fs", "vs", "stiffness"), free.x, strict=False):
             values[name].append(value)
+        sim.zeta = held_zeta
         if free.cost < result.cost:
             result = free
             sd, rms = _edge_spread(free, trace)
+    if gms is None and converged:
+        # The curve's δ is the staircase's, as loose as its levels leave it: the fit is
+        # repeated at `shapes` (identify_fit.shape_ends), and the intervals cover those the
+        # edges do not reject (a refit whose edges miss significantly worse: a profile
+        # likelihood's bound at 95 %, the edges' scatter at least a cycle's quantisation).
+        # Not for GMS: its ramp is stepped by the plant's fixed scheme, ten times a LuGre
+        # ramp's cost, and the refits took one identification from 79 s to 461 s.
+        free_zeta = result.x.size > 4
+        best, edges = result, result.fun.size
+        scatter = max(2.0 * best.cost / max(1, edges - best.x.size), trace.period**2 / 12.0)
+
+        def standing(shape: float) -> Any:
+            nonlocal evaluations
+            sim.exponent = shape
+            at_shape = least_squares(
+                sim.residual,
+                best.x,
+                bounds=(
+                    [*lower, PROFILE_DAMPING_RATIOS[0]] if free_zeta else lower,
+                    [*upper, PROFILE_DAMPING_RATIOS[1]] if free_zeta else upper,
+                ),
+                x_scale=[*scale, 0.1] if free_zeta else scale,
+                max_nfev=SHAPE_EVALUATIONS,
+                diff_step=diff_step,
+            )
+            evaluations += int(at_shape.nfev)
+            worse = 2.0 * (float(at_shape.cost) - float(best.cost)) / scatter
+            return at_shape if worse <= CHI2_ONE_95 else None
+
+        # (no second try halfway, as the staircase's profile has: a ramp's refit costs tens
+        # of simulations, and the halfway tries cost the validation a third more wall time
+        # for one interval in 80 more covering its truth)
+        for at_shape in shape_profile(exponent, shapes, standing, halfway=False):
+            for name, value in zip(("fs", "vs", "stiffness"), at_shape.x, strict=False):
+                values[name].append(value)
+        sim.exponent = exponent
     fs, vs, log_stiffness = result.x[:3]
     interval = {}
     for k, name in enumerate(("fs", "vs", "stiffness")):

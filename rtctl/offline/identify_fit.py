@@ -20,7 +20,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -214,6 +214,59 @@ SHAPE_GAIN = 0.25
 # 2-4× as far as by its own curve, as a paper's contact can be by the loop's misfits, but the
 # paper's contact's free δ lies within 5 % of 2.
 SHAPE_FAR = 0.25
+# The Stribeck exponents real contacts show run from about 0.5 to a few. A coarse encoder's
+# staircase holds few levels near vs and leaves δ loose (its interval spanning thousands),
+# and a value fitted with δ held is only as sure as δ: it is refitted at δ's interval ends
+# inside this range, and its interval spans those refits (a curve of δ 1.1 fitted as the
+# paper's 2 put Fs 8 % low inside an interval of ±0.7 %).
+PLAUSIBLE_SHAPES = (0.5, 4.0)
+SHAPE_MATTERS = 0.05  # a δ end within this share of the held δ moves nothing worth a refit
+PROFILE_LEVEL = 0.95  # a refit at another δ stands where the data do not reject it at this
+
+Refit = TypeVar("Refit")
+
+
+def shape_profile(
+    exponent: float,
+    ends: tuple[float, ...],
+    standing: Callable[[float], Refit | None],
+    halfway: bool = True,
+) -> list[Refit]:
+    """The refits at δ's ends (shape_ends) the data do not reject: `standing` refits at a δ
+    and returns None where the fit there is significantly worse (a profile likelihood's 95 %
+    bound is inside). Where an end is rejected, with `halfway` the δ halfway to `exponent`
+    (geometrically) is tried instead, so an interval reaches at least that far where the
+    data allow it."""
+    kept = []
+    for end in ends:
+        for shape in (end, math.sqrt(end * exponent)) if halfway else (end,):
+            refit = standing(shape)
+            if refit is not None:
+                kept.append(refit)
+                break
+    return kept
+
+
+def fits_as_well(rms_at: float, rms: float, dof: int) -> bool:
+    """Whether a fit with one value held elsewhere (residual sd `rms_at`) fits the data as
+    well as the best (`rms`, on `dof` degrees of freedom) within an F-test at PROFILE_LEVEL."""
+    if not (math.isfinite(rms_at) and math.isfinite(rms)) or dof < 1:
+        return False
+    from scipy.stats import f as f_distribution
+
+    bound = 1.0 + float(f_distribution.ppf(PROFILE_LEVEL, 1, dof)) / dof
+    return rms_at**2 <= rms**2 * bound
+
+
+def shape_ends(exponent: float, interval: tuple[float, float] | None) -> tuple[float, ...]:
+    """The Stribeck exponents a value fitted at `exponent` must also hold: the ends of δ's
+    95 % interval (None where the levels were too few to fit δ: every plausible one), clipped
+    to PLAUSIBLE_SHAPES, those that differ from `exponent` by SHAPE_MATTERS or more."""
+    lo, hi = interval if interval is not None else (-math.inf, math.inf)
+    low = max(lo, PLAUSIBLE_SHAPES[0]) if math.isfinite(lo) else PLAUSIBLE_SHAPES[0]
+    high = min(hi, PLAUSIBLE_SHAPES[1]) if math.isfinite(hi) else PLAUSIBLE_SHAPES[1]
+    ends = (min(low, exponent), max(high, exponent))
+    return tuple(e for e in ends if abs(e / exponent - 1.0) >= SHAPE_MATTERS)
 
 
 def _fit_shape(
@@ -414,8 +467,26 @@ def fit_static(
         q, _, _ = _fit(v[~left_out], f[~left_out], fs, vs, exponent)
         predicted = static_curve(q, v[left_out], exponent)
         holdout = float(np.sqrt(np.mean((predicted - f[left_out]) ** 2)))
+    spans = {
+        name: [float(p[i] - Z95 * sd[i]), float(p[i] + Z95 * sd[i])] for i, name in enumerate(NAMES)
+    }
+    if shape and fs is None and vs is None:
+
+        def standing(end: float) -> np.ndarray | None:
+            try:
+                at_end, _, rms_at = _fit(v, f, None, None, end)
+            except ValueError:
+                return None
+            return at_end if fits_as_well(rms_at, rms, v.size - len(NAMES)) else None
+
+        ends = shape_ends(exponent, shape_interval.get("stribeck_exponent"))
+        for at_end in shape_profile(exponent, ends, standing):
+            for i, name in enumerate(NAMES):
+                spans[name] += [float(at_end[i])] if math.isfinite(at_end[i]) else []
+    # an interval the fit could not bound (a singular Jacobian) stays unbounded
     interval = {
-        name: (float(p[i] - Z95 * sd[i]), float(p[i] + Z95 * sd[i])) for i, name in enumerate(NAMES)
+        name: (min(span), max(span)) if all(map(math.isfinite, span[:2])) else (span[0], span[1])
+        for name, span in spans.items()
     }
     interval.update(shape_interval)
     return StaticFit(
@@ -437,20 +508,39 @@ def widened(
     refit: Callable[[float, float | None], StaticFit],
     fs_interval: tuple[float, float],
     vs_interval: tuple[float, float] | None,
+    at_shape: Callable[[float], StaticFit] | None = None,
+    shapes: tuple[float, ...] = (),
 ) -> StaticFit:
     """Fc and σ2 fitted with Fs (and vs) held are only as sure as what was held: `refit` at
-    the held values' interval ends (vs None where it was free), and Fc's and σ2's intervals
+    the held values' interval ends (vs None where it was free), and `at_shape` (the fit as it
+    is, δ held at another value) at each of `shapes` (shape_ends), and Fc's and σ2's intervals
     made to span every refit's values. (Values, not the refits' own intervals: at an end far
     off, a held value the levels contradict, a refit's Jacobian can be near singular.)"""
     spans = {n: [*fitted.interval[n]] for n in ("fc", "sigma2")}
+    refits = []
     for fs_end in fs_interval:
         for vs_end in (None,) if vs_interval is None else vs_interval:
             if not math.isfinite(fs_end) or (vs_end is not None and not math.isfinite(vs_end)):
                 continue
             with contextlib.suppress(ValueError):
-                end = refit(fs_end, vs_end)
-                for n, span in spans.items():
-                    value = float(getattr(end, n))
-                    span += [value] if math.isfinite(value) else []
+                refits.append(refit(fs_end, vs_end))
+    if at_shape is not None:
+        # the values the fit left free (a held one's interval is a point)
+        free = sum(1 for lo, hi in (fitted.interval[n] for n in NAMES) if hi > lo)
+
+        def standing(shape: float) -> StaticFit | None:
+            try:
+                refit_at = at_shape(shape)
+            except ValueError:
+                return None
+            return (
+                refit_at if fits_as_well(refit_at.rms, fitted.rms, fitted.levels - free) else None
+            )
+
+        refits += shape_profile(fitted.exponent, shapes, standing)
+    for end in refits:
+        for n, span in spans.items():
+            value = float(getattr(end, n))
+            span += [value] if math.isfinite(value) else []
     hulled = {n: (min(span), max(span)) for n, span in spans.items()}
     return dataclasses.replace(fitted, interval={**fitted.interval, **hulled})
