@@ -75,3 +75,15 @@ def test_it_agrees_with_the_plant_s_fixed_step_scheme_run_fine_through_a_breakaw
         ours = int(np.argmax(x >= level))
         theirs = int(np.argmax(np.asarray(fine) >= level))
         assert abs(ours - theirs) <= 2, level
+
+
+def test_a_stiffness_interval_past_a_float_s_range_is_unbounded_without_a_warning() -> None:
+    import warnings
+
+    from rtctl.offline.identify_breakaway import _exp10
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert _exp10(3.0) == pytest.approx(1000.0)
+        assert _exp10(400.0) == math.inf
+        assert _exp10(-400.0) == 0.0

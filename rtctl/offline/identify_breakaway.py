@@ -364,7 +364,7 @@ def fit_breakaway(
         hi = max(max(values[name]) + Z95 * sd[k], result.x[k] + floor)
         if not converged:  # not settled: the whole range searched, not a tight lie
             lo, hi = lower[k], upper[k]
-        interval[name] = (float(lo), float(hi)) if name != "stiffness" else (10.0**lo, 10.0**hi)
+        interval[name] = (float(lo), float(hi)) if name != "stiffness" else (_exp10(lo), _exp10(hi))
     return BreakawayFit(
         float(fs),
         float(vs),
@@ -375,6 +375,12 @@ def fit_breakaway(
         converged,
         evaluations,
     )
+
+
+def _exp10(log_value: float) -> float:
+    """10 to the power, infinite past a float's range (an unbounded interval's end: the
+    Jacobian of a fit the edges barely see), without numpy's overflow warning."""
+    return math.inf if log_value > 300.0 else float(10.0**log_value)
 
 
 def _edge_spread(result: Any, trace: BreakawayTrace) -> tuple[np.ndarray, float]:
