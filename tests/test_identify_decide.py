@@ -14,6 +14,7 @@ from rtctl.offline.identify_decide import (
     PathEvidence,
     benefit,
     decide,
+    hull,
     overshoot,
 )
 
@@ -159,6 +160,32 @@ def test_a_path_whose_fit_did_not_settle_is_written_not_determined() -> None:
     assert (d.path, d.determined) == ("breakaway", False)
     assert d.interval["fs"] == (0.28, 2.8)  # the range searched, not a tight interval
     assert any("did not converge" in line for line in d.findings)
+
+
+def test_an_interval_no_fit_could_bound_is_written_unbounded_not_as_a_point() -> None:
+    """A breakaway fit whose Jacobian could not bound Fs or vs (a GMS ramp at 1 024 counts):
+    the decision's intervals are unbounded, never the point [Fs, Fs] the value alone gives."""
+    loose = PathEvidence(
+        "breakaway",
+        0.49,
+        0.065,
+        0.41,
+        {"fs": (-math.inf, math.inf), "vs": (math.nan, math.nan)},
+        None,
+        None,
+    )
+    d = decide(BREAKAWAY, {"breakaway": loose})
+    assert d.determined
+    assert d.interval["fs"] == (-math.inf, math.inf)
+    assert d.interval["vs"] == (-math.inf, math.inf)
+
+
+def test_a_hull_holds_every_interval_and_reads_a_non_finite_end_as_unbounded() -> None:
+    assert hull((1.0, 2.0), (0.5, 1.5), (3.0, 3.0)) == (0.5, 3.0)
+    assert hull((1.0, 2.0), (math.nan, 1.5)) == (-math.inf, 2.0)
+    assert hull((1.0, 2.0), (1.5, math.inf)) == (1.0, math.inf)
+    lo, hi = hull()
+    assert math.isnan(lo) and math.isnan(hi)
 
 
 def test_fs_the_ramps_first_motion_contradicts_is_rejected_and_the_written_one_bounded() -> None:

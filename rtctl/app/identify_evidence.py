@@ -17,7 +17,7 @@ from rtctl.core.plant_model import PlantParameters, plant_parameters
 from rtctl.offline import identify_fit as fit
 from rtctl.offline.identify_breakaway import BreakawayFit, fit_breakaway, predict_breakaway
 from rtctl.offline.identify_contact import moving_travel
-from rtctl.offline.identify_decide import PathEvidence, benefit, overshoot, resolved
+from rtctl.offline.identify_decide import PathEvidence, benefit, hull, overshoot, resolved
 
 
 def breakaway_fits(
@@ -139,13 +139,7 @@ def breakaway_evidence(
     q = 2.0 * math.pi / config.encoder.counts_per_rev
     fs = float(np.mean([r.fs for r in ramps.values()]))
     vs = float(np.mean([r.vs for r in ramps.values()]))
-    interval = {
-        name: (
-            min(r.interval[name][0] for r in ramps.values()),
-            max(r.interval[name][1] for r in ramps.values()),
-        )
-        for name in ("fs", "vs")
-    }
+    interval = {name: hull(*(r.interval[name] for r in ramps.values())) for name in ("fs", "vs")}
     if curve_of is None:
         groups = [(sliding, static, fs, vs, interval)]
     else:

@@ -184,11 +184,16 @@ def _ramp_bounds(path: PathEvidence) -> tuple[float, float]:
     return floor, SLID_HIGH * path.slid_at
 
 
-def _hull(*intervals: tuple[float, float]) -> tuple[float, float]:
-    finite = [iv for iv in intervals if all(math.isfinite(x) for x in iv)]
-    if not finite:
+def hull(*intervals: tuple[float, float]) -> tuple[float, float]:
+    """The smallest interval holding every one given. An end that is not finite is
+    unbounded (a fit's Jacobian that could not bound a value, NaN where it was singular):
+    leaving that interval out wrote a ramp's Fs of interval (−∞, ∞) as the point [Fs, Fs],
+    14 % off the truth."""
+    if not intervals:
         return (math.nan, math.nan)
-    return (min(lo for lo, _ in finite), max(hi for _, hi in finite))
+    lows = [-math.inf if math.isnan(lo) else lo for lo, _ in intervals]
+    highs = [math.inf if math.isnan(hi) else hi for _, hi in intervals]
+    return (min(lows), max(highs))
 
 
 def decide(preferred: PathChoice, paths: dict[str, PathEvidence]) -> Decision:
@@ -258,7 +263,7 @@ def decide(preferred: PathChoice, paths: dict[str, PathEvidence]) -> Decision:
             )
     spanned = standing.values() if determined else paths.values()
     interval = {
-        name: _hull(
+        name: hull(
             *(p.interval[name] for p in spanned),
             *((getattr(p, name), getattr(p, name)) for p in spanned),
         )
@@ -269,7 +274,7 @@ def decide(preferred: PathChoice, paths: dict[str, PathEvidence]) -> Decision:
         # path found is still inside their bounds: at 1 024 counts both paths missed Fs
         # on half the truths flagged, by up to 47 %)
         bounds = [fs, *(b for b in (floor, ceiling) if math.isfinite(b))]
-        interval["fs"] = _hull(interval["fs"], (min(bounds), max(bounds)))
+        interval["fs"] = hull(interval["fs"], (min(bounds), max(bounds)))
     vs_path = "" if vs_from is chosen else vs_from.name
     return Decision(chosen.name, fs, vs_from.vs, interval, determined, tuple(findings), vs_path)
 
