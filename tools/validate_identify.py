@@ -81,16 +81,11 @@ def render_table(data: dict[str, Any]) -> str:
         )
         lines.append(
             f"| {r['sensing']} | {r['model']} | {r['truths']} | {within} | {100 * coverage:.0f} % "
-            f"| {misses} | {100 * r['tracking_within']:.0f} %{_named(r)} | {r['not_determined']} "
+            f"| {misses} | {100 * r['tracking_within']:.0f} % "
+            f"({100 * r['tracking_within_or_named']:.0f} %) | {r['not_determined']} "
             f"| {r['failed']} |"
         )
     return "\n".join(lines)
-
-
-def _named(row: dict[str, Any]) -> str:
-    """The share within or named uncertain, in brackets (figures from before it: none)."""
-    named = row.get("tracking_within_or_named")
-    return "" if named is None else f" ({100 * named:.0f} %)"
 
 
 def main() -> None:

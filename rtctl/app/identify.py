@@ -12,6 +12,7 @@ run's safe stop: the MCAP keeps its data, and identification stops naming the ex
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import multiprocessing
 import time
@@ -164,12 +165,12 @@ def _decided_static(
         held_levels = [lv for lv in obs.levels if resolved_level(lv, q)]
         shape, free = static.exponent, static
 
-        def refit(fs: float, vs: float | None) -> fit.StaticFit:
+        def refit(fs: float, vs: float | None, exponent: float = shape) -> fit.StaticFit:
             try:
-                return fit.fit_static(held_levels, damping_per_gain, fs, vs, shape)
+                return fit.fit_static(held_levels, damping_per_gain, fs, vs, exponent)
             except ValueError:  # under five levels resolved: Fc and σ2 alone, vs held too
                 held_vs = decision.vs if vs is None else vs
-                return fit.fit_static(held_levels, damping_per_gain, fs, held_vs, shape)
+                return fit.fit_static(held_levels, damping_per_gain, fs, held_vs, exponent)
 
         vs: float | None = None
         try:
@@ -184,22 +185,12 @@ def _decided_static(
             # leaves the fit singular; with it held too, the fast levels pin Fc and σ2
             vs = decision.vs
             static = refit(decision.fs, vs)
-        held_vs = vs
-
-        def at_shape(exponent: float) -> fit.StaticFit:
-            try:
-                return fit.fit_static(held_levels, damping_per_gain, decision.fs, held_vs, exponent)
-            except ValueError:
-                return fit.fit_static(
-                    held_levels, damping_per_gain, decision.fs, decision.vs, exponent
-                )
-
         static = fit.widened(
             static,
             refit,
             decision.interval["fs"],
             None if vs is None else decision.interval["vs"],
-            at_shape,
+            functools.partial(refit, decision.fs, vs),  # the fit as it is, δ held elsewhere
             fit.shape_ends(shape, free.interval.get("stribeck_exponent")),
         )
         kept = {k: v for k, v in free.interval.items() if k == "stribeck_exponent"}

@@ -290,11 +290,7 @@ def format_summary(rows: list[dict[str, Any]]) -> str:
         lines.append(
             f"  observer tracking, identified / exact: median {r['tracking_median']:.2f}×, "
             f"p90 {r['tracking_p90']:.2f}×, within {TRACKING_TARGET[r['model']]:g}× in "
-            f"{100 * r['tracking_within']:.0f} %"
-            + (
-                f"; within or an uncertain value named in {100 * named:.0f} %"
-                if (named := r.get("tracking_within_or_named")) is not None
-                else ""
-            )
+            f"{100 * r['tracking_within']:.0f} %; within or an uncertain value named in "
+            f"{100 * r['tracking_within_or_named']:.0f} %"
         )
     return "\n".join(lines)

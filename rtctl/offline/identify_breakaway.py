@@ -262,6 +262,12 @@ def fit_breakaway(
     stiff = 3.0 if gms is None else 1.5  # log10: LuGre's σ0 ~1000, a GMS element's k ~30
     lower, upper = [fc, 1e-4, stiff - 2.0, -0.5], [fastest, 1.0, stiff + 3.0, 0.5]
     scale = [0.05, 0.005, 0.3, 0.2]
+    # ... and with the bristles' damping ratio free too (LuGre's profile)
+    lower_zeta, upper_zeta = (
+        [*lower, PROFILE_DAMPING_RATIOS[0]],
+        [*upper, PROFILE_DAMPING_RATIOS[1]],
+    )
+    scale_zeta = [*scale, 0.1]
     evaluations = 0
     result = None
     # the GMS contact is stepped by the plant's fixed scheme: smooth to the default difference
@@ -308,8 +314,8 @@ def fit_breakaway(
         free = least_squares(
             sim.residual,
             np.append(result.x, DAMPING_RATIO),
-            bounds=([*lower, PROFILE_DAMPING_RATIOS[0]], [*upper, PROFILE_DAMPING_RATIOS[1]]),
-            x_scale=[*scale, 0.1],
+            bounds=(lower_zeta, upper_zeta),
+            x_scale=scale_zeta,
             max_nfev=PROFILE_EVALUATIONS,
             diff_step=DIFF_STEP,
         )
@@ -337,11 +343,8 @@ def fit_breakaway(
             at_shape = least_squares(
                 sim.residual,
                 best.x,
-                bounds=(
-                    [*lower, PROFILE_DAMPING_RATIOS[0]] if free_zeta else lower,
-                    [*upper, PROFILE_DAMPING_RATIOS[1]] if free_zeta else upper,
-                ),
-                x_scale=[*scale, 0.1] if free_zeta else scale,
+                bounds=(lower_zeta, upper_zeta) if free_zeta else (lower, upper),
+                x_scale=scale_zeta if free_zeta else scale,
                 max_nfev=SHAPE_EVALUATIONS,
                 diff_step=diff_step,
             )

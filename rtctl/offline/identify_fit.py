@@ -24,6 +24,7 @@ from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 from scipy.optimize import least_squares
+from scipy.stats import f as f_distribution
 
 from rtctl.telemetry import topics
 from rtctl.telemetry.mcap_columns import json_objects, numeric_columns, read_topic_bytes
@@ -252,8 +253,6 @@ def fits_as_well(rms_at: float, rms: float, dof: int) -> bool:
     well as the best (`rms`, on `dof` degrees of freedom) within an F-test at PROFILE_LEVEL."""
     if not (math.isfinite(rms_at) and math.isfinite(rms)) or dof < 1:
         return False
-    from scipy.stats import f as f_distribution
-
     bound = 1.0 + float(f_distribution.ppf(PROFILE_LEVEL, 1, dof)) / dof
     return rms_at**2 <= rms**2 * bound
 
@@ -276,8 +275,6 @@ def _fit_shape(
     cost is not convex in δ: from 2 alone a fit can stop on a shoulder), the best kept: the
     parameters, their standard deviations, the residual rms, and the F-test's p-value for
     δ = 2 against this fit (small: the paper's shape does not fit the levels)."""
-    from scipy.stats import f as f_distribution
-
     big = float(np.max(np.abs(f)))
     fastest = float(np.max(np.abs(v)))
     lower = np.array([0.0, 0.0, 1e-6, 0.0, SHAPE_BOUNDS[0]])
