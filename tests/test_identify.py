@@ -513,3 +513,54 @@ def test_a_direction_s_loose_fs_takes_its_ramp_s_where_pinned_else_the_pooled_fl
     pooled = directions._pinned_or_not(loose, unsure, "breakaway-", 0.43)
     assert pooled.fs == 0.43 and pooled.interval["fs"] == (0.29, 780.0)
     assert pooled.how["fs"].startswith("NOT DETERMINED") and pooled.fc == 0.29
+
+
+def test_a_gms_fit_stuck_below_fs_starts_again_from_the_edges_commands(tmp_path: Path) -> None:
+    """4 096 counts, a GMS contact whose first count is presliding (its edge swings seconds
+    for a tenth of a count of where the load started): from Fs just above Fc alone the fit
+    settled on this ramp with the edges missed by 0.37 s (rms) and vs 13x off; started again
+    from the commands at the first edges and the ramp's peak, it threads them, Fs within 2 %
+    and vs inside its interval."""
+    from rtctl.core.plant_model import plant_parameters
+    from rtctl.offline.identify_breakaway import STUCK_CYCLES, fit_breakaway
+
+    truth = {"fs": 0.5, "fc": 0.26, "vs": 0.012, "sigma2": 0.02}
+    sets = [f"sim.friction.{k}={v}" for k, v in truth.items()]
+    sets += ["sim.friction.kind=gms", "sim.friction.gms.stiffness=50"]
+    sets += ["sim.friction.gms.attraction=0.015", "encoder.counts_per_rev=4096"]
+    config = load_config(None, sets)
+    ramp = plan(config)[1]
+    assert ramp.name == "breakaway+"
+    path = tmp_path / "ramp.mcap"
+    execute(ramp.config, path)
+    q = 2.0 * math.pi / 4096
+    _, peak = contact.ramp_motion(path, q, 1, 0.001)
+    plant = plant_parameters(config.plant)
+    gms = config.observer.model.gms  # the config's elements: not the truth's attraction
+    args = (path, q, truth["fc"], truth["sigma2"], plant, gms)
+    found = fit_breakaway(*args, peak=peak)
+    assert found.converged and found.rms < STUCK_CYCLES * config.period_s
+    assert found.fs == pytest.approx(truth["fs"], rel=0.02)
+    lo, hi = found.interval["vs"]
+    assert lo <= truth["vs"] <= hi
+
+
+def test_a_shape_the_levels_could_not_fit_is_written_with_every_plausible_one() -> None:
+    """Five levels slid: too few to fit δ free. δ is held at the paper's 2 and its interval
+    written is every plausible exponent, not the point [2, 2] (a truth's δ 3.4 then lay
+    outside an interval of no width); a free fit's interval is kept as it is."""
+    from rtctl.app.identify import with_shape_interval
+
+    truth = np.array([0.3, 0.42, 0.016, 0.025])
+
+    def level(v: float) -> fit.Level:
+        return fit.Level(v, v, float(fit.static_curve(truth, np.array([v]), 3.4)[0]), 100, 5.0)
+
+    few = fit.fit_static([level(v) for v in (0.004, 0.01, 0.03, 0.1, 0.5)], 0.0, shape=True)
+    assert "stribeck_exponent" not in few.interval and few.exponent == 2.0
+    written = with_shape_interval(few)
+    assert written.interval["stribeck_exponent"] == fit.PLAUSIBLE_SHAPES
+    assert {k: v for k, v in written.interval.items() if k != "stribeck_exponent"} == few.interval
+    many = fit.fit_static([level(v) for v in np.geomspace(0.002, 1.0, 12)], 0.0, shape=True)
+    assert "stribeck_exponent" in many.interval
+    assert with_shape_interval(many).interval == many.interval

@@ -43,6 +43,7 @@ from rtctl.offline.identify_decide import Decision, choose_static_path, decide
 from rtctl.offline.identify_decide import resolved as resolved_level
 
 MODELS = ("stribeck", "lugre", "gms")
+SHAPE = "stribeck_exponent"
 NO_INTERVAL = (math.nan, math.nan)
 
 
@@ -191,9 +192,9 @@ def _decided_static(
             decision.interval["fs"],
             None if vs is None else decision.interval["vs"],
             functools.partial(refit, decision.fs, vs),  # the fit as it is, δ held elsewhere
-            fit.shape_ends(shape, free.interval.get("stribeck_exponent")),
+            fit.shape_ends(shape, free.interval.get(SHAPE)),
         )
-        kept = {k: v for k, v in free.interval.items() if k == "stribeck_exponent"}
+        kept = {k: v for k, v in free.interval.items() if k == SHAPE}
         static = dataclasses.replace(
             static, vs=decision.vs, shape=free.shape, interval={**static.interval, **kept}
         )
@@ -318,7 +319,7 @@ def identify(
     softest = min([static.fc, *(w.fc for w in whole.values())])
     pre, ran = _presliding(config, softest, obs, folder, say, inertia, q)
     curves = directions.ramp_curves(static, whole, fc_of, split)
-    shapes = fit.shape_ends(static.exponent, static.interval.get("stribeck_exponent"))
+    shapes = fit.shape_ends(static.exponent, static.interval.get(SHAPE))
     # where the staircase is the path preferred, its intervals widened by its own bias before
     # they are tested on the ramps: the rig as fitted (the contact as the sine found it)
     # simulated under the staircase in a worker process while the ramps are fitted here;
@@ -330,13 +331,15 @@ def identify(
         spawn = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=1, mp_context=spawn) as worker:
             simulated = worker.submit(bootstrap.simulated_levels, config, model, boot.rig)
-            ramps = breakaway_fits(config, model, obs.files, obs.breakaway, curves, shapes)
+            ramps = breakaway_fits(
+                config, model, obs.files, obs.breakaway, curves, shapes, obs.slid_at
+            )
             levels = simulated.result()
         static, whole, stair_bias = bootstrap.widen_staircase(
             static, whole, boot, levels, damping_per_gain
         )
     else:
-        ramps = breakaway_fits(config, model, obs.files, obs.breakaway, curves, shapes)
+        ramps = breakaway_fits(config, model, obs.files, obs.breakaway, curves, shapes, obs.slid_at)
     curve_of = directions.ramp_curves(static, whole, fc_of, split)  # widened intervals
     moved, slid = obs.breakaway, obs.slid_at
     paths = {
@@ -380,6 +383,7 @@ def identify(
                 notes[name] += f"; interval widened by the staircase's bias at its fit, {bias:+.3g}"
     _stiffness_from_ramps(model, pre, ramps, inertia, written, notes)
     static = _write_directions(static, found, differ, written, notes)
+    static = with_shape_interval(static)
     return Identified(
         model,
         static,
@@ -398,6 +402,15 @@ def identify(
         differ,
         _uncertain(static, found, differ, notes),
     )
+
+
+def with_shape_interval(static: fit.StaticFit) -> fit.StaticFit:
+    """The static curve with δ's interval: the free fit's, or where too few levels slid to
+    fit δ free, every plausible one (identify_fit.PLAUSIBLE_SHAPES), not the point δ was
+    held at: the levels did not determine it."""
+    if SHAPE in static.interval:
+        return static
+    return dataclasses.replace(static, interval={**static.interval, SHAPE: fit.PLAUSIBLE_SHAPES})
 
 
 def _uncertain(
@@ -428,10 +441,17 @@ def _written(
     written.update(
         {"fc": static.fc, "fs": max(static.fs, static.fc), "vs": static.vs, "sigma2": static.sigma2}
     )
-    written["stribeck_exponent"] = static.exponent
+    written[SHAPE] = static.exponent
     notes = {k: "fitted to the staircase" for k in ("fc", "fs", "vs", "sigma2")}
-    lo, hi = static.interval.get("stribeck_exponent", (math.nan, math.nan))
-    notes["stribeck_exponent"] = f"{static.shape}; a free δ's 95 % [{lo:.3g}, {hi:.3g}]"
+    if SHAPE in static.interval:
+        lo, hi = static.interval[SHAPE]
+        notes[SHAPE] = f"{static.shape}; a free δ's 95 % [{lo:.3g}, {hi:.3g}]"
+    else:
+        lo, hi = fit.PLAUSIBLE_SHAPES
+        notes[SHAPE] = (
+            f"{static.shape}; not determined: too few levels slid to fit δ free, so any "
+            f"plausible one [{lo:g}, {hi:g}] (the interval written)"
+        )
     why = contact.choose_stiffness(pre)[1]
     written.update(_contact(model, pre, config, inertia))
     if model == "lugre":

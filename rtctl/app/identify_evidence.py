@@ -27,12 +27,14 @@ def breakaway_fits(
     commands: dict[str, float],
     curve_of: dict[str, fit.StaticFit],
     shapes: tuple[float, ...] = (),
+    peaks: dict[str, float] | None = None,
 ) -> dict[str, BreakawayFit]:
     """Each ramp that moved, fitted by simulation with the contact being identified (Fc, σ2
     and δ held from its static curve, `curve_of`: identify_directions.ramp_curves). A GMS
     contact has equal elements, as the fragment writes them (fractions are not identified).
     Each fit is repeated at the Stribeck exponents `shapes` (identify_fit.shape_ends of the
-    staircase's δ), and its intervals span them."""
+    staircase's δ), and its intervals span them. `peaks`, each ramp's largest command, is
+    where a fit stuck from the usual starts starts again."""
     q = 2.0 * math.pi / config.encoder.counts_per_rev
     plant = plant_parameters(config.plant)
     gms = _gms(config, model)
@@ -51,6 +53,7 @@ def breakaway_fits(
                 gms,
                 exponent=curve.exponent,
                 shapes=shapes,
+                peak=None if peaks is None else abs(peaks[name]),
             )
         except ValueError:
             continue  # too few counts moved to fit: this ramp gives no trajectory

@@ -65,6 +65,10 @@ VS_STARTS = (0.01, 0.003, 0.03)
 # ±0.05, 12 %).
 MODEL_SHARE = {"fs": 0.002, "vs": 0.10}
 MODEL_LOG_STIFFNESS = 0.05
+# A GMS contact's attraction is not identified (the fit keeps the config's, 0.025, where a
+# rig's may be anywhere in 0.01-0.05): GMS fits that thread the edges at 4 096 counts land
+# 11-17 % off in vs and up to 0.6 % in Fs (15 truths of a development draw).
+GMS_MODEL_SHARE = {"fs": 0.01, "vs": 0.20}
 # The Jacobian's finite differences, relative: above the adaptive integrator's own error
 # (rtctl.offline.breakaway_ode), which at the default step of ~1e-8 is all they would see.
 DIFF_STEP = 1e-5
@@ -246,12 +250,15 @@ def fit_breakaway(
     substeps: int = 2,
     exponent: float = 2.0,
     shapes: tuple[float, ...] = (),
+    peak: float | None = None,
 ) -> BreakawayFit:
     """Fs, vs and the contact's stiffness from one breakaway ramp by simulation: the plant
     with a LuGre contact (Fc and σ2 held from the staircase, σ1 by the damping choice), or
     with `gms` a GMS contact of those elements (their damping, attraction and fractions
     kept, their stiffness fitted), driven by the recorded command, from `start_share`·Fc
-    until the load has moved `travel_counts`.
+    until the load has moved `travel_counts`. `peak`, the ramp's largest command (where the
+    load slid: identify_contact.ramp_motion), is where a fit stuck from the usual starts
+    starts again.
 
     (The method: this module's docstring.)"""
     sim = BreakawaySimulator.of_ramp(
@@ -272,10 +279,10 @@ def fit_breakaway(
     result = None
     # the GMS contact is stepped by the plant's fixed scheme: smooth to the default difference
     diff_step = DIFF_STEP if gms is None else None
-    for vs_start in VS_STARTS if gms is None else VS_STARTS[:1]:
+    for fs_start, vs_start in _starts(fc, gms is None, trace, peak, fastest):
         tried = least_squares(
             sim.residual,
-            np.array([1.2 * fc, vs_start, stiff, 0.0]),
+            np.array([fs_start, vs_start, stiff, 0.0]),
             bounds=(lower, upper),
             x_scale=scale,
             max_nfev=MAX_EVALUATIONS,
@@ -362,7 +369,8 @@ def fit_breakaway(
     fs, vs, log_stiffness = result.x[:3]
     interval = {}
     for k, name in enumerate(("fs", "vs", "stiffness")):
-        floor = MODEL_LOG_STIFFNESS if name == "stiffness" else MODEL_SHARE[name] * result.x[k]
+        shares = MODEL_SHARE if gms is None else GMS_MODEL_SHARE
+        floor = MODEL_LOG_STIFFNESS if name == "stiffness" else shares[name] * result.x[k]
         lo = min(min(values[name]) - Z95 * sd[k], result.x[k] - floor)
         hi = max(max(values[name]) + Z95 * sd[k], result.x[k] + floor)
         if not converged:  # not settled: the whole range searched, not a tight lie
@@ -378,6 +386,24 @@ def fit_breakaway(
         converged,
         evaluations,
     )
+
+
+def _starts(
+    fc: float, lugre: bool, trace: BreakawayTrace, peak: float | None, fastest: float
+) -> list[tuple[float, float]]:
+    """Where the fit starts (Fs, vs), in order, until one threads the edges: Fs just above
+    Fc and each of VS_STARTS (GMS: the first; a GMS ramp costs ten LuGre ones), then Fs at
+    the command of the first and of the second edge (a contact whose presliding spans a
+    count slides at about the second's), then at the ramp's peak command. The first edge
+    may be presliding, whose timing swings seconds for a tenth of a count of where the load
+    started, and a fit from Fs far below the truth's can settle there with vs 5x off and
+    edges missed by half a second (GMS at 4 096 counts)."""
+    starts = [(1.2 * fc, vs) for vs in (VS_STARTS if lugre else VS_STARTS[:1])]
+    commands = [float(trace.u[int(k)]) for k in trace.edge_times[:2]]
+    if peak is not None and math.isfinite(peak):
+        commands.append(peak)
+    starts += [(min(max(u, fc), fastest), VS_STARTS[0]) for u in commands]
+    return starts
 
 
 def _exp10(log_value: float) -> float:
