@@ -564,3 +564,20 @@ def test_a_shape_the_levels_could_not_fit_is_written_with_every_plausible_one() 
     many = fit.fit_static([level(v) for v in np.geomspace(0.002, 1.0, 12)], 0.0, shape=True)
     assert "stribeck_exponent" in many.interval
     assert with_shape_interval(many).interval == many.interval
+
+
+def test_parameter_sds_are_the_covariance_s_and_unbounded_where_the_data_are_blind() -> None:
+    """A line fit's standard deviations are the textbook s²·(JᵀJ)⁻¹'s; a column of zeros, or
+    two columns the same to rounding (where inverting JᵀJ gave a variance of zero or less,
+    and so a point interval), leave those parameters unbounded and the rest as without them."""
+    t = np.linspace(0.0, 1.0, 20)
+    line = np.column_stack([np.ones_like(t), t])
+    expected = np.sqrt(np.diag(np.linalg.inv(line.T @ line)) * 0.04)
+    assert fit.parameter_sd(line, 0.04) == pytest.approx(expected, rel=1e-9)
+    with_zero = np.column_stack([line, np.zeros_like(t)])
+    sd = fit.parameter_sd(with_zero, 0.04)
+    assert sd[:2] == pytest.approx(expected, rel=1e-9) and math.isinf(sd[2])
+    twin = np.column_stack([line, t * (1.0 + 1e-13)])
+    sd = fit.parameter_sd(twin, 0.04)
+    assert math.isfinite(sd[0]) and math.isinf(sd[1]) and math.isinf(sd[2])
+    assert math.isinf(fit.parameter_sd(np.full((5, 2), math.nan), 1.0)[0])

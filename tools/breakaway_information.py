@@ -30,6 +30,7 @@ from rtctl.app.run import execute
 from rtctl.config import load_config
 from rtctl.core.plant_model import plant_parameters
 from rtctl.offline.identify_breakaway import BreakawaySimulator
+from rtctl.offline.identify_fit import parameter_sd
 
 
 def _ramp(truth: dict[str, Any], counts: int, rate: float, folder: Path) -> BreakawaySimulator:
@@ -100,8 +101,7 @@ def main() -> None:
 def _bound(jac: np.ndarray, period: float) -> np.ndarray:
     """The contact's standard deviations (Fs, vs, log10 σ0) from the Jacobian, each ramp's
     start a column of its own (marginalised by the inverse)."""
-    cov = np.linalg.pinv(jac.T @ jac) * period**2 / 12.0
-    sd: np.ndarray = np.sqrt(np.clip(np.diag(cov)[:3], 0.0, None))
+    sd: np.ndarray = parameter_sd(jac, period**2 / 12.0)[:3]
     return sd
 
 

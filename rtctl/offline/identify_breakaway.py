@@ -32,7 +32,7 @@ from rtctl.core.plant_model import PlantParameters
 from rtctl.friction.models import GmsFriction
 from rtctl.offline import breakaway_ode as ode
 from rtctl.offline.identify_contact import lugre_damping
-from rtctl.offline.identify_fit import Z95, read_columns, shape_profile
+from rtctl.offline.identify_fit import Z95, parameter_sd, read_columns, shape_profile
 
 DAMPING_RATIO = 0.25  # the bristles' damping ratio the written σ1 assumes (identify_contact)
 # LuGre contacts run from lightly damped to critically damped (the ratios a validation draws
@@ -427,12 +427,7 @@ def _edge_spread(result: Any, trace: BreakawayTrace) -> tuple[np.ndarray, float]
     if edges > 3 and float(miss @ miss) > 0.0:
         rho = min(max(float(miss[1:] @ miss[:-1]) / float(miss @ miss), 0.0), 0.95)
         scatter2 *= (1.0 + rho) / (1.0 - rho)
-    try:
-        cov = np.linalg.inv(result.jac.T @ result.jac) * scatter2
-        sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    except np.linalg.LinAlgError:
-        sd = np.full(n, math.inf)
-    return sd, rms
+    return parameter_sd(result.jac, scatter2), rms
 
 
 def predict_breakaway(

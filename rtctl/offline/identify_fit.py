@@ -306,12 +306,37 @@ def _spread(result: Any, samples: int) -> tuple[np.ndarray, float]:
     the residual variance) and its residual rms."""
     n = result.x.size
     s2 = float(result.fun @ result.fun) / max(1, samples - n)
-    try:
-        cov = np.linalg.inv(result.jac.T @ result.jac) * s2
-        sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    except np.linalg.LinAlgError:
-        sd = np.full(n, math.inf)
-    return sd, math.sqrt(s2)
+    return parameter_sd(result.jac, s2), math.sqrt(s2)
+
+
+# A direction of the parameters whose singular value is under this share of the largest
+# (the Jacobian's columns scaled to unit length) is one the data do not see: double precision
+# squares the condition in JᵀJ, and past 1e8 its inverse is rounding.
+RANK_TOLERANCE = 1e-8
+
+
+def parameter_sd(jac: np.ndarray, scatter2: float) -> np.ndarray:
+    """Standard deviations of a least-squares fit's parameters, from its Jacobian and the
+    residuals' variance `scatter2` (the diagonal of scatter2·(JᵀJ)⁻¹), by the singular values
+    of J: a parameter that moves along a direction the data do not see (RANK_TOLERANCE) is
+    unbounded. Inverting a near-singular JᵀJ instead gave such a parameter a variance rounded
+    to zero or below, and so a point interval: a staircase side's Fs written 1.0003 with the
+    interval [1.0003, 1.0003], its truth 0.438."""
+    jac = np.asarray(jac, dtype=float)
+    n = jac.shape[1]
+    if not np.all(np.isfinite(jac)):
+        return np.full(n, math.inf)
+    norms = np.linalg.norm(jac, axis=0)
+    seen = norms > 0.0
+    sd = np.full(n, math.inf)
+    if not np.any(seen):
+        return sd
+    _, singular, vt = np.linalg.svd(jac[:, seen] / norms[seen], full_matrices=False)
+    keep = singular > RANK_TOLERANCE * singular[0]
+    variance = (vt[keep].T ** 2 / singular[keep] ** 2).sum(axis=1) * scatter2
+    blind = np.any(np.abs(vt[~keep]) > math.sqrt(RANK_TOLERANCE), axis=0)
+    sd[seen] = np.where(blind, math.inf, np.sqrt(variance) / norms[seen])
+    return sd
 
 
 HELD = 0.2  # a level whose mean velocity is this far off its target was not held
