@@ -11,6 +11,7 @@ here, on the other core, away from the loop's GIL.
 from __future__ import annotations
 
 import multiprocessing as mp
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -52,6 +53,33 @@ def check_writable(path: Path) -> None:
         raise RecorderError(f"cannot write {path}: {exc.strerror}") from None
 
 
+# The packages a run's main module imports that are worth importing once in the fork server
+# (side-effect free on import; the fork server drops a module that fails to import).
+PRELOADED = frozenset({"rtctl", "numpy", "scipy", "mcap", "can", "yaml", "orjson", "zstandard"})
+
+
+def process_context(
+    method: str | None = None,
+) -> mp.context.SpawnContext | mp.context.ForkServerContext:
+    """How the recorder process starts: forked from a fork server (a clean single-threaded
+    process started once, with the recorder's modules imported), where the platform has one;
+    else spawned. A spawned recorder imports Python and the run's main module afresh each
+    time, 0.2-1.1 s a run (a quarter of an identification's wall time, four experiments);
+    one forked from the server starts in about 25 ms (tools/recorder_start.py). Neither
+    inherits the loop's threads, locks or locked memory, as a plain fork would. `method`
+    ("spawn" or "forkserver") overrides the choice."""
+    if method == "spawn" or "forkserver" not in mp.get_all_start_methods():
+        return mp.get_context("spawn")
+    ctx = mp.get_context("forkserver")
+    # Each child still imports the main module afresh, as a spawned one does (Python 3.11's
+    # server never preloads it: it is not given the main module's path), a second with
+    # scipy; what that import pulls in is cheap where the server has it already. So the
+    # server, started by the first recorder, imports what this process has of PRELOADED.
+    loaded = (m for m in sys.modules if m.split(".")[0] in PRELOADED and "._" not in m)
+    ctx.set_forkserver_preload(["rtctl.telemetry.recorder_process", *sorted(loaded)])
+    return ctx
+
+
 class Recorder:
     """Owns the rings and the recorder process (parent side)."""
 
@@ -68,13 +96,14 @@ class Recorder:
         rerun: RerunMode = OFF,
         recording_name: str = "rtctl",
         nice: int = 0,
+        start_method: str | None = None,
     ) -> None:
         check_writable(path)
         self.path = path
         self.cycle = ShmRing.create(topics.CYCLE_LAYOUT, cycle_capacity)
         self.plant = ShmRing.create(topics.PLANT_LAYOUT, cycle_capacity) if with_plant else None
         self.can = ShmRing.create(topics.CAN_LAYOUT, can_capacity) if with_can else None
-        ctx = mp.get_context("spawn")
+        ctx = process_context(start_method)
         self._conn, child_conn = ctx.Pipe()
         specs = {
             "cycle": self.cycle.spec,
