@@ -581,3 +581,25 @@ def test_parameter_sds_are_the_covariance_s_and_unbounded_where_the_data_are_bli
     sd = fit.parameter_sd(twin, 0.04)
     assert math.isfinite(sd[0]) and math.isinf(sd[1]) and math.isinf(sd[2])
     assert math.isinf(fit.parameter_sd(np.full((5, 2), math.nan), 1.0)[0])
+
+
+def test_a_direction_s_fs_is_no_surer_than_the_paths_when_they_contradict() -> None:
+    """Not determined: each direction's Fs interval spans the paths' (the decision's), its
+    note says so once; Fc is as it was. Sides that differed on a tight Fs no longer do."""
+    tight = {"fc": (0.299, 0.301), "fs": (0.309, 0.311)}
+    other = {"fc": (0.299, 0.301), "fs": (0.499, 0.501)}
+    found = {
+        "positive": directions.Side(0.3, 0.31, tight, {"fc": "a", "fs": "fitted"}),
+        "negative": directions.Side(0.3, 0.50, other, {"fc": "b", "fs": "NOT DETERMINED (x)"}),
+    }
+    assert directions.differing(found) == ("fs",)
+    widened = directions.undetermined(found, (0.28, 0.62))
+    assert widened["positive"].interval == {"fc": tight["fc"], "fs": (0.28, 0.62)}
+    assert widened["negative"].interval["fs"] == (0.28, 0.62)
+    assert (
+        widened["positive"].how["fs"].startswith("NOT DETERMINED")
+        and "fitted" in (widened["positive"].how["fs"])
+    )
+    assert widened["negative"].how["fs"] == "NOT DETERMINED (x)"
+    assert (widened["positive"].fs, widened["positive"].fc) == (0.31, 0.3)
+    assert directions.differing(widened) == ()

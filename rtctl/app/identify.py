@@ -365,6 +365,8 @@ def identify(
     found = directions.sides(
         obs.levels, damping_per_gain, q, decision, ramps, static.exponent, whole, static.fs
     )
+    if not decision.determined:
+        found = directions.undetermined(found, decision.interval["fs"])
     differ = directions.differing(found)
     written, notes = _written(config, model, static, pre, inertia, q)
     how = (

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from rtctl.app.identify_precision import NOT_DETERMINED
 from rtctl.offline import identify_fit as fit
 from rtctl.offline.identify_breakaway import BreakawayFit
-from rtctl.offline.identify_decide import Decision, resolved
+from rtctl.offline.identify_decide import Decision, hull, resolved
 
 # direction → its breakaway ramp's experiment, and the sign of its velocities
 DIRECTIONS = {"positive": ("breakaway+", 1.0), "negative": ("breakaway-", -1.0)}
@@ -113,6 +113,21 @@ def sides(
                 out[name] = _pinned_or_not(own_side, ramp, ramp_name, pooled_fs)
         except ValueError:
             continue
+    return out
+
+
+def undetermined(found: dict[str, Side], span: tuple[float, float]) -> dict[str, Side]:
+    """Each direction's Fs where the experiments contradict each other (the decision not
+    determined): no surer than the paths' `span` (the decision's Fs interval), said so. A
+    staircase side's own interval, kept, wrote a direction's Fs 40 % low within ±0.1 % on
+    three truths of seed 2037 at 1 024 counts."""
+    out = {}
+    for name, side in found.items():
+        how = side.how["fs"]
+        if not how.startswith(NOT_DETERMINED):
+            how = f"{NOT_DETERMINED} (the experiments contradict each other); written: {how}"
+        interval = {**side.interval, "fs": hull(side.interval["fs"], span)}
+        out[name] = Side(side.fc, side.fs, interval, {**side.how, "fs": how})
     return out
 
 
