@@ -368,8 +368,8 @@ def fit_breakaway(
         sim.exponent = exponent
     fs, vs, log_stiffness = result.x[:3]
     interval = {}
+    shares = MODEL_SHARE if gms is None else GMS_MODEL_SHARE
     for k, name in enumerate(("fs", "vs", "stiffness")):
-        shares = MODEL_SHARE if gms is None else GMS_MODEL_SHARE
         floor = MODEL_LOG_STIFFNESS if name == "stiffness" else shares[name] * result.x[k]
         lo = min(min(values[name]) - Z95 * sd[k], result.x[k] - floor)
         hi = max(max(values[name]) + Z95 * sd[k], result.x[k] + floor)
