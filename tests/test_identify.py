@@ -545,6 +545,31 @@ def test_a_gms_fit_stuck_below_fs_starts_again_from_the_edges_commands(tmp_path:
     assert lo <= truth["vs"] <= hi
 
 
+def test_a_lugre_fit_follows_the_damping_ratio_s_valley_to_vs(tmp_path: Path) -> None:
+    """4 096 counts, a well-damped contact (bristle damping ratio 0.83): the edges trade the
+    ratio against vs along a narrow valley. Held at 0.25 and then freed, the fit stopped
+    with vs 19 % low and the edges missed by 3.7 ms; along the ratio's profile it finds the
+    valley's floor, vs within 5 %, and the edges threaded to a cycle."""
+    from rtctl.core.plant_model import plant_parameters
+    from rtctl.offline.identify_breakaway import fit_breakaway
+
+    truth = {"fs": 0.555, "fc": 0.311, "vs": 0.02, "sigma0": 720.0, "sigma1": 35.2}
+    truth["sigma2"] = 0.0057
+    sets = [f"sim.friction.{k}={v}" for k, v in truth.items()]
+    config = load_config(None, [*sets, "encoder.counts_per_rev=4096"])
+    ramp = plan(config)[1]
+    path = tmp_path / "ramp.mcap"
+    execute(ramp.config, path)
+    q = 2.0 * math.pi / 4096
+    found = fit_breakaway(path, q, truth["fc"], truth["sigma2"], plant_parameters(config.plant))
+    assert found.converged and found.rms < config.period_s
+    assert found.vs == pytest.approx(truth["vs"], rel=0.05)
+    assert found.fs == pytest.approx(truth["fs"], rel=0.002)
+    for name in ("fs", "vs"):
+        lo, hi = found.interval[name]
+        assert lo <= truth[name] <= hi, (name, lo, hi)
+
+
 def test_a_shape_the_levels_could_not_fit_is_written_with_every_plausible_one() -> None:
     """Five levels slid: too few to fit δ free. δ is held at the paper's 2 and its interval
     written is every plausible exponent, not the point [2, 2] (a truth's δ 3.4 then lay

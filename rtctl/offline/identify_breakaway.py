@@ -38,6 +38,11 @@ DAMPING_RATIO = 0.25  # the bristles' damping ratio the written σ1 assumes (ide
 # LuGre contacts run from lightly damped to critically damped (the ratios a validation draws
 # its truths from too): a fit's damping ratio, and another path's prediction's, stay inside.
 PROFILE_DAMPING_RATIOS = (0.1, 1.0)
+# The ratio's profile: a fit at each, log-spaced across those ends. The edges trade the
+# ratio against vs along a narrow curved valley (at 4 096 counts vs 24 % low at 0.1, within
+# 5 % at the truth's 0.8, the edges missed by 4.6 ms against 0.9 ms) that a fit with the
+# ratio free, started from 0.25, does not follow: it stopped 19 % off in vs.
+DAMPING_GRID = tuple(float(z) for z in np.geomspace(0.1, 1.0, 7))
 # Each evaluation simulates the ramp (tens of milliseconds): a fit that has not settled in
 # this many is wandering on a flat or rugged stretch of edge times, and more will not help;
 # it is reported not converged and its intervals span the bounds searched. The profile
@@ -298,41 +303,15 @@ def fit_breakaway(
     sd, rms = _edge_spread(result, trace)
     values = {"fs": [result.x[0]], "vs": [result.x[1]], "stiffness": [result.x[2]]}
     if gms is None and converged:
-        # The bristles' damping ratio is not pinned by every ramp (at coarse counts the edges
-        # trade it against vs and σ0 along a valley a fit of all five wanders in, from the
-        # start): the fit is repeated at the ends of the plausible ratios and with the ratio
-        # free, each from where the held fit converged; the best is taken (at 65 536 counts
-        # the ratio held at 0.25 on a truth's 0.33 put vs 64 % low), and the intervals cover
-        # them all.
-        held_zeta = sim.zeta
-        for zeta in PROFILE_DAMPING_RATIOS:
-            sim.zeta = zeta
-            again = least_squares(
-                sim.residual,
-                result.x,
-                bounds=(lower, upper),
-                x_scale=scale,
-                max_nfev=PROFILE_EVALUATIONS,
-                diff_step=DIFF_STEP,
-            )
-            evaluations += int(again.nfev)
-            for name, value in zip(("fs", "vs", "stiffness"), again.x, strict=False):
-                values[name].append(value)
-        free = least_squares(
-            sim.residual,
-            np.append(result.x, DAMPING_RATIO),
-            bounds=(lower_zeta, upper_zeta),
-            x_scale=scale_zeta,
-            max_nfev=PROFILE_EVALUATIONS,
-            diff_step=DIFF_STEP,
+        result, kept, spent = _damping_profile(
+            sim, result, ((lower, upper), scale), ((lower_zeta, upper_zeta), scale_zeta)
         )
-        evaluations += int(free.nfev)
-        for name, value in zip(("fs", "vs", "stiffness"), free.x, strict=False):
-            values[name].append(value)
-        sim.zeta = held_zeta
-        if free.cost < result.cost:
-            result = free
-            sd, rms = _edge_spread(free, trace)
+        evaluations += spent
+        values = {
+            name: [float(fit.x[k]) for fit in kept]
+            for k, name in enumerate(("fs", "vs", "stiffness"))
+        }
+        sd, rms = _edge_spread(result, trace)
     if gms is None and converged:
         # The curve's δ is the staircase's, as loose as its levels leave it: the fit is
         # repeated at `shapes` (identify_fit.shape_ends), and the intervals cover those the
@@ -386,6 +365,59 @@ def fit_breakaway(
         converged,
         evaluations,
     )
+
+
+Box = tuple[tuple[list[float], list[float]], list[float]]  # least_squares' bounds and x_scale
+
+
+def _damping_profile(
+    sim: BreakawaySimulator, held: Any, box: Box, box_zeta: Box
+) -> tuple[Any, list[Any], int]:
+    """The LuGre fit along the bristles' damping ratio: refits at each of DAMPING_GRID,
+    each started from its neighbour's (up from the held ratio, then down from it: the valley
+    curves, and a refit from afar lands on its wall), then one with the ratio free from the
+    best of them. The best fit (a `least_squares` result whose x has the ratio appended where
+    it was free), those the edges do not reject (a profile likelihood's bound at 95 %, the
+    edges' scatter at least a cycle's quantisation) and the simulations spent."""
+    held_zeta = sim.zeta
+    bounds, scale = box
+    profile: list[tuple[float, Any]] = []
+    for ratios in (
+        [z for z in DAMPING_GRID if z >= held_zeta],
+        [z for z in reversed(DAMPING_GRID) if z < held_zeta],
+    ):
+        x = held.x
+        for zeta in ratios:
+            sim.zeta = zeta
+            fit = least_squares(
+                sim.residual,
+                x,
+                bounds=bounds,
+                x_scale=scale,
+                max_nfev=PROFILE_EVALUATIONS,
+                diff_step=DIFF_STEP,
+            )
+            profile.append((zeta, fit))
+            x = fit.x
+    sim.zeta = held_zeta
+    zeta, nearest = min(profile, key=lambda item: float(item[1].cost))
+    start = nearest if nearest.cost < held.cost else held
+    free = least_squares(
+        sim.residual,
+        np.append(start.x, zeta if start is nearest else held_zeta),
+        bounds=box_zeta[0],
+        x_scale=box_zeta[1],
+        max_nfev=PROFILE_EVALUATIONS,
+        diff_step=DIFF_STEP,
+    )
+    fits = [held, *(fit for _, fit in profile), free]
+    best = min(fits, key=lambda fit: float(fit.cost))
+    edges = best.fun.size
+    scatter = max(2.0 * float(best.cost) / max(1, edges - best.x.size), sim.trace.period**2 / 12.0)
+    standing = [
+        f for f in fits if 2.0 * (float(f.cost) - float(best.cost)) / scatter <= CHI2_ONE_95
+    ]
+    return best, standing, sum(int(fit.nfev) for fit in fits[1:])
 
 
 def _starts(
