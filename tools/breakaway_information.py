@@ -35,7 +35,8 @@ from rtctl.offline.identify_fit import parameter_sd
 
 def _ramp(truth: dict[str, Any], counts: int, rate: float, folder: Path) -> BreakawaySimulator:
     sets = [*truth_sets(truth), f"encoder.counts_per_rev={counts}", "encoder.velocity_source=model"]
-    sets += [f"identify.ramp_rate={rate}", "identify.max_total_s=100000"]
+    sets += [f"identify.ramp_rate={rate}", "identify.fast_ramp_rate=0"]
+    sets += ["identify.max_total_s=100000"]
     config = load_config(None, sets)
     ramp = next(e for e in plan(config) if e.name == "breakaway+")
     path = folder / f"breakaway-{rate:g}.mcap"

@@ -28,7 +28,7 @@ import yaml
 from rtctl.app import identify_bootstrap as bootstrap
 from rtctl.app import identify_directions as directions
 from rtctl.app.identify_evidence import breakaway_evidence, breakaway_fits, staircase_evidence
-from rtctl.app.identify_plan import Experiment, plan, presliding_experiment
+from rtctl.app.identify_plan import FAST, Experiment, plan, presliding_experiment
 from rtctl.app.identify_precision import NOT_DETERMINED, uncertain
 from rtctl.app.run import RunResult, execute
 from rtctl.config import RunConfig
@@ -119,11 +119,13 @@ def _observe(
     for exp in experiments[1:]:
         path, ran = _run(exp, folder, say)
         rig_seconds += ran.simulated_s
+        files[exp.name] = path
+        done.append({"name": exp.name, "file": str(path)})
+        if exp.name.endswith(FAST):
+            continue  # a faster twin: fitted with its direction's ramp, not tested alone
         breakaway[exp.name], slid[exp.name] = contact.ramp_motion(
             path, q, ident.breakaway_counts, ident.breakaway_travel
         )
-        files[exp.name] = path
-        done.append({"name": exp.name, "file": str(path)})
     return Observations(levels, breakaway, slid, files, done, rig_seconds)
 
 
@@ -293,7 +295,10 @@ def identify(
 ) -> Identified:
     if model not in MODELS:
         raise ConfigError("--model", " | ".join(MODELS), model)
-    experiments = plan(config)
+    # A GMS ramp is stepped by the plant's fixed scheme (no error-controlled integrator as
+    # LuGre's): fitted jointly with a faster twin, its integration error at the twin's rate
+    # put a soft contact's vs 54 % low where one ramp had it within 15 %.
+    experiments = plan(config, twins=model != "gms")
     total = sum(e.seconds for e in experiments) + config.identify.sine_duration_s
     say(
         f"rtctl identify: {len(experiments) + 1} experiments, at most {total:.0f} s of rig "

@@ -11,6 +11,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from rtctl.app.identify_directions import RAMP_SIGN, mirrored
+from rtctl.app.identify_plan import companion
 from rtctl.config import RunConfig
 from rtctl.config.models import GmsParams
 from rtctl.core.plant_model import PlantParameters, plant_parameters
@@ -34,7 +35,8 @@ def breakaway_fits(
     contact has equal elements, as the fragment writes them (fractions are not identified).
     Each fit is repeated at the Stribeck exponents `shapes` (identify_fit.shape_ends of the
     staircase's δ), and its intervals span them. `peaks`, each ramp's largest command, is
-    where a fit stuck from the usual starts starts again."""
+    where a fit stuck from the usual starts starts again. A ramp's faster twin, where it
+    ran (identify.fast_ramp_rate), is fitted with it."""
     q = 2.0 * math.pi / config.encoder.counts_per_rev
     plant = plant_parameters(config.plant)
     gms = _gms(config, model)
@@ -54,6 +56,7 @@ def breakaway_fits(
                 exponent=curve.exponent,
                 shapes=shapes,
                 peak=None if peaks is None else abs(peaks[name]),
+                companions=tuple(p for p in [files.get(companion(name))] if p is not None),
             )
         except ValueError:
             continue  # too few counts moved to fit: this ramp gives no trajectory

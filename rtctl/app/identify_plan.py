@@ -7,7 +7,8 @@ safety.position_window, a plan longer than identify.max_total_s):
    start; each level's dwell is settle_s plus the longer of min_dwell_s and the time
    counts_per_level counts take at that speed (a coarse encoder waits longer at low speed),
    at most max_dwell_s;
-2. breakaway: a command ramp from rest each way (rtctl.core.excitations:CommandRamp);
+2. breakaway: a command ramp from rest each way (rtctl.core.excitations:CommandRamp), and
+   a faster one each way (identify.fast_ramp_rate) fitted jointly with it;
 3. presliding: a command sine below Fc (rtctl.core.excitations:CommandSine), planned once Fc
    is known.
 
@@ -39,6 +40,8 @@ EXPERIMENT: dict[str, Any] = {
 # ramp_stop_velocity in a fraction of this); its planned duration, to 3× the config's Fs, is
 # the bound the limits are checked against.
 RAMP_COAST_S = 2.0
+# A faster ramp's name: its direction's, with this (fitted jointly with that direction's)
+FAST = " fast"
 
 
 @dataclass(frozen=True)
@@ -73,8 +76,9 @@ def staircase_plan(config: RunConfig) -> tuple[tuple[float, ...], tuple[float, .
     return tuple(levels), tuple(dwell)
 
 
-def plan(config: RunConfig) -> list[Experiment]:
-    """The experiments, checked against the limits; a ConfigError before anything moves."""
+def plan(config: RunConfig, twins: bool = True) -> list[Experiment]:
+    """The experiments, checked against the limits; a ConfigError before anything moves.
+    `twins`: with the ramps' faster twins (identify.fast_ramp_rate), where that is set."""
     ident = config.identify
     safety = config.safety
     if ident.v_min >= ident.v_max:
@@ -117,32 +121,19 @@ def plan(config: RunConfig) -> list[Experiment]:
             "controller.params": {},
         },
     )
-    ramp_s = 2.0 + config.observer.model.fs * 3.0 / ident.ramp_rate  # to 3x the config's Fs
-    experiments = [Experiment("staircase", stair, stair_s)]
-    for name, direction in (("breakaway+", 1.0), ("breakaway-", -1.0)):
-        experiments.append(
-            Experiment(
-                name,
-                derive(
-                    config,
-                    {
-                        **EXPERIMENT,
-                        "duration_s": ramp_s,
-                        "reference.kind": "constant",
-                        "reference.value": 0.0,
-                        "controller.kind": "rtctl.core.excitations:CommandRamp",
-                        "controller.params": {
-                            "rate": ident.ramp_rate,
-                            "direction": direction,
-                            "stop_velocity": ident.ramp_stop_velocity,
-                            "hold_s": 0.5,
-                            "coast_s": RAMP_COAST_S,
-                        },
-                    },
-                ),
-                ramp_s,
-            )
+    if 0.0 < ident.fast_ramp_rate <= ident.ramp_rate:
+        raise ConfigError(
+            "identify.fast_ramp_rate",
+            f"0 (none) or above identify.ramp_rate = {ident.ramp_rate:g}",
+            ident.fast_ramp_rate,
         )
+    experiments = [Experiment("staircase", stair, stair_s)]
+    rates = [("", ident.ramp_rate)]
+    if twins and ident.fast_ramp_rate > 0.0:
+        rates.append((FAST, ident.fast_ramp_rate))
+    for suffix, rate in rates:
+        for name, direction in (("breakaway+", 1.0), ("breakaway-", -1.0)):
+            experiments.append(_ramp(config, name + suffix, direction, rate))
     total = sum(e.seconds for e in experiments) + ident.sine_duration_s
     if total > ident.max_total_s:
         raise ConfigError(
@@ -152,6 +143,31 @@ def plan(config: RunConfig) -> list[Experiment]:
             ident.max_total_s,
         )
     return experiments
+
+
+def _ramp(config: RunConfig, name: str, direction: float, rate: float) -> Experiment:
+    ident = config.identify
+    ramp_s = 2.0 + config.observer.model.fs * 3.0 / rate  # to 3x the config's Fs
+    sets = {
+        **EXPERIMENT,
+        "duration_s": ramp_s,
+        "reference.kind": "constant",
+        "reference.value": 0.0,
+        "controller.kind": "rtctl.core.excitations:CommandRamp",
+        "controller.params": {
+            "rate": rate,
+            "direction": direction,
+            "stop_velocity": ident.ramp_stop_velocity,
+            "hold_s": 0.5,
+            "coast_s": RAMP_COAST_S,
+        },
+    }
+    return Experiment(name, derive(config, sets), ramp_s)
+
+
+def companion(ramp: str) -> str:
+    """The name of a breakaway ramp's faster twin (identify.fast_ramp_rate)."""
+    return ramp + FAST
 
 
 def presliding_experiment(config: RunConfig, fc: float) -> Experiment:

@@ -207,6 +207,10 @@ class IdentifyConfig:
     kp: float = setting(20.0, gt=0.0)  # the staircase's PI: stiff, to hold the low levels
     ki: float = setting(400.0, ge=0.0)
     ramp_rate: float = setting(0.02, gt=0.0, unit="command/s")  # breakaway ramps
+    # ... and a second ramp each way at this rate, fitted jointly with the first (0: none).
+    # Each ramp alone leaves a stiff contact's vs loose (it trades against Fs, σ0 and where
+    # the load started in its first count); two rates trade them differently.
+    fast_ramp_rate: float = setting(0.08, ge=0.0, unit="command/s")
     ramp_stop_velocity: float = setting(0.05, gt=0.0, unit="rad/s")
     breakaway_counts: int = setting(1, ge=1)  # moved this far from rest: broken away ...
     breakaway_travel: float = setting(0.001, gt=0.0, unit="rad")  # ... and at least this

@@ -41,8 +41,9 @@ PROFILE_DAMPING_RATIOS = (0.1, 1.0)
 # The ratio's profile: a fit at each, log-spaced across those ends. The edges trade the
 # ratio against vs along a narrow curved valley (at 4 096 counts vs 24 % low at 0.1, within
 # 5 % at the truth's 0.8, the edges missed by 4.6 ms against 0.9 ms) that a fit with the
-# ratio free, started from 0.25, does not follow: it stopped 19 % off in vs.
-DAMPING_GRID = tuple(float(z) for z in np.geomspace(0.1, 1.0, 7))
+# ratio free, started from 0.25, does not follow: it stopped 19 % off in vs. (Five ratios
+# and a free refit from the best find what seven did, at two thirds of the cost.)
+DAMPING_GRID = tuple(float(z) for z in np.geomspace(0.1, 1.0, 5))
 # Each evaluation simulates the ramp (tens of milliseconds): a fit that has not settled in
 # this many is wandering on a flat or rugged stretch of edge times, and more will not help;
 # it is reported not converged and its intervals span the bounds searched. The profile
@@ -67,8 +68,11 @@ VS_STARTS = (0.01, 0.003, 0.03)
 # another way. Against the simulated rig (its own fixed steps) a fit that threads the edges
 # still lands up to 2 % off in vs at 65 536 counts and 9 % at 4 096, a cycle's quantisation
 # apart from the truth's; no interval is narrower than these shares of its value (log10 σ0:
-# ±0.05, 12 %).
-MODEL_SHARE = {"fs": 0.002, "vs": 0.10}
+# ±0.05, 12 %). Fs: a curve of another shape than the one held (δ the staircase's, which a
+# coarse encoder leaves at 2) put jointly fitted ramps' Fs 0.7-0.9 % off, their edges
+# threaded, where the shape's refits were rejected (seed 2035, 30 LuGre truths at 4 096
+# counts: 90 % within 0.92 %).
+MODEL_SHARE = {"fs": 0.005, "vs": 0.10}
 MODEL_LOG_STIFFNESS = 0.05
 # A GMS contact's attraction is not identified (the fit keeps the config's, 0.025, where a
 # rig's may be anywhere in 0.01-0.05): GMS fits that thread the edges at 4 096 counts land
@@ -77,6 +81,8 @@ GMS_MODEL_SHARE = {"fs": 0.01, "vs": 0.20}
 # The Jacobian's finite differences, relative: above the adaptive integrator's own error
 # (rtctl.offline.breakaway_ode), which at the default step of ~1e-8 is all they would see.
 DIFF_STEP = 1e-5
+# The motions kept (_position): a finite-difference Jacobian's base and its columns
+KEPT_MOTIONS = 8
 CHI2_ONE_95 = 3.841459  # χ² of one degree of freedom at 95 %: a profile likelihood's bound
 
 
@@ -152,6 +158,7 @@ class BreakawaySimulator:
         self.plant, self.gms, self.substeps = plant, gms, substeps
         self.inertia = plant.inertia / plant.input_gain
         self.horizon = trace.u.size + 400  # a too-slow candidate still gets a finite residual
+        self._simulated: dict[tuple[float, ...], np.ndarray] = {}  # _position's
 
     @classmethod
     def of_ramp(
@@ -175,16 +182,29 @@ class BreakawaySimulator:
         """The simulated position in counts, cycle by cycle, until every boundary is crossed:
         params (Fs, vs, log10 stiffness, where in its first count the load started), and for
         LuGre the bristles' damping ratio where it is fitted too (else `zeta`)."""
-        fs, vs, log_stiffness, offset = params[:4]
-        past_last = (self.trace.levels[-1] + 1.0 - offset) * self.q
-        stiffness = 10.0**log_stiffness
-        if self.gms is None:
-            zeta = float(params[4]) if params.size > 4 else self.zeta
-            position = self._bristles(fs, vs, stiffness, zeta, past_last)
-        else:
-            position = self._elements(fs, vs, stiffness, past_last)
-        counts: np.ndarray = position / self.q + offset
+        fs, vs, log_stiffness, offset = (float(x) for x in params[:4])
+        zeta = float(params[4]) if params.size > 4 else self.zeta
+        counts: np.ndarray = self._position(fs, vs, log_stiffness, zeta) / self.q + offset
         return counts
+
+    def _position(self, fs: float, vs: float, log_stiffness: float, zeta: float) -> np.ndarray:
+        """The simulated position in rad, past the last boundary from any start in the first
+        count. Where the load started shifts the counts, not the motion: the last few
+        contacts' motions are kept, so a fit's finite differences in the start (and a joint
+        fit's in the other ramps' starts) cost no simulation."""
+        key = (fs, vs, log_stiffness, zeta if self.gms is None else 0.0, self.exponent)
+        position = self._simulated.get(key)
+        if position is None:
+            past_last = (self.trace.levels[-1] + 1.5) * self.q
+            stiffness = 10.0**log_stiffness
+            if self.gms is None:
+                position = self._bristles(fs, vs, stiffness, zeta, past_last)
+            else:
+                position = self._elements(fs, vs, stiffness, past_last)
+            if len(self._simulated) >= KEPT_MOTIONS:
+                del self._simulated[next(iter(self._simulated))]  # the oldest
+            self._simulated[key] = position
+        return position
 
     def _bristles(
         self, fs: float, vs: float, sigma0: float, zeta: float, past_last: float
@@ -243,6 +263,48 @@ class BreakawaySimulator:
         return miss
 
 
+class JointSimulator:
+    """Ramps of one contact fitted together (identify.fast_ramp_rate's twins): one Fs, vs
+    and stiffness (and damping ratio), each ramp where its load started in its first count.
+    Its parameters: (Fs, vs, log10 stiffness, each ramp's start, [damping ratio]); its
+    residual, every ramp's edges' in turn. A ramp alone leaves a stiff contact's vs loose,
+    traded against Fs, σ0 and its start; two rates trade them differently (at 4 096 counts,
+    eight drawn truths' vs within 7 % but one, against 4 of 8 within 15 % from one ramp)."""
+
+    def __init__(self, ramps: list[BreakawaySimulator]) -> None:
+        self.ramps = ramps
+        self.trace = ramps[0].trace  # the first's commands start a stuck fit again
+        self.inertia = ramps[0].inertia
+
+    @property
+    def zeta(self) -> float:
+        return self.ramps[0].zeta
+
+    @zeta.setter
+    def zeta(self, value: float) -> None:
+        for ramp in self.ramps:
+            ramp.zeta = value
+
+    @property
+    def exponent(self) -> float:
+        return self.ramps[0].exponent
+
+    @exponent.setter
+    def exponent(self, value: float) -> None:
+        for ramp in self.ramps:
+            ramp.exponent = value
+
+    def residual(self, params: np.ndarray) -> np.ndarray:
+        m = len(self.ramps)
+        contact, starts, rest = params[:3], params[3 : 3 + m], params[3 + m :]
+        return np.concatenate(
+            [
+                ramp.residual(np.concatenate([contact, starts[i : i + 1], rest]))
+                for i, ramp in enumerate(self.ramps)
+            ]
+        )
+
+
 def fit_breakaway(
     path: Path,
     rad_per_count: float,
@@ -256,6 +318,7 @@ def fit_breakaway(
     exponent: float = 2.0,
     shapes: tuple[float, ...] = (),
     peak: float | None = None,
+    companions: tuple[Path, ...] = (),
 ) -> BreakawayFit:
     """Fs, vs and the contact's stiffness from one breakaway ramp by simulation: the plant
     with a LuGre contact (Fc and σ2 held from the staircase, σ1 by the damping choice), or
@@ -263,17 +326,38 @@ def fit_breakaway(
     kept, their stiffness fitted), driven by the recorded command, from `start_share`·Fc
     until the load has moved `travel_counts`. `peak`, the ramp's largest command (where the
     load slid: identify_contact.ramp_motion), is where a fit stuck from the usual starts
-    starts again.
+    starts again. `companions`, ramps of the same contact at other rates, are fitted with
+    it (JointSimulator); one that moved too few counts is left out.
 
     (The method: this module's docstring.)"""
-    sim = BreakawaySimulator.of_ramp(
-        path, rad_per_count, fc, sigma2, plant, gms, start_share, travel_counts, substeps, exponent
-    )
+    ramps = []
+    for ramp_path in (path, *companions):
+        try:
+            ramps.append(
+                BreakawaySimulator.of_ramp(
+                    ramp_path,
+                    rad_per_count,
+                    fc,
+                    sigma2,
+                    plant,
+                    gms,
+                    start_share,
+                    travel_counts,
+                    substeps,
+                    exponent,
+                )
+            )
+        except ValueError:
+            if ramp_path == path:
+                raise
+    sim = JointSimulator(ramps)
     trace = sim.trace
     fastest = max(10.0 * fc, 1.0)
     stiff = 3.0 if gms is None else 1.5  # log10: LuGre's σ0 ~1000, a GMS element's k ~30
-    lower, upper = [fc, 1e-4, stiff - 2.0, -0.5], [fastest, 1.0, stiff + 3.0, 0.5]
-    scale = [0.05, 0.005, 0.3, 0.2]
+    m = len(ramps)
+    lower = [fc, 1e-4, stiff - 2.0] + [-0.5] * m
+    upper = [fastest, 1.0, stiff + 3.0] + [0.5] * m
+    scale = [0.05, 0.005, 0.3] + [0.2] * m
     # ... and with the bristles' damping ratio free too (LuGre's profile)
     lower_zeta, upper_zeta = (
         [*lower, PROFILE_DAMPING_RATIOS[0]],
@@ -287,7 +371,7 @@ def fit_breakaway(
     for fs_start, vs_start in _starts(fc, gms is None, trace, peak, fastest):
         tried = least_squares(
             sim.residual,
-            np.array([fs_start, vs_start, stiff, 0.0]),
+            np.array([fs_start, vs_start, stiff] + [0.0] * m),
             bounds=(lower, upper),
             x_scale=scale,
             max_nfev=MAX_EVALUATIONS,
@@ -319,7 +403,7 @@ def fit_breakaway(
         # likelihood's bound at 95 %, the edges' scatter at least a cycle's quantisation).
         # Not for GMS: its ramp is stepped by the plant's fixed scheme, ten times a LuGre
         # ramp's cost, and the refits took one identification from 79 s to 461 s.
-        free_zeta = result.x.size > 4
+        free_zeta = result.x.size > 3 + m
         best, edges = result, result.fun.size
         scatter = max(2.0 * best.cost / max(1, edges - best.x.size), trace.period**2 / 12.0)
 
@@ -371,7 +455,7 @@ Box = tuple[tuple[list[float], list[float]], list[float]]  # least_squares' boun
 
 
 def _damping_profile(
-    sim: BreakawaySimulator, held: Any, box: Box, box_zeta: Box
+    sim: JointSimulator, held: Any, box: Box, box_zeta: Box
 ) -> tuple[Any, list[Any], int]:
     """The LuGre fit along the bristles' damping ratio: refits at each of DAMPING_GRID,
     each started from its neighbour's (up from the held ratio, then down from it: the valley
@@ -449,7 +533,7 @@ def _edge_spread(result: Any, trace: BreakawayTrace) -> tuple[np.ndarray, float]
     least a cycle's quantisation (period/√12): a fit that threads every edge exactly knows
     the edges only to the cycle they were seen in, not better."""
     n = result.x.size
-    edges = trace.edge_times.size
+    edges = result.fun.size  # every ramp's
     rms = float(np.sqrt(np.mean(result.fun**2)))
     scatter2 = max(float(result.fun @ result.fun) / max(1, edges - n), trace.period**2 / 12.0)
     # Misses that run together (what the model does not capture drifts from edge to edge)

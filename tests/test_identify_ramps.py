@@ -1,0 +1,124 @@
+"""`rtctl identify`'s breakaway ramps at two rates: the plan's faster twins, the joint
+simulator's bookkeeping against one ramp's, and what the second rate buys a stiff contact's
+vs at a coarse encoder."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rtctl.app.identify_plan import FAST, companion, plan
+from rtctl.app.run import execute
+from rtctl.config import RunConfig, load_config
+from rtctl.core.plant_model import plant_parameters
+from rtctl.errors import ConfigError
+from rtctl.offline.identify_breakaway import BreakawaySimulator, JointSimulator, fit_breakaway
+
+COUNTS = 4096
+Q = 2.0 * math.pi / COUNTS
+# A stiff contact with a small vs (seed 2035's thirteenth LuGre truth): one ramp at 0.02/s
+# at 4 096 counts left its vs 49 % off, the edges threaded either way.
+TRUTH = {
+    "fs": 0.38,
+    "fc": 0.2934,
+    "vs": 0.00488,
+    "sigma0": 2020.0,
+    "sigma1": 39.66,
+    "sigma2": 0.00664,
+}
+
+
+def _config(*extra: str) -> RunConfig:
+    sets = [f"sim.friction.{k}={v}" for k, v in TRUTH.items()]
+    return load_config(None, [*sets, f"encoder.counts_per_rev={COUNTS}", *extra])
+
+
+def test_each_direction_has_a_faster_twin_at_its_own_rate() -> None:
+    config = _config()
+    experiments = {e.name: e for e in plan(config)}
+    for ramp in ("breakaway+", "breakaway-"):
+        twin = experiments[companion(ramp)]
+        assert twin.name == ramp + FAST
+        slow = experiments[ramp].config.controller.params
+        fast = twin.config.controller.params
+        assert slow["rate"] == config.identify.ramp_rate
+        assert fast["rate"] == config.identify.fast_ramp_rate > slow["rate"]
+        assert fast["direction"] == slow["direction"]
+        assert twin.seconds < experiments[ramp].seconds  # planned to the same 3·Fs
+    assert [e.name for e in plan(config)][:3] == ["staircase", "breakaway+", "breakaway-"]
+    alone = [e.name for e in plan(_config("identify.fast_ramp_rate=0"))]
+    assert alone == ["staircase", "breakaway+", "breakaway-"]
+    assert [e.name for e in plan(config, twins=False)] == alone  # a GMS identification's
+
+
+@pytest.mark.parametrize("rate", [0.02, 0.01])
+def test_a_twin_no_faster_than_the_ramp_stops_before_anything_moves(rate: float) -> None:
+    expected = re.escape("identify.fast_ramp_rate: expected 0 (none) or above")
+    with pytest.raises(ConfigError, match=expected):
+        plan(_config(f"identify.fast_ramp_rate={rate}"))
+
+
+@pytest.fixture(scope="module")
+def ramps(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    folder = tmp_path_factory.mktemp("ramps")
+    experiments = {e.name: e for e in plan(_config())}
+    paths = []
+    for name in ("breakaway+", companion("breakaway+")):
+        path = folder / f"{name.replace(' ', '-')}.mcap"
+        execute(experiments[name].config, path)
+        paths.append(path)
+    return paths[0], paths[1]
+
+
+def _simulator(path: Path) -> BreakawaySimulator:
+    plant = plant_parameters(_config().plant)
+    return BreakawaySimulator.of_ramp(
+        path, Q, TRUTH["fc"], TRUTH["sigma2"], plant, None, 0.9, 12, 2, 2.0
+    )
+
+
+def test_the_joint_residual_is_each_ramp_s_at_its_own_start(ramps: tuple[Path, Path]) -> None:
+    slow, fast = _simulator(ramps[0]), _simulator(ramps[1])
+    joint = JointSimulator([_simulator(ramps[0]), _simulator(ramps[1])])
+    contact = [TRUTH["fs"], 0.006, math.log10(1500.0)]
+    for starts in ([0.0, 0.0], [-0.3, 0.2], [0.4, -0.1]):
+        for zeta in ([], [0.6]):
+            params = np.array([*contact, *starts, *zeta])
+            alone = [
+                sim.residual(np.array([*contact, start, *zeta]))
+                for sim, start in zip((slow, fast), starts, strict=True)
+            ]
+            np.testing.assert_array_equal(joint.residual(params), np.concatenate(alone))
+    joint.zeta = 0.4
+    assert slow.zeta != 0.4 and all(r.zeta == 0.4 for r in joint.ramps)
+
+
+def test_a_start_moves_the_counts_not_the_motion(ramps: tuple[Path, Path]) -> None:
+    """Where the load started in its first count shifts its counts by that much and no
+    more: a simulator that has kept the motion gives what a fresh one simulates."""
+    sim = _simulator(ramps[0])
+    contact = [TRUTH["fs"], TRUTH["vs"], math.log10(TRUTH["sigma0"])]
+    at_zero = sim.travelled(np.array([*contact, 0.0]))
+    shifted = sim.travelled(np.array([*contact, 0.3]))
+    np.testing.assert_allclose(shifted - at_zero, 0.3, atol=1e-12)
+    fresh = _simulator(ramps[0]).residual(np.array([*contact, 0.3]))
+    np.testing.assert_array_equal(sim.residual(np.array([*contact, 0.3])), fresh)
+
+
+def test_a_faster_twin_pins_a_stiff_contact_s_vs_down(ramps: tuple[Path, Path]) -> None:
+    plant = plant_parameters(_config().plant)
+    args = (ramps[0], Q, TRUTH["fc"], TRUTH["sigma2"], plant)
+    alone = fit_breakaway(*args)
+    joint = fit_breakaway(*args, companions=(ramps[1],))
+    assert joint.converged and joint.rms < 1e-3  # both ramps' edges to a cycle
+    assert joint.vs == pytest.approx(TRUTH["vs"], rel=0.15)
+    assert joint.fs == pytest.approx(TRUTH["fs"], rel=0.005)
+    for name in ("fs", "vs"):
+        lo, hi = joint.interval[name]
+        assert lo <= TRUTH[name] <= hi, (name, lo, hi)
+    alone_width, joint_width = (f.interval["vs"][1] - f.interval["vs"][0] for f in (alone, joint))
+    assert joint_width < 0.5 * alone_width
