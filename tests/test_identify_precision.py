@@ -6,7 +6,7 @@ import math
 import pytest
 
 from rtctl.app.identify_precision import PRECISION, uncertain
-from rtctl.offline.identify_fit import half_width
+from rtctl.offline.identify_fit import SHAPE, half_width
 
 
 def test_half_width_is_relative_and_unbounded_where_not_finite() -> None:
@@ -36,3 +36,15 @@ def test_values_wider_than_their_precision_or_not_determined_are_named() -> None
     outside = 0.01 * (1.0 - 1.01 * PRECISION["vs"]), 0.01 * (1.0 + 1.01 * PRECISION["vs"])
     assert uncertain(edge, {"vs": inside}, {}) == {}
     assert set(uncertain(edge, {"vs": outside}, {})) == {"vs"}
+
+
+def test_a_stribeck_exponent_the_data_leave_loose_is_named() -> None:
+    """δ kept at the paper's 2 with every plausible exponent as its interval (a coarse
+    encoder's staircase) is named: an observer with it tracked a contact of δ 2.6 at 2.1x
+    the exact one's error while every other value was within its precision."""
+    known = {"fc": 0.3, "fs": 0.4, "vs": 0.01, "sigma2": 0.02}
+    tight = {name: (0.99 * value, 1.01 * value) for name, value in known.items()}
+    loose = uncertain({**known, SHAPE: 2.0}, {**tight, SHAPE: (0.5, 4.0)}, {})
+    assert set(loose) == {SHAPE} and "±88 %" in loose[SHAPE]
+    fitted = uncertain({**known, SHAPE: 2.6}, {**tight, SHAPE: (2.5, 2.7)}, {})
+    assert fitted == {}

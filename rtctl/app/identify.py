@@ -41,9 +41,9 @@ from rtctl.offline import identify_fit as fit
 from rtctl.offline.identify_breakaway import BreakawayFit
 from rtctl.offline.identify_decide import Decision, choose_static_path, decide
 from rtctl.offline.identify_decide import resolved as resolved_level
+from rtctl.offline.identify_fit import SHAPE
 
 MODELS = ("stribeck", "lugre", "gms")
-SHAPE = "stribeck_exponent"
 NO_INTERVAL = (math.nan, math.nan)
 
 
@@ -428,6 +428,8 @@ def _uncertain(
 ) -> dict[str, str]:
     values = {name: float(getattr(static, name)) for name in fit.NAMES}
     intervals = {name: static.interval[name] for name in fit.NAMES}
+    if SHAPE in static.interval:
+        values[SHAPE], intervals[SHAPE] = static.exponent, static.interval[SHAPE]
     if differ:
         negative = found["negative"]
         for name in directions.COMPARED:

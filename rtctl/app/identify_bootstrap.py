@@ -29,6 +29,7 @@ from rtctl.app.run import execute
 from rtctl.config import RunConfig
 from rtctl.config.schema import to_plain
 from rtctl.offline import identify_fit as fit
+from rtctl.offline.identify_fit import SHAPE
 
 # The share beyond the bias the truth may lie: the simulated rig is the identified one, not
 # the rig (its bias is measured one step away from the truth's).
@@ -45,7 +46,6 @@ FRICTION_KEYS = (
     "fs_negative",
 )
 
-SHAPE = "stribeck_exponent"
 Measure = Callable[[list[fit.Level]], dict[str, float]]
 
 
@@ -182,7 +182,7 @@ def planned(
     if SHAPE in static.interval:  # a free δ's miss of the δ the rig is simulated with
         given[SHAPE] = static.exponent
     rig: dict[str, Any] = {**to_plain(config.observer.model), **contact, **given}
-    rig |= {"stribeck_exponent": static.exponent, "fs": max(given["fs"], given["fc"])}
+    rig |= {SHAPE: static.exponent, "fs": max(given["fs"], given["fc"])}
     if not split:
         rig["fc_negative"] = rig["fs_negative"] = None
     else:

@@ -14,11 +14,15 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
-from rtctl.offline.identify_fit import half_width
+from rtctl.offline.identify_fit import SHAPE, half_width
 
 PRECISION = {"fc": 0.03, "fs": 0.03, "vs": 0.15, "sigma2": 0.03}
 # the negative direction's, where it was written apart, as the positive's
 PRECISION |= {"fc_negative": 0.03, "fs_negative": 0.03}
+# The Stribeck curve's δ, which a coarse encoder's staircase leaves at the paper's 2: an
+# observer with 2 on a contact of 2.6 tracked 2.1x worse than the exact one (a validation
+# truth at 4 096 counts, seed 2038) with every other value within its precision.
+PRECISION |= {SHAPE: 0.15}
 NOT_DETERMINED = "NOT DETERMINED"
 
 

@@ -29,10 +29,10 @@ from rtctl.app.identify import Identified, identify
 from rtctl.app.identify_precision import PRECISION
 from rtctl.app.run import execute
 from rtctl.config import load_config
+from rtctl.offline.identify_fit import SHAPE
 
 STATIC = ("fc", "fs", "vs", "sigma2")
 NEGATIVE = ("fc_negative", "fs_negative")  # scored where the truth differs by direction
-SHAPE = "stribeck_exponent"  # scored where the truth's is not the paper's
 SCORED = (*STATIC, *NEGATIVE, SHAPE)
 # Within these of the truth a value is right (vs 15 %, the others 3 %: the precision identify
 # is held to, and names a value uncertain beyond); at 1 024 counts twice these, or flagged not
@@ -81,7 +81,7 @@ def draw_truths(seed: int, lugre: int, gms: int, inertia: float = 0.63) -> list[
             fs_negative = truth["fs"] * float(rng.uniform(0.8, 1.2))
             truth["fs_negative"] = max(fs_negative, truth["fc_negative"] / 0.95)
         elif i % 3 == 2:  # another shape
-            truth["stribeck_exponent"] = _log_uniform(rng, 0.5, 4.0)
+            truth[SHAPE] = _log_uniform(rng, 0.5, 4.0)
         truths.append(truth)
     return truths
 
@@ -208,7 +208,7 @@ def variant(truth: dict[str, Any]) -> str:
     """Which of the draw's three kinds of contact a truth is."""
     if "fc_negative" in truth:
         return "by direction"
-    if "stribeck_exponent" in truth:
+    if SHAPE in truth:
         return "another shape"
     return "paper's curve"
 

@@ -422,10 +422,10 @@ def fit_breakaway(
             worse = 2.0 * (float(at_shape.cost) - float(best.cost)) / scatter
             return at_shape if worse <= CHI2_ONE_95 else None
 
-        # (no second try halfway, as the staircase's profile has: a ramp's refit costs tens
-        # of simulations, and the halfway tries cost the validation a third more wall time
-        # for one interval in 80 more covering its truth)
-        for at_shape in shape_profile(exponent, shapes, standing, halfway=False):
+        # Where an end is rejected, δ halfway to the held one is tried, as the staircase's
+        # profile does: jointly fitted ramps reject the plausible ends (0.5, 4) of a contact
+        # of δ 0.9, and its Fs, held at 2, was written 2.5 % low inside ±0.5 %.
+        for at_shape in shape_profile(exponent, shapes, standing, halfway=True):
             for name, value in zip(("fs", "vs", "stiffness"), at_shape.x, strict=False):
                 values[name].append(value)
         sim.exponent = exponent

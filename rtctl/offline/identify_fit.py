@@ -147,7 +147,7 @@ class StaticFit:
             "fs": self.fs,
             "vs": self.vs,
             "sigma2": self.sigma2,
-            "stribeck_exponent": self.exponent,
+            SHAPE: self.exponent,
             "shape": self.shape,
             "interval_95": {k: list(v) for k, v in self.interval.items()},
             "rms": self.rms,
@@ -201,6 +201,8 @@ def _fit(
     return result.x, sd, rms
 
 
+# the Stribeck exponent δ's name among the written values and the intervals
+SHAPE = "stribeck_exponent"
 SHAPE_BOUNDS = (0.2, 8.0)  # the Stribeck exponents a free fit may take
 SHAPE_STARTS = (0.6, 2.0, 4.0)  # ... and where it starts from
 # A free δ is taken when the F-test's p-value is below SHAPE_SIGNIFICANCE and it cuts the
@@ -466,7 +468,7 @@ def fit_static(
     if shape and fs is None and vs is None and v.size > 5:
         free, free_sd, free_rms, p_value = _fit_shape(v, f, p)
         lo, hi = free[4] - Z95 * free_sd[4], free[4] + Z95 * free_sd[4]
-        shape_interval = {"stribeck_exponent": (float(lo), float(hi))}
+        shape_interval = {SHAPE: (float(lo), float(hi))}
         gain = free_rms / rms if rms > 0.0 else 1.0
         far = not lo <= 2.0 <= hi and abs(free[4] / 2.0 - 1.0) >= SHAPE_FAR
         if p_value < SHAPE_SIGNIFICANCE and (gain <= SHAPE_GAIN or far):
@@ -501,7 +503,7 @@ def fit_static(
                 return None
             return at_end if fits_as_well(rms_at, rms, v.size - len(NAMES)) else None
 
-        ends = shape_ends(exponent, shape_interval.get("stribeck_exponent"))
+        ends = shape_ends(exponent, shape_interval.get(SHAPE))
         for at_end in shape_profile(exponent, ends, standing):
             for i, name in enumerate(NAMES):
                 spans[name] += [float(at_end[i])] if math.isfinite(at_end[i]) else []
