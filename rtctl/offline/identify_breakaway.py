@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -404,8 +405,8 @@ def fit_breakaway(
         # Not for GMS: its ramp is stepped by the plant's fixed scheme, ten times a LuGre
         # ramp's cost, and the refits took one identification from 79 s to 461 s.
         free_zeta = result.x.size > 3 + m
-        best, edges = result, result.fun.size
-        scatter = max(2.0 * best.cost / max(1, edges - best.x.size), trace.period**2 / 12.0)
+        best = result
+        allowed = _edges_allow(best, trace.period)
 
         def standing(shape: float) -> Any:
             nonlocal evaluations
@@ -419,8 +420,7 @@ def fit_breakaway(
                 diff_step=diff_step,
             )
             evaluations += int(at_shape.nfev)
-            worse = 2.0 * (float(at_shape.cost) - float(best.cost)) / scatter
-            return at_shape if worse <= CHI2_ONE_95 else None
+            return at_shape if allowed(at_shape) else None
 
         # Where an end is rejected, δ halfway to the held one is tried, as the staircase's
         # profile does: jointly fitted ramps reject the plausible ends (0.5, 4) of a contact
@@ -496,12 +496,17 @@ def _damping_profile(
     )
     fits = [held, *(fit for _, fit in profile), free]
     best = min(fits, key=lambda fit: float(fit.cost))
-    edges = best.fun.size
-    scatter = max(2.0 * float(best.cost) / max(1, edges - best.x.size), sim.trace.period**2 / 12.0)
-    standing = [
-        f for f in fits if 2.0 * (float(f.cost) - float(best.cost)) / scatter <= CHI2_ONE_95
-    ]
+    standing = list(filter(_edges_allow(best, sim.trace.period), fits))
     return best, standing, sum(int(fit.nfev) for fit in fits[1:])
+
+
+def _edges_allow(best: Any, period: float) -> Callable[[Any], bool]:
+    """Whether the edges allow a refit beside `best` (a profile's): its edges missed not
+    significantly worse, a profile likelihood's bound at 95 % with the edges' scatter at
+    least a cycle's quantisation (period/√12)."""
+    dof = max(1, best.fun.size - best.x.size)
+    scatter = max(2.0 * float(best.cost) / dof, period**2 / 12.0)
+    return lambda refit: 2.0 * (float(refit.cost) - float(best.cost)) / scatter <= CHI2_ONE_95
 
 
 def _starts(
