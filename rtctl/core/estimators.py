@@ -142,9 +142,13 @@ class ModelEstimator:
             math.exp(-bandwidth * disturbance_ratio * period_s),
         )
         # Straight-line coefficients: this runs every cycle (a[0][0] is 1: x integrates v).
-        (_, self.a01, self.a02), (_, self.a11, self.a12), _ = a.tolist()
-        self.b0, self.b1, _ = b.tolist()
-        self.l0, self.l1, self.l2 = gain.tolist()
+        # Typed here: numpy's tolist() is Any, and the compiled attributes are floats.
+        rows: list[list[float]] = a.tolist()
+        inputs: list[float] = b.tolist()
+        gains: list[float] = gain.tolist()
+        (_, self.a01, self.a02), (_, self.a11, self.a12), _ = rows
+        self.b0, self.b1, _ = inputs
+        self.l0, self.l1, self.l2 = gains
         self.origin = 0
         self.position = 0.0
         self.velocity = 0.0
