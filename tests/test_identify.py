@@ -549,7 +549,8 @@ def test_a_lugre_fit_follows_the_damping_ratio_s_valley_to_vs(tmp_path: Path) ->
     """4 096 counts, a well-damped contact (bristle damping ratio 0.83): the edges trade the
     ratio against vs along a narrow valley. Held at 0.25 and then freed, the fit stopped
     with vs 19 % low and the edges missed by 3.7 ms; along the ratio's profile it finds the
-    valley's floor, vs within 5 %, and the edges threaded to a cycle."""
+    valley's floor, vs within 5 %, and the edges threaded to a cycle; the ratio it chose
+    (what the written σ1 is got from) is the truth's, and the ratios the edges allow hold it."""
     from rtctl.core.plant_model import plant_parameters
     from rtctl.offline.identify_breakaway import fit_breakaway
 
@@ -568,6 +569,10 @@ def test_a_lugre_fit_follows_the_damping_ratio_s_valley_to_vs(tmp_path: Path) ->
     for name in ("fs", "vs"):
         lo, hi = found.interval[name]
         assert lo <= truth[name] <= hi, (name, lo, hi)
+    zeta = truth["sigma1"] / (2.0 * math.sqrt(truth["sigma0"] * 0.63))  # 0.83
+    assert found.damping_ratio == pytest.approx(zeta, rel=0.15)
+    lo, hi = found.interval["damping_ratio"]
+    assert lo <= zeta <= hi and (lo, hi) != (0.1, 1.0)
 
 
 def test_a_shape_the_levels_could_not_fit_is_written_with_every_plausible_one() -> None:

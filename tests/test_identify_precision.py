@@ -48,3 +48,16 @@ def test_a_stribeck_exponent_the_data_leave_loose_is_named() -> None:
     assert set(loose) == {SHAPE} and "±88 %" in loose[SHAPE]
     fitted = uncertain({**known, SHAPE: 2.6}, {**tight, SHAPE: (2.5, 2.7)}, {})
     assert fitted == {}
+
+
+def test_a_value_kept_from_the_config_is_named_and_sigma1_is_held_to_its_precision() -> None:
+    """A GMS contact's attraction, which no experiment reaches, is named whatever the rest;
+    LuGre's σ1 from a damping ratio the edges left anywhere in 0.1-1 is named, one they
+    pinned to ±30 % is not."""
+    from rtctl.app.identify_precision import NOT_IDENTIFIED
+
+    notes = {"gms.attraction": NOT_IDENTIFIED, "gms.stiffness": "measured"}
+    assert set(uncertain({}, {}, notes)) == {"gms.attraction"}
+    loose = uncertain({"sigma1": 20.0}, {"sigma1": (8.0, 80.0)}, {})
+    assert set(loose) == {"sigma1"} and "±180 %" in loose["sigma1"]
+    assert uncertain({"sigma1": 20.0}, {"sigma1": (14.0, 26.0)}, {}) == {}

@@ -122,3 +122,7 @@ def test_a_faster_twin_pins_a_stiff_contact_s_vs_down(ramps: tuple[Path, Path]) 
         assert lo <= TRUTH[name] <= hi, (name, lo, hi)
     alone_width, joint_width = (f.interval["vs"][1] - f.interval["vs"][0] for f in (alone, joint))
     assert joint_width < 0.5 * alone_width
+    # the bristles' damping ratio the edges chose, which the written σ1 is got from
+    zeta = TRUTH["sigma1"] / (2.0 * math.sqrt(TRUTH["sigma0"] * 0.63))  # 0.56
+    lo, hi = joint.interval["damping_ratio"]
+    assert lo <= zeta <= hi, (joint.damping_ratio, lo, hi)

@@ -90,15 +90,16 @@ def test_a_drawn_truth_that_differs_by_direction_is_identified_both_ways() -> No
     """The small validation: the first truth of the test's draw that differs by direction,
     identified at 4 096 counts with the model estimator, then closed-loop checked. Its
     directions differ by 3 % in Fc and Fs: beyond the intervals, so both are written and
-    the observer takes them."""
+    the observer takes them; σ1 from the bristles' damping ratio the ramps chose."""
     truth = draw_truths(seed=3, lugre=3, gms=0)[1]
     assert "fc_negative" in truth and "stribeck_exponent" not in truth
     case = validate(truth, Sensing(4096, "model"), seeds=1, duration_s=10.0)
     assert not case.error
-    assert set(case.estimate) == {"fc", "fs", "vs", "sigma2", "fc_negative", "fs_negative"}
-    for name in ("fc", "fs", "sigma2", "fc_negative", "fs_negative"):
+    scored = {"fc", "fs", "vs", "sigma2", "fc_negative", "fs_negative", "sigma1"}
+    assert set(case.estimate) == scored
+    for name in ("fc", "fs", "sigma2", "fc_negative", "fs_negative", "sigma1"):
         assert case.within(name), (name, case.relative_error(name))
-    for name in ("fs", "vs", "fc_negative", "fs_negative"):
+    for name in ("fs", "vs", "fc_negative", "fs_negative", "sigma1"):
         assert case.covered(name), (name, case.interval[name])
     assert case.determined and case.asymmetric == ("fc", "fs")
     assert case.tracking_ratio <= TRACKING_TARGET["lugre"]

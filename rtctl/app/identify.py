@@ -29,7 +29,7 @@ from rtctl.app import identify_bootstrap as bootstrap
 from rtctl.app import identify_directions as directions
 from rtctl.app.identify_evidence import breakaway_evidence, breakaway_fits, staircase_evidence
 from rtctl.app.identify_plan import FAST, Experiment, plan, presliding_experiment
-from rtctl.app.identify_precision import NOT_DETERMINED, uncertain
+from rtctl.app.identify_precision import NOT_DETERMINED, NOT_IDENTIFIED, uncertain
 from rtctl.app.run import RunResult, execute
 from rtctl.config import RunConfig
 from rtctl.config.loading import config_digest
@@ -72,6 +72,9 @@ class Identified:
     asymmetric: tuple[str, ...] = ()
     # the values known no better than identify is held to, and why (identify_precision)
     uncertain: dict[str, str] = field(default_factory=dict)
+    # the contact's written values identified with a 95 % interval (LuGre's σ1, where the
+    # breakaway edges chose the bristles' damping ratio)
+    contact_interval: dict[str, tuple[float, float]] = field(default_factory=dict)
 
 
 def _run(exp: Experiment, folder: Path, say: Callable[[str], None]) -> tuple[Path, RunResult]:
@@ -290,6 +293,41 @@ def _stiffness_from_ramps(
         notes["gms.stiffness"] = inside + " (each element's)"
 
 
+def _damping_from_ramps(
+    model: str,
+    ramps: dict[str, BreakawayFit],
+    inertia: float,
+    written: dict[str, Any],
+    notes: dict[str, str],
+) -> tuple[float, float] | None:
+    """LuGre's σ1 at the bristles' damping ratio the breakaway edges chose (each ramp's
+    fit follows the ratio's profile: identify_breakaway._damping_profile), at the written σ0;
+    the interval of σ1 the ratios the edges allow give, or None where no ramp was fitted.
+    An observer with σ1 at a ratio of 0.25 on bristles of 0.93 tracked 3.7× worse than the
+    exact one, 0.7× with the true σ1 (a development draw's truth at 4 096 counts)."""
+    if model != "lugre" or not ramps:
+        return None
+    zeta = float(np.mean([r.damping_ratio for r in ramps.values()]))
+    lo = min(r.interval["damping_ratio"][0] for r in ramps.values())
+    hi = max(r.interval["damping_ratio"][1] for r in ramps.values())
+    sigma0 = float(written["sigma0"])
+    written["sigma1"] = contact.lugre_damping(sigma0, inertia, zeta)
+    interval = (
+        contact.lugre_damping(sigma0, inertia, lo),
+        contact.lugre_damping(sigma0, inertia, hi),
+    )
+    passive = contact.lugre_passive(
+        written["sigma1"], written["sigma2"], written["fs"], written["fc"]
+    )
+    notes["sigma1"] = (
+        f"[{interval[0]:.4g}, {interval[1]:.4g}]: the bristle damping ratio the breakaway "
+        f"trajectories chose, {zeta:.2g} (95 % [{lo:.2g}, {hi:.2g}]), at the written σ0 and "
+        "the plant's inertia; the usual passivity condition "
+        f"{'holds' if passive else 'does not hold'}"
+    )
+    return interval
+
+
 def identify(
     config: RunConfig, model: str, folder: Path, say: Callable[[str], None] = print
 ) -> Identified:
@@ -389,8 +427,10 @@ def identify(
             if name in notes:
                 notes[name] += f"; interval widened by the staircase's bias at its fit, {bias:+.3g}"
     _stiffness_from_ramps(model, pre, ramps, inertia, written, notes)
+    damping = _damping_from_ramps(model, ramps, inertia, written, notes)
     static = _write_directions(static, found, differ, written, notes)
     static = with_shape_interval(static)
+    contact_interval = {} if damping is None else {"sigma1": damping}
     return Identified(
         model,
         static,
@@ -407,7 +447,8 @@ def identify(
         decision,
         found,
         differ,
-        _uncertain(static, found, differ, notes),
+        _uncertain(static, found, differ, notes, written, contact_interval),
+        contact_interval,
     )
 
 
@@ -425,9 +466,13 @@ def _uncertain(
     found: dict[str, directions.Side],
     differ: tuple[str, ...],
     notes: dict[str, str],
+    written: dict[str, Any],
+    contact_interval: dict[str, tuple[float, float]],
 ) -> dict[str, str]:
     values = {name: float(getattr(static, name)) for name in fit.NAMES}
     intervals = {name: static.interval[name] for name in fit.NAMES}
+    for name, interval in contact_interval.items():
+        values[name], intervals[name] = float(written[name]), interval
     if SHAPE in static.interval:
         values[SHAPE], intervals[SHAPE] = static.exponent, static.interval[SHAPE]
     if differ:
@@ -473,8 +518,7 @@ def _written(
     elif model == "gms":
         elements = written["gms"]["elements"]
         notes["gms.stiffness"] = f"{why} (the total shared by {elements} equal elements)"
-        notes["gms.attraction"] = "kept from the config: not identified by these experiments"
-        notes["gms.damping"] = "kept from the config: not identified by these experiments"
+        notes["gms.attraction"] = notes["gms.damping"] = NOT_IDENTIFIED
     return written, notes
 
 

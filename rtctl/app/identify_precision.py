@@ -23,7 +23,14 @@ PRECISION |= {"fc_negative": 0.03, "fs_negative": 0.03}
 # observer with 2 on a contact of 2.6 tracked 2.1x worse than the exact one (a validation
 # truth at 4 096 counts, seed 2038) with every other value within its precision.
 PRECISION |= {SHAPE: 0.15}
+# LuGre's σ1, where the breakaway edges chose the bristles' damping ratio: within ±50 % of
+# the written one (a ratio known to [0.5, 1] at 0.75, say) the observer is insensitive to
+# it (identify_contact.lugre_damping); the edges allowing every ratio from 0.1 to 1 is not.
+PRECISION |= {"sigma1": 0.5}
 NOT_DETERMINED = "NOT DETERMINED"
+# A value the experiments do not reach (a GMS contact's attraction and damping), written as
+# the config has it: uncertain by construction, whatever the rig's is.
+NOT_IDENTIFIED = "kept from the config: not identified by these experiments"
 
 
 def uncertain(
@@ -32,8 +39,13 @@ def uncertain(
     notes: Mapping[str, str],
 ) -> dict[str, str]:
     """Name → why, for each value of PRECISION's given whose note says it was not determined
-    or whose interval is wider than its precision."""
-    out = {}
+    or whose interval is wider than its precision, and each value whose note says it was
+    not identified."""
+    out = {
+        name: "not identified: the config's value, written as it is"
+        for name, note in notes.items()
+        if NOT_IDENTIFIED in note
+    }
     for name, precision in PRECISION.items():
         if name not in values:
             continue

@@ -11,7 +11,8 @@ Scales that span a decade are drawn log-uniform. A real contact is not the paper
 of every three truths one is (the paper's Gaussian Stribeck curve, the same both ways), one
 differs by direction (Fc− and Fs− each 0.8–1.2 times the positive side's, Fc− ≤ Fs−), and one
 has another Stribeck exponent δ (0.5–4, log-uniform; identify fits δ where the staircase
-shows the paper's δ = 2 does not fit, and δ is scored too).
+shows the paper's δ = 2 does not fit, and δ is scored too). LuGre's σ1, which identify
+writes from the bristles' damping ratio the breakaway edges chose, is scored within ±50 %.
 """
 
 from __future__ import annotations
@@ -33,7 +34,8 @@ from rtctl.offline.identify_fit import SHAPE
 
 STATIC = ("fc", "fs", "vs", "sigma2")
 NEGATIVE = ("fc_negative", "fs_negative")  # scored where the truth differs by direction
-SCORED = (*STATIC, *NEGATIVE, SHAPE)
+CONTACT = ("sigma1",)  # scored where identify wrote it with an interval (LuGre's σ1)
+SCORED = (*STATIC, *NEGATIVE, SHAPE, *CONTACT)
 # Within these of the truth a value is right (vs 15 %, the others 3 %: the precision identify
 # is held to, and names a value uncertain beyond); at 1 024 counts twice these, or flagged not
 # determined.
@@ -189,6 +191,9 @@ def _score(case: Case, result: Identified) -> None:
     case.asymmetric = result.asymmetric
     case.path = result.decision.path if result.decision is not None else ""
     case.uncertain = tuple(result.uncertain)
+    for name, interval in result.contact_interval.items():
+        case.estimate[name] = float(result.written[name])
+        case.interval[name] = interval
     if SHAPE in truth:
         case.estimate[SHAPE] = s.exponent
         case.interval[SHAPE] = s.interval.get(SHAPE, (s.exponent, s.exponent))

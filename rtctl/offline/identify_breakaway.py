@@ -98,6 +98,9 @@ class BreakawayFit:
     rms: float = math.nan  # the edges' times missed, s
     converged: bool = True  # False: MAX_EVALUATIONS spent without settling
     evaluations: int = 0  # simulations of the ramp the fit took
+    # LuGre: the bristles' damping ratio the edges chose (DAMPING_RATIO where they were not
+    # searched) and, in `interval`, the ratios they do not reject
+    damping_ratio: float = DAMPING_RATIO
 
 
 @dataclass(frozen=True)
@@ -387,16 +390,20 @@ def fit_breakaway(
     converged = bool(result.status > 0)
     sd, rms = _edge_spread(result, trace)
     values = {"fs": [result.x[0]], "vs": [result.x[1]], "stiffness": [result.x[2]]}
+    zeta, zetas = DAMPING_RATIO, [DAMPING_RATIO]
     if gms is None and converged:
-        result, kept, spent = _damping_profile(
+        result, zeta, kept, spent = _damping_profile(
             sim, result, ((lower, upper), scale), ((lower_zeta, upper_zeta), scale_zeta)
         )
         evaluations += spent
         values = {
-            name: [float(fit.x[k]) for fit in kept]
+            name: [float(fit.x[k]) for _, fit in kept]
             for k, name in enumerate(("fs", "vs", "stiffness"))
         }
         sd, rms = _edge_spread(result, trace)
+        zetas = [z for z, _ in kept]
+        if result.x.size > 3 + m:  # the ratio free at the best: its spread too
+            zetas += [zeta - Z95 * sd[3 + m], zeta + Z95 * sd[3 + m]]
     if gms is None and converged:
         # The curve's δ is the staircase's, as loose as its levels leave it: the fit is
         # repeated at `shapes` (identify_fit.shape_ends), and the intervals cover those the
@@ -439,6 +446,11 @@ def fit_breakaway(
         if not converged:  # not settled: the whole range searched, not a tight lie
             lo, hi = lower[k], upper[k]
         interval[name] = (float(lo), float(hi)) if name != "stiffness" else (_exp10(lo), _exp10(hi))
+    if gms is None:
+        # the ratios the edges allow; not settled: every plausible one
+        low, high = PROFILE_DAMPING_RATIOS
+        within = (max(min(zetas), low), min(max(zetas), high)) if converged else (low, high)
+        interval["damping_ratio"] = (float(within[0]), float(within[1]))
     return BreakawayFit(
         float(fs),
         float(vs),
@@ -448,6 +460,7 @@ def fit_breakaway(
         rms,
         converged,
         evaluations,
+        float(zeta),
     )
 
 
@@ -456,13 +469,14 @@ Box = tuple[tuple[list[float], list[float]], list[float]]  # least_squares' boun
 
 def _damping_profile(
     sim: JointSimulator, held: Any, box: Box, box_zeta: Box
-) -> tuple[Any, list[Any], int]:
+) -> tuple[Any, float, list[tuple[float, Any]], int]:
     """The LuGre fit along the bristles' damping ratio: refits at each of DAMPING_GRID,
     each started from its neighbour's (up from the held ratio, then down from it: the valley
     curves, and a refit from afar lands on its wall), then one with the ratio free from the
     best of them. The best fit (a `least_squares` result whose x has the ratio appended where
-    it was free), those the edges do not reject (a profile likelihood's bound at 95 %, the
-    edges' scatter at least a cycle's quantisation) and the simulations spent."""
+    it was free) and its ratio, those the edges do not reject (a profile likelihood's bound
+    at 95 %, the edges' scatter at least a cycle's quantisation) with their ratios, and the
+    simulations spent."""
     held_zeta = sim.zeta
     bounds, scale = box
     profile: list[tuple[float, Any]] = []
@@ -494,10 +508,13 @@ def _damping_profile(
         max_nfev=PROFILE_EVALUATIONS,
         diff_step=DIFF_STEP,
     )
+    ratios = [held_zeta, *(z for z, _ in profile), float(free.x[-1])]
     fits = [held, *(fit for _, fit in profile), free]
     best = min(fits, key=lambda fit: float(fit.cost))
-    standing = list(filter(_edges_allow(best, sim.trace.period), fits))
-    return best, standing, sum(int(fit.nfev) for fit in fits[1:])
+    allowed = _edges_allow(best, sim.trace.period)
+    standing = [(z, fit) for z, fit in zip(ratios, fits, strict=True) if allowed(fit)]
+    zeta_best = ratios[next(i for i, fit in enumerate(fits) if fit is best)]
+    return best, zeta_best, standing, sum(int(fit.nfev) for fit in fits[1:])
 
 
 def _edges_allow(best: Any, period: float) -> Callable[[Any], bool]:
