@@ -52,12 +52,12 @@ def test_a_stribeck_exponent_the_data_leave_loose_is_named() -> None:
 
 def test_a_value_kept_from_the_config_is_named_and_sigma1_is_held_to_its_precision() -> None:
     """A GMS contact's attraction, which no experiment reaches, is named whatever the rest;
-    LuGre's σ1 from a damping ratio the edges left anywhere in 0.1-1 is named, one they
-    pinned to ±30 % is not."""
+    LuGre's σ1 from a damping ratio the edges left anywhere in 0.1-1 is named, one known to
+    the factor of 2 its model floor leaves (±75 %, σ0's interval on top) is not."""
     from rtctl.app.identify_precision import NOT_IDENTIFIED
 
     notes = {"gms.attraction": NOT_IDENTIFIED, "gms.stiffness": "measured"}
     assert set(uncertain({}, {}, notes)) == {"gms.attraction"}
     loose = uncertain({"sigma1": 20.0}, {"sigma1": (8.0, 80.0)}, {})
     assert set(loose) == {"sigma1"} and "±180 %" in loose["sigma1"]
-    assert uncertain({"sigma1": 20.0}, {"sigma1": (14.0, 26.0)}, {}) == {}
+    assert uncertain({"sigma1": 20.0}, {"sigma1": (9.0, 48.0)}, {}) == {}

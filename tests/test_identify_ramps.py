@@ -126,3 +126,51 @@ def test_a_faster_twin_pins_a_stiff_contact_s_vs_down(ramps: tuple[Path, Path]) 
     zeta = TRUTH["sigma1"] / (2.0 * math.sqrt(TRUTH["sigma0"] * 0.63))  # 0.56
     lo, hi = joint.interval["damping_ratio"]
     assert lo <= zeta <= hi, (joint.damping_ratio, lo, hi)
+
+
+def test_the_damping_ratio_s_interval_reaches_the_next_ratio_sampled() -> None:
+    """The profile samples the ratio: where a grid ratio stands, the bound lies between it
+    and its rejected neighbours, taken as they are (a bound of the standing ratios alone
+    was at times one point, with σ1 61 % off); the free refit, where it stands, adds its own
+    spread, Z95 of its Jacobian's; never narrower than a factor RATIO_MODEL_FACTOR either
+    way of the best's ratio; nothing past the plausible ratios."""
+    from scipy.optimize import OptimizeResult
+
+    from rtctl.offline.identify_breakaway import (
+        DAMPING_GRID,
+        PROFILE_DAMPING_RATIOS,
+        RATIO_MODEL_FACTOR,
+        BreakawayTrace,
+        DampingProfile,
+        _ratio_interval,
+    )
+
+    period = 0.001
+    trace = BreakawayTrace(np.zeros(10), np.arange(8.0), np.arange(8.0) + 0.5, period)
+    edges = np.linspace(-1.0, 1.0, 8)
+
+    def free_fit(ratio: float, seconds_per_ratio: float) -> OptimizeResult:
+        """A free refit whose ratio moves the edges this much, threading them."""
+        jac = np.column_stack([np.ones(8), seconds_per_ratio * edges])
+        return OptimizeResult(x=np.array([0.0, ratio]), fun=np.zeros(8), jac=jac)
+
+    grid_fit = OptimizeResult(x=np.zeros(1), fun=np.zeros(8), jac=np.ones((8, 1)))
+    third = DAMPING_GRID[2]  # 0.316
+    sharp = free_fit(0.8, 10.0)  # a spread of 1e-5: only its ratio counts
+    # the best a grid ratio standing alone: the model's factor either way
+    alone = DampingProfile(grid_fit, third, [(third, grid_fit)], 0.25, sharp, 0)
+    assert _ratio_interval(alone, trace) == pytest.approx(
+        (third / RATIO_MODEL_FACTOR, third * RATIO_MODEL_FACTOR)
+    )
+    # the best the free refit at 0.8, the grid's third standing too: down to the ratio
+    # sampled below it (the held 0.25), up to the plausible end
+    both = DampingProfile(sharp, 0.8, [(third, grid_fit), (0.8, sharp)], 0.25, sharp, 0)
+    assert _ratio_interval(both, trace) == (0.25, PROFILE_DAMPING_RATIOS[1])
+    # a free refit the edges see little of: its ratio ± Z95·sd, sd from its Jacobian with
+    # the edges' scatter a cycle's quantisation (period/√12)
+    loose = free_fit(0.2, 7.5e-4)
+    sd = math.sqrt(period**2 / 12.0 / float(np.sum((7.5e-4 * edges) ** 2)))
+    lo, hi = _ratio_interval(DampingProfile(loose, 0.2, [(0.2, loose)], 0.25, loose, 0), trace)
+    assert 0.2 + 1.959964 * sd > 0.2 * RATIO_MODEL_FACTOR
+    assert lo == PROFILE_DAMPING_RATIOS[0]
+    assert hi == pytest.approx(0.2 + 1.959964 * sd, rel=1e-4)

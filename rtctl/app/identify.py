@@ -300,29 +300,33 @@ def _damping_from_ramps(
     written: dict[str, Any],
     notes: dict[str, str],
 ) -> tuple[float, float] | None:
-    """LuGre's σ1 at the bristles' damping ratio the breakaway edges chose (each ramp's
-    fit follows the ratio's profile: identify_breakaway._damping_profile), at the written σ0;
-    the interval of σ1 the ratios the edges allow give, or None where no ramp was fitted.
+    """LuGre's σ1 as the breakaway edges saw it: each ramp's fit's damping ratio (its fit
+    follows the ratio's profile: identify_breakaway._damping_profile) at its stiffness,
+    the ramps' mean; its interval from the ratios the edges allow at the stiffnesses they
+    allow, or None where no ramp was fitted.
     An observer with σ1 at a ratio of 0.25 on bristles of 0.93 tracked 3.7× worse than the
     exact one, 0.7× with the true σ1 (a development draw's truth at 4 096 counts)."""
     if model != "lugre" or not ramps:
         return None
+    sigma1 = [contact.lugre_damping(r.stiffness, inertia, r.damping_ratio) for r in ramps.values()]
+    written["sigma1"] = float(np.mean(sigma1))
     zeta = float(np.mean([r.damping_ratio for r in ramps.values()]))
     lo = min(r.interval["damping_ratio"][0] for r in ramps.values())
     hi = max(r.interval["damping_ratio"][1] for r in ramps.values())
-    sigma0 = float(written["sigma0"])
-    written["sigma1"] = contact.lugre_damping(sigma0, inertia, zeta)
+    soft = min(r.interval["stiffness"][0] for r in ramps.values())
+    stiff = max(r.interval["stiffness"][1] for r in ramps.values())
     interval = (
-        contact.lugre_damping(sigma0, inertia, lo),
-        contact.lugre_damping(sigma0, inertia, hi),
+        min(contact.lugre_damping(soft, inertia, lo), written["sigma1"]),
+        max(contact.lugre_damping(stiff, inertia, hi), written["sigma1"]),
     )
     passive = contact.lugre_passive(
         written["sigma1"], written["sigma2"], written["fs"], written["fc"]
     )
     notes["sigma1"] = (
         f"[{interval[0]:.4g}, {interval[1]:.4g}]: the bristle damping ratio the breakaway "
-        f"trajectories chose, {zeta:.2g} (95 % [{lo:.2g}, {hi:.2g}]), at the written σ0 and "
-        "the plant's inertia; the usual passivity condition "
+        f"trajectories chose, {zeta:.2g} (95 % [{lo:.2g}, {hi:.2g}]), at their stiffness "
+        f"(95 % [{soft:.4g}, {stiff:.4g}]) and the plant's inertia; the usual passivity "
+        "condition "
         f"{'holds' if passive else 'does not hold'}"
     )
     return interval

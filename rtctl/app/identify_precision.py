@@ -23,10 +23,13 @@ PRECISION |= {"fc_negative": 0.03, "fs_negative": 0.03}
 # observer with 2 on a contact of 2.6 tracked 2.1x worse than the exact one (a validation
 # truth at 4 096 counts, seed 2038) with every other value within its precision.
 PRECISION |= {SHAPE: 0.15}
-# LuGre's σ1, where the breakaway edges chose the bristles' damping ratio: within ±50 % of
-# the written one (a ratio known to [0.5, 1] at 0.75, say) the observer is insensitive to
-# it (identify_contact.lugre_damping); the edges allowing every ratio from 0.1 to 1 is not.
-PRECISION |= {"sigma1": 0.5}
+# LuGre's σ1, where the breakaway edges chose the bristles' damping ratio: known to a
+# factor of 2 either way (identify_breakaway.RATIO_MODEL_FACTOR: ±75 %, and σ0's interval
+# on top), the observer is insensitive to it (σ1 5-20 tracked alike at the paper's σ0:
+# identify_contact.lugre_damping); with the ratio at 0.25 on bristles of 0.93 (a factor of
+# 3.7) it tracked 3.7x worse. An interval wider than ±100 % is named: the edges allowing
+# every ratio from 0.1 to 1 is.
+PRECISION |= {"sigma1": 1.0}
 NOT_DETERMINED = "NOT DETERMINED"
 # A value the experiments do not reach (a GMS contact's attraction and damping), written as
 # the config has it: uncertain by construction, whatever the rig's is.

@@ -12,7 +12,7 @@ of every three truths one is (the paper's Gaussian Stribeck curve, the same both
 differs by direction (Fc− and Fs− each 0.8–1.2 times the positive side's, Fc− ≤ Fs−), and one
 has another Stribeck exponent δ (0.5–4, log-uniform; identify fits δ where the staircase
 shows the paper's δ = 2 does not fit, and δ is scored too). LuGre's σ1, which identify
-writes from the bristles' damping ratio the breakaway edges chose, is scored within ±50 %.
+writes from the bristles’ damping ratio the breakaway edges chose, is scored within ±100 %.
 """
 
 from __future__ import annotations

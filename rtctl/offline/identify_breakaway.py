@@ -45,6 +45,11 @@ PROFILE_DAMPING_RATIOS = (0.1, 1.0)
 # ratio free, started from 0.25, does not follow: it stopped 19 % off in vs. (Five ratios
 # and a free refit from the best find what seven did, at two thirds of the cost.)
 DAMPING_GRID = tuple(float(z) for z in np.geomspace(0.1, 1.0, 5))
+# What the edges cannot show of the ratio: against the simulated rig, fits whose edges the
+# profile bounded tightly chose 0.32 on bristles of 0.12, 0.34 on 0.18 and 0.99 on 0.87
+# (65 536 counts, seed 2040's validation): no ratio's interval is narrower than a factor
+# of this either way.
+RATIO_MODEL_FACTOR = 2.0
 # Each evaluation simulates the ramp (tens of milliseconds): a fit that has not settled in
 # this many is wandering on a flat or rugged stretch of edge times, and more will not help;
 # it is reported not converged and its intervals span the bounds searched. The profile
@@ -390,20 +395,19 @@ def fit_breakaway(
     converged = bool(result.status > 0)
     sd, rms = _edge_spread(result, trace)
     values = {"fs": [result.x[0]], "vs": [result.x[1]], "stiffness": [result.x[2]]}
-    zeta, zetas = DAMPING_RATIO, [DAMPING_RATIO]
+    zeta, zeta_interval = DAMPING_RATIO, PROFILE_DAMPING_RATIOS
     if gms is None and converged:
-        result, zeta, kept, spent = _damping_profile(
+        profile = _damping_profile(
             sim, result, ((lower, upper), scale), ((lower_zeta, upper_zeta), scale_zeta)
         )
-        evaluations += spent
+        result, zeta = profile.best, profile.ratio
+        evaluations += profile.spent
         values = {
-            name: [float(fit.x[k]) for _, fit in kept]
+            name: [float(fit.x[k]) for _, fit in profile.standing]
             for k, name in enumerate(("fs", "vs", "stiffness"))
         }
         sd, rms = _edge_spread(result, trace)
-        zetas = [z for z, _ in kept]
-        if result.x.size > 3 + m:  # the ratio free at the best: its spread too
-            zetas += [zeta - Z95 * sd[3 + m], zeta + Z95 * sd[3 + m]]
+        zeta_interval = _ratio_interval(profile, trace)
     if gms is None and converged:
         # The curve's δ is the staircase's, as loose as its levels leave it: the fit is
         # repeated at `shapes` (identify_fit.shape_ends), and the intervals cover those the
@@ -446,11 +450,8 @@ def fit_breakaway(
         if not converged:  # not settled: the whole range searched, not a tight lie
             lo, hi = lower[k], upper[k]
         interval[name] = (float(lo), float(hi)) if name != "stiffness" else (_exp10(lo), _exp10(hi))
-    if gms is None:
-        # the ratios the edges allow; not settled: every plausible one
-        low, high = PROFILE_DAMPING_RATIOS
-        within = (max(min(zetas), low), min(max(zetas), high)) if converged else (low, high)
-        interval["damping_ratio"] = (float(within[0]), float(within[1]))
+    if gms is None:  # not settled: every plausible ratio
+        interval["damping_ratio"] = zeta_interval if converged else PROFILE_DAMPING_RATIOS
     return BreakawayFit(
         float(fs),
         float(vs),
@@ -467,16 +468,44 @@ def fit_breakaway(
 Box = tuple[tuple[list[float], list[float]], list[float]]  # least_squares' bounds and x_scale
 
 
-def _damping_profile(
-    sim: JointSimulator, held: Any, box: Box, box_zeta: Box
-) -> tuple[Any, float, list[tuple[float, Any]], int]:
+@dataclass(frozen=True)
+class DampingProfile:
+    """The LuGre fit along the bristles' damping ratio (_damping_profile)."""
+
+    best: Any  # a least_squares result; its x has the ratio appended where it was free
+    ratio: float  # the best's
+    standing: list[tuple[float, Any]]  # (ratio, fit) of those the edges do not reject
+    held: float  # the ratio the first fit was held at
+    free: Any  # the refit with the ratio free
+    spent: int  # simulations
+
+
+def _ratio_interval(profile: DampingProfile, trace: BreakawayTrace) -> tuple[float, float]:
+    """The damping ratios the edges allow: the profile is sampled, so a bound lies between
+    a ratio not rejected and the next one sampled, taken as that one; around the free
+    refit, where it stands, its own spread (Z95 of its Jacobian's). Bounded by the standing
+    ratios alone, σ1's intervals held the truth on 3 of 23 truths at 65 536 counts (seed
+    2040's validation), some of no width with σ1 27 % and 61 % off."""
+    sampled = sorted({*DAMPING_GRID, profile.held})
+    ends: list[float] = []
+    for zeta, fit in profile.standing:
+        if fit is profile.free:
+            spread = _edge_spread(fit, trace)[0][-1]
+            ends += [zeta - Z95 * spread, zeta + Z95 * spread]
+            continue
+        below, above = [z for z in sampled if z < zeta], [z for z in sampled if z > zeta]
+        ends += [max(below, default=zeta), min(above, default=zeta)]
+    ends += [profile.ratio / RATIO_MODEL_FACTOR, profile.ratio * RATIO_MODEL_FACTOR]
+    low, high = PROFILE_DAMPING_RATIOS
+    return (max(min(ends), low), min(max(ends), high))
+
+
+def _damping_profile(sim: JointSimulator, held: Any, box: Box, box_zeta: Box) -> DampingProfile:
     """The LuGre fit along the bristles' damping ratio: refits at each of DAMPING_GRID,
     each started from its neighbour's (up from the held ratio, then down from it: the valley
     curves, and a refit from afar lands on its wall), then one with the ratio free from the
-    best of them. The best fit (a `least_squares` result whose x has the ratio appended where
-    it was free) and its ratio, those the edges do not reject (a profile likelihood's bound
-    at 95 %, the edges' scatter at least a cycle's quantisation) with their ratios, and the
-    simulations spent."""
+    best of them; which the edges do not reject is a profile likelihood's bound at 95 %, the
+    edges' scatter at least a cycle's quantisation."""
     held_zeta = sim.zeta
     bounds, scale = box
     profile: list[tuple[float, Any]] = []
@@ -514,7 +543,8 @@ def _damping_profile(
     allowed = _edges_allow(best, sim.trace.period)
     standing = [(z, fit) for z, fit in zip(ratios, fits, strict=True) if allowed(fit)]
     zeta_best = ratios[next(i for i, fit in enumerate(fits) if fit is best)]
-    return best, zeta_best, standing, sum(int(fit.nfev) for fit in fits[1:])
+    spent = sum(int(fit.nfev) for fit in fits[1:])
+    return DampingProfile(best, zeta_best, standing, held_zeta, free, spent)
 
 
 def _edges_allow(best: Any, period: float) -> Callable[[Any], bool]:

@@ -98,9 +98,10 @@ def choose_stiffness(p: Presliding) -> tuple[float, str]:
 
 
 def lugre_damping(sigma0: float, inertia: float, zeta: float = 0.25) -> float:
-    """σ1 for lightly damped bristles, ζ = σ1 / (2·√(σ0·J)): not identifiable from counts
-    and the command alone; the observer is insensitive to it over a wide range (5–20 at the
-    paper's σ0 in our sweep)."""
+    """σ1 at the bristles' damping ratio ζ = σ1 / (2·√(σ0·J)): the breakaway fit's ratio
+    (identify_breakaway), or lightly damped ones (0.25) where no ramp was fitted. Around
+    the paper's contact the observer is insensitive to it (σ1 5–20 at the paper's σ0 in
+    our sweep); on bristles of 0.93 a ratio of 0.25 tracked 3.7× worse."""
     return 2.0 * zeta * math.sqrt(sigma0 * inertia)
 
 
