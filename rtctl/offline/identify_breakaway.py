@@ -450,8 +450,8 @@ def fit_breakaway(
         if not converged:  # not settled: the whole range searched, not a tight lie
             lo, hi = lower[k], upper[k]
         interval[name] = (float(lo), float(hi)) if name != "stiffness" else (_exp10(lo), _exp10(hi))
-    if gms is None:  # not settled: every plausible ratio
-        interval["damping_ratio"] = zeta_interval if converged else PROFILE_DAMPING_RATIOS
+    if gms is None:  # not settled (no profile): every plausible ratio
+        interval["damping_ratio"] = zeta_interval
     return BreakawayFit(
         float(fs),
         float(vs),
@@ -537,13 +537,11 @@ def _damping_profile(sim: JointSimulator, held: Any, box: Box, box_zeta: Box) ->
         max_nfev=PROFILE_EVALUATIONS,
         diff_step=DIFF_STEP,
     )
-    ratios = [held_zeta, *(z for z, _ in profile), float(free.x[-1])]
-    fits = [held, *(fit for _, fit in profile), free]
-    best = min(fits, key=lambda fit: float(fit.cost))
+    fits = [(held_zeta, held), *profile, (float(free.x[-1]), free)]
+    zeta_best, best = min(fits, key=lambda item: float(item[1].cost))
     allowed = _edges_allow(best, sim.trace.period)
-    standing = [(z, fit) for z, fit in zip(ratios, fits, strict=True) if allowed(fit)]
-    zeta_best = ratios[next(i for i, fit in enumerate(fits) if fit is best)]
-    spent = sum(int(fit.nfev) for fit in fits[1:])
+    standing = [(z, fit) for z, fit in fits if allowed(fit)]
+    spent = sum(int(fit.nfev) for _, fit in fits[1:])
     return DampingProfile(best, zeta_best, standing, held_zeta, free, spent)
 
 
