@@ -158,19 +158,38 @@ def test_the_damping_ratio_s_interval_reaches_the_next_ratio_sampled() -> None:
     third = DAMPING_GRID[2]  # 0.316
     sharp = free_fit(0.8, 10.0)  # a spread of 1e-5: only its ratio counts
     # the best a grid ratio standing alone: the model's factor either way
-    alone = DampingProfile(grid_fit, third, [(third, grid_fit)], 0.25, sharp, 0)
+    alone = DampingProfile(grid_fit, third, [(third, grid_fit)], 0.25, sharp, 0, [])
     assert _ratio_interval(alone, trace) == pytest.approx(
         (third / RATIO_MODEL_FACTOR, third * RATIO_MODEL_FACTOR)
     )
     # the best the free refit at 0.8, the grid's third standing too: down to the ratio
     # sampled below it (the held 0.25), up to the plausible end
-    both = DampingProfile(sharp, 0.8, [(third, grid_fit), (0.8, sharp)], 0.25, sharp, 0)
+    both = DampingProfile(sharp, 0.8, [(third, grid_fit), (0.8, sharp)], 0.25, sharp, 0, [])
     assert _ratio_interval(both, trace) == (0.25, PROFILE_DAMPING_RATIOS[1])
     # a free refit the edges see little of: its ratio ± Z95·sd, sd from its Jacobian with
     # the edges' scatter a cycle's quantisation (period/√12)
     loose = free_fit(0.2, 7.5e-4)
     sd = math.sqrt(period**2 / 12.0 / float(np.sum((7.5e-4 * edges) ** 2)))
-    lo, hi = _ratio_interval(DampingProfile(loose, 0.2, [(0.2, loose)], 0.25, loose, 0), trace)
+    lo, hi = _ratio_interval(DampingProfile(loose, 0.2, [(0.2, loose)], 0.25, loose, 0, []), trace)
     assert 0.2 + 1.959964 * sd > 0.2 * RATIO_MODEL_FACTOR
     assert lo == PROFILE_DAMPING_RATIOS[0]
     assert hi == pytest.approx(0.2 + 1.959964 * sd, rel=1e-4)
+
+
+def test_a_value_s_interval_carries_the_ratios_the_model_cannot_rule_out() -> None:
+    """The edges trade the damping ratio against vs: every fit of the profile at a ratio
+    inside the ratio's interval (model floor included) gives its Fs, vs and stiffness to
+    their intervals, not only those the edges did not reject."""
+    from scipy.optimize import OptimizeResult
+
+    from rtctl.offline.identify_breakaway import DampingProfile, _profile_values
+
+    def at(vs: float) -> OptimizeResult:
+        return OptimizeResult(x=np.array([0.3, vs, 3.0, 0.0]))
+
+    fits = [(0.25, at(0.010)), (0.1, at(0.007)), (0.178, at(0.008)), (0.562, at(0.013))]
+    best = fits[0][1]
+    profile = DampingProfile(best, 0.25, [(0.25, best)], 0.25, best, 0, fits)
+    values = _profile_values(profile, (0.125, 0.5))
+    assert values["vs"] == [0.010, 0.008]  # 0.1 and 0.562 outside the ratio's interval
+    assert values["fs"] == [0.3, 0.3] and values["stiffness"] == [3.0, 3.0]

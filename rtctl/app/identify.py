@@ -27,7 +27,12 @@ import yaml
 
 from rtctl.app import identify_bootstrap as bootstrap
 from rtctl.app import identify_directions as directions
-from rtctl.app.identify_evidence import breakaway_evidence, breakaway_fits, staircase_evidence
+from rtctl.app.identify_evidence import (
+    breakaway_evidence,
+    breakaway_fits,
+    ramps_shape,
+    staircase_evidence,
+)
 from rtctl.app.identify_plan import FAST, Experiment, plan, presliding_experiment
 from rtctl.app.identify_precision import NOT_DETERMINED, NOT_IDENTIFIED, uncertain
 from rtctl.app.run import RunResult, execute
@@ -204,6 +209,34 @@ def _decided_static(
             static, vs=decision.vs, shape=free.shape, interval={**static.interval, **kept}
         )
     return dataclasses.replace(static, interval={**static.interval, **decision.interval})
+
+
+def _shaped_by_ramps(
+    obs: Observations,
+    static: fit.StaticFit,
+    ramps: dict[str, BreakawayFit],
+    damping_per_gain: float,
+) -> fit.StaticFit:
+    """The static curve at the δ a ramp's scan chose (breakaway_fits' `scan`), where its
+    interval is narrower than the staircase's (every plausible δ where the levels were too
+    few to fit δ free): Fc, Fs, vs and σ2 refitted to the levels at that δ, held. Else the
+    staircase's curve as it is."""
+    scanned = ramps_shape(ramps)
+    if scanned is None:
+        return static
+    ramps_lo, ramps_hi = scanned.interval[SHAPE]
+    lo, hi = static.interval.get(SHAPE, fit.PLAUSIBLE_SHAPES)
+    if lo > 0.0 and math.log(hi / lo) <= math.log(ramps_hi / ramps_lo):
+        return static
+    held = fit.fit_static(obs.levels, damping_per_gain, exponent=scanned.exponent)
+    if SHAPE in static.interval:
+        levels = f"the staircase's free δ {static.exponent:.3g}, 95 % [{lo:.3g}, {hi:.3g}]"
+    else:
+        levels = "too few levels slid to fit δ free"
+    how = f"from the breakaway edges ({levels})"
+    return dataclasses.replace(
+        held, shape=how, interval={**held.interval, SHAPE: (ramps_lo, ramps_hi)}
+    )
 
 
 def _ramps_fc(
@@ -386,7 +419,20 @@ def identify(
             static, whole, boot, levels, damping_per_gain
         )
     else:
-        ramps = breakaway_fits(config, model, obs.files, obs.breakaway, curves, shapes, obs.slid_at)
+        ramps = breakaway_fits(
+            config,
+            model,
+            obs.files,
+            obs.breakaway,
+            curves,
+            shapes,
+            obs.slid_at,
+            scan=model == "lugre",
+        )
+        shaped = _shaped_by_ramps(obs, static, ramps, damping_per_gain)
+        if shaped is not static:
+            static = shaped
+            whole = directions.per_direction(obs.levels, damping_per_gain, static.exponent)
     curve_of = directions.ramp_curves(static, whole, fc_of, split)  # widened intervals
     moved, slid = obs.breakaway, obs.slid_at
     paths = {
@@ -503,7 +549,7 @@ def _written(
     notes = {k: "fitted to the staircase" for k in ("fc", "fs", "vs", "sigma2")}
     if SHAPE in static.interval:
         lo, hi = static.interval[SHAPE]
-        notes[SHAPE] = f"{static.shape}; a free δ's 95 % [{lo:.3g}, {hi:.3g}]"
+        notes[SHAPE] = f"{static.shape}; 95 % [{lo:.3g}, {hi:.3g}]"
     else:
         lo, hi = fit.PLAUSIBLE_SHAPES
         notes[SHAPE] = (

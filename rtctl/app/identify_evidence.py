@@ -29,6 +29,7 @@ def breakaway_fits(
     curve_of: dict[str, fit.StaticFit],
     shapes: tuple[float, ...] = (),
     peaks: dict[str, float] | None = None,
+    scan: bool = False,
 ) -> dict[str, BreakawayFit]:
     """Each ramp that moved, fitted by simulation with the contact being identified (Fc, σ2
     and δ held from its static curve, `curve_of`: identify_directions.ramp_curves). A GMS
@@ -36,15 +37,23 @@ def breakaway_fits(
     Each fit is repeated at the Stribeck exponents `shapes` (identify_fit.shape_ends of the
     staircase's δ), and its intervals span them. `peaks`, each ramp's largest command, is
     where a fit stuck from the usual starts starts again. A ramp's faster twin, where it
-    ran (identify.fast_ramp_rate), is fitted with it."""
+    ran (identify.fast_ramp_rate), is fitted with it. With `scan` (LuGre), the first ramp
+    fitted scans δ (rtctl.offline.breakaway_shape) and the others are fitted at the δ it
+    chose, repeated at its interval's ends: one scan costs a ramp's fit again, and the
+    curve's shape is the contact's, not a direction's."""
     q = 2.0 * math.pi / config.encoder.counts_per_rev
     plant = plant_parameters(config.plant)
     gms = _gms(config, model)
-    fits = {}
+    fits: dict[str, BreakawayFit] = {}
+    scanned: BreakawayFit | None = None
     for name, command in commands.items():
         if not math.isfinite(command):
             continue
         curve = curve_of[name]
+        exponent, ends = curve.exponent, shapes
+        if scanned is not None:
+            exponent = scanned.exponent
+            ends = fit.shape_ends(exponent, scanned.interval[fit.SHAPE])
         try:
             fits[name] = fit_breakaway(
                 files[name],
@@ -53,14 +62,22 @@ def breakaway_fits(
                 curve.sigma2,
                 plant,
                 gms,
-                exponent=curve.exponent,
-                shapes=shapes,
+                exponent=exponent,
+                shapes=ends,
                 peak=None if peaks is None else abs(peaks[name]),
                 companions=tuple(p for p in [files.get(companion(name))] if p is not None),
+                scan=scan and scanned is None,
             )
         except ValueError:
             continue  # too few counts moved to fit: this ramp gives no trajectory
+        if fit.SHAPE in fits[name].interval:
+            scanned = fits[name]
     return fits
+
+
+def ramps_shape(ramps: dict[str, BreakawayFit]) -> BreakawayFit | None:
+    """The ramp whose fit scanned δ (breakaway_fits' `scan`), where one did."""
+    return next((r for r in ramps.values() if fit.SHAPE in r.interval), None)
 
 
 def _gms(config: RunConfig, model: str) -> GmsParams | None:

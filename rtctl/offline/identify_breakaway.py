@@ -32,8 +32,9 @@ from rtctl.core.plant import Plant
 from rtctl.core.plant_model import PlantParameters
 from rtctl.friction.models import GmsFriction
 from rtctl.offline import breakaway_ode as ode
+from rtctl.offline.breakaway_shape import ShapeScan, scan_shapes
 from rtctl.offline.identify_contact import lugre_damping
-from rtctl.offline.identify_fit import Z95, parameter_sd, read_columns, shape_profile
+from rtctl.offline.identify_fit import SHAPE, Z95, parameter_sd, read_columns, shape_profile
 
 DAMPING_RATIO = 0.25  # the bristles' damping ratio the written σ1 assumes (identify_contact)
 # LuGre contacts run from lightly damped to critically damped (the ratios a validation draws
@@ -70,6 +71,7 @@ PREDICT_EVALUATIONS = 60
 # best kept. The edges trade vs against Fs and σ0; from vs 0.01 most fits find the floor.
 STUCK_CYCLES = 5.0
 VS_STARTS = (0.01, 0.003, 0.03)
+LUGRE_STIFFNESS, GMS_STIFFNESS = 3.0, 1.5  # where fits start, log10: σ0 ~1000, k ~30
 # What the edges cannot show: the simulated contact is a model of the rig's, integrated
 # another way. Against the simulated rig (its own fixed steps) a fit that threads the edges
 # still lands up to 2 % off in vs at 65 536 counts and 9 % at 4 096, a cycle's quantisation
@@ -106,6 +108,9 @@ class BreakawayFit:
     # LuGre: the bristles' damping ratio the edges chose (DAMPING_RATIO where they were not
     # searched) and, in `interval`, the ratios they do not reject
     damping_ratio: float = DAMPING_RATIO
+    # the Stribeck exponent the fit is at: the one held, or the one the edges chose where δ
+    # was scanned (then its 95 % interval in `interval`)
+    exponent: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -328,6 +333,8 @@ def fit_breakaway(
     shapes: tuple[float, ...] = (),
     peak: float | None = None,
     companions: tuple[Path, ...] = (),
+    damping: bool = True,
+    scan: bool = False,
 ) -> BreakawayFit:
     """Fs, vs and the contact's stiffness from one breakaway ramp by simulation: the plant
     with a LuGre contact (Fc and σ2 held from the staircase, σ1 by the damping choice), or
@@ -336,7 +343,10 @@ def fit_breakaway(
     until the load has moved `travel_counts`. `peak`, the ramp's largest command (where the
     load slid: identify_contact.ramp_motion), is where a fit stuck from the usual starts
     starts again. `companions`, ramps of the same contact at other rates, are fitted with
-    it (JointSimulator); one that moved too few counts is left out.
+    it (JointSimulator); one that moved too few counts is left out. Without `damping`, a
+    LuGre contact's bristles are held at DAMPING_RATIO, not profiled. With `scan`, a LuGre
+    contact's Stribeck exponent is scanned (rtctl.offline.breakaway_shape) in place of the
+    refits at `shapes`: the fit is the best δ's, and its intervals span the δ standing.
 
     (The method: this module's docstring.)"""
     ramps = []
@@ -362,7 +372,7 @@ def fit_breakaway(
     sim = JointSimulator(ramps)
     trace = sim.trace
     fastest = max(10.0 * fc, 1.0)
-    stiff = 3.0 if gms is None else 1.5  # log10: LuGre's σ0 ~1000, a GMS element's k ~30
+    stiff = LUGRE_STIFFNESS if gms is None else GMS_STIFFNESS
     m = len(ramps)
     lower = [fc, 1e-4, stiff - 2.0] + [-0.5] * m
     upper = [fastest, 1.0, stiff + 3.0] + [0.5] * m
@@ -396,19 +406,30 @@ def fit_breakaway(
     sd, rms = _edge_spread(result, trace)
     values = {"fs": [result.x[0]], "vs": [result.x[1]], "stiffness": [result.x[2]]}
     zeta, zeta_interval = DAMPING_RATIO, PROFILE_DAMPING_RATIOS
-    if gms is None and converged:
+    if gms is None and converged and damping:
         profile = _damping_profile(
             sim, result, ((lower, upper), scale), ((lower_zeta, upper_zeta), scale_zeta)
         )
         result, zeta = profile.best, profile.ratio
         evaluations += profile.spent
-        values = {
-            name: [float(fit.x[k]) for _, fit in profile.standing]
-            for k, name in enumerate(("fs", "vs", "stiffness"))
-        }
-        sd, rms = _edge_spread(result, trace)
         zeta_interval = _ratio_interval(profile, trace)
-    if gms is None and converged:
+        values = _profile_values(profile, zeta_interval)
+        sd, rms = _edge_spread(result, trace)
+    shape_interval = None
+    if gms is None and converged and damping and scan:
+        box, box_zeta = ((lower, upper), scale), ((lower_zeta, upper_zeta), scale_zeta)
+        shape = _scanned(sim, result, zeta, box, box_zeta)
+        evaluations += shape.spent
+        if shape.profile is not None:  # another δ: the bristles' ratio profiled again there
+            result, zeta = shape.profile.best, shape.profile.ratio
+            zeta_interval = _ratio_interval(shape.profile, trace)
+            values = _profile_values(shape.profile, zeta_interval)
+        for _, fit in shape.scan.standing:
+            for k, name in enumerate(("fs", "vs", "stiffness")):
+                values[name].append(float(fit.x[k]))
+        exponent, shape_interval = shape.scan.exponent, shape.scan.interval
+        sd, rms = _edge_spread(result, trace)
+    elif gms is None and converged:
         # The curve's δ is the staircase's, as loose as its levels leave it: the fit is
         # repeated at `shapes` (identify_fit.shape_ends), and the intervals cover those the
         # edges do not reject (a refit whose edges miss significantly worse: a profile
@@ -452,6 +473,8 @@ def fit_breakaway(
         interval[name] = (float(lo), float(hi)) if name != "stiffness" else (_exp10(lo), _exp10(hi))
     if gms is None:  # not settled (no profile): every plausible ratio
         interval["damping_ratio"] = zeta_interval
+    if shape_interval is not None:
+        interval[SHAPE] = shape_interval
     return BreakawayFit(
         float(fs),
         float(vs),
@@ -462,6 +485,7 @@ def fit_breakaway(
         converged,
         evaluations,
         float(zeta),
+        float(exponent),
     )
 
 
@@ -478,6 +502,7 @@ class DampingProfile:
     held: float  # the ratio the first fit was held at
     free: Any  # the refit with the ratio free
     spent: int  # simulations
+    fits: list[tuple[float, Any]]  # (ratio, fit) of every one tried, the held first
 
 
 def _ratio_interval(profile: DampingProfile, trace: BreakawayTrace) -> tuple[float, float]:
@@ -542,7 +567,69 @@ def _damping_profile(sim: JointSimulator, held: Any, box: Box, box_zeta: Box) ->
     allowed = _edges_allow(best, sim.trace.period)
     standing = [(z, fit) for z, fit in fits if allowed(fit)]
     spent = sum(int(fit.nfev) for _, fit in fits[1:])
-    return DampingProfile(best, zeta_best, standing, held_zeta, free, spent)
+    return DampingProfile(best, zeta_best, standing, held_zeta, free, spent, fits)
+
+
+def _profile_values(profile: DampingProfile, ratios: tuple[float, float]) -> dict[str, list[float]]:
+    """Fs, vs and log10 stiffness of the profile's fits at the ratios `ratios` holds (its
+    interval, model floor included): the edges trade the ratio against vs, so a ratio they
+    cannot rule out carries its vs into vs's interval. From the standing fits alone, vs's
+    interval missed the truth on 4 of 30 drawn truths at 4 096 counts (seed 2035), each
+    with σ1 34-81 % low."""
+    lo, hi = ratios
+    kept = [fit for zeta, fit in profile.fits if lo <= zeta <= hi]
+    return {
+        name: [float(fit.x[k]) for fit in kept] for k, name in enumerate(("fs", "vs", "stiffness"))
+    }
+
+
+@dataclass(frozen=True)
+class ScannedShape:
+    scan: ShapeScan
+    profile: DampingProfile | None  # at the scan's δ where it is not the one held
+
+    @property
+    def spent(self) -> int:
+        return self.scan.spent + (0 if self.profile is None else self.profile.spent)
+
+
+def _scanned(sim: JointSimulator, fit: Any, zeta: float, box: Box, box_zeta: Box) -> ScannedShape:
+    """The ramp's δ scanned (rtctl.offline.breakaway_shape) from `fit`, the bristles held at
+    the ratio `zeta` its damping profile chose; at another δ than the one held, the ratio's
+    profile again there (the edges trade the ratio against vs, and vs against δ)."""
+    held, m = sim.exponent, len(sim.ramps)
+    sim.zeta = zeta
+    (lower, upper), scale = box
+
+    def refit(shape: float, x: np.ndarray, budget: int) -> Any:
+        sim.exponent = shape
+        return least_squares(
+            sim.residual,
+            x[: 3 + m],
+            bounds=(lower, upper),
+            x_scale=scale,
+            max_nfev=budget,
+            diff_step=DIFF_STEP,
+        )
+
+    def threads(refit: Any) -> bool:
+        return math.sqrt(2.0 * refit.cost / refit.fun.size) < STUCK_CYCLES * sim.trace.period
+
+    fresh = np.array([1.2 * sim.ramps[0].fc, VS_STARTS[0], LUGRE_STIFFNESS] + [0.0] * m)
+    scan = scan_shapes(
+        refit,
+        held,
+        fit,
+        lambda best: _edges_allow(best, sim.trace.period),
+        None if threads(fit) else (fresh, threads),
+    )
+    profile = None
+    if scan.exponent != held:
+        sim.exponent = scan.exponent
+        start = scan.best
+        profile = _damping_profile(sim, start, box, box_zeta)
+    sim.exponent, sim.zeta = scan.exponent, zeta
+    return ScannedShape(scan, profile)
 
 
 def _edges_allow(best: Any, period: float) -> Callable[[Any], bool]:

@@ -1,0 +1,151 @@
+"""The Stribeck exponent from the breakaway edges (rtctl.offline.breakaway_shape): the scan's
+search and interval against a closed-form profile, and on a simulated ramp at a coarse
+encoder, where the staircase leaves δ at the paper's 2 and vs follows it 39 % off."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pytest
+
+from rtctl.app.identify_plan import companion, plan
+from rtctl.app.run import execute
+from rtctl.config import load_config
+from rtctl.core.plant_model import plant_parameters
+from rtctl.offline.breakaway_shape import (
+    SHAPE_GRID,
+    SHAPE_MODEL_FACTOR,
+    scan_shapes,
+    shape_interval,
+)
+from rtctl.offline.identify_breakaway import fit_breakaway
+from rtctl.offline.identify_fit import PLAUSIBLE_SHAPES, SHAPE
+
+
+def _parabola(best: float, curvature: float) -> tuple[Any, list[float]]:
+    """A refit whose cost is a parabola in log δ with its least at `best`, and the δ it was
+    asked for, in order; x carries the δ it was fitted at."""
+    asked: list[float] = []
+
+    def refit(shape: float, x: np.ndarray, budget: int) -> Any:
+        del x, budget
+        asked.append(shape)
+        cost = 1.0 + curvature * math.log(shape / best) ** 2
+        return SimpleNamespace(x=np.array([shape]), cost=cost, nfev=5)
+
+    return refit, asked
+
+
+def _allows(within: float) -> Any:
+    return lambda best: lambda f: f.cost - best.cost <= within
+
+
+def test_the_scan_finds_a_delta_between_those_sampled_and_bounds_it_where_the_edges_reject() -> (
+    None
+):
+    refit, asked = _parabola(1.2, curvature=10.0)
+    start = refit(2.0, np.zeros(1), 0)
+    scan = scan_shapes(refit, 2.0, start, _allows(0.5))
+    assert scan.exponent == pytest.approx(1.2, rel=1e-9)  # the parabola's vertex, exactly
+    # cost within 0.5 of the least: |log(δ/1.2)| ≤ 0.224, δ in [0.96, 1.5]; sampled, the
+    # bounds reach the next δ tried beyond those standing: 0.707 and 2
+    assert [d for d, _ in scan.standing] == pytest.approx([1.0, 1.2, 1.41421356])
+    assert scan.interval == pytest.approx((SHAPE_GRID[1], 2.0))
+    assert scan.spent == 5 * (len(asked) - 1)  # every refit but the start's
+
+
+def test_the_scan_stops_past_the_valley_s_wall() -> None:
+    refit, asked = _parabola(2.0, curvature=1000.0)
+    scan_shapes(refit, 2.0, refit(2.0, np.zeros(1), 0), _allows(0.5))
+    # up: 2.83 is 120× the least and worse than 2: nothing beyond it; down likewise
+    assert sorted(asked[1:]) == pytest.approx([SHAPE_GRID[3], SHAPE_GRID[5]])
+
+
+def test_the_held_delta_is_kept_where_the_edges_allow_it() -> None:
+    refit, asked = _parabola(1.8, curvature=10.0)  # at 2: 0.11 worse than at 1.8
+    scan = scan_shapes(refit, 2.0, refit(2.0, np.zeros(1), 0), _allows(0.5))
+    assert scan.exponent == 2.0 and scan.best.x[0] == 2.0
+    assert 1.8 not in asked  # no vertex refit: nothing moves
+    lo, hi = scan.interval
+    assert lo <= 1.8 <= hi and lo <= 2.0 <= hi
+
+
+def test_a_stuck_scan_starts_again_from_the_usual_start() -> None:
+    """Refits from a stuck neighbour stay stuck (cost 100); from the fresh start (x = 1)
+    they find the parabola: the held δ's stuck fit is left for the one that threads."""
+    asked: list[tuple[float, float]] = []
+
+    def refit(shape: float, x: np.ndarray, budget: int) -> Any:
+        asked.append((shape, float(x[0])))
+        cost = 1.0 + 10.0 * math.log(shape / 3.0) ** 2 if x[0] == 1.0 else 100.0
+        return SimpleNamespace(x=np.array([x[0]]), cost=cost, nfev=budget)
+
+    stuck = SimpleNamespace(x=np.array([0.0]), cost=100.0, nfev=0)
+    threads = lambda f: f.cost < 50.0  # noqa: E731
+    scan = scan_shapes(refit, 2.0, stuck, _allows(0.5), (np.ones(1), threads))
+    assert scan.exponent == pytest.approx(3.0, rel=0.1)  # about the least, found from x = 1
+    assert scan.best.cost < 2.0
+    assert (SHAPE_GRID[5], 1.0) in asked  # 2.83 tried again from the fresh start
+
+
+def test_a_shape_interval_is_never_narrower_than_the_model_allows() -> None:
+    fits = {d: None for d in (1.4, 1.5, 1.6)}
+    low, high = shape_interval(1.5, [(1.5, None)], fits)
+    assert (low, high) == pytest.approx((1.5 / SHAPE_MODEL_FACTOR, 1.5 * SHAPE_MODEL_FACTOR))
+    # none tried beyond the standing: the plausible range's end
+    standing = [(3.5, None), (4.0, None)]
+    assert shape_interval(3.5, standing, {3.2: None, 3.5: None, 4.0: None}) == (
+        pytest.approx(3.5 / SHAPE_MODEL_FACTOR),
+        PLAUSIBLE_SHAPES[1],
+    )
+    # nor tried below: every plausible δ that way
+    assert shape_interval(3.5, standing, {3.5: None, 4.0: None}) == PLAUSIBLE_SHAPES
+
+
+# A LuGre contact of δ 0.87 and a large vs (seed 2035's sixth truth): at 4 096 counts the
+# staircase held δ at 2, and the ramps fitted there put vs 39 % low, the edges missed by
+# 10 ms (a third of a millisecond at δ 0.87).
+TRUTH = {
+    "fs": 0.17148,
+    "fc": 0.11247,
+    "vs": 0.03912,
+    "sigma0": 660.4454,
+    "sigma1": 9.04888,
+    "sigma2": 0.0076,
+    SHAPE: 0.87375,
+}
+COUNTS = 4096
+
+
+@pytest.fixture(scope="module")
+def ramps(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    folder = tmp_path_factory.mktemp("shape")
+    sets = [f"sim.friction.{k}={v}" for k, v in TRUTH.items()]
+    config = load_config(None, [*sets, f"encoder.counts_per_rev={COUNTS}"])
+    experiments = {e.name: e for e in plan(config)}
+    paths = []
+    for name in ("breakaway+", companion("breakaway+")):
+        path = folder / f"{name.replace(' ', '-')}.mcap"
+        execute(experiments[name].config, path)
+        paths.append(path)
+    return paths[0], paths[1]
+
+
+def test_the_ramps_edges_choose_the_curve_s_shape_and_vs_follows(ramps: tuple[Path, Path]) -> None:
+    plant = plant_parameters(load_config(None, []).plant)
+    q = 2.0 * math.pi / COUNTS
+    found = fit_breakaway(
+        ramps[0], q, TRUTH["fc"], TRUTH["sigma2"], plant, companions=(ramps[1],), scan=True
+    )
+    assert found.converged and found.rms < 1e-3
+    assert found.exponent == pytest.approx(TRUTH[SHAPE], rel=0.15)
+    assert found.vs == pytest.approx(TRUTH["vs"], rel=0.15)
+    assert found.fs == pytest.approx(TRUTH["fs"], rel=0.03)
+    for name in ("fs", "vs", SHAPE):
+        lo, hi = found.interval[name]
+        assert lo <= TRUTH[name] <= hi, (name, lo, hi)
+    assert found.interval[SHAPE][1] < 2.0  # the paper's δ, where the staircase held it, out
