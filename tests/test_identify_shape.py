@@ -1,9 +1,11 @@
 """The Stribeck exponent from the breakaway edges (rtctl.offline.breakaway_shape): the scan's
-search and interval against a closed-form profile, and on a simulated ramp at a coarse
-encoder, where the staircase leaves δ at the paper's 2 and vs follows it 39 % off."""
+search and interval against a closed-form profile, on a simulated ramp at a coarse encoder
+(where the staircase leaves δ at the paper's 2 and vs follows it 39 % off), and the static
+curve refitted at the δ the ramps chose."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from types import SimpleNamespace
@@ -12,17 +14,19 @@ from typing import Any
 import numpy as np
 import pytest
 
+from rtctl.app.identify import Observations, _shaped_by_ramps
 from rtctl.app.identify_plan import companion, plan
 from rtctl.app.run import execute
 from rtctl.config import load_config
 from rtctl.core.plant_model import plant_parameters
+from rtctl.offline import identify_fit as fit
 from rtctl.offline.breakaway_shape import (
     SHAPE_GRID,
     SHAPE_MODEL_FACTOR,
     scan_shapes,
     shape_interval,
 )
-from rtctl.offline.identify_breakaway import fit_breakaway
+from rtctl.offline.identify_breakaway import BreakawayFit, fit_breakaway
 from rtctl.offline.identify_fit import PLAUSIBLE_SHAPES, SHAPE
 
 
@@ -149,3 +153,35 @@ def test_the_ramps_edges_choose_the_curve_s_shape_and_vs_follows(ramps: tuple[Pa
         lo, hi = found.interval[name]
         assert lo <= TRUTH[name] <= hi, (name, lo, hi)
     assert found.interval[SHAPE][1] < 2.0  # the paper's δ, where the staircase held it, out
+
+
+def _sliding_levels(exponent: float) -> list[fit.Level]:
+    truth = np.array([0.3, 0.42, 0.015, 0.025])
+    return [
+        fit.Level(
+            s * v, s * v, float(fit.static_curve(truth, np.array([s * v]), exponent)[0]), 100, 5.0
+        )
+        for v in np.geomspace(0.05, 1.0, 6)  # only fast levels: δ barely shows
+        for s in (1.0, -1.0)
+    ]
+
+
+def _scanned_ramp(exponent: float, interval: tuple[float, float]) -> BreakawayFit:
+    return BreakawayFit(0.42, 0.015, 1000.0, 100, {SHAPE: interval}, exponent=exponent)
+
+
+def test_the_static_curve_takes_the_ramps_delta_where_theirs_is_the_narrower() -> None:
+    levels = _sliding_levels(1.0)
+    obs = Observations(levels, {}, {}, {}, [], 0.0)
+    loose = fit.fit_static(levels, 0.0)  # too few slow levels: δ held at 2, none fitted
+    assert SHAPE not in loose.interval
+    ramps = {"breakaway+": _scanned_ramp(1.0, (0.8, 1.25)), "breakaway-": BreakawayFit(0, 0, 0, 0)}
+    shaped = _shaped_by_ramps(obs, loose, ramps, 0.0)
+    assert shaped.exponent == 1.0 and shaped.interval[SHAPE] == (0.8, 1.25)
+    assert shaped.shape.startswith("from the breakaway edges")
+    # at the levels' own δ, held: the same curve a fit at δ 1 gives
+    assert shaped.fs == pytest.approx(fit.fit_static(levels, 0.0, exponent=1.0).fs)
+    # a staircase's δ known better than the ramps' stays; no ramp scanned: nothing moves
+    sure = dataclasses.replace(loose, interval={**loose.interval, SHAPE: (1.9, 2.1)})
+    assert _shaped_by_ramps(obs, sure, ramps, 0.0) is sure
+    assert _shaped_by_ramps(obs, loose, {"breakaway-": ramps["breakaway-"]}, 0.0) is loose

@@ -333,7 +333,6 @@ def fit_breakaway(
     shapes: tuple[float, ...] = (),
     peak: float | None = None,
     companions: tuple[Path, ...] = (),
-    damping: bool = True,
     scan: bool = False,
 ) -> BreakawayFit:
     """Fs, vs and the contact's stiffness from one breakaway ramp by simulation: the plant
@@ -343,8 +342,7 @@ def fit_breakaway(
     until the load has moved `travel_counts`. `peak`, the ramp's largest command (where the
     load slid: identify_contact.ramp_motion), is where a fit stuck from the usual starts
     starts again. `companions`, ramps of the same contact at other rates, are fitted with
-    it (JointSimulator); one that moved too few counts is left out. Without `damping`, a
-    LuGre contact's bristles are held at DAMPING_RATIO, not profiled. With `scan`, a LuGre
+    it (JointSimulator); one that moved too few counts is left out. With `scan`, a LuGre
     contact's Stribeck exponent is scanned (rtctl.offline.breakaway_shape) in place of the
     refits at `shapes`: the fit is the best δ's, and its intervals span the δ standing.
 
@@ -399,14 +397,14 @@ def fit_breakaway(
         evaluations += int(tried.nfev)
         if result is None or tried.cost < result.cost:
             result = tried
-        if math.sqrt(2.0 * result.cost / result.fun.size) < STUCK_CYCLES * trace.period:
-            break  # threads the edges: no other start needed
+        if _threads(result, trace.period):
+            break  # no other start needed
     assert result is not None
     converged = bool(result.status > 0)
     sd, rms = _edge_spread(result, trace)
     values = {"fs": [result.x[0]], "vs": [result.x[1]], "stiffness": [result.x[2]]}
     zeta, zeta_interval = DAMPING_RATIO, PROFILE_DAMPING_RATIOS
-    if gms is None and converged and damping:
+    if gms is None and converged:
         profile = _damping_profile(
             sim, result, ((lower, upper), scale), ((lower_zeta, upper_zeta), scale_zeta)
         )
@@ -416,7 +414,7 @@ def fit_breakaway(
         values = _profile_values(profile, zeta_interval)
         sd, rms = _edge_spread(result, trace)
     shape_interval = None
-    if gms is None and converged and damping and scan:
+    if gms is None and converged and scan:
         box, box_zeta = ((lower, upper), scale), ((lower_zeta, upper_zeta), scale_zeta)
         shape = _scanned(sim, result, zeta, box, box_zeta)
         evaluations += shape.spent
@@ -613,7 +611,7 @@ def _scanned(sim: JointSimulator, fit: Any, zeta: float, box: Box, box_zeta: Box
         )
 
     def threads(refit: Any) -> bool:
-        return math.sqrt(2.0 * refit.cost / refit.fun.size) < STUCK_CYCLES * sim.trace.period
+        return _threads(refit, sim.trace.period)
 
     fresh = np.array([1.2 * sim.ramps[0].fc, VS_STARTS[0], LUGRE_STIFFNESS] + [0.0] * m)
     scan = scan_shapes(
@@ -630,6 +628,11 @@ def _scanned(sim: JointSimulator, fit: Any, zeta: float, box: Box, box_zeta: Box
         profile = _damping_profile(sim, start, box, box_zeta)
     sim.exponent, sim.zeta = scan.exponent, zeta
     return ScannedShape(scan, profile)
+
+
+def _threads(result: Any, period: float) -> bool:
+    """Whether a fit threads the edges: missed by under STUCK_CYCLES cycles (rms)."""
+    return math.sqrt(2.0 * float(result.cost) / result.fun.size) < STUCK_CYCLES * period
 
 
 def _edges_allow(best: Any, period: float) -> Callable[[Any], bool]:
