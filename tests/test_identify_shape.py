@@ -181,7 +181,16 @@ def test_the_static_curve_takes_the_ramps_delta_where_theirs_is_the_narrower() -
     assert shaped.shape.startswith("from the breakaway edges")
     # at the levels' own δ, held: the same curve a fit at δ 1 gives
     assert shaped.fs == pytest.approx(fit.fit_static(levels, 0.0, exponent=1.0).fs)
-    # a staircase's δ known better than the ramps' stays; no ramp scanned: nothing moves
-    sure = dataclasses.replace(loose, interval={**loose.interval, SHAPE: (1.9, 2.1)})
+    # a staircase's δ known better than the ramps' and agreeing with them stays
+    sure = dataclasses.replace(
+        loose, exponent=1.1, interval={**loose.interval, SHAPE: (0.95, 1.15)}
+    )
     assert _shaped_by_ramps(obs, sure, ramps, 0.0) is sure
+    # ... one that excludes theirs (and they it) is a contradiction: the ramps' δ, written
+    # with an interval spanning both, and said so
+    wrong = dataclasses.replace(loose, exponent=5.3, interval={**loose.interval, SHAPE: (4.5, 6.1)})
+    contradicted = _shaped_by_ramps(obs, wrong, ramps, 0.0)
+    assert contradicted.exponent == 1.0 and contradicted.interval[SHAPE] == (0.8, 6.1)
+    assert "contradict" in contradicted.shape
+    # no ramp scanned: nothing moves
     assert _shaped_by_ramps(obs, loose, {"breakaway-": ramps["breakaway-"]}, 0.0) is loose

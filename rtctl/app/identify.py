@@ -219,14 +219,20 @@ def _shaped_by_ramps(
 ) -> fit.StaticFit:
     """The static curve at the δ a ramp's scan chose (breakaway_fits' `scan`), where its
     interval is narrower than the staircase's (every plausible δ where the levels were too
-    few to fit δ free): Fc, Fs, vs and σ2 refitted to the levels at that δ, held. Else the
-    staircase's curve as it is."""
+    few to fit δ free), or where the two exclude each other: Fc, Fs, vs and σ2 refitted to
+    the levels at that δ, held. The breakaway path is taken where the staircase did not
+    resolve its slow levels, where δ shows; a staircase's free δ of 5.3, its interval
+    [4.5, 6.1], had a truth of 1.1 (seed 2042 at 4 096 counts) that the ramps' edges chose.
+    Where they contradict, the interval written spans both. Else the staircase's curve as
+    it is."""
     scanned = ramps_shape(ramps)
     if scanned is None:
         return static
     ramps_lo, ramps_hi = scanned.interval[SHAPE]
     lo, hi = static.interval.get(SHAPE, fit.PLAUSIBLE_SHAPES)
-    if lo > 0.0 and math.log(hi / lo) <= math.log(ramps_hi / ramps_lo):
+    narrower = lo <= 0.0 or math.log(ramps_hi / ramps_lo) < math.log(hi / lo)
+    contradict = not (lo <= scanned.exponent <= hi or ramps_lo <= static.exponent <= ramps_hi)
+    if not (narrower or contradict):
         return static
     held = fit.fit_static(obs.levels, damping_per_gain, exponent=scanned.exponent)
     if SHAPE in static.interval:
@@ -234,9 +240,11 @@ def _shaped_by_ramps(
     else:
         levels = "too few levels slid to fit δ free"
     how = f"from the breakaway edges ({levels})"
-    return dataclasses.replace(
-        held, shape=how, interval={**held.interval, SHAPE: (ramps_lo, ramps_hi)}
-    )
+    interval = (ramps_lo, ramps_hi)
+    if contradict and not narrower:
+        how += "; the staircase's and the ramps' δ contradict each other: the interval spans both"
+        interval = (min(lo, ramps_lo), max(hi, ramps_hi))
+    return dataclasses.replace(held, shape=how, interval={**held.interval, SHAPE: interval})
 
 
 def _ramps_fc(
