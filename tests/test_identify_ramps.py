@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 from rtctl.app.identify_plan import FAST, companion, plan
-from rtctl.app.run import execute
 from rtctl.config import RunConfig, load_config
 from rtctl.core.plant_model import plant_parameters
 from rtctl.errors import ConfigError
 from rtctl.offline.identify_breakaway import BreakawaySimulator, JointSimulator, fit_breakaway
+from tests.conftest import slow_ramp_and_twin
 
 COUNTS = 4096
 Q = 2.0 * math.pi / COUNTS
@@ -64,14 +64,7 @@ def test_a_twin_no_faster_than_the_ramp_stops_before_anything_moves(rate: float)
 
 @pytest.fixture(scope="module")
 def ramps(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    folder = tmp_path_factory.mktemp("ramps")
-    experiments = {e.name: e for e in plan(_config())}
-    paths = []
-    for name in ("breakaway+", companion("breakaway+")):
-        path = folder / f"{name.replace(' ', '-')}.mcap"
-        execute(experiments[name].config, path)
-        paths.append(path)
-    return paths[0], paths[1]
+    return slow_ramp_and_twin(_config(), tmp_path_factory.mktemp("ramps"))
 
 
 def _simulator(path: Path) -> BreakawaySimulator:

@@ -15,8 +15,6 @@ import numpy as np
 import pytest
 
 from rtctl.app.identify import Observations, _shaped_by_ramps
-from rtctl.app.identify_plan import companion, plan
-from rtctl.app.run import execute
 from rtctl.config import load_config
 from rtctl.core.plant_model import plant_parameters
 from rtctl.offline import identify_fit as fit
@@ -28,6 +26,7 @@ from rtctl.offline.breakaway_shape import (
 )
 from rtctl.offline.identify_breakaway import BreakawayFit, fit_breakaway
 from rtctl.offline.identify_fit import PLAUSIBLE_SHAPES, SHAPE
+from tests.conftest import slow_ramp_and_twin
 
 
 def _parabola(best: float, curvature: float) -> tuple[Any, list[float]]:
@@ -127,16 +126,9 @@ COUNTS = 4096
 
 @pytest.fixture(scope="module")
 def ramps(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    folder = tmp_path_factory.mktemp("shape")
     sets = [f"sim.friction.{k}={v}" for k, v in TRUTH.items()]
     config = load_config(None, [*sets, f"encoder.counts_per_rev={COUNTS}"])
-    experiments = {e.name: e for e in plan(config)}
-    paths = []
-    for name in ("breakaway+", companion("breakaway+")):
-        path = folder / f"{name.replace(' ', '-')}.mcap"
-        execute(experiments[name].config, path)
-        paths.append(path)
-    return paths[0], paths[1]
+    return slow_ramp_and_twin(config, tmp_path_factory.mktemp("shape"))
 
 
 def test_the_ramps_edges_choose_the_curve_s_shape_and_vs_follows(ramps: tuple[Path, Path]) -> None:

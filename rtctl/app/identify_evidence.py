@@ -45,12 +45,12 @@ def breakaway_fits(
     plant = plant_parameters(config.plant)
     gms = _gms(config, model)
     fits: dict[str, BreakawayFit] = {}
-    scanned: BreakawayFit | None = None
     for name, command in commands.items():
         if not math.isfinite(command):
             continue
         curve = curve_of[name]
         exponent, ends = curve.exponent, shapes
+        scanned = ramps_shape(fits)
         if scanned is not None:
             exponent = scanned.exponent
             ends = fit.shape_ends(exponent, scanned.interval[fit.SHAPE])
@@ -70,8 +70,6 @@ def breakaway_fits(
             )
         except ValueError:
             continue  # too few counts moved to fit: this ramp gives no trajectory
-        if fit.SHAPE in fits[name].interval:
-            scanned = fits[name]
     return fits
 
 

@@ -422,9 +422,8 @@ def fit_breakaway(
             result, zeta = shape.profile.best, shape.profile.ratio
             zeta_interval = _ratio_interval(shape.profile, trace)
             values = _profile_values(shape.profile, zeta_interval)
-        for _, fit in shape.scan.standing:
-            for k, name in enumerate(("fs", "vs", "stiffness")):
-                values[name].append(float(fit.x[k]))
+        for name, scanned in _values_of([fit for _, fit in shape.scan.standing]).items():
+            values[name] += scanned
         exponent, shape_interval = shape.scan.exponent, shape.scan.interval
         sd, rms = _edge_spread(result, trace)
     elif gms is None and converged:
@@ -575,9 +574,13 @@ def _profile_values(profile: DampingProfile, ratios: tuple[float, float]) -> dic
     interval missed the truth on 4 of 30 drawn truths at 4 096 counts (seed 2035), each
     with σ1 34-81 % low."""
     lo, hi = ratios
-    kept = [fit for zeta, fit in profile.fits if lo <= zeta <= hi]
+    return _values_of([fit for zeta, fit in profile.fits if lo <= zeta <= hi])
+
+
+def _values_of(fits: list[Any]) -> dict[str, list[float]]:
+    """Fs, vs and log10 stiffness of each fit, by name."""
     return {
-        name: [float(fit.x[k]) for fit in kept] for k, name in enumerate(("fs", "vs", "stiffness"))
+        name: [float(fit.x[k]) for fit in fits] for k, name in enumerate(("fs", "vs", "stiffness"))
     }
 
 
@@ -610,22 +613,19 @@ def _scanned(sim: JointSimulator, fit: Any, zeta: float, box: Box, box_zeta: Box
             diff_step=DIFF_STEP,
         )
 
-    def threads(refit: Any) -> bool:
-        return _threads(refit, sim.trace.period)
-
+    period = sim.trace.period
     fresh = np.array([1.2 * sim.ramps[0].fc, VS_STARTS[0], LUGRE_STIFFNESS] + [0.0] * m)
     scan = scan_shapes(
         refit,
         held,
         fit,
-        lambda best: _edges_allow(best, sim.trace.period),
-        None if threads(fit) else (fresh, threads),
+        lambda best: _edges_allow(best, period),
+        None if _threads(fit, period) else (fresh, lambda f: _threads(f, period)),
     )
     profile = None
     if scan.exponent != held:
         sim.exponent = scan.exponent
-        start = scan.best
-        profile = _damping_profile(sim, start, box, box_zeta)
+        profile = _damping_profile(sim, scan.best, box, box_zeta)
     sim.exponent, sim.zeta = scan.exponent, zeta
     return ScannedShape(scan, profile)
 
