@@ -20,7 +20,8 @@ from pathlib import Path
 
 from rtctl.errors import RtctlError
 
-# The modules a lockstep cycle runs through, the loop to the simulated rig and back. Modules
+# The modules a lockstep cycle runs through, the loop to the simulated rig and back, and the
+# breakaway fit's integrator, which one identification calls thousands of times. Modules
 # that only set up, record or analyse stay interpreted: their time is not per cycle.
 HOT_PATH = (
     "rtctl.core.clocks",
@@ -49,6 +50,7 @@ HOT_PATH = (
     "sim.faults",
     "sim.rig_device",
     "sim.wire",
+    "rtctl.offline.breakaway_ode",
 )
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -77,6 +77,39 @@ def test_it_agrees_with_the_plant_s_fixed_step_scheme_run_fine_through_a_breakaw
         assert abs(ours - theirs) <= 2, level
 
 
+@pytest.mark.parametrize(
+    "contact",
+    [
+        ode.LuGreContact(0.33, 0.28, 0.01, 1000.0, 20.0, 0.0176),
+        ode.LuGreContact(0.45, 0.25, 0.004, 4800.0, 150.0, 0.005, exponent=0.6),
+        ode.LuGreContact(0.2, 0.18, 0.04, 300.0, 1.5, 0.05, exponent=3.5),
+        ode.LuGreContact(0.33, 0.28, 0.01, 3e5, 40.0, 0.0176),  # stiff: LSODA takes over
+    ],
+)
+def test_it_agrees_with_a_converged_solution_of_the_same_dynamics_through_a_breakaway(
+    contact: ode.LuGreContact,
+) -> None:
+    """The explicit pair and its dense output (and, for the stiff contact, LSODA from where
+    it took over) against ODEPACK's LSODA (scipy's odeint) on the same right-hand side at a
+    thousand times tighter tolerances: every sample within 1e-7 rad (a 4 096-count encoder's
+    count on a 70:1 gear is 2.2e-5 rad), the same samples up to one past `stop_at`. A wrong
+    coefficient in the tableau or the quartic shows as errors far above that."""
+    from scipy.integrate import odeint
+
+    u = 0.9 * contact.fc + 0.02 * np.arange(15000) * PERIOD
+    stop = 0.01
+    x = ode.travelled(contact, PLANT, u, PERIOD, u.size, stop_at=stop)
+    dynamics = ode._Dynamics(contact, PLANT, u.tolist(), PERIOD)
+    times = np.arange(u.size + 1) * PERIOD
+    y0 = [0.0, 0.0, float(u[0]) / contact.sigma0]
+    fine = (1e-13, 1e-13, 1e-16)
+    converged = odeint(dynamics.rhs, y0, times, rtol=1e-12, atol=fine, mxstep=100000)[:, 0]
+    first_past = int(np.argmax(converged > stop))
+    assert first_past > 0  # the ramp broke the contact away
+    assert x.size == first_past + 1
+    assert np.max(np.abs(x - converged[: x.size])) < 1e-7
+
+
 def test_a_stiffness_interval_past_a_float_s_range_is_unbounded_without_a_warning() -> None:
     import warnings
 
