@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from rtctl.app import identify_evidence
 from rtctl.app.identify import Observations, _shaped_by_ramps
 from rtctl.config import load_config
 from rtctl.core.plant_model import plant_parameters
@@ -145,6 +146,36 @@ def test_the_ramps_edges_choose_the_curve_s_shape_and_vs_follows(ramps: tuple[Pa
         lo, hi = found.interval[name]
         assert lo <= TRUTH[name] <= hi, (name, lo, hi)
     assert found.interval[SHAPE][1] < 2.0  # the paper's δ, where the staircase held it, out
+
+
+def test_a_staircase_delta_past_the_plausible_range_does_not_hold_the_ramps_scan(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A staircase's free δ of 8 (its bound; seed 2035's second truth at 4 096 counts, of
+    the paper's 2): the scanning ramp is held first at the paper's 2, and the other ramp at
+    the δ its scan chose; a plausible staircase δ is held as it is."""
+    held: list[tuple[float, bool]] = []
+
+    def fitted(*args: Any, exponent: float, scan: bool, **kwargs: Any) -> BreakawayFit:
+        del args, kwargs
+        held.append((exponent, scan))
+        interval = {SHAPE: (1.4, 2.8)} if scan else {}
+        return BreakawayFit(0.2, 0.02, 3000.0, 50, interval, exponent=2.2 if scan else exponent)
+
+    monkeypatch.setattr(identify_evidence, "fit_breakaway", fitted)
+    names = ("breakaway+", "breakaway-")
+    for staircase_shape, first in ((8.0, 2.0), (0.3, 2.0), (0.6, 0.6), (4.0, 4.0)):
+        held.clear()
+        curve = fit.StaticFit(0.12, 0.2, 0.01, 0.015, {}, 0.0, 0.0, 8, exponent=staircase_shape)
+        identify_evidence.breakaway_fits(
+            load_config(None, []),
+            "lugre",
+            {name: tmp_path / name for name in names},
+            dict.fromkeys(names, 0.3),
+            dict.fromkeys(names, curve),
+            scan=True,
+        )
+        assert held == [(first, True), (2.2, False)], staircase_shape
 
 
 def _sliding_levels(exponent: float) -> list[fit.Level]:

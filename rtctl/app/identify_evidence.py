@@ -16,6 +16,7 @@ from rtctl.config import RunConfig
 from rtctl.config.models import GmsParams
 from rtctl.core.plant_model import PlantParameters, plant_parameters
 from rtctl.offline import identify_fit as fit
+from rtctl.offline.breakaway_shape import scan_start
 from rtctl.offline.identify_breakaway import BreakawayFit, fit_breakaway, predict_breakaway
 from rtctl.offline.identify_contact import moving_travel
 from rtctl.offline.identify_decide import PathEvidence, benefit, hull, overshoot, resolved
@@ -38,7 +39,8 @@ def breakaway_fits(
     staircase's δ), and its intervals span them. `peaks`, each ramp's largest command, is
     where a fit stuck from the usual starts starts again. A ramp's faster twin, where it
     ran (identify.fast_ramp_rate), is fitted with it. With `scan` (LuGre), the first ramp
-    fitted scans δ (rtctl.offline.breakaway_shape) and the others are fitted at the δ it
+    fitted scans δ (rtctl.offline.breakaway_shape) from the staircase's where that is
+    plausible (breakaway_shape.scan_start), and the others are fitted at the δ it
     chose, repeated at its interval's ends: one scan costs a ramp's fit again, and the
     curve's shape is the contact's, not a direction's."""
     q = 2.0 * math.pi / config.encoder.counts_per_rev
@@ -51,7 +53,9 @@ def breakaway_fits(
         curve = curve_of[name]
         exponent, ends = curve.exponent, shapes
         scanned = ramps_shape(fits)
-        if scanned is not None:
+        if scan and scanned is None:
+            exponent = scan_start(exponent)
+        elif scanned is not None:
             exponent = scanned.exponent
             ends = fit.shape_ends(exponent, scanned.interval[fit.SHAPE])
         try:

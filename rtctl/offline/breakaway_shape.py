@@ -39,6 +39,21 @@ WALL = 10.0
 SHAPE_MODEL_FACTOR = 1.25
 
 
+PAPERS_SHAPE = 2.0
+
+
+def scan_start(exponent: float) -> float:
+    """The δ a scanning fit is held at first: the staircase's where it is plausible
+    (PLAUSIBLE_SHAPES), else the paper's 2. A staircase's free δ past that range is its fit
+    failing (its slow levels stuck), not the contact: one of 8, at its bound, on a truth of
+    2 held the first fit in a valley of the wrong vs (37 % low, its edges missed by 3.7 ms
+    rms where the truth's miss by 0.4), and the scan, walking back from 8, stopped at 2.25
+    with vs 10 % low and the bristles' damping ratio at its bound (4 096 counts, seed 2035);
+    one of 5.3 on a truth of 1.1 stopped at 2.8 with vs 49 % low (seed 2042)."""
+    lo, hi = PLAUSIBLE_SHAPES
+    return exponent if lo <= exponent <= hi else PAPERS_SHAPE
+
+
 @dataclass(frozen=True)
 class ShapeScan:
     exponent: float  # the held δ where the edges allow it, else the one missed least
