@@ -148,6 +148,42 @@ def test_the_ramps_edges_choose_the_curve_s_shape_and_vs_follows(ramps: tuple[Pa
     assert found.interval[SHAPE][1] < 2.0  # the paper's δ, where the staircase held it, out
 
 
+# δ 1.34, bristles damped at 0.43 (seed 2035's 30th truth): the scan chose the grid's 1.41,
+# where the best ratio is 0.24 with vs 10 % low, its interval just short of the truth's.
+BETWEEN = {
+    "fs": 0.41081,
+    "fc": 0.22500,
+    "vs": 0.030732,
+    "sigma0": 902.512,
+    "sigma1": 20.3043,
+    "sigma2": 0.0056203,
+    SHAPE: 1.34046,
+}
+
+
+def test_delta_and_the_damping_ratio_are_freed_together_between_the_grids_points(
+    tmp_path: Path,
+) -> None:
+    sets = [f"sim.friction.{k}={v}" for k, v in BETWEEN.items()]
+    config = load_config(None, [*sets, f"encoder.counts_per_rev={COUNTS}"])
+    slow, fast = slow_ramp_and_twin(config, tmp_path)
+    plant = plant_parameters(config.plant)
+    q = 2.0 * math.pi / COUNTS
+    found = fit_breakaway(
+        slow, q, BETWEEN["fc"], BETWEEN["sigma2"], plant, companions=(fast,), scan=True
+    )
+    ratio = BETWEEN["sigma1"] / (2.0 * math.sqrt(BETWEEN["sigma0"] * plant.inertia))
+    assert found.exponent == pytest.approx(BETWEEN[SHAPE], rel=0.05)
+    assert found.vs == pytest.approx(BETWEEN["vs"], rel=0.05)
+    assert found.damping_ratio == pytest.approx(ratio, rel=0.25)
+    assert found.rms < 0.4e-3
+    for name in ("fs", "vs", SHAPE):
+        lo, hi = found.interval[name]
+        assert lo <= BETWEEN[name] <= hi, (name, lo, hi)
+    lo, hi = found.interval["damping_ratio"]
+    assert lo <= ratio <= hi
+
+
 def test_a_staircase_delta_past_the_plausible_range_does_not_hold_the_ramps_scan(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

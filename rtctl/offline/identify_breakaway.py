@@ -34,7 +34,14 @@ from rtctl.friction.models import GmsFriction
 from rtctl.offline import breakaway_ode as ode
 from rtctl.offline.breakaway_shape import ShapeScan, scan_shapes
 from rtctl.offline.identify_contact import lugre_damping
-from rtctl.offline.identify_fit import SHAPE, Z95, parameter_sd, read_columns, shape_profile
+from rtctl.offline.identify_fit import (
+    PLAUSIBLE_SHAPES,
+    SHAPE,
+    Z95,
+    parameter_sd,
+    read_columns,
+    shape_profile,
+)
 
 DAMPING_RATIO = 0.25  # the bristles' damping ratio the written σ1 assumes (identify_contact)
 # LuGre contacts run from lightly damped to critically damped (the ratios a validation draws
@@ -61,6 +68,7 @@ PROFILE_EVALUATIONS = 60
 # rarely settles inside the profile refits' budget; what it reached by this many is a bound
 # on the best the edges allow at that δ, kept where the edges do not reject even that.
 SHAPE_EVALUATIONS = 30
+SHAPE_SCALE = 0.2  # δ's step in a fit with it free (least_squares' x_scale)
 # Another path's values tested on a ramp (predict_breakaway) start where that path's fit
 # put them and move only inside its intervals: this many evaluations tell a prediction that
 # threads the edges from one that does not (an interval widened by a staircase's bias at a
@@ -195,33 +203,38 @@ class BreakawaySimulator:
     def travelled(self, params: np.ndarray) -> np.ndarray:
         """The simulated position in counts, cycle by cycle, until every boundary is crossed:
         params (Fs, vs, log10 stiffness, where in its first count the load started), and for
-        LuGre the bristles' damping ratio where it is fitted too (else `zeta`)."""
+        LuGre the bristles' damping ratio where it is fitted too (else `zeta`), then δ where
+        it is fitted too (else `exponent`)."""
         fs, vs, log_stiffness, offset = (float(x) for x in params[:4])
         zeta = float(params[4]) if params.size > 4 else self.zeta
-        counts: np.ndarray = self._position(fs, vs, log_stiffness, zeta) / self.q + offset
+        exponent = float(params[5]) if params.size > 5 else self.exponent
+        position = self._position(fs, vs, log_stiffness, zeta, exponent)
+        counts: np.ndarray = position / self.q + offset
         return counts
 
-    def _position(self, fs: float, vs: float, log_stiffness: float, zeta: float) -> np.ndarray:
+    def _position(
+        self, fs: float, vs: float, log_stiffness: float, zeta: float, exponent: float
+    ) -> np.ndarray:
         """The simulated position in rad, past the last boundary from any start in the first
         count. Where the load started shifts the counts, not the motion: the last few
         contacts' motions are kept, so a fit's finite differences in the start (and a joint
         fit's in the other ramps' starts) cost no simulation."""
-        key = (fs, vs, log_stiffness, zeta if self.gms is None else 0.0, self.exponent)
+        key = (fs, vs, log_stiffness, zeta if self.gms is None else 0.0, exponent)
         position = self._simulated.get(key)
         if position is None:
             past_last = (self.trace.levels[-1] + 1.5) * self.q
             stiffness = 10.0**log_stiffness
             if self.gms is None:
-                position = self._bristles(fs, vs, stiffness, zeta, past_last)
+                position = self._bristles(fs, vs, stiffness, zeta, exponent, past_last)
             else:
-                position = self._elements(fs, vs, stiffness, past_last)
+                position = self._elements(fs, vs, stiffness, exponent, past_last)
             if len(self._simulated) >= KEPT_MOTIONS:
                 del self._simulated[next(iter(self._simulated))]  # the oldest
             self._simulated[key] = position
         return position
 
     def _bristles(
-        self, fs: float, vs: float, sigma0: float, zeta: float, past_last: float
+        self, fs: float, vs: float, sigma0: float, zeta: float, exponent: float, past_last: float
     ) -> np.ndarray:
         """LuGre, as the continuous model (rtctl.offline.breakaway_ode): position in rad."""
         bristles = ode.LuGreContact(
@@ -231,19 +244,21 @@ class BreakawaySimulator:
             sigma0=sigma0,
             sigma1=lugre_damping(sigma0, self.inertia, zeta),
             sigma2=self.sigma2,
-            exponent=self.exponent,
+            exponent=exponent,
         )
         trace = self.trace
         return ode.travelled(bristles, self.plant, trace.u, trace.period, self.horizon, past_last)
 
-    def _elements(self, fs: float, vs: float, stiffness: float, past_last: float) -> np.ndarray:
+    def _elements(
+        self, fs: float, vs: float, stiffness: float, exponent: float, past_last: float
+    ) -> np.ndarray:
         """GMS, by the plant's fixed steps, from rest with every element stuck holding the
         trace's first command: position in rad, one sample past `past_last` at most."""
         assert self.gms is not None
         held = float(self.trace.u[0])
         gms = dataclasses.replace(self.gms, stiffness=stiffness)
         params = FrictionParams(
-            fs=fs, fc=self.fc, vs=vs, sigma2=self.sigma2, gms=gms, stribeck_exponent=self.exponent
+            fs=fs, fc=self.fc, vs=vs, sigma2=self.sigma2, gms=gms, stribeck_exponent=exponent
         )
         elements = GmsFriction(params)
         elements.z = [held / (stiffness * len(elements.z))] * len(elements.z)
@@ -424,7 +439,22 @@ def fit_breakaway(
             values = _profile_values(shape.profile, zeta_interval)
         for name, scanned in _values_of([fit for _, fit in shape.scan.standing]).items():
             values[name] += scanned
+        moved = shape.scan.exponent != exponent
         exponent, shape_interval = shape.scan.exponent, shape.scan.interval
+        # Where the edges moved δ off the one held, δ and the ratio are freed together from
+        # the scan's: between the grids' points the two trade along a narrow valley. Not
+        # where they kept it: freed there, on contacts of the paper's 2 the fit left it for
+        # another δ inside the model's error, vs up to 10 % off (seed 2035 at 4 096 counts).
+        free = _shape_and_ratio_free(sim, result, zeta, exponent, box_zeta) if moved else None
+        if free is not None:
+            evaluations += int(free.nfev)
+        if free is not None and not _edges_allow(free, trace.period)(result):
+            result, zeta, exponent = free, float(free.x[3 + m]), float(free.x[4 + m])
+            shape_interval = _widened(shape_interval, exponent)
+            zeta_interval = _widened(zeta_interval, zeta)
+            for name, value in _values_of([free]).items():
+                values[name] += value
+            sim.zeta, sim.exponent = zeta, exponent
         sd, rms = _edge_spread(result, trace)
     elif gms is None and converged:
         # The curve's δ is the staircase's, as loose as its levels leave it: the fit is
@@ -628,6 +658,31 @@ def _scanned(sim: JointSimulator, fit: Any, zeta: float, box: Box, box_zeta: Box
         profile = _damping_profile(sim, scan.best, box, box_zeta)
     sim.exponent, sim.zeta = scan.exponent, zeta
     return ScannedShape(scan, profile)
+
+
+def _shape_and_ratio_free(
+    sim: JointSimulator, fit: Any, zeta: float, exponent: float, box_zeta: Box
+) -> Any:
+    """The ramps refitted with δ and the bristles' damping ratio free too, from `fit` (at
+    δ `exponent` and the ratio `zeta`, held). The edges trade the two along a valley
+    narrower than the grids the scan and the profile sample it on: on a truth of δ 1.34
+    and ratio 0.43 the scan chose δ 1.41 (the grid's), where the best ratio is 0.18 with
+    vs 10 % low and the edges missed 15× worse than at the truth (4 096 counts, seed 2035)."""
+    (lower, upper), scale = box_zeta
+    low, high = PLAUSIBLE_SHAPES
+    start = np.concatenate([fit.x[: len(lower) - 1], [zeta, exponent]])
+    return least_squares(
+        sim.residual,
+        np.clip(start, [*lower, low], [*upper, high]),
+        bounds=([*lower, low], [*upper, high]),
+        x_scale=[*scale, SHAPE_SCALE],
+        max_nfev=MAX_EVALUATIONS,
+        diff_step=DIFF_STEP,
+    )
+
+
+def _widened(interval: tuple[float, float], value: float) -> tuple[float, float]:
+    return (min(interval[0], value), max(interval[1], value))
 
 
 def _threads(result: Any, period: float) -> bool:
