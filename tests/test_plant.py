@@ -64,3 +64,19 @@ def test_zero_duration_changes_nothing() -> None:
     plant.reset(0.3)
     plant.advance(1.0, 0.0, 10)
     assert plant.velocity == 0.3 and plant.position == 0.0
+
+
+def test_positions_are_advance_cycle_by_cycle_up_to_the_first_past_the_stop() -> None:
+    """Under a ramp of held commands (the last held beyond them): the same positions as
+    advancing cycle by cycle, bit for bit, ending with the first sample past stop_at; where
+    none passes it, `cycles` samples."""
+    params = plant_parameters(PlantConfig(inertia=0.63))
+    commands = [0.001 * k for k in range(300)]
+    by_cycle = Plant(params, NoFriction())
+    expected = [by_cycle.position]
+    for k in range(1, 400):
+        by_cycle.advance(commands[min(k - 1, len(commands) - 1)], 1e-3, 10)
+        expected.append(by_cycle.position)
+    stop = expected[250]
+    assert Plant(params, NoFriction()).positions(commands, 1e-3, 10, 400, stop) == expected[:252]
+    assert Plant(params, NoFriction()).positions(commands, 1e-3, 10, 400, math.inf) == expected

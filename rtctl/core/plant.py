@@ -50,3 +50,21 @@ class Plant:
         self.velocity = w
         self.position = x
         self.friction_force = f
+
+    def positions(
+        self, commands: list[float], period: float, substeps: int, cycles: int, stop_at: float
+    ) -> list[float]:
+        """The position at each of `cycles` cycles' starts, from now, each cycle holding the
+        next of `commands` (the last held beyond them), up to the first past `stop_at`. An
+        offline fit (rtctl.offline.identify_breakaway) runs this thousands of times a ramp:
+        a loop the hot path compiles, not one interpreted cycle by cycle around advance."""
+        out = [self.position]
+        last = len(commands) - 1
+        k = 1
+        while k < cycles:
+            self.advance(commands[min(k - 1, last)], period, substeps)
+            out.append(self.position)
+            k += 1
+            if self.position > stop_at:  # the rest cannot matter
+                break
+        return out

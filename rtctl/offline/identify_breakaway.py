@@ -263,19 +263,11 @@ class BreakawaySimulator:
         elements = GmsFriction(params)
         elements.z = [held / (stiffness * len(elements.z))] * len(elements.z)
         sim = Plant(self.plant, elements)
-        u, period, substeps = self.trace.u, self.trace.period, self.substeps
-        out = np.empty(self.horizon)
-        out[0] = 0.0
-        last = u.size - 1
-        k = 1
-        while k < self.horizon:
-            sim.advance(float(u[min(k - 1, last)]), period, substeps)
-            out[k] = sim.position
-            k += 1
-            if sim.position > past_last:  # every boundary crossed: the rest cannot matter
-                break
-        position: np.ndarray = out[:k]
-        return position
+        trace = self.trace
+        moved = sim.positions(
+            trace.u.tolist(), trace.period, self.substeps, self.horizon, past_last
+        )
+        return np.array(moved)
 
     def residual(self, params: np.ndarray) -> np.ndarray:
         levels, horizon = self.trace.levels, self.horizon
