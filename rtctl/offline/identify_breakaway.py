@@ -437,16 +437,16 @@ def fit_breakaway(
         # the scan's: between the grids' points the two trade along a narrow valley. Not
         # where they kept it: freed there, on contacts of the paper's 2 the fit left it for
         # another δ inside the model's error, vs up to 10 % off (seed 2035 at 4 096 counts).
-        free = _shape_and_ratio_free(sim, result, zeta, exponent, box_zeta) if moved else None
-        if free is not None:
+        if moved:
+            free = _shape_and_ratio_free(sim, result, zeta, exponent, box_zeta)
             evaluations += int(free.nfev)
-        if free is not None and not _edges_allow(free, trace.period)(result):
-            result, zeta, exponent = free, float(free.x[3 + m]), float(free.x[4 + m])
-            shape_interval = _widened(shape_interval, exponent)
-            zeta_interval = _widened(zeta_interval, zeta)
-            for name, value in _values_of([free]).items():
-                values[name] += value
-            sim.zeta, sim.exponent = zeta, exponent
+            if not _edges_allow(free, trace.period)(result):  # they reject the scan's
+                result, zeta, exponent = free, float(free.x[3 + m]), float(free.x[4 + m])
+                shape_interval = _widened(shape_interval, exponent)
+                zeta_interval = _widened(zeta_interval, zeta)
+                for name, value in _values_of([free]).items():
+                    values[name] += value
+                sim.zeta, sim.exponent = zeta, exponent
         sd, rms = _edge_spread(result, trace)
     elif gms is None and converged:
         # The curve's δ is the staircase's, as loose as its levels leave it: the fit is
