@@ -1,0 +1,92 @@
+"""What one simulation of a breakaway ramp costs the fit (rtctl.offline.breakaway_ode),
+side by side with scipy's odeint (ODEPACK's LSODA) on the same right-hand side and
+tolerances, and what a whole LuGre ramp fit with its δ scan costs.
+
+    python tools/bench_breakaway.py [--repeats 5] [--counts 4096]
+
+The ramp and its faster twin are run on the simulated rig with a LuGre contact of the
+paper's shape; each figure is the median of `--repeats` runs. Run it after
+tools/build_native.py to time the compiled integrator (the line `build` says which ran).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import odeint
+
+from rtctl.app.identify_plan import companion, plan
+from rtctl.app.provenance import build
+from rtctl.app.run import execute
+from rtctl.config import load_config
+from rtctl.core.plant_model import plant_parameters
+from rtctl.offline import breakaway_ode as ode
+from rtctl.offline.identify_breakaway import BreakawayTrace, fit_breakaway
+
+TRUTH = {"fs": 0.33, "fc": 0.28, "vs": 0.01, "sigma0": 1000.0, "sigma1": 20.0, "sigma2": 0.0176}
+
+
+def _median_seconds(run: Callable[[], object], repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        run()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--counts", type=int, default=4096)
+    args = parser.parse_args()
+    sets = [f"sim.friction.{k}={v}" for k, v in TRUTH.items()]
+    config = load_config(None, [*sets, f"encoder.counts_per_rev={args.counts}"])
+    experiments = {e.name: e for e in plan(config)}
+    q = 2.0 * math.pi / args.counts
+    plant = plant_parameters(config.plant)
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = []
+        for name in ("breakaway+", companion("breakaway+")):
+            path = Path(tmp) / f"{name}.mcap"
+            execute(experiments[name].config, path, record=True)
+            paths.append(path)
+        trace = BreakawayTrace.load(paths[0], q, TRUTH["fc"], 0.9, 12)
+        contact = ode.LuGreContact(**TRUTH)
+        past_last = (trace.levels[-1] + 1.5) * q
+        horizon = trace.u.size + 400
+        ours = _median_seconds(
+            lambda: ode.travelled(contact, plant, trace.u, trace.period, horizon, past_last),
+            args.repeats * 10,
+        )
+        dynamics = ode._Dynamics(contact, plant, trace.u.tolist(), trace.period)
+        times = np.arange(horizon + 1) * trace.period
+        y0 = [0.0, 0.0, float(trace.u[0]) / contact.sigma0]
+        lsoda = _median_seconds(
+            lambda: odeint(dynamics.rhs, y0, times, rtol=ode.RTOL, atol=ode.ATOL),
+            args.repeats * 10,
+        )
+        fit = _median_seconds(
+            lambda: fit_breakaway(
+                paths[0], q, TRUTH["fc"], TRUTH["sigma2"], plant, companions=(paths[1],), scan=True
+            ),
+            args.repeats,
+        )
+    print(f"build: {build()}; a ramp of {trace.u.size} cycles at {args.counts} counts")
+    print(
+        f"one simulation: Dormand–Prince to the first sample past the last edge"
+        f" {1e3 * ours:.2f} ms; odeint (LSODA), which cannot stop there, over the ramp"
+        f" {1e3 * lsoda:.2f} ms"
+    )
+    print(f"one LuGre ramp fit with its twin and the δ scan: {fit:.2f} s")
+
+
+if __name__ == "__main__":
+    main()
