@@ -8,7 +8,6 @@ from pathlib import Path
 
 import pytest
 
-from rtctl.app.identify_plan import companion, plan
 from rtctl.app.run import RunResult, execute
 from rtctl.config import RunConfig, load_config
 
@@ -32,15 +31,3 @@ def config(*overrides: str) -> RunConfig:
 def run(tmp_path: Path | None, *overrides: str, name: str = "run.mcap") -> RunResult:
     out = tmp_path / name if tmp_path is not None else None
     return execute(config(*overrides), out, record=out is not None)
-
-
-def slow_ramp_and_twin(config: RunConfig, folder: Path) -> tuple[Path, Path]:
-    """The identification plan's positive breakaway ramp and its faster twin, run on the
-    simulated rig of `config` into `folder`."""
-    experiments = {e.name: e for e in plan(config)}
-    paths = []
-    for name in ("breakaway+", companion("breakaway+")):
-        path = folder / f"{name.replace(' ', '-')}.mcap"
-        execute(experiments[name].config, path)
-        paths.append(path)
-    return paths[0], paths[1]

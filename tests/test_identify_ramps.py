@@ -11,12 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rtctl.app.identify import ramp_and_twin
 from rtctl.app.identify_plan import FAST, companion, plan
 from rtctl.config import RunConfig, load_config
 from rtctl.core.plant_model import plant_parameters
 from rtctl.errors import ConfigError
 from rtctl.offline.identify_breakaway import BreakawaySimulator, JointSimulator, fit_breakaway
-from tests.conftest import slow_ramp_and_twin
 
 COUNTS = 4096
 Q = 2.0 * math.pi / COUNTS
@@ -64,7 +64,7 @@ def test_a_twin_no_faster_than_the_ramp_stops_before_anything_moves(rate: float)
 
 @pytest.fixture(scope="module")
 def ramps(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    return slow_ramp_and_twin(_config(), tmp_path_factory.mktemp("ramps"))
+    return ramp_and_twin(_config(), tmp_path_factory.mktemp("ramps"))
 
 
 def _simulator(path: Path) -> BreakawaySimulator:

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from rtctl.app import identify_evidence
-from rtctl.app.identify import Observations, _shaped_by_ramps
+from rtctl.app.identify import Observations, _shaped_by_ramps, ramp_and_twin
 from rtctl.config import load_config
 from rtctl.core.plant_model import plant_parameters
 from rtctl.offline import identify_fit as fit
@@ -27,7 +27,6 @@ from rtctl.offline.breakaway_shape import (
 )
 from rtctl.offline.identify_breakaway import BreakawayFit, fit_breakaway
 from rtctl.offline.identify_fit import PLAUSIBLE_SHAPES, SHAPE
-from tests.conftest import slow_ramp_and_twin
 
 
 def _parabola(best: float, curvature: float) -> tuple[Any, list[float]]:
@@ -129,7 +128,7 @@ COUNTS = 4096
 def ramps(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     sets = [f"sim.friction.{k}={v}" for k, v in TRUTH.items()]
     config = load_config(None, [*sets, f"encoder.counts_per_rev={COUNTS}"])
-    return slow_ramp_and_twin(config, tmp_path_factory.mktemp("shape"))
+    return ramp_and_twin(config, tmp_path_factory.mktemp("shape"))
 
 
 def test_the_ramps_edges_choose_the_curve_s_shape_and_vs_follows(ramps: tuple[Path, Path]) -> None:
@@ -166,7 +165,7 @@ def test_delta_and_the_damping_ratio_are_freed_together_between_the_grids_points
 ) -> None:
     sets = [f"sim.friction.{k}={v}" for k, v in BETWEEN.items()]
     config = load_config(None, [*sets, f"encoder.counts_per_rev={COUNTS}"])
-    slow, fast = slow_ramp_and_twin(config, tmp_path)
+    slow, fast = ramp_and_twin(config, tmp_path)
     plant = plant_parameters(config.plant)
     q = 2.0 * math.pi / COUNTS
     found = fit_breakaway(

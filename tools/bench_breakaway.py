@@ -22,9 +22,8 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import odeint
 
-from rtctl.app.identify_plan import companion, plan
+from rtctl.app.identify import ramp_and_twin
 from rtctl.app.provenance import build
-from rtctl.app.run import execute
 from rtctl.config import load_config
 from rtctl.core.plant_model import plant_parameters
 from rtctl.offline import breakaway_ode as ode
@@ -49,15 +48,10 @@ def main() -> None:
     args = parser.parse_args()
     sets = [f"sim.friction.{k}={v}" for k, v in TRUTH.items()]
     config = load_config(None, [*sets, f"encoder.counts_per_rev={args.counts}"])
-    experiments = {e.name: e for e in plan(config)}
     q = 2.0 * math.pi / args.counts
     plant = plant_parameters(config.plant)
     with tempfile.TemporaryDirectory() as tmp:
-        paths = []
-        for name in ("breakaway+", companion("breakaway+")):
-            path = Path(tmp) / f"{name}.mcap"
-            execute(experiments[name].config, path, record=True)
-            paths.append(path)
+        paths = ramp_and_twin(config, Path(tmp))
         trace = BreakawayTrace.load(paths[0], q, TRUTH["fc"], 0.9, 12)
         contact = ode.LuGreContact(**TRUTH)
         past_last = (trace.levels[-1] + 1.5) * q

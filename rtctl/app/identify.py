@@ -33,7 +33,7 @@ from rtctl.app.identify_evidence import (
     ramps_shape,
     staircase_evidence,
 )
-from rtctl.app.identify_plan import FAST, Experiment, plan, presliding_experiment
+from rtctl.app.identify_plan import FAST, Experiment, companion, plan, presliding_experiment
 from rtctl.app.identify_precision import NOT_DETERMINED, NOT_IDENTIFIED, uncertain
 from rtctl.app.run import RunResult, execute
 from rtctl.config import RunConfig
@@ -95,6 +95,19 @@ def _run(exp: Experiment, folder: Path, say: Callable[[str], None]) -> tuple[Pat
             f"experiment {exp.name} stopped: {result.stats.stop_reason} (its data is in {out})"
         )
     return out, result
+
+
+def ramp_and_twin(config: RunConfig, folder: Path) -> tuple[Path, Path]:
+    """The plan's positive breakaway ramp and its faster twin, run on the simulated rig of
+    `config` into `folder`, each as `identify` runs it: what the breakaway fit's tests and
+    tools/bench_breakaway.py fit alone."""
+    experiments = {e.name: e for e in plan(config)}
+    paths = []
+    for name in ("breakaway+", companion("breakaway+")):
+        path = folder / f"{name.replace(' ', '-')}.mcap"
+        execute(experiments[name].config, path)
+        paths.append(path)
+    return paths[0], paths[1]
 
 
 @dataclass

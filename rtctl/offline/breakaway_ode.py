@@ -36,7 +36,9 @@ from typing import Final
 import numpy as np
 from scipy.integrate import odeint
 
+from rtctl.config import FrictionParams
 from rtctl.core.plant_model import PlantParameters
+from rtctl.friction.models import LuGreFriction
 
 RTOL: Final = 1e-9  # tight enough that a fit's finite differences (DIFF_STEP) see the model
 ATOL: Final = (1e-10, 1e-10, 1e-13)  # position rad, velocity rad/s, bristle deflection rad
@@ -104,14 +106,25 @@ class LuGreContact:
 
 
 class _Dynamics:
-    """The load's acceleration and the bristles' deflection rate at (t, v, z)."""
+    """The load's acceleration and the bristles' deflection rate at (t, v, z), on the
+    friction models' own static curve (LuGreFriction.g)."""
 
     def __init__(
         self, contact: LuGreContact, plant: PlantParameters, command: list[float], period: float
     ) -> None:
-        self.fs, self.fc, self.vs = contact.fs, contact.fc, contact.vs
-        self.sigma0, self.sigma1, self.sigma2 = contact.sigma0, contact.sigma1, contact.sigma2
-        self.exponent = contact.exponent
+        c = contact
+        self.curve = LuGreFriction(
+            FrictionParams(
+                fs=c.fs,
+                fc=c.fc,
+                vs=c.vs,
+                sigma0=c.sigma0,
+                sigma1=c.sigma1,
+                sigma2=c.sigma2,
+                stribeck_exponent=c.exponent,
+            )
+        )
+        self.sigma0, self.sigma1, self.sigma2 = c.sigma0, c.sigma1, c.sigma2
         self.gain, self.inertia, self.damping = plant.input_gain, plant.inertia, plant.damping
         self.command = command
         self.per_period = 1.0 / period
@@ -128,10 +141,7 @@ class _Dynamics:
         return u[k] + (u[k + 1] - u[k]) * (i - k)
 
     def slope(self, t: float, v: float, z: float) -> tuple[float, float]:
-        ratio = abs(v / self.vs)
-        stribeck = ratio * ratio if self.exponent == 2.0 else ratio**self.exponent
-        g = self.fc + (self.fs - self.fc) * math.exp(-stribeck)
-        dz = v - self.sigma0 * abs(v) * z / g
+        dz = v - self.sigma0 * abs(v) * z / self.curve.g(v)
         friction = self.sigma0 * z + self.sigma1 * dz + self.sigma2 * v
         return (self.gain * self.held(t) - friction - self.damping * v) / self.inertia, dz
 

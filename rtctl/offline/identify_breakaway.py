@@ -34,6 +34,7 @@ from rtctl.friction.models import GmsFriction
 from rtctl.offline import breakaway_ode as ode
 from rtctl.offline.breakaway_shape import ShapeScan, scan_shapes
 from rtctl.offline.identify_contact import lugre_damping
+from rtctl.offline.identify_decide import hull
 from rtctl.offline.identify_fit import (
     PLAUSIBLE_SHAPES,
     SHAPE,
@@ -442,8 +443,8 @@ def fit_breakaway(
             evaluations += int(free.nfev)
             if not _edges_allow(free, trace.period)(result):  # they reject the scan's
                 result, zeta, exponent = free, float(free.x[3 + m]), float(free.x[4 + m])
-                shape_interval = _widened(shape_interval, exponent)
-                zeta_interval = _widened(zeta_interval, zeta)
+                shape_interval = hull(shape_interval, (exponent, exponent))
+                zeta_interval = hull(zeta_interval, (zeta, zeta))
                 for name, value in _values_of([free]).items():
                     values[name] += value
                 sim.zeta, sim.exponent = zeta, exponent
@@ -671,10 +672,6 @@ def _shape_and_ratio_free(
         max_nfev=MAX_EVALUATIONS,
         diff_step=DIFF_STEP,
     )
-
-
-def _widened(interval: tuple[float, float], value: float) -> tuple[float, float]:
-    return (min(interval[0], value), max(interval[1], value))
 
 
 def _threads(result: Any, period: float) -> bool:
