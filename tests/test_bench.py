@@ -18,3 +18,28 @@ def test_bench_pieces_report_sane_figures() -> None:
     assert speed["can_path_vs_floor"] == pytest.approx(speed["floor_no_can"] / speed["logging_off"])
     logger = logger_headroom(cycles=2000)
     assert logger["dropped"] == 0 and logger["messages_per_cycle"] == pytest.approx(7, abs=0.1)
+
+
+@pytest.mark.parametrize(
+    ("argument", "value"),
+    [
+        ("--repeats", "0"),
+        ("--repeats", "-3"),
+        ("--repeats", "2.5"),
+        ("--counts", "1"),
+        ("--counts", "many"),
+        ("--counts", str(1 << 25)),
+    ],
+)
+def test_bench_breakaway_refuses_a_bad_argument_before_running(argument: str, value: str) -> None:
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    tool = Path(__file__).resolve().parent.parent / "tools" / "bench_breakaway.py"
+    done = subprocess.run(
+        [sys.executable, str(tool), argument, value], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 2
+    assert f"argument {argument}: expected an integer" in done.stderr
+    assert "build:" not in done.stdout  # nothing ran

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import odeint
 
+from rtctl.app.arguments import number
 from rtctl.app.identify import ramp_and_twin
 from rtctl.app.provenance import build
 from rtctl.config import load_config
@@ -43,12 +44,13 @@ def _median_seconds(run: Callable[[], object], repeats: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--counts", type=int, default=4096)
+    parser.add_argument("--repeats", type=number(int, ge=1), default=5)
+    parser.add_argument("--counts", type=number(int, ge=4, le=1 << 24), default=4096)
     args = parser.parse_args()
+    repeats, counts = int(args.repeats), int(args.counts)
     sets = [f"sim.friction.{k}={v}" for k, v in TRUTH.items()]
-    config = load_config(None, [*sets, f"encoder.counts_per_rev={args.counts}"])
-    q = 2.0 * math.pi / args.counts
+    config = load_config(None, [*sets, f"encoder.counts_per_rev={counts}"])
+    q = 2.0 * math.pi / counts
     plant = plant_parameters(config.plant)
     with tempfile.TemporaryDirectory() as tmp:
         paths = ramp_and_twin(config, Path(tmp))
@@ -58,22 +60,22 @@ def main() -> None:
         horizon = trace.u.size + 400
         ours = _median_seconds(
             lambda: ode.travelled(contact, plant, trace.u, trace.period, horizon, past_last),
-            args.repeats * 10,
+            repeats * 10,
         )
         dynamics = ode._Dynamics(contact, plant, trace.u.tolist(), trace.period)
         times = np.arange(horizon + 1) * trace.period
         y0 = [0.0, 0.0, float(trace.u[0]) / contact.sigma0]
         lsoda = _median_seconds(
             lambda: odeint(dynamics.rhs, y0, times, rtol=ode.RTOL, atol=ode.ATOL),
-            args.repeats * 10,
+            repeats * 10,
         )
         fit = _median_seconds(
             lambda: fit_breakaway(
                 paths[0], q, TRUTH["fc"], TRUTH["sigma2"], plant, companions=(paths[1],), scan=True
             ),
-            args.repeats,
+            repeats,
         )
-    print(f"build: {build()}; a ramp of {trace.u.size} cycles at {args.counts} counts")
+    print(f"build: {build()}; a ramp of {trace.u.size} cycles at {counts} counts")
     print(
         f"one simulation: Dormand–Prince to the first sample past the last edge"
         f" {1e3 * ours:.2f} ms; odeint (LSODA), which cannot stop there, over the ramp"
