@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from scipy import stats
 
 from rtctl.app import identify_directions as directions
 from rtctl.app.identify import IdentifyError, fragment, identify
@@ -173,6 +174,27 @@ def test_fast_levels_alone_pin_fc_and_sigma2_once_fs_and_vs_are_held() -> None:
     for name, value in (("fc", 0.11), ("sigma2", 0.025)):
         lo, hi = held.interval[name]
         assert lo <= value <= hi and hi - lo < 0.01 * value
+
+
+def test_a_held_fit_s_intervals_are_the_textbook_t_intervals_of_its_few_levels() -> None:
+    """Far above vs the held curve is linear, F = Fc·sign(v) + σ2·v: its 95 % intervals are
+    ordinary least squares' b ± t(0.975, n − 2)·se. On six levels (four degrees of freedom)
+    that quantile is 2.78; the normal 1.96 would make them 30 % short."""
+    truth = np.array([0.2, 0.3, 0.01, 0.02])
+    rng = np.random.default_rng(11)
+    v = np.array([s * x for x in (0.4, 0.9, 2.0) for s in (1.0, -1.0)])
+    f = fit.static_curve(truth, v) + 2e-4 * rng.standard_normal(v.size)
+    levels = [fit.Level(x, x, float(y), 500, 6.0) for x, y in zip(v, f, strict=True)]
+    held = fit.fit_static(levels, damping_per_gain=0.0, fs=0.3, vs=0.01)
+    design = np.column_stack([np.sign(v), v])
+    b, rss, _, _ = np.linalg.lstsq(design, f, rcond=None)
+    dof = v.size - 2
+    se = np.sqrt(np.diag(np.linalg.inv(design.T @ design)) * rss[0] / dof)
+    t = stats.t.ppf(0.975, dof)
+    for i, name in enumerate(("fc", "sigma2")):
+        lo, hi = held.interval[name]
+        assert getattr(held, name) == pytest.approx(b[i], rel=1e-5)
+        assert (lo, hi) == pytest.approx((b[i] - t * se[i], b[i] + t * se[i]), rel=1e-5)
 
 
 def test_levels_caught_in_stick_slip_or_not_held_are_left_out() -> None:

@@ -25,6 +25,7 @@ from typing import Any, NamedTuple, TypeVar
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.stats import f as f_distribution
+from scipy.stats import t as student_t
 
 from rtctl.telemetry import topics
 from rtctl.telemetry.mcap_columns import json_objects, numeric_columns, read_topic_bytes
@@ -303,6 +304,14 @@ def _fit_shape(
     return result.x, sd, rms, float(f_distribution.sf(statistic, 1, dof))
 
 
+def quantile95(dof: int) -> float:
+    """The two-sided 95 % quantile of Student's t on `dof` degrees of freedom: the levels'
+    scatter is estimated from a dozen or so levels beyond the parameters fitted, and the
+    normal quantile (Z95) takes it as known, so its intervals are too short (on 10 degrees
+    2.23 wide, not 1.96: a 4 096-count Fc fitted 1.02 normal half-widths off its truth)."""
+    return float(student_t.ppf(0.975, max(1, dof)))
+
+
 def _spread(result: Any, samples: int) -> tuple[np.ndarray, float]:
     """A least-squares result's standard deviations (the Jacobian's covariance scaled by
     the residual variance) and its residual rms."""
@@ -463,16 +472,19 @@ def fit_static(
             else f"only {v.size} of {len(levels)} staircase levels were held: too few to fit"
         )
     p, sd, rms = _fit(v, f, fs, vs, exponent)
+    z = quantile95(v.size - (4 - (fs is not None) - (vs is not None)))
     shape_interval: dict[str, tuple[float, float]] = {}
     how = "held at the paper's 2" if exponent == 2.0 else "held"
     if shape and fs is None and vs is None and v.size > 5:
         free, free_sd, free_rms, p_value = _fit_shape(v, f, p)
-        lo, hi = free[4] - Z95 * free_sd[4], free[4] + Z95 * free_sd[4]
+        z_free = quantile95(v.size - 5)
+        lo, hi = free[4] - z_free * free_sd[4], free[4] + z_free * free_sd[4]
         shape_interval = {SHAPE: (float(lo), float(hi))}
         gain = free_rms / rms if rms > 0.0 else 1.0
         far = not lo <= 2.0 <= hi and abs(free[4] / 2.0 - 1.0) >= SHAPE_FAR
         if p_value < SHAPE_SIGNIFICANCE and (gain <= SHAPE_GAIN or far):
             p, sd, rms, exponent = free[:4], free_sd[:4], free_rms, float(free[4])
+            z = z_free
             how = (
                 f"fitted: the paper's δ = 2 misses the levels {1 / gain:.3g}× as far "
                 f"(F-test p = {p_value:.2g})"
@@ -492,7 +504,7 @@ def fit_static(
         predicted = static_curve(q, v[left_out], exponent)
         holdout = float(np.sqrt(np.mean((predicted - f[left_out]) ** 2)))
     spans = {
-        name: [float(p[i] - Z95 * sd[i]), float(p[i] + Z95 * sd[i])] for i, name in enumerate(NAMES)
+        name: [float(p[i] - z * sd[i]), float(p[i] + z * sd[i])] for i, name in enumerate(NAMES)
     }
     if shape and fs is None and vs is None:
 
