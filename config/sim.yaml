@@ -188,10 +188,10 @@ check:                     # rtctl check: the bring-up checklist's bounds
 
 identify:                  # rtctl identify: the experiments (limits: the safety section)
   v_min: 0.002             # the velocity staircase, rad/s: lowest level ...
-  v_max: 1.0               # ... highest level
-  levels: 10               # ... per direction, log-spaced
+  v_max: 2.0               # ... highest level (the fast levels' spread pins σ2)
+  levels: 11               # ... per direction, log-spaced
   settle_s: 1.5            # at each level before averaging
-  min_dwell_s: 2.0         # averaging for at least this long ...
+  min_dwell_s: 6.0         # averaging for at least this long (σ2's noise) ...
   counts_per_level: 40     # ... and until this many encoder counts went by ...
   max_dwell_s: 40.0        # ... but no longer (a coarse encoder's slowest levels)
   kp: 20.0                 # the staircase's PI (stiff, to hold the lowest levels)

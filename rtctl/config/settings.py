@@ -195,10 +195,13 @@ class IdentifyConfig:
     """`rtctl identify`'s experiments; their limits are the safety section's."""
 
     v_min: float = setting(0.002, gt=0.0, unit="rad/s")  # the staircase's lowest level
-    v_max: float = setting(1.0, gt=0.0, unit="rad/s")  # ... and its highest
-    levels: int = setting(10, ge=4, le=40)  # per direction, log-spaced
+    # ... and its highest: the fast levels' spread is what pins σ2 (at 1 rad/s a σ2 of 0.005
+    # is 1–3 % of the force, and a coarse encoder's command noise blurred it past ±3 %)
+    v_max: float = setting(2.0, gt=0.0, unit="rad/s")
+    levels: int = setting(11, ge=4, le=40)  # per direction, log-spaced (a factor ~2 apart)
     settle_s: float = setting(1.5, ge=0.0, unit="s")  # at each level before averaging
-    min_dwell_s: float = setting(2.0, gt=0.0, unit="s")  # averaging, at least ...
+    # averaging, at least this long (the fast levels' mean command: σ2's noise) ...
+    min_dwell_s: float = setting(6.0, gt=0.0, unit="s")
     counts_per_level: int = setting(40, ge=4)  # ... and until this many counts went by
     # ... but no longer than this: a coarse encoder's slowest levels would take minutes to
     # pass counts_per_level counts, and they are not resolved on counts anyway (the breakaway
