@@ -16,7 +16,7 @@ from scipy import stats
 from rtctl.app import identify_directions as directions
 from rtctl.app.identify import IdentifyError, fragment, identify
 from rtctl.app.identify_plan import plan, staircase_plan
-from rtctl.app.identify_precision import PRECISION
+from rtctl.app.identify_precision import beyond
 from rtctl.app.run import execute
 from rtctl.config import load_config
 from rtctl.core.excitations import CommandRamp
@@ -461,9 +461,9 @@ def test_a_rig_unlike_the_paper_is_identified_within_the_targets(tmp_path: Path)
     layered = load_config([out], sets)
     assert layered.observer.model.fs == pytest.approx(s.fs)
     assert "95 % intervals" in out.read_text()
-    # a value is named uncertain exactly where its interval is wider than it is held to
+    # a value is named uncertain exactly where its interval reaches beyond what it is held to
     for name in fit.NAMES:
-        wide = fit.half_width(getattr(s, name), s.interval[name]) > PRECISION[name]
+        wide = beyond(name, getattr(s, name), s.interval[name])
         assert (name in result.uncertain) == wide, name
     assert ("UNCERTAIN" in out.read_text()) == bool(result.uncertain)
 

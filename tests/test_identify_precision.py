@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from rtctl.app.identify_precision import PRECISION, uncertain
+from rtctl.app.identify_precision import PRECISION, reach, uncertain
 from rtctl.offline.identify_fit import SHAPE, half_width
 
 
@@ -61,3 +61,19 @@ def test_a_value_kept_from_the_config_is_named_and_sigma1_is_held_to_its_precisi
     loose = uncertain({"sigma1": 20.0}, {"sigma1": (8.0, 80.0)}, {})
     assert set(loose) == {"sigma1"} and "±180 %" in loose["sigma1"]
     assert uncertain({"sigma1": 20.0}, {"sigma1": (9.0, 48.0)}, {}) == {}
+
+
+def test_a_lopsided_interval_is_judged_by_its_farther_side() -> None:
+    """An Fs written 3.5 % low with the interval reaching from 0.1 % below it to 4 % above
+    (a half-width of 2 %, inside the ±3 %): the truth may lie 4 % off, so Fs is named."""
+    values = {"fs": 0.474}
+    lopsided = (0.474 * 0.999, 0.474 * 1.04)
+    assert half_width(0.474, lopsided) < PRECISION["fs"]
+    assert reach(0.474, lopsided) == pytest.approx((0.001, 0.04))
+    named = uncertain(values, {"fs": lopsided}, {})
+    assert set(named) == {"fs"} and "−0 %/+4 %" in named["fs"]
+    # the same width centred on the value is not named
+    assert uncertain(values, {"fs": (0.474 * 0.98, 0.474 * 1.02)}, {}) == {}
+    # a value outside its own interval reaches to the far end, the near side not at all
+    assert reach(1.0, (1.01, 1.05)) == pytest.approx((0.0, 0.05))
+    assert math.isinf(reach(0.0, (-1.0, 1.0))[0])

@@ -1,12 +1,15 @@
-"""Which identified values are uncertain: those whose 95 % interval is wider than the
-precision identify is held to, or that the experiments did not determine.
+"""Which identified values are uncertain: those whose 95 % interval reaches farther from the
+written value than the precision identify is held to, or that the experiments did not
+determine.
 
 The precision is the one the validation (rtctl.app.identify_validation) scores identify by:
 ±3 % on Fc, Fs and σ2, ±15 % on vs. A value known no better than that may well be within it,
 but nothing in the data says so, and an observer built from it can track worse than one with
 the exact model. The report names each such value and why, so that a user who sees the
 observer track poorly knows which parameter to measure again (a finer encoder, a slower ramp,
-more levels).
+more levels). An interval is judged by how far it reaches on its farther side, not by its
+half-width: a bias-widened or hulled interval is lopsided, and one of ±2.1 % half-width
+reaching 4 % above a 4 096-count Fs written 3.5 % low named nothing (seed 2043).
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
-from rtctl.offline.identify_fit import SHAPE, half_width
+from rtctl.offline.identify_fit import SHAPE
 
 PRECISION = {"fc": 0.03, "fs": 0.03, "vs": 0.15, "sigma2": 0.03}
 # the negative direction's, where it was written apart, as the positive's
@@ -36,14 +39,46 @@ NOT_DETERMINED = "NOT DETERMINED"
 NOT_IDENTIFIED = "kept from the config: not identified by these experiments"
 
 
+def reach(value: float, interval: tuple[float, float]) -> tuple[float, float]:
+    """How far an interval reaches below and above a value, each relative to it (inf where
+    the interval is not finite or the value is zero)."""
+    lo, hi = interval
+    if not (math.isfinite(lo) and math.isfinite(hi)) or value == 0.0:
+        return math.inf, math.inf
+    return max(0.0, (value - lo) / abs(value)), max(0.0, (hi - value) / abs(value))
+
+
+# Values whose intervals are a factor either way (δ's model floor, σ1's from the damping
+# ratio's): lopsided by construction, so they are held to their precision on half-width, as
+# they are scored.
+BY_FACTOR = (SHAPE, "sigma1")
+
+
+def beyond(name: str, value: float, interval: tuple[float, float]) -> bool:
+    """The interval reaches farther from the value than `name`'s precision on either side
+    (BY_FACTOR's: its half-width is wider than that)."""
+    if name in BY_FACTOR:
+        below, above = reach(value, interval)
+        return (below + above) / 2.0 > PRECISION[name]
+    return max(reach(value, interval)) > PRECISION[name]
+
+
+def _shown(below: float, above: float) -> str:
+    if math.isinf(below) or math.isinf(above):
+        return "unbounded"
+    if round(100 * below) == round(100 * above):
+        return f"±{100 * above:.0f} %"
+    return f"−{100 * below:.0f} %/+{100 * above:.0f} %"
+
+
 def uncertain(
     values: Mapping[str, float],
     intervals: Mapping[str, tuple[float, float]],
     notes: Mapping[str, str],
 ) -> dict[str, str]:
     """Name → why, for each value of PRECISION's given whose note says it was not determined
-    or whose interval is wider than its precision, and each value whose note says it was
-    not identified."""
+    or whose interval reaches beyond its precision (`beyond`), and each value whose note
+    says it was not identified."""
     out = {
         name: "not identified: the config's value, written as it is"
         for name, note in notes.items()
@@ -52,10 +87,13 @@ def uncertain(
     for name, precision in PRECISION.items():
         if name not in values:
             continue
-        share = half_width(values[name], intervals.get(name, (math.nan, math.nan)))
-        shown = "unbounded" if math.isinf(share) else f"±{100 * share:.0f} %"
+        interval = intervals.get(name, (math.nan, math.nan))
+        below, above = reach(values[name], interval)
+        shown = (
+            _shown(below, above) if name not in BY_FACTOR else _shown(*[(below + above) / 2] * 2)
+        )
         if NOT_DETERMINED in notes.get(name, ""):
             out[name] = f"written not determined (its note says why); 95 % interval {shown}"
-        elif share > precision:
-            out[name] = f"95 % interval {shown}, wider than the ±{100 * precision:.0f} % held to"
+        elif beyond(name, values[name], interval):
+            out[name] = f"95 % interval {shown} of it, beyond the ±{100 * precision:.0f} % held to"
     return out
