@@ -341,6 +341,23 @@ def test_the_staircase_dwell_adapts_to_the_encoder() -> None:
     assert coarse[1][-1] == fine[1][-1]  # the fastest has its counts in the minimum dwell
 
 
+def test_the_fastest_levels_which_draw_sigma2_s_line_are_averaged_longest() -> None:
+    """The FAST_LEVELS fastest speeds each way (the Coulomb + viscous line, σ2's slope) wait
+    fast_dwell_s; the others min_dwell_s, where their counts come soon enough."""
+    config = load_config(None, ["encoder.counts_per_rev=1048576", "identify.fast_dwell_s=9"])
+    ident = config.identify
+    levels, dwell = staircase_plan(config)
+    speeds = sorted({abs(v) for v in levels})
+    fast = set(speeds[-fit.FAST_LEVELS :])
+    assert max(speeds) == pytest.approx(ident.v_max)
+    for v, d in zip(levels, dwell, strict=True):
+        least = 9.0 if abs(v) in fast else ident.min_dwell_s
+        assert d == pytest.approx(ident.settle_s + least), v
+    # a fast dwell under the minimum leaves the minimum
+    short = staircase_plan(load_config(None, ["identify.fast_dwell_s=0.5"]))
+    assert min(short[1]) == pytest.approx(ident.settle_s + ident.min_dwell_s)
+
+
 def test_the_slowest_levels_of_a_coarse_encoder_wait_at_most_max_dwell() -> None:
     coarse = load_config(None, ["encoder.counts_per_rev=1024"])
     _, dwell = staircase_plan(coarse)

@@ -4,9 +4,9 @@ safety.position_window, a plan longer than identify.max_total_s):
 
 1. staircase: the PI (identify.kp, identify.ki) holds log-spaced velocity levels from
    identify.v_min to identify.v_max, alternating direction so the travel stays near the
-   start; each level's dwell is settle_s plus the longer of min_dwell_s and the time
-   counts_per_level counts take at that speed (a coarse encoder waits longer at low speed),
-   at most max_dwell_s;
+   start; each level's dwell is settle_s plus the longer of min_dwell_s (fast_dwell_s for
+   the fastest, which pin σ2) and the time counts_per_level counts take at that speed (a
+   coarse encoder waits longer at low speed), at most max_dwell_s;
 2. breakaway: a command ramp from rest each way (rtctl.core.excitations:CommandRamp), and
    a faster one each way (identify.fast_ramp_rate) fitted jointly with it;
 3. presliding: a command sine below Fc (rtctl.core.excitations:CommandSine), planned once Fc
@@ -25,6 +25,7 @@ from rtctl.config import RunConfig
 from rtctl.config.loading import build_config
 from rtctl.config.schema import set_dotted, to_plain
 from rtctl.errors import ConfigError
+from rtctl.offline.identify_fit import FAST_LEVELS
 
 # What every experiment sets: the observer off (it is what is being identified), no CAN
 # frames or live view, the MCAP where the experiment puts it.
@@ -67,9 +68,12 @@ def staircase_plan(config: RunConfig) -> tuple[tuple[float, ...], tuple[float, .
     speeds = [ident.v_min * ratio**i for i in range(n)]
     levels: list[float] = []
     dwell: list[float] = []
-    for v in speeds:
+    for i, v in enumerate(speeds):
         counting = min(ident.max_dwell_s, ident.counts_per_level * q / v)
-        hold = ident.settle_s + max(ident.min_dwell_s, counting)
+        least = ident.min_dwell_s
+        if i >= n - FAST_LEVELS:  # the levels σ2's line is drawn through
+            least = max(least, ident.fast_dwell_s)
+        hold = ident.settle_s + max(least, counting)
         for sign in (1.0, -1.0):
             levels.append(sign * v)
             dwell.append(hold)

@@ -200,8 +200,11 @@ class IdentifyConfig:
     v_max: float = setting(2.0, gt=0.0, unit="rad/s")
     levels: int = setting(11, ge=4, le=40)  # per direction, log-spaced (a factor ~2 apart)
     settle_s: float = setting(1.5, ge=0.0, unit="s")  # at each level before averaging
-    # averaging, at least this long (the fast levels' mean command: σ2's noise) ...
-    min_dwell_s: float = setting(6.0, gt=0.0, unit="s")
+    min_dwell_s: float = setting(2.0, gt=0.0, unit="s")  # averaging, at least ...
+    # ... and the fastest levels (those that draw the Coulomb + viscous line) at least this:
+    # their mean commands' noise is σ2's, and averaging every level this long made the
+    # validation 6 minutes longer for little more
+    fast_dwell_s: float = setting(6.0, gt=0.0, unit="s")
     counts_per_level: int = setting(40, ge=4)  # ... and until this many counts went by
     # ... but no longer than this: a coarse encoder's slowest levels would take minutes to
     # pass counts_per_level counts, and they are not resolved on counts anyway (the breakaway
