@@ -42,8 +42,8 @@ def test_the_static_fit_recovers_an_exact_curve_with_tight_intervals() -> None:
     result = fit.fit_static(levels, damping_per_gain=0.1)  # the plant's own B/b taken out
     for name, value in zip(fit.NAMES, truth, strict=True):
         assert getattr(result, name) == pytest.approx(value, rel=1e-6)
-        lo, hi = result.interval[name]
-        assert hi - lo < 1e-6 * value  # no residual, no doubt
+        floor = fit.LEVELS_FLOOR * value  # no residual: no doubt beyond the levels' floor
+        assert result.interval[name] == pytest.approx((value - floor, value + floor), rel=1e-6)
     assert result.holdout_rms < 1e-9
 
 
@@ -195,6 +195,19 @@ def test_a_held_fit_s_intervals_are_the_textbook_t_intervals_of_its_few_levels()
         lo, hi = held.interval[name]
         assert getattr(held, name) == pytest.approx(b[i], rel=1e-5)
         assert (lo, hi) == pytest.approx((b[i] - t * se[i], b[i] + t * se[i]), rel=1e-5)
+
+
+def test_no_static_interval_is_narrower_than_the_levels_floor() -> None:
+    """Levels without scatter give a Jacobian interval of rounding; the levels' own bias is
+    not in their scatter, so each value's interval is LEVELS_FLOOR of it either way."""
+    truth = np.array([0.2, 0.3, 0.01, 0.02])
+    v = np.array([s * x for x in (0.4, 0.9, 2.0) for s in (1.0, -1.0)])
+    f = fit.static_curve(truth, v)
+    levels = [fit.Level(x, x, float(y), 500, 6.0) for x, y in zip(v, f, strict=True)]
+    held = fit.fit_static(levels, damping_per_gain=0.0, fs=0.3, vs=0.01)
+    for name, value in (("fc", 0.2), ("sigma2", 0.02)):
+        share = fit.LEVELS_FLOOR * value
+        assert held.interval[name] == pytest.approx((value - share, value + share), rel=1e-6)
 
 
 def test_levels_caught_in_stick_slip_or_not_held_are_left_out() -> None:

@@ -304,6 +304,15 @@ def _fit_shape(
     return result.x, sd, rms, float(f_distribution.sf(statistic, 1, dof))
 
 
+# A level's mean is a closed loop's: the loop's ripple and the estimator's lag bias it by
+# what its scatter does not show (the bootstrap measures that where the staircase path is
+# taken, not where Fc and σ2 are fitted with the ramps' Fs held). At 4 096 counts such Fc
+# came out 0.01-0.05 % off inside intervals of ±0.005-0.05 % (6 of 45 drawn truths missed,
+# seed 2044). No static value's interval is narrower than this share either way: far inside
+# the 3 % a value is held to, so it names nothing uncertain.
+LEVELS_FLOOR = 1e-3
+
+
 def quantile95(dof: int) -> float:
     """The two-sided 95 % quantile of Student's t on `dof` degrees of freedom: the levels'
     scatter is estimated from a dozen or so levels beyond the parameters fitted, and the
@@ -524,6 +533,10 @@ def fit_static(
         name: (min(span), max(span)) if all(map(math.isfinite, span[:2])) else (span[0], span[1])
         for name, span in spans.items()
     }
+    for i, name in enumerate(NAMES):  # no tighter than the levels' own systematic error
+        lo, hi = interval[name]
+        floor = LEVELS_FLOOR * abs(float(p[i]))
+        interval[name] = (min(lo, float(p[i]) - floor), max(hi, float(p[i]) + floor))
     interval.update(shape_interval)
     return StaticFit(
         float(p[0]),
