@@ -183,7 +183,7 @@ def test_a_held_fit_s_intervals_are_the_textbook_t_intervals_of_its_few_levels()
     truth = np.array([0.2, 0.3, 0.01, 0.02])
     rng = np.random.default_rng(11)
     v = np.array([s * x for x in (0.4, 0.9, 2.0) for s in (1.0, -1.0)])
-    f = fit.static_curve(truth, v) + 2e-4 * rng.standard_normal(v.size)
+    f = fit.static_curve(truth, v) + 1e-3 * rng.standard_normal(v.size)
     levels = [fit.Level(x, x, float(y), 500, 6.0) for x, y in zip(v, f, strict=True)]
     held = fit.fit_static(levels, damping_per_gain=0.0, fs=0.3, vs=0.01)
     design = np.column_stack([np.sign(v), v])

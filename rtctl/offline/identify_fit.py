@@ -308,9 +308,11 @@ def _fit_shape(
 # what its scatter does not show (the bootstrap measures that where the staircase path is
 # taken, not where Fc and σ2 are fitted with the ramps' Fs held). At 4 096 counts such Fc
 # came out 0.01-0.05 % off inside intervals of ±0.005-0.05 % (6 of 45 drawn truths missed,
-# seed 2044). No static value's interval is narrower than this share either way: far inside
-# the 3 % a value is held to, so it names nothing uncertain.
-LEVELS_FLOOR = 1e-3
+# seed 2044), and with the staircase's middle levels averaged 2 s, not 6, 0.03-0.17 % off
+# inside ±0.03-0.1 % (7 of 30, development seed 2035). No static value's interval is
+# narrower than this share either way: far inside the 3 % a value is held to, so it names
+# nothing uncertain.
+LEVELS_FLOOR = 2.5e-3
 
 
 def quantile95(dof: int) -> float:
