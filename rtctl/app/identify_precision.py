@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
-from rtctl.offline.identify_fit import SHAPE
+from rtctl.offline.identify_fit import SHAPE, half_width
 
 PRECISION = {"fc": 0.03, "fs": 0.03, "vs": 0.15, "sigma2": 0.03}
 # the negative direction's, where it was written apart, as the positive's
@@ -54,21 +54,26 @@ def reach(value: float, interval: tuple[float, float]) -> tuple[float, float]:
 BY_FACTOR = (SHAPE, "sigma1")
 
 
+def _judged(name: str, value: float, interval: tuple[float, float]) -> tuple[float, str]:
+    """How far the interval reaches from the value as `name` is held to it (its farther
+    side; BY_FACTOR's half-width), relative, and as the report shows it."""
+    if name in BY_FACTOR:
+        below = above = half_width(value, interval)
+    else:
+        below, above = reach(value, interval)
+    if math.isinf(below) or math.isinf(above):
+        shown = "unbounded"
+    elif round(100 * below) == round(100 * above):
+        shown = f"±{100 * above:.0f} %"
+    else:
+        shown = f"−{100 * below:.0f} %/+{100 * above:.0f} %"
+    return max(below, above), shown
+
+
 def beyond(name: str, value: float, interval: tuple[float, float]) -> bool:
     """The interval reaches farther from the value than `name`'s precision on either side
     (BY_FACTOR's: its half-width is wider than that)."""
-    if name in BY_FACTOR:
-        below, above = reach(value, interval)
-        return (below + above) / 2.0 > PRECISION[name]
-    return max(reach(value, interval)) > PRECISION[name]
-
-
-def _shown(below: float, above: float) -> str:
-    if math.isinf(below) or math.isinf(above):
-        return "unbounded"
-    if round(100 * below) == round(100 * above):
-        return f"±{100 * above:.0f} %"
-    return f"−{100 * below:.0f} %/+{100 * above:.0f} %"
+    return _judged(name, value, interval)[0] > PRECISION[name]
 
 
 def uncertain(
@@ -87,13 +92,9 @@ def uncertain(
     for name, precision in PRECISION.items():
         if name not in values:
             continue
-        interval = intervals.get(name, (math.nan, math.nan))
-        below, above = reach(values[name], interval)
-        shown = (
-            _shown(below, above) if name not in BY_FACTOR else _shown(*[(below + above) / 2] * 2)
-        )
+        share, shown = _judged(name, values[name], intervals.get(name, (math.nan, math.nan)))
         if NOT_DETERMINED in notes.get(name, ""):
             out[name] = f"written not determined (its note says why); 95 % interval {shown}"
-        elif beyond(name, values[name], interval):
+        elif share > precision:
             out[name] = f"95 % interval {shown} of it, beyond the ±{100 * precision:.0f} % held to"
     return out

@@ -178,13 +178,13 @@ def _fit(
     """Bounded least squares of the static curve of Stribeck exponent `exponent`; with `fs`
     given, Fs is held there, and with `vs` too, vs."""
     if fs is not None and vs is not None:
-        p2, sd2, rms = _fit_held_both(v, f, fs, vs, exponent)
-        return np.array([p2[0], fs, vs, p2[1]]), np.array([sd2[0], 0.0, 0.0, sd2[1]]), rms
+        p2, half2, rms = _fit_held_both(v, f, fs, vs, exponent)
+        return np.array([p2[0], fs, vs, p2[1]]), np.array([half2[0], 0.0, 0.0, half2[1]]), rms
     if fs is not None:
-        p3, sd3, rms = _fit_held(v, f, fs, exponent)
+        p3, half3, rms = _fit_held(v, f, fs, exponent)
         return (
             np.array([p3[0], fs, p3[1], p3[2]]),
-            np.array([sd3[0], 0.0, sd3[1], sd3[2]]),
+            np.array([half3[0], 0.0, half3[1], half3[2]]),
             rms,
         )
     big = float(np.max(np.abs(f))) if f.size else 1.0
@@ -198,8 +198,8 @@ def _fit(
     result = least_squares(
         lambda p: static_curve(p, v, exponent) - f, x0, bounds=(lower, upper), x_scale="jac"
     )
-    sd, rms = _spread(result, v.size)
-    return result.x, sd, rms
+    half, rms = _half_widths(result, v.size)
+    return result.x, half, rms
 
 
 # the Stribeck exponent δ's name among the written values and the intervals
@@ -276,7 +276,7 @@ def _fit_shape(
 ) -> tuple[np.ndarray, np.ndarray, float, float]:
     """All four and δ free, from the δ = 2 fit `start` and δ at each of SHAPE_STARTS (the
     cost is not convex in δ: from 2 alone a fit can stop on a shoulder), the best kept: the
-    parameters, their standard deviations, the residual rms, and the F-test's p-value for
+    parameters, their 95 % half-widths, the residual rms, and the F-test's p-value for
     δ = 2 against this fit (small: the paper's shape does not fit the levels)."""
     big = float(np.max(np.abs(f)))
     fastest = float(np.max(np.abs(v)))
@@ -294,14 +294,14 @@ def _fit_shape(
         ),
         key=lambda r: float(r.cost),
     )
-    sd, rms = _spread(result, v.size)
+    half, rms = _half_widths(result, v.size)
     paper = static_curve(start, v) - f
     free_ss, paper_ss = float(result.fun @ result.fun), float(paper @ paper)
     dof = v.size - 5
     if dof < 1 or free_ss <= 0.0:
-        return result.x, sd, rms, 0.0 if paper_ss > free_ss else 1.0
+        return result.x, half, rms, 0.0 if paper_ss > free_ss else 1.0
     statistic = max(0.0, (paper_ss - free_ss) / (free_ss / dof))
-    return result.x, sd, rms, float(f_distribution.sf(statistic, 1, dof))
+    return result.x, half, rms, float(f_distribution.sf(statistic, 1, dof))
 
 
 # A level's mean is a closed loop's: the loop's ripple and the estimator's lag bias it by
@@ -323,12 +323,13 @@ def quantile95(dof: int) -> float:
     return float(student_t.ppf(0.975, max(1, dof)))
 
 
-def _spread(result: Any, samples: int) -> tuple[np.ndarray, float]:
-    """A least-squares result's standard deviations (the Jacobian's covariance scaled by
-    the residual variance) and its residual rms."""
-    n = result.x.size
-    s2 = float(result.fun @ result.fun) / max(1, samples - n)
-    return parameter_sd(result.jac, s2), math.sqrt(s2)
+def _half_widths(result: Any, samples: int) -> tuple[np.ndarray, float]:
+    """A least-squares result's 95 % half-widths (its standard deviations, from the
+    Jacobian's covariance scaled by the residual variance, times quantile95 on the residuals'
+    degrees of freedom) and its residual rms."""
+    dof = max(1, samples - result.x.size)
+    s2 = float(result.fun @ result.fun) / dof
+    return quantile95(dof) * parameter_sd(result.jac, s2), math.sqrt(s2)
 
 
 # A direction of the parameters whose singular value is under this share of the largest
@@ -397,8 +398,8 @@ def _fit_held(
         bounds=(lower, upper),
         x_scale="jac",
     )
-    sd, rms = _spread(result, v.size)
-    return result.x, sd, rms
+    half, rms = _half_widths(result, v.size)
+    return result.x, half, rms
 
 
 def _fit_held_both(
@@ -416,8 +417,8 @@ def _fit_held_both(
         bounds=(lower, upper),
         x_scale="jac",
     )
-    sd, rms = _spread(result, v.size)
-    return result.x, sd, rms
+    half, rms = _half_widths(result, v.size)
+    return result.x, half, rms
 
 
 def sliding(levels: list[Level], damping_per_gain: float) -> list[Level]:
@@ -482,20 +483,17 @@ def fit_static(
             if coulomb_only
             else f"only {v.size} of {len(levels)} staircase levels were held: too few to fit"
         )
-    p, sd, rms = _fit(v, f, fs, vs, exponent)
-    z = quantile95(v.size - (4 - (fs is not None) - (vs is not None)))
+    p, half, rms = _fit(v, f, fs, vs, exponent)
     shape_interval: dict[str, tuple[float, float]] = {}
     how = "held at the paper's 2" if exponent == 2.0 else "held"
     if shape and fs is None and vs is None and v.size > 5:
-        free, free_sd, free_rms, p_value = _fit_shape(v, f, p)
-        z_free = quantile95(v.size - 5)
-        lo, hi = free[4] - z_free * free_sd[4], free[4] + z_free * free_sd[4]
+        free, free_half, free_rms, p_value = _fit_shape(v, f, p)
+        lo, hi = free[4] - free_half[4], free[4] + free_half[4]
         shape_interval = {SHAPE: (float(lo), float(hi))}
         gain = free_rms / rms if rms > 0.0 else 1.0
         far = not lo <= 2.0 <= hi and abs(free[4] / 2.0 - 1.0) >= SHAPE_FAR
         if p_value < SHAPE_SIGNIFICANCE and (gain <= SHAPE_GAIN or far):
-            p, sd, rms, exponent = free[:4], free_sd[:4], free_rms, float(free[4])
-            z = z_free
+            p, half, rms, exponent = free[:4], free_half[:4], free_rms, float(free[4])
             how = (
                 f"fitted: the paper's δ = 2 misses the levels {1 / gain:.3g}× as far "
                 f"(F-test p = {p_value:.2g})"
@@ -514,9 +512,7 @@ def fit_static(
         q, _, _ = _fit(v[~left_out], f[~left_out], fs, vs, exponent)
         predicted = static_curve(q, v[left_out], exponent)
         holdout = float(np.sqrt(np.mean((predicted - f[left_out]) ** 2)))
-    spans = {
-        name: [float(p[i] - z * sd[i]), float(p[i] + z * sd[i])] for i, name in enumerate(NAMES)
-    }
+    spans = {name: [float(p[i] - half[i]), float(p[i] + half[i])] for i, name in enumerate(NAMES)}
     if shape and fs is None and vs is None:
 
         def standing(end: float) -> np.ndarray | None:
