@@ -103,6 +103,8 @@ def test_overrides_take_dotted_keys_and_yaml_values() -> None:
         ),
         ("sim.substeps=0", "sim.substeps: expected an integer >= 1 and <= 1000, found 0"),
         ("duration_s=.nan", "duration_s: expected a finite number"),
+        ("identify.fast_dwell_s=0", "identify.fast_dwell_s: expected a number > 0 s, found 0"),
+        ("identify.fast_dwell_s=soon", "identify.fast_dwell_s: expected a number > 0 s"),
         ("nosuchkey", "--set: expected KEY=VALUE, found 'nosuchkey'"),
     ],
 )
