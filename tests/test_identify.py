@@ -16,7 +16,7 @@ from scipy import stats
 from rtctl.app import identify_directions as directions
 from rtctl.app.identify import IdentifyError, fragment, identify
 from rtctl.app.identify_plan import plan, staircase_plan
-from rtctl.app.identify_precision import beyond
+from rtctl.app.identify_precision import PRECISION, beyond, reach
 from rtctl.app.run import execute
 from rtctl.config import load_config
 from rtctl.core.excitations import CommandRamp
@@ -496,6 +496,11 @@ def test_a_rig_unlike_the_paper_is_identified_within_the_targets(tmp_path: Path)
         wide = beyond(name, getattr(s, name), s.interval[name])
         assert (name in result.uncertain) == wide, name
     assert ("UNCERTAIN" in out.read_text()) == bool(result.uncertain)
+    # what it says not determined is among the uncertain, exactly those reaching beyond twice
+    for name in fit.NAMES:
+        share = max(reach(getattr(s, name), s.interval[name]))
+        assert (name in result.undetermined) == (share > 2.0 * PRECISION[name]), name
+    assert set(result.undetermined) <= set(result.uncertain)
 
 
 def test_a_coarse_encoder_takes_fs_from_the_breakaway_trajectories(tmp_path: Path) -> None:

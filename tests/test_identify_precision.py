@@ -5,7 +5,13 @@ import math
 
 import pytest
 
-from rtctl.app.identify_precision import PRECISION, reach, uncertain
+from rtctl.app.identify_precision import (
+    PRECISION,
+    UNDETERMINED_FACTOR,
+    not_determined,
+    reach,
+    uncertain,
+)
 from rtctl.offline.identify_fit import SHAPE, half_width
 
 
@@ -77,3 +83,29 @@ def test_a_lopsided_interval_is_judged_by_its_farther_side() -> None:
     # a value outside its own interval reaches to the far end, the near side not at all
     assert reach(1.0, (1.01, 1.05)) == pytest.approx((0.0, 0.05))
     assert math.isinf(reach(0.0, (-1.0, 1.0))[0])
+
+
+def test_a_value_reaching_beyond_twice_its_precision_is_said_not_determined() -> None:
+    """Uncertain between one and UNDETERMINED_FACTOR times its precision; beyond, or written
+    not determined, the report says the experiments did not determine it."""
+    values = {"fs": 0.4, "vs": 0.01, "fc": 0.3, "sigma2": 0.02}
+    just_over = 1.01 * UNDETERMINED_FACTOR * PRECISION["vs"]
+    just_under = 0.99 * UNDETERMINED_FACTOR * PRECISION["vs"]
+    intervals = {
+        "vs": (0.01 * (1.0 - just_over), 0.01 * 1.05),  # reaches beyond twice below only
+        "fs": (0.4 * (1.0 - 0.99 * UNDETERMINED_FACTOR * PRECISION["fs"]), 0.4),
+        "fc": (0.297, 0.303),
+        "sigma2": (0.02 * (1.0 - just_under / 5), 0.02 * (1.0 + just_under / 5)),
+    }
+    assert not_determined(values, intervals, {}) == ("vs",)
+    named = uncertain(values, intervals, {})
+    assert set(named) == {"vs", "fs", "sigma2"}
+    assert named["vs"].startswith("not determined") and "twice the ±15 %" in named["vs"]
+    assert not named["fs"].startswith("not determined")
+    # a note saying the experiments contradict each other: not determined whatever its interval
+    noted = {"fc": "NOT DETERMINED (the ramps disagree)"}
+    assert not_determined(values, intervals, noted) == ("fc", "vs")
+    # δ and σ1, judged on half-width: a factor of 2 on σ1 (±75 %) is inside twice ±100 %
+    assert not_determined({"sigma1": 20.0}, {"sigma1": (10.0, 40.0)}, {}) == ()
+    assert not_determined({"sigma1": 20.0}, {"sigma1": (2.0, 100.0)}, {}) == ("sigma1",)
+    assert not_determined({"vs": 0.01}, {"vs": (math.nan, math.nan)}, {}) == ("vs",)

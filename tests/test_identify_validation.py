@@ -37,7 +37,7 @@ def test_the_draw_holds_the_stated_ranges_and_is_the_seed_s() -> None:
 TRUTH = {"kind": "lugre", "fc": 0.3, "fs": 0.4, "vs": 0.01, "sigma2": 0.02}
 
 
-def _case(counts: int, determined: bool = True, **estimate: float) -> Case:
+def _case(counts: int, undetermined: tuple[str, ...] = (), **estimate: float) -> Case:
     values = {n: TRUTH[n] for n in ("fc", "fs", "vs", "sigma2")}
     values.update(estimate)
     return Case(
@@ -46,7 +46,8 @@ def _case(counts: int, determined: bool = True, **estimate: float) -> Case:
         counts,
         estimate=values,
         interval={n: (v * 0.99, v * 1.01) for n, v in values.items()},
-        determined=determined,
+        determined="fs" not in undetermined,
+        undetermined=undetermined,
         tracking_ratio=1.2,
         wall_s=40.0,
     )
@@ -61,7 +62,29 @@ def test_a_case_is_right_covered_or_a_narrow_miss_as_defined() -> None:
     assert _case(4096, vs=0.0114).within("vs") and not _case(4096, vs=0.0116).within("vs")
     coarse = _case(1024, fs=0.42)  # 5 % off: within twice 3 % at 1 024 counts
     assert coarse.within("fs") and not _case(4096, fs=0.42).within("fs")
-    assert _case(1024, determined=False, fs=0.6).within("fs")  # flagged: not counted wrong
+    # at 1 024 counts a value said not determined is flagged, not counted wrong; that flag
+    # excuses that value only, and nothing at a finer encoder
+    flagged = _case(1024, undetermined=("fs", "vs"), fs=0.6, vs=0.02, fc=0.35)
+    assert flagged.within("fs") and flagged.within("vs") and not flagged.within("fc")
+    assert not flagged.within_tolerance("fs")
+    assert not _case(4096, undetermined=("fs",), fs=0.6).within("fs")
+
+
+def test_a_pooled_value_s_flag_is_its_negative_side_s_unless_written_apart() -> None:
+    by_direction = {**TRUTH, "fc_negative": 0.25, "fs_negative": 0.35}
+    pooled = _case(1024, undetermined=("fs",))
+    pooled.truth = by_direction
+    assert pooled.flagged("fs_negative") and not pooled.flagged("fc_negative")
+    pooled.asymmetric = ("fs",)  # written apart: its own flag, which it lacks
+    assert not pooled.flagged("fs_negative")
+
+
+def test_the_summary_shows_flags_beside_the_share_within_at_the_coarsest_encoder() -> None:
+    cases = [_case(1024), _case(1024, undetermined=("fs", "vs"), fs=0.6), _case(1024, fs=0.6)]
+    _, row = summary(cases)
+    assert row["fs"]["within"] == pytest.approx(2 / 3)
+    assert row["fs"]["within_tolerance"] == pytest.approx(1 / 3)
+    assert row["fs"]["not_determined"] == 1 and row["not_determined"] == 1
 
 
 def test_the_summary_counts_shares_and_misses() -> None:

@@ -47,6 +47,18 @@ def render(data: dict[str, Any]) -> str:
     )
 
 
+def _within(row: dict[str, Any], name: str) -> str:
+    """A value's share within in the issue's terms, and where flags count (1 024 counts) the
+    share within the tolerance alone beside it (figures from before the flags counted per
+    value carry only the one)."""
+    if name not in row:
+        return "–"
+    p = row[name]
+    shown = f"{100 * p['within']:.0f} %"
+    alone = p.get("within_tolerance", p["within"])
+    return shown if alone == p["within"] else f"{shown} ({100 * alone:.0f} %)"
+
+
 def render_table(data: dict[str, Any]) -> str:
     """The README's view: per sensing and model, every kind of contact together."""
     rows = [r for r in data["summary"] if r["variant"] == "all"]
@@ -55,10 +67,11 @@ def render_table(data: dict[str, Any]) -> str:
         f"{data['lugre']} LuGre and {data['gms']} GMS truths drawn with seed {data['seed']} "
         "(a third each the paper's curve, differing by direction, another Stribeck exponent); "
         "the share within tolerance (Fc, Fs, σ2 3 %, vs 15 %; at 1 024 counts twice, or "
-        "flagged), the 95 % intervals' coverage over every (truth, parameter), and the "
+        "the value said not determined, in brackets the share within twice alone), the 95 % "
+        "intervals' coverage over every (truth, parameter), and the "
         "identified observer's tracking within 1.5× (GMS 2×) of the exact one's (in brackets: "
         "within, or the report names a value uncertain); flagged: "
-        "Fs and vs said not determined; failed: identify refused, saying why; "
+        "truths with Fc, Fs, vs or σ2 said not determined; failed: identify refused, saying why; "
         f"{data['wall_s'] / 60:.0f} minutes on {data['jobs']} workers:",
         "",
         "| sensing | model | truths | Fc | Fs | vs | σ2 | coverage | narrow misses "
@@ -76,9 +89,7 @@ def render_table(data: dict[str, Any]) -> str:
         ]
         coverage = sum(pairs) / len(pairs) if pairs else float("nan")
         misses = sum(r[n]["narrow_misses"] for n in SCORED if n in r)
-        within = " | ".join(
-            f"{100 * r[n]['within']:.0f} %" if n in r else "–" for n in ("fc", "fs", "vs", "sigma2")
-        )
+        within = " | ".join(_within(r, n) for n in ("fc", "fs", "vs", "sigma2"))
         lines.append(
             f"| {r['sensing']} | {r['model']} | {r['truths']} | {within} | {100 * coverage:.0f} % "
             f"| {misses} | {100 * r['tracking_within']:.0f} % "

@@ -34,7 +34,12 @@ from rtctl.app.identify_evidence import (
     staircase_evidence,
 )
 from rtctl.app.identify_plan import FAST, Experiment, companion, plan, presliding_experiment
-from rtctl.app.identify_precision import NOT_DETERMINED, NOT_IDENTIFIED, uncertain
+from rtctl.app.identify_precision import (
+    NOT_DETERMINED,
+    NOT_IDENTIFIED,
+    not_determined,
+    uncertain,
+)
 from rtctl.app.run import RunResult, execute
 from rtctl.config import RunConfig
 from rtctl.config.loading import config_digest
@@ -80,6 +85,8 @@ class Identified:
     # the contact's written values identified with a 95 % interval (LuGre's σ1, where the
     # breakaway edges chose the bristles' damping ratio)
     contact_interval: dict[str, tuple[float, float]] = field(default_factory=dict)
+    # of the uncertain, those the experiments did not determine at all (identify_precision)
+    undetermined: tuple[str, ...] = ()
 
 
 def _run(exp: Experiment, folder: Path, say: Callable[[str], None]) -> tuple[Path, RunResult]:
@@ -502,6 +509,7 @@ def identify(
     static = _write_directions(static, found, differ, written, notes)
     static = with_shape_interval(static)
     contact_interval = {} if damping is None else {"sigma1": damping}
+    named, undetermined = _precision(static, found, differ, notes, written, contact_interval)
     return Identified(
         model,
         static,
@@ -518,8 +526,9 @@ def identify(
         decision,
         found,
         differ,
-        _uncertain(static, found, differ, notes, written, contact_interval),
+        named,
         contact_interval,
+        undetermined,
     )
 
 
@@ -532,14 +541,16 @@ def with_shape_interval(static: fit.StaticFit) -> fit.StaticFit:
     return dataclasses.replace(static, interval={**static.interval, SHAPE: fit.PLAUSIBLE_SHAPES})
 
 
-def _uncertain(
+def _precision(
     static: fit.StaticFit,
     found: dict[str, directions.Side],
     differ: tuple[str, ...],
     notes: dict[str, str],
     written: dict[str, Any],
     contact_interval: dict[str, tuple[float, float]],
-) -> dict[str, str]:
+) -> tuple[dict[str, str], tuple[str, ...]]:
+    """The values known no better than identify is held to, and why; those of them not
+    determined at all (identify_precision)."""
     values = {name: float(getattr(static, name)) for name in fit.NAMES}
     intervals = {name: static.interval[name] for name in fit.NAMES}
     for name, interval in contact_interval.items():
@@ -551,7 +562,7 @@ def _uncertain(
         for name in directions.COMPARED:
             values[f"{name}_negative"] = float(getattr(negative, name))
             intervals[f"{name}_negative"] = negative.interval[name]
-    return uncertain(values, intervals, notes)
+    return uncertain(values, intervals, notes), not_determined(values, intervals, notes)
 
 
 def _written(

@@ -10,6 +10,12 @@ observer track poorly knows which parameter to measure again (a finer encoder, a
 more levels). An interval is judged by how far it reaches on its farther side, not by its
 half-width: a bias-widened or hulled interval is lopsided, and one of ±2.1 % half-width
 reaching 4 % above a 4 096-count Fs written 3.5 % low named nothing (seed 2043).
+
+A value whose interval reaches beyond twice its precision, or whose note says the experiments
+contradict each other, is not determined at all: its interval is all the report vouches for
+(a 1 024-count staircase that resolves no level near vs leaves vs anywhere in a factor of
+several). The report says so of each such value (`not_determined`), and the validation, at the
+coarsest encoder, counts a value said so as flagged rather than wrong (the issue's terms).
 """
 
 from __future__ import annotations
@@ -34,6 +40,9 @@ PRECISION |= {SHAPE: 0.15}
 # every ratio from 0.1 to 1 is.
 PRECISION |= {"sigma1": 1.0}
 NOT_DETERMINED = "NOT DETERMINED"
+# Beyond this many times its precision a value is not determined (twice: the tolerance the
+# validation allows at 1 024 counts, so that no value it counts as flagged was within it).
+UNDETERMINED_FACTOR = 2.0
 # A value the experiments do not reach (a GMS contact's attraction and damping), written as
 # the config has it: uncertain by construction, whatever the rig's is.
 NOT_IDENTIFIED = "kept from the config: not identified by these experiments"
@@ -89,12 +98,38 @@ def uncertain(
         for name, note in notes.items()
         if NOT_IDENTIFIED in note
     }
+    undetermined = not_determined(values, intervals, notes)
     for name, precision in PRECISION.items():
         if name not in values:
             continue
         share, shown = _judged(name, values[name], intervals.get(name, (math.nan, math.nan)))
         if NOT_DETERMINED in notes.get(name, ""):
             out[name] = f"written not determined (its note says why); 95 % interval {shown}"
+        elif name in undetermined:
+            out[name] = (
+                f"not determined: 95 % interval {shown} of it, beyond twice the "
+                f"±{100 * precision:.0f} % held to"
+            )
         elif share > precision:
             out[name] = f"95 % interval {shown} of it, beyond the ±{100 * precision:.0f} % held to"
     return out
+
+
+def not_determined(
+    values: Mapping[str, float],
+    intervals: Mapping[str, tuple[float, float]],
+    notes: Mapping[str, str],
+) -> tuple[str, ...]:
+    """The values of PRECISION's given that the experiments did not determine: written not
+    determined (their note says so) or with an interval reaching beyond UNDETERMINED_FACTOR
+    times their precision."""
+    return tuple(
+        name
+        for name, precision in PRECISION.items()
+        if name in values
+        and (
+            NOT_DETERMINED in notes.get(name, "")
+            or _judged(name, values[name], intervals.get(name, (math.nan, math.nan)))[0]
+            > UNDETERMINED_FACTOR * precision
+        )
+    )

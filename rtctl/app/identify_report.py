@@ -31,6 +31,7 @@ def report(result: Identified, folder: Path) -> list[Path]:
         "written": result.written,
         "notes": result.notes,
         "uncertain": result.uncertain,
+        "not_determined": list(result.undetermined),
         "experiments": result.experiments,
         "levels": [dataclasses.asdict(lv) for lv in result.levels],
         "rig_seconds": result.rig_seconds,

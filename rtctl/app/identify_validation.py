@@ -101,6 +101,7 @@ class Case:
     asymmetric: tuple[str, ...] = ()  # written apart by direction (identify's finding)
     path: str = ""  # the path identify wrote Fs and vs from
     uncertain: tuple[str, ...] = ()  # the values identify named uncertain
+    undetermined: tuple[str, ...] = ()  # of them, those it said were not determined
     tracking_ratio: float = math.nan  # identified observer's true mse / the exact one's
     wall_s: float = math.nan
     error: str = ""  # identification refused or failed: why
@@ -109,10 +110,21 @@ class Case:
         return self.estimate[name] / float(self.truth[name]) - 1.0
 
     def within(self, name: str) -> bool:
-        """Right within the tolerance (twice it at 1 024 counts, or said not determined)."""
+        """Right within the tolerance (at 1 024 counts twice it, or the value said not
+        determined: the report's `undetermined`, which takes in Fs and vs where the
+        experiments contradict each other)."""
+        return self.within_tolerance(name) or (self.counts <= COARSE_COUNTS and self.flagged(name))
+
+    def within_tolerance(self, name: str) -> bool:
+        """Right within the tolerance (twice it at 1 024 counts), flagged or not."""
         tol = TOLERANCE[name] * (2.0 if self.counts <= COARSE_COUNTS else 1.0)
-        ok = abs(self.relative_error(name)) <= tol
-        return ok or (self.counts <= COARSE_COUNTS and not self.determined)
+        return abs(self.relative_error(name)) <= tol
+
+    def flagged(self, name: str) -> bool:
+        """Said not determined by the report: the value, or for a negative side identify
+        did not write apart, the pooled value it was scored as (_score)."""
+        side = name.removesuffix("_negative")
+        return (name if side in self.asymmetric else side) in self.undetermined
 
     def covered(self, name: str) -> bool:
         lo, hi = self.interval[name]
@@ -191,6 +203,7 @@ def _score(case: Case, result: Identified) -> None:
     case.asymmetric = result.asymmetric
     case.path = result.decision.path if result.decision is not None else ""
     case.uncertain = tuple(result.uncertain)
+    case.undetermined = result.undetermined
     for name, interval in result.contact_interval.items():
         case.estimate[name] = float(result.written[name])
         case.interval[name] = interval
@@ -231,7 +244,8 @@ def summary(cases: list[Case]) -> list[dict[str, Any]]:
         row: dict[str, Any] = {"sensing": sensing, "model": kind, "truths": len(group)}
         row["variant"] = shape
         row["failed"] = len(group) - len(done)
-        row["not_determined"] = sum(1 for c in done if not c.determined)
+        # truths with a static value said not determined (the decision's Fs and vs among them)
+        row["not_determined"] = sum(1 for c in done if any(map(c.flagged, STATIC)))
         for name in SCORED:
             scored = [c for c in done if name in c.estimate]
             if not scored:
@@ -242,6 +256,8 @@ def summary(cases: list[Case]) -> list[dict[str, Any]]:
                 "median_error": _quantile(errors, 0.5),
                 "p90_error": _quantile(errors, 0.9),
                 "within": _share([c.within(name) for c in scored]),
+                "within_tolerance": _share([c.within_tolerance(name) for c in scored]),
+                "not_determined": sum(1 for c in scored if c.flagged(name)),
                 "covered": _share([c.covered(name) for c in scored]),
                 "narrow_misses": sum(1 for c in scored if c.narrow_miss(name)),
             }
@@ -281,7 +297,7 @@ def format_summary(rows: list[dict[str, Any]]) -> str:
         )
         lines.append(
             f"  {'':<12}{'truths':>7}{'median err':>11}{'p90 err':>10}{'within':>8}{'covered':>9}"
-            f"{'narrow misses':>15}"
+            f"{'narrow misses':>15}{'flagged':>9}"
         )
         for name in SCORED:
             if name not in r:
@@ -291,6 +307,7 @@ def format_summary(rows: list[dict[str, Any]]) -> str:
                 f"  {name:<12}{p['truths']:>7}{100 * p['median_error']:>10.2f}%"
                 f"{100 * p['p90_error']:>9.2f}%"
                 f"{100 * p['within']:>7.0f}%{100 * p['covered']:>8.0f}%{p['narrow_misses']:>15}"
+                f"{p.get('not_determined', '–'):>9}"
             )
         lines.append(
             f"  observer tracking, identified / exact: median {r['tracking_median']:.2f}×, "
