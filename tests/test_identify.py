@@ -4,6 +4,7 @@ the paper's, against its truth."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -570,6 +571,39 @@ def test_a_direction_s_loose_fs_takes_its_ramp_s_where_pinned_else_the_pooled_fl
     pooled = directions._pinned_or_not(loose, unsure, "breakaway-", 0.43)
     assert pooled.fs == 0.43 and pooled.interval["fs"] == (0.29, 780.0)
     assert pooled.how["fs"].startswith("NOT DETERMINED") and pooled.fc == 0.29
+
+
+def test_a_direction_whose_ramp_did_not_move_is_not_determined_on_the_breakaway_path() -> None:
+    """The negative ramp moved too few counts to fit; its levels' own Fs (at Fc, ±0.7 %: no
+    level resolved near vs) is not written as if pinned. Its Fs is the decision's, said to
+    be not determined, the interval from its Fc up to the decision's upper end; the side
+    whose ramp was fitted keeps that ramp's Fs."""
+    from rtctl.offline.identify_breakaway import BreakawayFit
+    from rtctl.offline.identify_decide import Decision
+
+    def level(target: float, command: float) -> fit.Level:
+        return fit.Level(target, target, command, int(2000 * abs(target)), 2.0)
+
+    levels = [level(v, 0.3 + 0.02 * v) for v in (0.1, 0.2, 0.4, 0.8, 1.6)]
+    levels += [level(-v, -(0.37 + 0.02 * v)) for v in (0.1, 0.2, 0.4, 0.8, 1.6)]
+    whole = {}
+    for name, (_, sign) in directions.DIRECTIONS.items():
+        levels_fit = fit.fit_static(directions.mirrored(levels, sign), 0.0)
+        at_fc = (0.993 * levels_fit.fc, 1.007 * levels_fit.fc)  # Fs put at Fc, tightly
+        whole[name] = dataclasses.replace(
+            levels_fit, fs=levels_fit.fc, interval={**levels_fit.interval, "fs": at_fc}
+        )
+    ramp = BreakawayFit(0.516, 0.013, 1000.0, 100, {"fs": (0.508, 0.526)})
+    bounds = {"fs": (0.508, 0.526), "vs": (0.01, 0.02)}
+    decision = Decision("breakaway", 0.516, 0.013, bounds, True, ())
+    found = directions.sides(levels, 0.0, 1e-3, decision, {"breakaway+": ramp}, 2.0, whole, 0.43)
+    negative, positive = found["negative"], found["positive"]
+    assert (
+        negative.how["fs"].startswith("NOT DETERMINED") and "breakaway- ramp" in negative.how["fs"]
+    )
+    assert negative.fs == 0.516 and negative.interval["fs"][1] == 0.526
+    assert negative.interval["fs"][0] <= negative.fc < 0.38
+    assert (positive.fs, positive.interval["fs"]) == (0.516, (0.508, 0.526))
 
 
 def test_a_gms_fit_stuck_below_fs_starts_again_from_the_edges_commands(tmp_path: Path) -> None:

@@ -108,6 +108,9 @@ def sides(
                         "fs": f"from the {ramp_name} ramp's trajectory, simulated",
                     },
                 )
+            elif decision.path == "breakaway" and name in whole:
+                own_side = _staircase_side(name, whole[name])
+                out[name] = _without_ramp(own_side, ramp_name, decision)
             elif name in whole:
                 own_side = _staircase_side(name, whole[name])
                 out[name] = _pinned_or_not(own_side, ramp, ramp_name, pooled_fs)
@@ -157,6 +160,24 @@ def _pinned_or_not(side: Side, ramp: BreakawayFit | None, ramp_name: str, pooled
     how = f"{NOT_DETERMINED} ({said}); written: the pooled curve's"
     fs = max(pooled, side.fc)
     interval = (side.fc, max(hi, fs) if math.isfinite(hi) else math.inf)
+    return Side(side.fc, fs, {**side.interval, "fs": interval}, {**side.how, "fs": how})
+
+
+def _without_ramp(side: Side, ramp_name: str, decision: Decision) -> Side:
+    """A direction whose ramp moved too few counts to fit, on the breakaway path (the
+    staircase does not pin Fs down, or the other experiments rejected its Fs): its Fs is not
+    determined. Written: the decision's, with an interval from the side's Fc up to the
+    farther of its levels' and the decision's ends. Its levels' own interval, kept, wrote
+    two 1 024-count truths' Fs 12 % and 19 % low within ±1.3 % and ±0.7 % (seed 2046): with
+    no level resolved near vs, a fit through the levels puts Fs at Fc."""
+    lo, hi = side.interval["fs"]
+    fs = max(decision.fs, side.fc)
+    interval = (min(side.fc, lo), max(hi, decision.interval["fs"][1], fs))
+    how = (
+        f"{NOT_DETERMINED} (the {ramp_name} ramp moved too few counts to fit, and on the "
+        f"breakaway path that direction's levels, [{lo:.3g}, {hi:.3g}], do not pin it down); "
+        "written: the breakaway decision's"
+    )
     return Side(side.fc, fs, {**side.interval, "fs": interval}, {**side.how, "fs": how})
 
 
