@@ -491,6 +491,15 @@ def fit_breakaway(
         if not converged:  # not settled: the whole range searched, not a tight lie
             lo, hi = lower[k], upper[k]
         interval[name] = (float(lo), float(hi)) if name != "stiffness" else (_exp10(lo), _exp10(hi))
+    if gms is None and converged:
+        box = (
+            ((lower_zeta, upper_zeta), scale_zeta)
+            if result.x.size > 3 + m
+            else ((lower, upper), scale)
+        )
+        along = _fs_along_vs(sim, result, interval["vs"], box)
+        evaluations += along.spent
+        interval["fs"] = hull(interval["fs"], along.fs)
     if gms is None:  # not settled (no profile): every plausible ratio
         interval["damping_ratio"] = zeta_interval
     if shape_interval is not None:
@@ -510,6 +519,49 @@ def fit_breakaway(
 
 
 Box = tuple[tuple[list[float], list[float]], list[float]]  # least_squares' bounds and x_scale
+
+
+@dataclass(frozen=True)
+class AlongVs:
+    fs: tuple[float, float]  # the least and most Fs of the refits the edges allow
+    spent: int  # simulations
+
+
+def _fs_along_vs(
+    sim: JointSimulator, best: Any, vs_interval: tuple[float, float], box: Box
+) -> AlongVs:
+    """Fs refitted with vs held at its interval's ends (and halfway, geometrically), the rest
+    free from `best`: the edges trade Fs against vs, so a vs they cannot rule out carries its
+    Fs into Fs's interval. From the Jacobian alone, 1 024-count ramps' Fs were written 3.4 %
+    and 4.6 % low inside ±0.5 % and ±1.3 % (seed 2047), where refits at vs held inside its
+    interval threaded the edges as well with Fs at the truth."""
+    (lower, upper), scale = box
+    vs_best = float(best.x[1])
+    lo = max(vs_interval[0], lower[1])
+    hi = min(vs_interval[1], upper[1])
+    held = [v for v in (lo, math.sqrt(lo * vs_best), math.sqrt(hi * vs_best), hi) if v != vs_best]
+    allowed = _edges_allow(best, sim.trace.period)
+    free_lower, free_upper = lower[:1] + lower[2:], upper[:1] + upper[2:]
+    # a δ fitted free too is held where the simulator has it (the fit's)
+    start = np.clip(np.delete(best.x[: len(lower)], 1), free_lower, free_upper)
+    found, spent = [float(best.x[0])], 0
+    for vs in held:
+
+        def residual(x: np.ndarray, vs: float = vs) -> np.ndarray:
+            return sim.residual(np.insert(x, 1, vs))
+
+        refit = least_squares(
+            residual,
+            start,
+            bounds=(free_lower, free_upper),
+            x_scale=scale[:1] + scale[2:],
+            max_nfev=PROFILE_EVALUATIONS,
+            diff_step=DIFF_STEP,
+        )
+        spent += int(refit.nfev)
+        if allowed(refit):
+            found.append(float(refit.x[0]))
+    return AlongVs((min(found), max(found)), spent)
 
 
 @dataclass(frozen=True)
