@@ -186,3 +186,24 @@ def test_a_value_s_interval_carries_the_ratios_the_model_cannot_rule_out() -> No
     values = _profile_values(profile, (0.125, 0.5))
     assert values["vs"] == [0.010, 0.008]  # 0.1 and 0.562 outside the ratio's interval
     assert values["fs"] == [0.3, 0.3] and values["stiffness"] == [3.0, 3.0]
+
+
+def test_fs_s_interval_follows_the_vs_the_edges_allow(ramps: tuple[Path, Path]) -> None:
+    """One ramp alone leaves this contact's vs loose: refits with vs held across its
+    interval trade Fs against it (a smaller vs, a larger Fs), and the Fs of those the edges
+    allow span the best's; a vs interval of one point refits nothing."""
+    from scipy.optimize import least_squares
+
+    from rtctl.offline.identify_breakaway import _fs_along_vs
+
+    sim = JointSimulator([_simulator(ramps[0])])
+    lower, upper = [TRUTH["fc"], 1e-4, 1.0, -0.5], [1.0, 1.0, 6.0, 0.5]
+    scale = [0.05, 0.005, 0.3, 0.2]
+    start = np.array([TRUTH["fs"], TRUTH["vs"], math.log10(TRUTH["sigma0"]), 0.0])
+    best = least_squares(sim.residual, start, bounds=(lower, upper), x_scale=scale, diff_step=1e-5)
+    box = ((lower, upper), scale)
+    fs, vs = float(best.x[0]), float(best.x[1])
+    pinned = _fs_along_vs(sim, best, (vs, vs), box)
+    assert pinned.fs == (fs, fs) and pinned.spent == 0
+    wide = _fs_along_vs(sim, best, (0.5 * vs, 2.0 * vs), box)
+    assert wide.spent > 0 and wide.fs[0] < fs < wide.fs[1]
