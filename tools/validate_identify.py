@@ -49,13 +49,12 @@ def render(data: dict[str, Any]) -> str:
 
 def _within(row: dict[str, Any], name: str) -> str:
     """A value's share within in the issue's terms, and where flags count (1 024 counts) the
-    share within the tolerance alone beside it (figures from before the flags counted per
-    value carry only the one)."""
+    share within the tolerance alone beside it."""
     if name not in row:
         return "–"
     p = row[name]
     shown = f"{100 * p['within']:.0f} %"
-    alone = p.get("within_tolerance", p["within"])
+    alone = p["within_tolerance"]
     return shown if alone == p["within"] else f"{shown} ({100 * alone:.0f} %)"
 
 

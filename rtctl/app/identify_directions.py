@@ -108,12 +108,13 @@ def sides(
                         "fs": f"from the {ramp_name} ramp's trajectory, simulated",
                     },
                 )
-            elif decision.path == "breakaway" and name in whole:
-                own_side = _staircase_side(name, whole[name])
-                out[name] = _without_ramp(own_side, ramp_name, decision)
             elif name in whole:
                 own_side = _staircase_side(name, whole[name])
-                out[name] = _pinned_or_not(own_side, ramp, ramp_name, pooled_fs)
+                out[name] = (
+                    _without_ramp(own_side, ramp_name, decision)
+                    if decision.path == "breakaway"
+                    else _pinned_or_not(own_side, ramp, ramp_name, pooled_fs)
+                )
         except ValueError:
             continue
     return out

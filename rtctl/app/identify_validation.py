@@ -307,7 +307,7 @@ def format_summary(rows: list[dict[str, Any]]) -> str:
                 f"  {name:<12}{p['truths']:>7}{100 * p['median_error']:>10.2f}%"
                 f"{100 * p['p90_error']:>9.2f}%"
                 f"{100 * p['within']:>7.0f}%{100 * p['covered']:>8.0f}%{p['narrow_misses']:>15}"
-                f"{p.get('not_determined', '–'):>9}"
+                f"{p['not_determined']:>9}"
             )
         lines.append(
             f"  observer tracking, identified / exact: median {r['tracking_median']:.2f}×, "
