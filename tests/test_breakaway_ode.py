@@ -120,3 +120,36 @@ def test_a_stiffness_interval_past_a_float_s_range_is_unbounded_without_a_warnin
         assert _exp10(3.0) == pytest.approx(1000.0)
         assert _exp10(400.0) == math.inf
         assert _exp10(-400.0) == 0.0
+
+
+@pytest.mark.parametrize(("sigma0", "zeta"), [(500.0, 0.1), (3000.0, 0.1), (500.0, 0.8)])
+def test_a_stretch_cut_from_a_long_ramp_continues_it_from_the_creep(
+    sigma0: float, zeta: float
+) -> None:
+    """A ramp from rest at zero, simulated whole (its start's ringing long decayed), against
+    its stretch from 0.9·Fc on simulated from the creep at the ramp's rate: within 1e-6 rad
+    of the whole one's travel from there (a 65 536-count encoder's count is 9.6e-5 rad).
+    Started at rest instead, the stretch rings by v/ω and misses by several times more."""
+    sigma1 = 2.0 * zeta * math.sqrt(sigma0 * PLANT.inertia)
+    contact = ode.LuGreContact(0.4, 0.3, 0.01, sigma0, sigma1, 0.01)
+    rate = 0.02
+    u = rate * np.arange(19000) * PERIOD
+    start = 13500  # 0.27, 0.9·Fc
+    whole = ode.travelled(contact, PLANT, u, PERIOD, u.size, stop_at=math.inf)
+    expected = whole[start:] - whole[start]
+    crept = ode.travelled(contact, PLANT, u[start:], PERIOD, expected.size - 1, math.inf, rate)
+    rested = ode.travelled(contact, PLANT, u[start:], PERIOD, expected.size - 1, math.inf)
+    assert np.max(np.abs(crept - expected)) < 1e-6
+    assert np.max(np.abs(rested - expected)) > 10.0 * np.max(np.abs(crept - expected))
+
+
+def test_the_creep_holds_the_command_and_deflects_at_its_rate() -> None:
+    """The creep: the force σ0·z + σ1·ż + σ2·v is the command, the bristles deflect at
+    u̇/σ0, and the load's velocity is what LuGre's ż = v − σ0·|v|·z/g (g at rest, Fs) needs
+    for that; at no rate, at rest holding u/σ0."""
+    contact = ode.LuGreContact(0.4, 0.3, 0.01, 800.0, 12.0, 0.02)
+    v, z = ode.creeping(contact, 0.27, 0.05)
+    dz = 0.05 / 800.0
+    assert 800.0 * z + 12.0 * dz + 0.02 * v == pytest.approx(0.27, rel=1e-12)
+    assert v - 800.0 * v * z / 0.4 == pytest.approx(dz, rel=1e-3)
+    assert ode.creeping(contact, 0.27, 0.0) == (0.0, pytest.approx(0.27 / 800.0))

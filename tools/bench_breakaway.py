@@ -59,12 +59,14 @@ def main() -> None:
         past_last = (trace.levels[-1] + 1.5) * q
         horizon = trace.u.size + 400
         ours = _median_seconds(
-            lambda: ode.travelled(contact, plant, trace.u, trace.period, horizon, past_last),
+            lambda: ode.travelled(
+                contact, plant, trace.u, trace.period, horizon, past_last, trace.rate
+            ),
             repeats * 10,
         )
         dynamics = ode._Dynamics(contact, plant, trace.u.tolist(), trace.period)
         times = np.arange(horizon + 1) * trace.period
-        y0 = [0.0, 0.0, float(trace.u[0]) / contact.sigma0]
+        y0 = [0.0, *ode.creeping(contact, float(trace.u[0]), trace.rate)]
         lsoda = _median_seconds(
             lambda: odeint(dynamics.rhs, y0, times, rtol=ode.RTOL, atol=ode.ATOL),
             repeats * 10,

@@ -43,6 +43,9 @@ from rtctl.friction.models import LuGreFriction
 RTOL: Final = 1e-9  # tight enough that a fit's finite differences (DIFF_STEP) see the model
 ATOL: Final = (1e-10, 1e-10, 1e-13)  # position rad, velocity rad/s, bristle deflection rad
 MIN_STEP_SHARE: Final = 0.01  # explicit steps below this share of a cycle: stiff, to LSODA
+# A command that close to Fs is not crept under (the load is breaking away): the start's
+# velocity is kept finite, at most 20× the bristles' deflection rate.
+CREEP_SHARE_LEAST: Final = 0.05
 SAFETY: Final = 0.9  # the step-size controller's, as in scipy's RK45
 SHRINK_MOST: Final = 0.2
 GROW_MOST: Final = 10.0
@@ -159,13 +162,16 @@ def travelled(
     period: float,
     cycles: int,
     stop_at: float,
+    rate: float = 0.0,
 ) -> np.ndarray:
-    """The position (rad) at each cycle's start from rest under `command` (one value a cycle,
-    the last held beyond it), for `cycles` cycles or up to the first sample past `stop_at`
-    rad: the contact starts at rest holding command[0] (z = u0/σ0)."""
+    """The position (rad) at each cycle's start under `command` (one value a cycle, the last
+    held beyond it), for `cycles` cycles or up to the first sample past `stop_at` rad: the
+    contact starts stuck holding command[0], creeping as the command rose before at `rate`
+    (creeping; 0: at rest, z = u0/σ0)."""
     model = _Dynamics(contact, plant, command.tolist(), period)
     out = [0.0]
-    t, x, v, z = 0.0, 0.0, 0.0, model.command[0] / contact.sigma0
+    v, z = creeping(contact, float(command[0]), rate)
+    t, x = 0.0, 0.0
     a1, d1 = model.slope(t, v, z)
     end = cycles * period
     h = period
@@ -220,6 +226,21 @@ def travelled(
         t, x, v, z, a1, d1 = t + h, x7, v7, z7, a7, d7
         h *= GROW_MOST if error == 0.0 else min(GROW_MOST, SAFETY * error**-0.2)
     return np.array(out)
+
+
+def creeping(contact: LuGreContact, command: float, rate: float) -> tuple[float, float]:
+    """The velocity and deflection of a contact stuck under a command rising at `rate`: the
+    force follows the command (σ0·ż = u̇, σ0·z = u − σ1·ż − σ2·v), and the load moves
+    faster than the bristles deflect, by LuGre's 1/(1 − σ0·z/g) (g at rest: Fs). A recorded
+    ramp creeps so long after its start rang out; started from rest instead, a lightly
+    damped contact rings by v/ω, a tenth of a count at 65 536 counts, and the breakaway fit
+    damped the bristles to quench a ringing the rig never had (bristle damping ratios of
+    0.11-0.14 written as 0.33-0.64, outside their intervals; 0.14-0.17 from the creep)."""
+    deflecting = max(rate, 0.0) / contact.sigma0
+    z = (command - contact.sigma1 * deflecting) / contact.sigma0
+    share = 1.0 - max(contact.sigma0 * z, 0.0) / contact.fs
+    v = deflecting / max(share, CREEP_SHARE_LEAST)
+    return v, z - contact.sigma2 * v / contact.sigma0
 
 
 def _stiff_rest(

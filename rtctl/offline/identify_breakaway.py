@@ -100,6 +100,9 @@ GMS_MODEL_SHARE = {"fs": 0.01, "vs": 0.20}
 DIFF_STEP = 1e-5
 # The motions kept (_position): a finite-difference Jacobian's base and its columns
 KEPT_MOTIONS = 8
+# The cycles before a ramp's fitted stretch its command's slope is read over (the ramp is a
+# straight line there; a stretch starting at its first cycle has none, and starts at rest)
+RATE_CYCLES = 10
 CHI2_ONE_95 = 3.841459  # χ² of one degree of freedom at 95 %: a profile likelihood's bound
 
 
@@ -132,6 +135,9 @@ class BreakawayTrace:
     edge_times: np.ndarray  # in cycles from the start
     levels: np.ndarray  # the count boundaries crossed (the encoder rounds: mid-count)
     period: float
+    # the command's slope in the RATE_CYCLES before the stretch starts, per second: the
+    # contact creeps at it there (LuGre: breakaway_ode.creeping); 0, from rest
+    rate: float = 0.0
 
     @classmethod
     def load(
@@ -147,6 +153,9 @@ class BreakawayTrace:
         if loaded.size < 10:
             raise ValueError(f"{path.name}: the ramp never reached {start_share:g}·Fc")
         start = int(loaded[0])
+        before = max(start - RATE_CYCLES, 0)
+        period = float(c["t"][1] - c["t"][0])
+        rate = float(u[start] - u[before]) / ((start - before) * period) if start else 0.0
         counts = counts[start:] - counts[start]
         beyond = np.flatnonzero(counts >= travel_counts)
         end = int(beyond[0]) + 1 if beyond.size else counts.size
@@ -156,7 +165,7 @@ class BreakawayTrace:
             raise ValueError(f"{path.name}: the load moved {len(edges)} count(s); 4 are needed")
         edge_times = np.array([np.flatnonzero(counts >= n)[0] for n in edges], dtype=float)
         levels = np.array(edges, dtype=float) - 0.5
-        return cls(u, edge_times, levels, float(c["t"][1] - c["t"][0]))
+        return cls(u, edge_times, levels, period, rate)
 
 
 class BreakawaySimulator:
@@ -248,7 +257,9 @@ class BreakawaySimulator:
             exponent=exponent,
         )
         trace = self.trace
-        return ode.travelled(bristles, self.plant, trace.u, trace.period, self.horizon, past_last)
+        return ode.travelled(
+            bristles, self.plant, trace.u, trace.period, self.horizon, past_last, trace.rate
+        )
 
     def _elements(
         self, fs: float, vs: float, stiffness: float, exponent: float, past_last: float
