@@ -338,6 +338,9 @@ class JointSimulator:
         )
 
 
+Box = tuple[tuple[list[float], list[float]], list[float]]  # least_squares' bounds and x_scale
+
+
 def fit_breakaway(
     path: Path,
     rad_per_count: float,
@@ -400,6 +403,13 @@ def fit_breakaway(
         [*upper, PROFILE_DAMPING_RATIOS[1]],
     )
     scale_zeta = [*scale, 0.1]
+    box: Box = ((lower, upper), scale)
+    box_zeta: Box = ((lower_zeta, upper_zeta), scale_zeta)
+
+    def box_of(fit: Any) -> Box:
+        """The box of a fit's own parameters: with the damping ratio free, or not."""
+        return box_zeta if fit.x.size > 3 + m else box
+
     evaluations = 0
     result = None
     # the GMS contact is stepped by the plant's fixed scheme: smooth to the default difference
@@ -424,9 +434,7 @@ def fit_breakaway(
     values = {"fs": [result.x[0]], "vs": [result.x[1]], "stiffness": [result.x[2]]}
     zeta, zeta_interval = DAMPING_RATIO, PROFILE_DAMPING_RATIOS
     if gms is None and converged:
-        profile = _damping_profile(
-            sim, result, ((lower, upper), scale), ((lower_zeta, upper_zeta), scale_zeta)
-        )
+        profile = _damping_profile(sim, result, box, box_zeta)
         result, zeta = profile.best, profile.ratio
         evaluations += profile.spent
         zeta_interval = _ratio_interval(profile, trace)
@@ -434,7 +442,6 @@ def fit_breakaway(
         sd, rms = _edge_spread(result, trace)
     shape_interval = None
     if gms is None and converged and scan:
-        box, box_zeta = ((lower, upper), scale), ((lower_zeta, upper_zeta), scale_zeta)
         shape = _scanned(sim, result, zeta, box, box_zeta)
         evaluations += shape.spent
         if shape.profile is not None:  # another δ: the bristles' ratio profiled again there
@@ -467,9 +474,8 @@ def fit_breakaway(
         # likelihood's bound at 95 %, the edges' scatter at least a cycle's quantisation).
         # Not for GMS: its ramp is stepped by the plant's fixed scheme, ten times a LuGre
         # ramp's cost, and the refits took one identification from 79 s to 461 s.
-        free_zeta = result.x.size > 3 + m
         best = result
-        allowed = _edges_allow(best, trace.period)
+        (best_bounds, best_scale), allowed = box_of(best), _edges_allow(best, trace.period)
 
         def standing(shape: float) -> Any:
             nonlocal evaluations
@@ -477,8 +483,8 @@ def fit_breakaway(
             at_shape = least_squares(
                 sim.residual,
                 best.x,
-                bounds=(lower_zeta, upper_zeta) if free_zeta else (lower, upper),
-                x_scale=scale_zeta if free_zeta else scale,
+                bounds=best_bounds,
+                x_scale=best_scale,
                 max_nfev=SHAPE_EVALUATIONS,
                 diff_step=diff_step,
             )
@@ -503,12 +509,7 @@ def fit_breakaway(
             lo, hi = lower[k], upper[k]
         interval[name] = (float(lo), float(hi)) if name != "stiffness" else (_exp10(lo), _exp10(hi))
     if gms is None and converged:
-        box = (
-            ((lower_zeta, upper_zeta), scale_zeta)
-            if result.x.size > 3 + m
-            else ((lower, upper), scale)
-        )
-        along = _fs_along_vs(sim, result, interval["vs"], box)
+        along = _fs_along_vs(sim, result, interval["vs"], box_of(result))
         evaluations += along.spent
         interval["fs"] = hull(interval["fs"], along.fs)
     if gms is None:  # not settled (no profile): every plausible ratio
@@ -527,9 +528,6 @@ def fit_breakaway(
         float(zeta),
         float(exponent),
     )
-
-
-Box = tuple[tuple[list[float], list[float]], list[float]]  # least_squares' bounds and x_scale
 
 
 @dataclass(frozen=True)
