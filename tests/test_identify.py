@@ -474,6 +474,7 @@ def assert_static_within_targets(s: fit.StaticFit, truth: dict[str, float]) -> N
     assert s.vs == pytest.approx(truth["vs"], rel=0.15)
 
 
+@pytest.mark.heavy
 def test_a_rig_unlike_the_paper_is_identified_within_the_targets(tmp_path: Path) -> None:
     """Truth not tuned on: every static parameter moved from the paper's, at 65 536 counts
     with the model estimator; the fragment loads as a config layer."""
@@ -504,6 +505,7 @@ def test_a_rig_unlike_the_paper_is_identified_within_the_targets(tmp_path: Path)
     assert set(result.undetermined) <= set(result.uncertain)
 
 
+@pytest.mark.heavy
 def test_a_coarse_encoder_takes_fs_from_the_breakaway_trajectories(tmp_path: Path) -> None:
     """4 096 counts: the staircase cannot hold the slow levels on counts alone, so Fs, vs
     and σ0 come from fitting simulated breakaway ramps to the recorded count edges' times.
@@ -524,6 +526,7 @@ def test_a_coarse_encoder_takes_fs_from_the_breakaway_trajectories(tmp_path: Pat
         assert lo <= truth[name] <= hi, (name, lo, hi)
 
 
+@pytest.mark.heavy
 def test_a_coarse_encoder_identifies_a_gms_contact_from_its_breakaway_edges(
     tmp_path: Path,
 ) -> None:
@@ -606,6 +609,7 @@ def test_a_direction_whose_ramp_did_not_move_is_not_determined_on_the_breakaway_
     assert (positive.fs, positive.interval["fs"]) == (0.516, (0.508, 0.526))
 
 
+@pytest.mark.heavy
 def test_a_gms_fit_stuck_below_fs_starts_again_from_the_edges_commands(tmp_path: Path) -> None:
     """4 096 counts, a GMS contact whose first count is presliding (its edge swings seconds
     for a tenth of a count of where the load started): from Fs just above Fc alone the fit
@@ -636,6 +640,7 @@ def test_a_gms_fit_stuck_below_fs_starts_again_from_the_edges_commands(tmp_path:
     assert lo <= truth["vs"] <= hi
 
 
+@pytest.mark.heavy
 def test_a_lugre_fit_follows_the_damping_ratio_s_valley_to_vs(tmp_path: Path) -> None:
     """4 096 counts, a well-damped contact (bristle damping ratio 0.83): the edges trade the
     ratio against vs along a narrow valley. Held at 0.25 and then freed, the fit stopped

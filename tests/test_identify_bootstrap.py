@@ -66,6 +66,7 @@ def test_each_ramp_is_fitted_from_its_direction_s_curve_where_the_staircase_spli
     assert curves["breakaway-"] == pooled
 
 
+@pytest.mark.heavy
 def test_the_bootstrap_of_the_rig_s_own_friction_is_the_staircase_fit_s_own_miss(
     tmp_path: Path,
 ) -> None:

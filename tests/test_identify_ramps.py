@@ -102,6 +102,7 @@ def test_a_start_moves_the_counts_not_the_motion(ramps: tuple[Path, Path]) -> No
     np.testing.assert_array_equal(sim.residual(np.array([*contact, 0.3])), fresh)
 
 
+@pytest.mark.heavy
 def test_a_faster_twin_pins_a_stiff_contact_s_vs_down(ramps: tuple[Path, Path]) -> None:
     plant = plant_parameters(_config().plant)
     args = (ramps[0], Q, TRUTH["fc"], TRUTH["sigma2"], plant)
@@ -190,6 +191,7 @@ def test_a_value_s_interval_carries_the_ratios_the_model_cannot_rule_out() -> No
     assert values["fs"] == [0.3, 0.3] and values["stiffness"] == [3.0, 3.0]
 
 
+@pytest.mark.heavy
 def test_fs_s_interval_follows_the_vs_the_edges_allow(ramps: tuple[Path, Path]) -> None:
     """One ramp alone leaves this contact's vs loose: refits with vs held across its
     interval trade Fs against it (a smaller vs, a larger Fs), and the Fs of those the edges

@@ -131,6 +131,7 @@ def ramps(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return ramp_and_twin(config, tmp_path_factory.mktemp("shape"))
 
 
+@pytest.mark.heavy
 def test_the_ramps_edges_choose_the_curve_s_shape_and_vs_follows(ramps: tuple[Path, Path]) -> None:
     plant = plant_parameters(load_config(None, []).plant)
     q = 2.0 * math.pi / COUNTS
@@ -160,6 +161,7 @@ BETWEEN = {
 }
 
 
+@pytest.mark.heavy
 def test_delta_and_the_damping_ratio_are_freed_together_between_the_grids_points(
     tmp_path: Path,
 ) -> None:

@@ -109,6 +109,7 @@ def test_tracking_beyond_target_counts_in_the_issue_s_terms_only_where_a_value_i
     assert "uncertain value named in 67 %" in format_summary([row])
 
 
+@pytest.mark.heavy
 def test_a_drawn_truth_that_differs_by_direction_is_identified_both_ways() -> None:
     """The small validation: the first truth of the test's draw that differs by direction,
     identified at 4 096 counts with the model estimator, then closed-loop checked. Its
@@ -128,6 +129,7 @@ def test_a_drawn_truth_that_differs_by_direction_is_identified_both_ways() -> No
     assert case.tracking_ratio <= TRACKING_TARGET["lugre"]
 
 
+@pytest.mark.heavy
 def test_a_fine_encoder_splits_an_asymmetric_contact_on_the_staircase() -> None:
     """65 536 counts, the PLL estimator: the staircase resolves each direction's curve
     (here Fs− 9 % below Fs+, Fc− 15 % above Fc+), so each ramp is predicted from its own

@@ -86,13 +86,44 @@ SCENARIOS = {
 }
 
 
-def _run(mode: str, sets: list[str]) -> dict[str, object]:
+def _run(mode: str, sets: list[str], script: str = _RUN) -> dict[str, object]:
     env = {**os.environ, "RTCTL_INTERPRETED": "1" if mode == "interpreted" else "0"}
     done = subprocess.run(
-        [sys.executable, "-c", _RUN, *sets], capture_output=True, text=True, check=True, env=env
+        [sys.executable, "-c", script, *sets], capture_output=True, text=True, check=True, env=env
     )
     result: dict[str, object] = json.loads(done.stdout.splitlines()[-1])
     return result
+
+
+# The breakaway fit's two simulations of a slow ramp in a fresh interpreter: the continuous
+# LuGre model from its creep (breakaway_ode) and a GMS contact by the plant's fixed steps.
+# The identify tests marked `heavy` run only interpreted in CI; these rows are what shows
+# their numerics are the compiled build's too.
+_RAMP = """
+import json, sys
+import numpy as np
+from rtctl import native
+from rtctl.config import FrictionParams, load_config
+from rtctl.core.plant import Plant
+from rtctl.core.plant_model import plant_parameters
+from rtctl.friction.models import GmsFriction
+from rtctl.offline import breakaway_ode as ode
+config = load_config(None, [])
+plant = plant_parameters(config.plant)
+command = 0.27 + 0.05 * np.arange(4000) * 1e-3  # 0.9·Fc to past Fs in 4 s, at 1 kHz
+contact = ode.LuGreContact(fs=0.4, fc=0.3, vs=0.01, sigma0=1500.0, sigma1=4.0, sigma2=0.02)
+lugre = ode.travelled(contact, plant, command, 1e-3, 4400, 0.05, rate=0.05)
+params = FrictionParams(fs=0.4, fc=0.3, vs=0.01, sigma2=0.02, gms=config.observer.model.gms)
+elements = GmsFriction(params)
+k = config.observer.model.gms.stiffness
+elements.z = [0.27 / (k * len(elements.z))] * len(elements.z)
+gms = Plant(plant, elements).positions(command.tolist(), 1e-3, 2, 4400, 0.05)
+print(json.dumps({
+    "compiled": native.compiled_modules(),
+    "lugre": [float(x).hex() for x in lugre],
+    "gms": [float(x).hex() for x in gms],
+}))
+"""
 
 
 @needs_build
@@ -108,3 +139,13 @@ def test_compiled_runs_are_bit_identical_to_interpreted_ones(sets: list[str]) ->
     assert compiled["compiled"] == list(native.HOT_PATH)
     assert interpreted["compiled"] == []
     assert compiled["stats"] == interpreted["stats"]
+
+
+@needs_build
+def test_compiled_breakaway_simulations_are_bit_identical_to_interpreted_ones() -> None:
+    compiled, interpreted = _run("compiled", [], _RAMP), _run("interpreted", [], _RAMP)
+    assert compiled["compiled"] == list(native.HOT_PATH) and interpreted["compiled"] == []
+    for model in ("lugre", "gms"):
+        samples = compiled[model]
+        assert isinstance(samples, list) and float.fromhex(samples[-1]) > 0.05  # it slid
+        assert samples == interpreted[model], model
