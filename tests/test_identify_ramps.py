@@ -211,3 +211,46 @@ def test_fs_s_interval_follows_the_vs_the_edges_allow(ramps: tuple[Path, Path]) 
     assert pinned.fs == (fs, fs) and pinned.spent == 0
     wide = _fs_along_vs(sim, best, (0.5 * vs, 2.0 * vs), box)
     assert wide.spent > 0 and wide.fs[0] < fs < wide.fs[1]
+
+
+# A GMS truth of seed 2035 (its 38th), at 4 096 counts
+GMS_TRUTH = {
+    "kind": "gms",
+    "fs": 0.3578,
+    "fc": 0.2986,
+    "vs": 0.0225,
+    "sigma2": 0.0275,
+    "gms.stiffness": 10.71,
+    "gms.attraction": 0.01295,
+}
+
+
+def test_a_gms_ramp_from_the_recording_s_start_crosses_the_rig_s_edges(tmp_path: Path) -> None:
+    """The elements, nearly undamped, ring from the ramp's start on through the fitted
+    stretch: simulated from the recording's start (from_start), the true contact crosses
+    every count on the rig's cycle, slow ramp and twin (the encoder rounds, so within 1.5);
+    from rest at 0.9·Fc, as the breakaway fit still starts, it misses by over 20 cycles."""
+    import dataclasses
+
+    sets = [f"sim.friction.{k}={v}" for k, v in GMS_TRUTH.items()]
+    config = load_config(None, [*sets, f"encoder.counts_per_rev={COUNTS}"])
+    plant = plant_parameters(config.plant)
+    gms = dataclasses.replace(
+        config.observer.model.gms,
+        stiffness=GMS_TRUTH["gms.stiffness"],
+        attraction=GMS_TRUTH["gms.attraction"],
+    )
+    contact = [GMS_TRUTH["fs"], GMS_TRUTH["vs"], math.log10(GMS_TRUTH["gms.stiffness"])]
+    args = (Q, GMS_TRUTH["fc"], GMS_TRUTH["sigma2"], plant, gms, 0.9, 12, 10, 2.0)
+    for path in ramp_and_twin(config, tmp_path):
+        missed = {}
+        for from_start in (True, False):
+            sim = BreakawaySimulator.of_ramp(path, *args, from_start=from_start)
+            assert sim.trace.approach.size > 1000  # the ramp's climb to 0.9·Fc
+            # where in its count the load was when the stretch began: the best start
+            missed[from_start] = min(
+                float(np.max(np.abs(sim.residual(np.array([*contact, start])))))
+                for start in np.linspace(-0.5, 0.5, 2001)
+            )
+        period = config.period_s
+        assert missed[True] <= 1.5 * period < 20.0 * period < missed[False], missed

@@ -138,6 +138,10 @@ class BreakawayTrace:
     # the command's slope in the RATE_CYCLES before the stretch starts, per second: the
     # contact creeps at it there (LuGre: breakaway_ode.creeping); 0, from rest
     rate: float = 0.0
+    # the command from the recording's start up to the stretch (mirrored): a GMS contact's
+    # elements, nearly undamped, ring from there on through the stretch (BreakawaySimulator's
+    # from_start)
+    approach: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
 
     @classmethod
     def load(
@@ -159,13 +163,14 @@ class BreakawayTrace:
         counts = counts[start:] - counts[start]
         beyond = np.flatnonzero(counts >= travel_counts)
         end = int(beyond[0]) + 1 if beyond.size else counts.size
+        approach = u[:start].copy()
         u, counts = u[start : start + end], counts[:end]
         edges = [n for n in range(1, travel_counts + 1) if np.any(counts >= n)]
         if len(edges) < 4:
             raise ValueError(f"{path.name}: the load moved {len(edges)} count(s); 4 are needed")
         edge_times = np.array([np.flatnonzero(counts >= n)[0] for n in edges], dtype=float)
         levels = np.array(edges, dtype=float) - 0.5
-        return cls(u, edge_times, levels, period, rate)
+        return cls(u, edge_times, levels, period, rate, approach)
 
 
 class BreakawaySimulator:
@@ -184,13 +189,23 @@ class BreakawaySimulator:
         substeps: int,
         zeta: float = DAMPING_RATIO,
         exponent: float = 2.0,
+        from_start: bool = False,
     ) -> None:
+        """`from_start` (GMS): each candidate is simulated from the recording's start, at rest
+        with its elements unloaded, through the trace's approach, not from rest at the
+        stretch's first command. Only that crosses the rig's edges at the true contact (from
+        rest they were missed by 77-834 ms rms, seed 2035's truths at 4 096 counts); the
+        breakaway fit does not use it yet: from its usual starts it stopped short more often
+        (tools/study_gms_ramps.py)."""
         self.trace, self.q, self.fc, self.sigma2 = trace, rad_per_count, fc, sigma2
         self.zeta, self.exponent = zeta, exponent
         self.plant, self.gms, self.substeps = plant, gms, substeps
+        self.from_start = from_start
         self.inertia = plant.inertia / plant.input_gain
         self.horizon = trace.u.size + 400  # a too-slow candidate still gets a finite residual
         self._simulated: dict[tuple[float, ...], np.ndarray] = {}  # _position's
+        # from_start: the plant and elements where the approach left them, by stiffness
+        self._approached: dict[float, tuple[float, float, float, tuple[float, ...]]] = {}
 
     @classmethod
     def of_ramp(
@@ -205,10 +220,21 @@ class BreakawaySimulator:
         travel_counts: int,
         substeps: int,
         exponent: float,
+        from_start: bool = False,
     ) -> BreakawaySimulator:
         """The simulator of one recorded ramp (BreakawayTrace.load's stretch of it)."""
         trace = BreakawayTrace.load(path, rad_per_count, fc, start_share, travel_counts)
-        return cls(trace, rad_per_count, fc, sigma2, plant, gms, substeps, exponent=exponent)
+        return cls(
+            trace,
+            rad_per_count,
+            fc,
+            sigma2,
+            plant,
+            gms,
+            substeps,
+            exponent=exponent,
+            from_start=from_start,
+        )
 
     def travelled(self, params: np.ndarray) -> np.ndarray:
         """The simulated position in counts, cycle by cycle, until every boundary is crossed:
@@ -265,21 +291,43 @@ class BreakawaySimulator:
         self, fs: float, vs: float, stiffness: float, exponent: float, past_last: float
     ) -> np.ndarray:
         """GMS, by the plant's fixed steps, from rest with every element stuck holding the
-        trace's first command: position in rad, one sample past `past_last` at most."""
+        trace's first command (or, `from_start`, from the recording's start): position in
+        rad from where the stretch starts, one sample past `past_last` at most."""
         assert self.gms is not None
-        held = float(self.trace.u[0])
         gms = dataclasses.replace(self.gms, stiffness=stiffness)
         params = FrictionParams(
             fs=fs, fc=self.fc, vs=vs, sigma2=self.sigma2, gms=gms, stribeck_exponent=exponent
         )
         elements = GmsFriction(params)
-        elements.z = [held / (stiffness * len(elements.z))] * len(elements.z)
         sim = Plant(self.plant, elements)
         trace = self.trace
+        if self.from_start and trace.approach.size:
+            self._approach(sim, elements, stiffness)
+        else:
+            held = float(trace.u[0])
+            elements.z = [held / (stiffness * len(elements.z))] * len(elements.z)
+        origin = sim.position
         moved = sim.positions(
-            trace.u.tolist(), trace.period, self.substeps, self.horizon, past_last
+            trace.u.tolist(), trace.period, self.substeps, self.horizon, past_last + origin
         )
-        return np.array(moved)
+        relative: np.ndarray = np.array(moved) - origin
+        return relative
+
+    def _approach(self, sim: Plant, elements: GmsFriction, stiffness: float) -> None:
+        """Step `sim` through the trace's approach from rest, elements unloaded. While every
+        element stays stuck the approach depends on the stiffness alone (Fs, vs and the
+        attraction act on slipping elements): then where it ends is kept for the next
+        candidate of that stiffness."""
+        kept = self._approached.get(stiffness)
+        if kept is not None:
+            sim.position, sim.velocity, sim.friction_force, z = kept
+            elements.z = list(z)
+            return
+        before = self.trace.approach
+        sim.positions(before.tolist(), self.trace.period, self.substeps, before.size + 1, math.inf)
+        if not any(elements.slipping):
+            state = (sim.position, sim.velocity, sim.friction_force, tuple(elements.z))
+            self._approached[stiffness] = state
 
     def residual(self, params: np.ndarray) -> np.ndarray:
         levels, horizon = self.trace.levels, self.horizon
