@@ -1,7 +1,8 @@
 """What a GMS breakaway ramp's edges tell of vs, and what they need to be told: drawn GMS
-truths' slow ramps fitted from the recording's start (BreakawaySimulator's from_start), once
-with the truth's element stiffness and attraction held and once as the breakaway fit has to
-(the config's attraction, the stiffness free).
+truths' slow ramps fitted from the recording's start (BreakawaySimulator's from_start): with the
+truth's element stiffness and attraction held; with its stiffness held and the attraction
+fitted; with the config's attraction held and the stiffness fitted, as the breakaway fit has
+it; and with both fitted.
 
 A GMS ramp's edges land on a sharp, cliffed valley in (Fs, vs): a fit from one start stops
 short of it, so vs is searched on a grid (Fs and where the load started fitted at each), and
@@ -29,60 +30,64 @@ from scipy.optimize import least_squares
 
 VS_GRID = np.geomspace(0.003, 0.06, 14)  # past the drawn range's ends (0.004-0.04)
 GRID_EVALUATIONS, REFINE_EVALUATIONS = 40, 200
-VARIANTS = {
-    "truth": "the truth's stiffness and attraction held",
-    "config": "the config's attraction, the stiffness free",
+VARIANTS = {  # held at the truth's: the stiffness, the attraction; where free, fitted
+    "truth": ("the truth's stiffness and attraction held", True, True, False),
+    "stiffness": ("the truth's stiffness held, the attraction fitted", True, False, True),
+    "config": ("the config's attraction held, the stiffness fitted", False, False, False),
+    "free": ("the stiffness and the attraction fitted", False, False, True),
 }
 
 
-def _grid_fit(sim: Any, fc: float, log_stiffness: float, free_stiffness: bool) -> Any:
-    """Fs and the load's start at each vs of VS_GRID (the stiffness held), then the best two
-    refined with vs (and the stiffness, where free) free too: the best refit."""
+def _grid_fit(
+    sim: Any, fc: float, log_stiffness: float, free_stiffness: bool, free_attraction: bool
+) -> Any:
+    """Fs and the load's start at each vs of VS_GRID (the stiffness and attraction as given),
+    then the best two refined with vs, and the stiffness and the attraction where free, free
+    too: the best refit, its x (Fs, vs, log10 stiffness, start, log10 attraction)."""
+    elements = sim.gms
+    log_attraction = math.log10(elements.attraction)
+    free = [True, True, free_stiffness, True, free_attraction]
+    lower = [fc, 1e-4, 0.5, -0.5, -2.3]
+    upper = [10.0 * fc, 1.0, 2.5, 0.5, -1.0]
+    scale = [0.05, 0.005, 0.3, 0.2, 0.3]
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        attraction = 10.0 ** float(x[4])
+        if attraction != sim.gms.attraction:  # the approach, all stuck, does not see it
+            sim.gms = dataclasses.replace(elements, attraction=attraction)
+            sim._simulated.clear()
+        miss: np.ndarray = sim.residual(x[:4])
+        return miss
+
+    def fit(x0: np.ndarray, mask: list[bool], evaluations: int) -> Any:
+        index = [i for i, f in enumerate(mask) if f]
+
+        def part(y: np.ndarray) -> np.ndarray:
+            x = x0.copy()
+            x[index] = y
+            return residual(x)
+
+        fitted = least_squares(
+            part,
+            x0[index],
+            bounds=([lower[i] for i in index], [upper[i] for i in index]),
+            x_scale=[scale[i] for i in index],
+            max_nfev=evaluations,
+        )
+        x = x0.copy()
+        x[index] = fitted.x
+        fitted.x = x
+        return fitted
+
     first_edge = float(sim.trace.u[int(sim.trace.edge_times[0])])
     fs_start = max(first_edge, 1.02 * fc)
     grid = []
     for vs in VS_GRID:
-
-        def at_vs(x: np.ndarray, vs: float = float(vs)) -> np.ndarray:
-            residual: np.ndarray = sim.residual(np.array([x[0], vs, log_stiffness, x[1]]))
-            return residual
-
-        fitted = least_squares(
-            at_vs,
-            np.array([fs_start, 0.0]),
-            bounds=([fc, -0.5], [10.0 * fc, 0.5]),
-            x_scale=[0.05, 0.2],
-            max_nfev=GRID_EVALUATIONS,
-        )
-        grid.append((float(fitted.cost), float(vs), fitted.x))
-    grid.sort(key=lambda row: row[0])
-    best = None
-    for _, vs, (fs, start) in grid[:2]:
-        if free_stiffness:
-            fitted = least_squares(
-                sim.residual,
-                np.array([fs, vs, log_stiffness, start]),
-                bounds=([fc, 1e-4, 0.5, -0.5], [10.0 * fc, 1.0, 2.5, 0.5]),
-                x_scale=[0.05, 0.005, 0.3, 0.2],
-                max_nfev=REFINE_EVALUATIONS,
-            )
-        else:
-
-            def held(x: np.ndarray) -> np.ndarray:
-                residual: np.ndarray = sim.residual(np.array([x[0], x[1], log_stiffness, x[2]]))
-                return residual
-
-            fitted = least_squares(
-                held,
-                np.array([fs, vs, start]),
-                bounds=([fc, 1e-4, -0.5], [10.0 * fc, 1.0, 0.5]),
-                x_scale=[0.05, 0.005, 0.2],
-                max_nfev=REFINE_EVALUATIONS,
-            )
-            fitted.x = np.insert(fitted.x, 2, log_stiffness)
-        if best is None or fitted.cost < best.cost:
-            best = fitted
-    return best
+        x0 = np.array([fs_start, vs, log_stiffness, 0.0, log_attraction])
+        grid.append(fit(x0, [True, False, False, True, False], GRID_EVALUATIONS))
+    grid.sort(key=lambda fitted: float(fitted.cost))
+    refits = [fit(start.x, free, REFINE_EVALUATIONS) for start in grid[:2]]
+    return min(refits, key=lambda fitted: float(fitted.cost))
 
 
 def study(truth: dict[str, Any], counts: int) -> dict[str, Any]:
@@ -103,20 +108,20 @@ def study(truth: dict[str, Any], counts: int) -> dict[str, Any]:
     out: dict[str, Any] = {"truth": truth, "period_s": config.period_s}
     with tempfile.TemporaryDirectory() as folder:
         slow, _ = ramp_and_twin(config, Path(folder))
-        for variant in VARIANTS:
-            held = variant == "truth"
-            attraction = truth["gms.attraction"] if held else elements.attraction
+        for variant, (_, stiffness_held, attraction_held, attraction_free) in VARIANTS.items():
+            attraction = truth["gms.attraction"] if attraction_held else elements.attraction
             gms = dataclasses.replace(elements, attraction=attraction, fractions=None)
             sim = BreakawaySimulator.of_ramp(
                 slow, q, fc, sigma2, plant, gms, 0.9, 12, 2, exponent, from_start=True
             )
-            log_stiffness = math.log10(truth["gms.stiffness"]) if held else GMS_STIFFNESS
+            log_stiffness = math.log10(truth["gms.stiffness"]) if stiffness_held else GMS_STIFFNESS
             t0 = time.perf_counter()
-            best = _grid_fit(sim, fc, log_stiffness, free_stiffness=not held)
+            best = _grid_fit(sim, fc, log_stiffness, not stiffness_held, attraction_free)
             out[variant] = {
                 "fs": float(best.x[0]) / truth["fs"] - 1.0,
                 "vs": float(best.x[1]) / truth["vs"] - 1.0,
                 "stiffness": 10.0 ** float(best.x[2]) / truth["gms.stiffness"] - 1.0,
+                "attraction": 10.0 ** float(best.x[4]) / truth["gms.attraction"] - 1.0,
                 "rms_s": float(np.sqrt(np.mean(best.fun**2))),
                 "wall_s": time.perf_counter() - t0,
             }
@@ -134,6 +139,7 @@ def summarise(cases: list[dict[str, Any]]) -> dict[str, Any]:
             "vs_abs_median": float(np.median(vs)),
             "vs_abs_max": float(np.max(vs)),
             "fs_abs_max": float(np.max(np.abs([r["fs"] for r in rows]))),
+            "attraction_abs_median": float(np.median(np.abs([r["attraction"] for r in rows]))),
             "threaded": float(np.mean([c[variant]["rms_s"] < c["period_s"] for c in cases])),
             "wall_median_s": float(np.median([r["wall_s"] for r in rows])),
         }
@@ -147,15 +153,16 @@ def render(data: dict[str, Any]) -> str:
         f"ramp at {data['counts']} counts fitted from the recording's start; threaded: the "
         "edges missed by under a cycle (rms).",
         "",
-        "| held | vs within 15 % | median abs vs error | largest | largest Fs error | threaded "
-        "| median fit |",
-        "|---|---|---|---|---|---|---|",
+        "| held | vs within 15 % | median abs vs error | largest | largest Fs error "
+        "| median abs attraction error | threaded | median fit |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for variant, row in data["summary"].items():
         lines.append(
-            f"| {VARIANTS[variant]} | {100 * row['vs_within_15']:.0f} % "
+            f"| {VARIANTS[variant][0]} | {100 * row['vs_within_15']:.0f} % "
             f"| {100 * row['vs_abs_median']:.1f} % | {100 * row['vs_abs_max']:.0f} % "
-            f"| {100 * row['fs_abs_max']:.2f} % | {100 * row['threaded']:.0f} % "
+            f"| {100 * row['fs_abs_max']:.2f} % | {100 * row['attraction_abs_median']:.0f} % "
+            f"| {100 * row['threaded']:.0f} % "
             f"| {row['wall_median_s']:.1f} s |"
         )
     return "\n".join(lines)
