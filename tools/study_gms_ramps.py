@@ -31,7 +31,7 @@ from scipy.optimize import least_squares
 VS_GRID = np.geomspace(0.003, 0.06, 14)  # past the drawn range's ends (0.004-0.04)
 GRID_EVALUATIONS, REFINE_EVALUATIONS = 40, 200
 VARIANTS = {  # held at the truth's: the stiffness, the attraction; where free, fitted
-    "truth": ("the truth's stiffness and attraction held", True, True, False),
+    "held": ("the truth's stiffness and attraction held", True, True, False),
     "stiffness": ("the truth's stiffness held, the attraction fitted", True, False, True),
     "config": ("the config's attraction held, the stiffness fitted", False, False, False),
     "free": ("the stiffness and the attraction fitted", False, False, True),
