@@ -35,6 +35,9 @@ VARIANTS = {  # held at the truth's: the stiffness, the attraction; where free, 
     "stiffness": ("the truth's stiffness held, the attraction fitted", True, False, True),
     "config": ("the config's attraction held, the stiffness fitted", False, False, False),
     "free": ("the stiffness and the attraction fitted", False, False, True),
+    # the stiffness read off the climb's presliding edges where it spans two (climb_stiffness),
+    # else fitted; the attraction fitted
+    "climb": ("the climb's stiffness held, the attraction fitted", False, False, True),
 }
 
 
@@ -90,6 +93,29 @@ def _grid_fit(
     return min(refits, key=lambda fitted: float(fitted.cost))
 
 
+def climb_stiffness(path: Path, q: float, fc: float, elements: int) -> float | None:
+    """Each element's stiffness from the ramp's climb below Fc, where every equal element is
+    stuck and the load follows the command at 1/(N·k): the commands at the first and last
+    count edges crossed there, over the counts between. None where the climb crosses fewer
+    than two edges (a stiff contact at a coarse encoder)."""
+    from rtctl.offline.identify_fit import read_columns
+
+    c, _ = read_columns(path)
+    x = c["position"] - c["position"][0]
+    sign = 1.0 if np.max(x) >= -np.min(x) else -1.0
+    counts, u = np.round(sign * x / q), sign * c["u"]
+    edges = []
+    for n in range(1, int(np.max(counts)) + 1):
+        first = int(np.flatnonzero(counts >= n)[0])
+        if u[first] >= fc:
+            break
+        edges.append((n, float(u[first])))
+    if len(edges) < 2:
+        return None
+    (n0, u0), (n1, u1) = edges[0], edges[-1]
+    return (u1 - u0) / ((n1 - n0) * q) / elements
+
+
 def study(truth: dict[str, Any], counts: int) -> dict[str, Any]:
     """One truth's slow ramp, recorded at `counts` with the model estimator, fitted both ways."""
     from rtctl.app.identify import ramp_and_twin
@@ -108,6 +134,8 @@ def study(truth: dict[str, Any], counts: int) -> dict[str, Any]:
     out: dict[str, Any] = {"truth": truth, "period_s": config.period_s}
     with tempfile.TemporaryDirectory() as folder:
         slow, _ = ramp_and_twin(config, Path(folder))
+        climbed = climb_stiffness(slow, q, fc, elements.elements)
+        out["climb_stiffness"] = None if climbed is None else climbed / truth["gms.stiffness"] - 1
         for variant, (_, stiffness_held, attraction_held, attraction_free) in VARIANTS.items():
             attraction = truth["gms.attraction"] if attraction_held else elements.attraction
             gms = dataclasses.replace(elements, attraction=attraction, fractions=None)
@@ -115,6 +143,8 @@ def study(truth: dict[str, Any], counts: int) -> dict[str, Any]:
                 slow, q, fc, sigma2, plant, gms, 0.9, 12, 2, exponent, from_start=True
             )
             log_stiffness = math.log10(truth["gms.stiffness"]) if stiffness_held else GMS_STIFFNESS
+            if variant == "climb" and climbed is not None:
+                log_stiffness, stiffness_held = math.log10(climbed), True
             t0 = time.perf_counter()
             best = _grid_fit(sim, fc, log_stiffness, not stiffness_held, attraction_free)
             out[variant] = {
@@ -148,10 +178,17 @@ def summarise(cases: list[dict[str, Any]]) -> dict[str, Any]:
 
 def render(data: dict[str, Any]) -> str:
     """The docs' figure: one row per variant."""
+    read = [c["climb_stiffness"] for c in data["cases"] if c["climb_stiffness"] is not None]
+    climb = (
+        f" The climb spanned two edges on {len(read)} of {len(data['cases'])} ramps, its "
+        f"stiffness off by at most {100 * max(map(abs, read)):.0f} % there."
+        if read
+        else " The climb spanned two edges on none of the ramps."
+    )
     lines = [
         f"{data['gms']} GMS truths drawn with seed {data['seed']}, each one's slow breakaway "
         f"ramp at {data['counts']} counts fitted from the recording's start; threaded: the "
-        "edges missed by under a cycle (rms).",
+        "edges missed by under a cycle (rms)." + climb,
         "",
         "| held | vs within 15 % | median abs vs error | largest | largest Fs error "
         "| median abs attraction error | threaded | median fit |",
