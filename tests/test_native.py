@@ -100,28 +100,26 @@ def _run(mode: str, sets: list[str], script: str = _RUN) -> dict[str, object]:
 # The identify tests marked `heavy` run only interpreted in CI; these rows are what shows
 # their numerics are the compiled build's too.
 _RAMP = """
-import json, sys
+import json, math
 import numpy as np
 from rtctl import native
-from rtctl.config import FrictionParams, load_config
-from rtctl.core.plant import Plant
+from rtctl.config import load_config
 from rtctl.core.plant_model import plant_parameters
-from rtctl.friction.models import GmsFriction
-from rtctl.offline import breakaway_ode as ode
+from rtctl.offline.identify_breakaway import BreakawaySimulator, BreakawayTrace
 config = load_config(None, [])
 plant = plant_parameters(config.plant)
+q = 2.0 * math.pi / 4096
 command = 0.27 + 0.05 * np.arange(4000) * 1e-3  # 0.9·Fc to past Fs in 4 s, at 1 kHz
-contact = ode.LuGreContact(fs=0.4, fc=0.3, vs=0.01, sigma0=1500.0, sigma1=4.0, sigma2=0.02)
-lugre = ode.travelled(contact, plant, command, 1e-3, 4400, 0.05, rate=0.05)
-params = FrictionParams(fs=0.4, fc=0.3, vs=0.01, sigma2=0.02, gms=config.observer.model.gms)
-elements = GmsFriction(params)
-k = config.observer.model.gms.stiffness
-elements.z = [0.27 / (k * len(elements.z))] * len(elements.z)
-gms = Plant(plant, elements).positions(command.tolist(), 1e-3, 2, 4400, 0.05)
+levels = np.arange(1, 33) - 0.5  # up to 33 counts, just past 0.05 rad
+trace = BreakawayTrace(command, levels, levels, 1e-3, rate=0.05)
+def slid(gms, stiffness):
+    sim = BreakawaySimulator(trace, q, 0.3, 0.02, plant, gms, 2)
+    counts = sim.travelled(np.array([0.4, 0.01, math.log10(stiffness), 0.0]))
+    return [float(x).hex() for x in counts * q]
 print(json.dumps({
     "compiled": native.compiled_modules(),
-    "lugre": [float(x).hex() for x in lugre],
-    "gms": [float(x).hex() for x in gms],
+    "lugre": slid(None, 1500.0),
+    "gms": slid(config.observer.model.gms, config.observer.model.gms.stiffness),
 }))
 """
 

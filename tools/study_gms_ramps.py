@@ -30,6 +30,7 @@ from scipy.optimize import least_squares
 
 VS_GRID = np.geomspace(0.003, 0.06, 14)  # past the drawn range's ends (0.004-0.04)
 GRID_EVALUATIONS, REFINE_EVALUATIONS = 40, 200
+TRAVEL_COUNTS = 12  # the breakaway fit's stretch (fit_breakaway's travel_counts)
 VARIANTS = {  # held at the truth's: the stiffness, the attraction; where free, fitted
     "held": ("the truth's stiffness and attraction held", True, True, False),
     "stiffness": ("the truth's stiffness held, the attraction fitted", True, False, True),
@@ -55,10 +56,7 @@ def _grid_fit(
     scale = [0.05, 0.005, 0.3, 0.2, 0.3]
 
     def residual(x: np.ndarray) -> np.ndarray:
-        attraction = 10.0 ** float(x[4])
-        if attraction != sim.gms.attraction:  # the approach, all stuck, does not see it
-            sim.gms = dataclasses.replace(elements, attraction=attraction)
-            sim._simulated.clear()
+        sim.gms = dataclasses.replace(elements, attraction=10.0 ** float(x[4]))
         miss: np.ndarray = sim.residual(x[:4])
         return miss
 
@@ -98,22 +96,17 @@ def climb_stiffness(path: Path, q: float, fc: float, elements: int) -> float | N
     stuck and the load follows the command at 1/(N·k): the commands at the first and last
     count edges crossed there, over the counts between. None where the climb crosses fewer
     than two edges (a stiff contact at a coarse encoder)."""
-    from rtctl.offline.identify_fit import read_columns
+    from rtctl.offline.identify_breakaway import BreakawayTrace
 
-    c, _ = read_columns(path)
-    x = c["position"] - c["position"][0]
-    sign = 1.0 if np.max(x) >= -np.min(x) else -1.0
-    counts, u = np.round(sign * x / q), sign * c["u"]
-    edges = []
-    for n in range(1, int(np.max(counts)) + 1):
-        first = int(np.flatnonzero(counts >= n)[0])
-        if u[first] >= fc:
-            break
-        edges.append((n, float(u[first])))
-    if len(edges) < 2:
+    # the whole ramp, from its first command: its first TRAVEL_COUNTS edges
+    trace = BreakawayTrace.load(path, q, fc, 0.0, TRAVEL_COUNTS)
+    commands = trace.u[trace.edge_times.astype(int)]
+    below = commands < fc
+    climbed = int(np.argmin(below)) if not below.all() else below.size  # edges before Fc
+    if climbed < 2:
         return None
-    (n0, u0), (n1, u1) = edges[0], edges[-1]
-    return (u1 - u0) / ((n1 - n0) * q) / elements
+    counts = float(trace.levels[climbed - 1] - trace.levels[0])
+    return float(commands[climbed - 1] - commands[0]) / (counts * q) / elements
 
 
 def study(truth: dict[str, Any], counts: int) -> dict[str, Any]:
@@ -140,7 +133,7 @@ def study(truth: dict[str, Any], counts: int) -> dict[str, Any]:
             attraction = truth["gms.attraction"] if attraction_held else elements.attraction
             gms = dataclasses.replace(elements, attraction=attraction, fractions=None)
             sim = BreakawaySimulator.of_ramp(
-                slow, q, fc, sigma2, plant, gms, 0.9, 12, 2, exponent, from_start=True
+                slow, q, fc, sigma2, plant, gms, 0.9, TRAVEL_COUNTS, 2, exponent, from_start=True
             )
             log_stiffness = math.log10(truth["gms.stiffness"]) if stiffness_held else GMS_STIFFNESS
             if variant == "climb" and climbed is not None:

@@ -173,6 +173,11 @@ class BreakawayTrace:
         return cls(u, edge_times, levels, period, rate, approach)
 
 
+# _position's key: Fs, vs, log10 stiffness, damping ratio (LuGre), δ and the GMS elements
+Simulated = tuple[float, float, float, float, float, GmsParams | None]
+Approached = tuple[float, float, tuple[float, ...]]  # GMS elements' stiffness, damping, shares
+
+
 class BreakawaySimulator:
     """The plant with the contact being identified (LuGre: Fc and σ2 held, σ1 by the damping
     choice; GMS: the given elements' damping, attraction and fractions kept), driven by the
@@ -203,9 +208,11 @@ class BreakawaySimulator:
         self.from_start = from_start
         self.inertia = plant.inertia / plant.input_gain
         self.horizon = trace.u.size + 400  # a too-slow candidate still gets a finite residual
-        self._simulated: dict[tuple[float, ...], np.ndarray] = {}  # _position's
-        # from_start: the plant and elements where the approach left them, by stiffness
-        self._approached: dict[float, tuple[float, float, float, tuple[float, ...]]] = {}
+        # _position's, by the contact simulated: a caller may swap `gms` (another attraction)
+        self._simulated: dict[Simulated, np.ndarray] = {}
+        # from_start: the plant and elements where the approach left them, by what the
+        # stuck elements see (_approach)
+        self._approached: dict[Approached, tuple[float, float, float, tuple[float, ...]]] = {}
 
     @classmethod
     def of_ramp(
@@ -255,7 +262,7 @@ class BreakawaySimulator:
         count. Where the load started shifts the counts, not the motion: the last few
         contacts' motions are kept, so a fit's finite differences in the start (and a joint
         fit's in the other ramps' starts) cost no simulation."""
-        key = (fs, vs, log_stiffness, zeta if self.gms is None else 0.0, exponent)
+        key = (fs, vs, log_stiffness, zeta if self.gms is None else 0.0, exponent, self.gms)
         position = self._simulated.get(key)
         if position is None:
             past_last = (self.trace.levels[-1] + 1.5) * self.q
@@ -302,7 +309,7 @@ class BreakawaySimulator:
         sim = Plant(self.plant, elements)
         trace = self.trace
         if self.from_start and trace.approach.size:
-            self._approach(sim, elements, stiffness)
+            self._approach(sim, elements, gms)
         else:
             held = float(trace.u[0])
             elements.z = [held / (stiffness * len(elements.z))] * len(elements.z)
@@ -313,12 +320,13 @@ class BreakawaySimulator:
         relative: np.ndarray = np.array(moved) - origin
         return relative
 
-    def _approach(self, sim: Plant, elements: GmsFriction, stiffness: float) -> None:
+    def _approach(self, sim: Plant, elements: GmsFriction, gms: GmsParams) -> None:
         """Step `sim` through the trace's approach from rest, elements unloaded. While every
-        element stays stuck the approach depends on the stiffness alone (Fs, vs and the
-        attraction act on slipping elements): then where it ends is kept for the next
-        candidate of that stiffness."""
-        kept = self._approached.get(stiffness)
+        element stays stuck the approach depends on the elements' stiffness, damping and
+        shares alone (Fs, vs and the attraction act on slipping elements): then where it
+        ends is kept for the next candidate of those."""
+        key = (gms.stiffness, gms.damping, gms.alphas())
+        kept = self._approached.get(key)
         if kept is not None:
             sim.position, sim.velocity, sim.friction_force, z = kept
             elements.z = list(z)
@@ -327,7 +335,7 @@ class BreakawaySimulator:
         sim.positions(before.tolist(), self.trace.period, self.substeps, before.size + 1, math.inf)
         if not any(elements.slipping):
             state = (sim.position, sim.velocity, sim.friction_force, tuple(elements.z))
-            self._approached[stiffness] = state
+            self._approached[key] = state
 
     def residual(self, params: np.ndarray) -> np.ndarray:
         levels, horizon = self.trace.levels, self.horizon
