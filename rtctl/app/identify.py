@@ -49,9 +49,10 @@ from rtctl.errors import ConfigError, RtctlError
 from rtctl.offline import identify_contact as contact
 from rtctl.offline import identify_fit as fit
 from rtctl.offline.identify_breakaway import BreakawayFit
-from rtctl.offline.identify_decide import Decision, choose_static_path, decide
+from rtctl.offline.identify_decide import Decision, choose_static_path, decide, hull
 from rtctl.offline.identify_decide import resolved as resolved_level
 from rtctl.offline.identify_fit import SHAPE
+from rtctl.offline.identify_gms_ramp import StiffnessEvidence
 
 MODELS = ("stribeck", "lugre", "gms")
 NO_INTERVAL = (math.nan, math.nan)
@@ -393,6 +394,41 @@ def _damping_from_ramps(
     return interval
 
 
+def _sine_stiffness(pre: contact.Presliding, config: RunConfig) -> StiffnessEvidence:
+    """What the presliding sine says of each GMS element's stiffness (the sine sees the N
+    equal elements' total)."""
+    elements = config.observer.model.gms.elements
+    lo, hi = pre.interval
+    per_element = (lo / elements, hi / elements)
+    return StiffnessEvidence(pre.stiffness / elements, per_element, pre.determined)
+
+
+def _attraction_from_ramps(
+    model: str, ramps: dict[str, BreakawayFit], written: dict[str, Any], notes: dict[str, str]
+) -> tuple[float, float] | None:
+    """A GMS contact's attraction as its ramps' edges chose it (identify_gms_ramp): their
+    geometric mean, the interval spanning theirs; None where no ramp fitted it."""
+    chosen = [r for r in ramps.values() if math.isfinite(r.attraction)] if model == "gms" else []
+    if not chosen:
+        return None
+    attraction = float(np.exp(np.mean([math.log(r.attraction) for r in chosen])))
+    interval = hull(*(r.interval["attraction"] for r in chosen))
+    written["gms"] = {**written["gms"], "attraction": attraction}
+    notes["gms.attraction"] = (
+        f"[{interval[0]:.4g}, {interval[1]:.4g}]: from the breakaway trajectories, simulated "
+        f"from the recording's start ({len(chosen)} ramp(s))"
+    )
+    return interval
+
+
+def written_value(written: dict[str, Any], name: str) -> float:
+    """A written value by its dotted name (gms.attraction: written["gms"]["attraction"])."""
+    value: Any = written
+    for part in name.split("."):
+        value = value[part]
+    return float(value)
+
+
 def identify(
     config: RunConfig, model: str, folder: Path, say: Callable[[str], None] = print
 ) -> Identified:
@@ -427,6 +463,7 @@ def identify(
     softest = min([static.fc, *(w.fc for w in whole.values())])
     pre, ran = _presliding(config, softest, obs, folder, say, inertia, q)
     curves = directions.ramp_curves(static, whole, fc_of, split)
+    sine = _sine_stiffness(pre, config) if model == "gms" else None
     shapes = fit.shape_ends(static.exponent, static.interval.get(SHAPE))
     # where the staircase is the path preferred, its intervals widened by its own bias before
     # they are tested on the ramps: the rig as fitted (the contact as the sine found it)
@@ -440,7 +477,7 @@ def identify(
         with ProcessPoolExecutor(max_workers=1, mp_context=spawn) as worker:
             simulated = worker.submit(bootstrap.simulated_levels, config, model, boot.rig)
             ramps = breakaway_fits(
-                config, model, obs.files, obs.breakaway, curves, shapes, obs.slid_at
+                config, model, obs.files, obs.breakaway, curves, shapes, obs.slid_at, sine=sine
             )
             levels = simulated.result()
         static, whole, stair_bias = bootstrap.widen_staircase(
@@ -456,6 +493,7 @@ def identify(
             shapes,
             obs.slid_at,
             scan=model == "lugre",
+            sine=sine,
         )
         shaped = _shaped_by_ramps(obs, static, ramps, damping_per_gain)
         if shaped is not static:
@@ -506,9 +544,12 @@ def identify(
                 notes[name] += f"; interval widened by the staircase's bias at its fit, {bias:+.3g}"
     _stiffness_from_ramps(model, pre, ramps, inertia, written, notes)
     damping = _damping_from_ramps(model, ramps, inertia, written, notes)
+    attraction = _attraction_from_ramps(model, ramps, written, notes)
     static = _write_directions(static, found, differ, written, notes)
     static = with_shape_interval(static)
     contact_interval = {} if damping is None else {"sigma1": damping}
+    if attraction is not None:
+        contact_interval["gms.attraction"] = attraction
     named, undetermined = _precision(static, found, differ, notes, written, contact_interval)
     return Identified(
         model,
@@ -554,7 +595,7 @@ def _precision(
     values = {name: float(getattr(static, name)) for name in fit.NAMES}
     intervals = {name: static.interval[name] for name in fit.NAMES}
     for name, interval in contact_interval.items():
-        values[name], intervals[name] = float(written[name]), interval
+        values[name], intervals[name] = written_value(written, name), interval
     if SHAPE in static.interval:
         values[SHAPE], intervals[SHAPE] = static.exponent, static.interval[SHAPE]
     if differ:
@@ -600,6 +641,7 @@ def _written(
     elif model == "gms":
         elements = written["gms"]["elements"]
         notes["gms.stiffness"] = f"{why} (the total shared by {elements} equal elements)"
+        # the attraction from the ramps where they fit it (_attraction_from_ramps)
         notes["gms.attraction"] = notes["gms.damping"] = NOT_IDENTIFIED
     return written, notes
 

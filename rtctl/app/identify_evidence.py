@@ -20,6 +20,7 @@ from rtctl.offline.breakaway_shape import scan_start
 from rtctl.offline.identify_breakaway import BreakawayFit, fit_breakaway, predict_breakaway
 from rtctl.offline.identify_contact import moving_travel
 from rtctl.offline.identify_decide import PathEvidence, benefit, hull, overshoot, resolved
+from rtctl.offline.identify_gms_ramp import StiffnessEvidence, fit_gms_ramp
 
 
 def breakaway_fits(
@@ -31,6 +32,7 @@ def breakaway_fits(
     shapes: tuple[float, ...] = (),
     peaks: dict[str, float] | None = None,
     scan: bool = False,
+    sine: StiffnessEvidence | None = None,
 ) -> dict[str, BreakawayFit]:
     """Each ramp that moved, fitted by simulation with the contact being identified (Fc, σ2
     and δ held from its static curve, `curve_of`: identify_directions.ramp_curves). A GMS
@@ -42,7 +44,9 @@ def breakaway_fits(
     fitted scans δ (rtctl.offline.breakaway_shape) from the staircase's where that is
     plausible (breakaway_shape.scan_start), and the others are fitted at the δ it
     chose, repeated at its interval's ends: one scan costs a ramp's fit again, and the
-    curve's shape is the contact's, not a direction's."""
+    curve's shape is the contact's, not a direction's. A GMS contact's ramp is fitted from
+    the recording's start with its elements' stiffness inside what the presliding sine
+    allows (`sine`) and their attraction free (rtctl.offline.identify_gms_ramp)."""
     q = 2.0 * math.pi / config.encoder.counts_per_rev
     plant = plant_parameters(config.plant)
     gms = _gms(config, model)
@@ -59,6 +63,12 @@ def breakaway_fits(
             exponent = scanned.exponent
             ends = fit.shape_ends(exponent, scanned.interval[fit.SHAPE])
         try:
+            if gms is not None and sine is not None:
+                near = next(iter(fits.values()), None)  # the other direction's
+                fits[name] = fit_gms_ramp(
+                    files[name], q, curve.fc, curve.sigma2, plant, gms, sine, exponent, near=near
+                )
+                continue
             fits[name] = fit_breakaway(
                 files[name],
                 q,
@@ -109,6 +119,12 @@ def staircase_evidence(
         misses = []
         for name, ramp in ramps.items():
             curve = curve_of[name]
+            gms = _gms(config, model)
+            # a GMS ramp fitted from the recording's start, its attraction with it
+            # (identify_gms_ramp): predicted so too, at that attraction
+            from_start = gms is not None and math.isfinite(ramp.attraction)
+            if gms is not None and from_start:
+                gms = dataclasses.replace(gms, attraction=ramp.attraction)
             misses.append(
                 predict_breakaway(
                     files[name],
@@ -119,10 +135,11 @@ def staircase_evidence(
                     max(curve.fs, curve.fc),
                     curve.vs,
                     ramp.stiffness,
-                    _gms(config, model),
+                    gms,
                     exponent=curve.exponent,
                     fs_range=benefit(curve.fs, curve.interval["fs"]),
                     vs_range=benefit(curve.vs, curve.interval["vs"]),
+                    from_start=from_start,
                 )
             )
         cross = float(np.mean(misses))

@@ -39,6 +39,10 @@ PRECISION |= {SHAPE: 0.15}
 # 3.7) it tracked 3.7x worse. An interval wider than ±100 % is named: the edges allowing
 # every ratio from 0.1 to 1 is.
 PRECISION |= {"sigma1": 1.0}
+# A GMS contact's attraction, where its ramps' edges chose it (identify_gms_ramp): one ramp
+# shows it to a factor of about 1.4 (MODEL_LOG_ATTRACTION); an interval wider than ±50 % is
+# named.
+PRECISION |= {"gms.attraction": 0.5}
 NOT_DETERMINED = "NOT DETERMINED"
 # Beyond this many times its precision a value is not determined (twice: the tolerance the
 # validation allows at 1 024 counts, so that no value it counts as flagged was within it).
@@ -60,7 +64,7 @@ def reach(value: float, interval: tuple[float, float]) -> tuple[float, float]:
 # Values whose intervals are a factor either way (δ's model floor, σ1's from the damping
 # ratio's): lopsided by construction, so they are held to their precision on half-width, as
 # they are scored.
-BY_FACTOR = (SHAPE, "sigma1")
+BY_FACTOR = (SHAPE, "sigma1", "gms.attraction")
 
 
 def _judged(name: str, value: float, interval: tuple[float, float]) -> tuple[float, str]:

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from rtctl.app.identify import Identified, identify
+from rtctl.app.identify import Identified, identify, written_value
 from rtctl.app.identify_precision import PRECISION
 from rtctl.app.run import execute
 from rtctl.config import load_config
@@ -34,7 +34,8 @@ from rtctl.offline.identify_fit import SHAPE
 
 STATIC = ("fc", "fs", "vs", "sigma2")
 NEGATIVE = ("fc_negative", "fs_negative")  # scored where the truth differs by direction
-CONTACT = ("sigma1",)  # scored where identify wrote it with an interval (LuGre's σ1)
+# scored where identify wrote it with an interval (LuGre's σ1, a GMS contact's attraction)
+CONTACT = ("sigma1", "gms.attraction")
 SCORED = (*STATIC, *NEGATIVE, SHAPE, *CONTACT)
 # Within these of the truth a value is right (vs 15 %, the others 3 %: the precision identify
 # is held to, and names a value uncertain beyond); at 1 024 counts twice these, or flagged not
@@ -205,7 +206,7 @@ def _score(case: Case, result: Identified) -> None:
     case.uncertain = tuple(result.uncertain)
     case.undetermined = result.undetermined
     for name, interval in result.contact_interval.items():
-        case.estimate[name] = float(result.written[name])
+        case.estimate[name] = written_value(result.written, name)
         case.interval[name] = interval
     if SHAPE in truth:
         case.estimate[SHAPE] = s.exponent

@@ -123,6 +123,9 @@ class BreakawayFit:
     # the Stribeck exponent the fit is at: the one held, or the one the edges chose where δ
     # was scanned (then its 95 % interval in `interval`)
     exponent: float = 2.0
+    # GMS: the elements' attraction the edges chose (identify_gms_ramp; its interval in
+    # `interval`), nan where it was held
+    attraction: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -863,15 +866,27 @@ def predict_breakaway(
     exponent: float = 2.0,
     fs_range: tuple[float, float] | None = None,
     vs_range: tuple[float, float] | None = None,
+    from_start: bool = False,
 ) -> float:
     """How well a given contact predicts a ramp's edges: the rms of the edge times missed
     (s). Another path's Fs and vs tested against the breakaway experiments: each is what
     that path says only up to its 95 % interval, so each is free inside `fs_range`,
     `vs_range` (identify_decide.benefit's): a breakaway's timing moves 10 ms for 0.01 % of
     Fs at the default ramp, and a staircase's Fs 1 % off, inside its interval, would
-    otherwise be rejected by 50×."""
+    otherwise be rejected by 50×. `from_start`: a GMS contact simulated from the
+    recording's start, as its ramp was fitted (identify_gms_ramp)."""
     sim = BreakawaySimulator.of_ramp(
-        path, rad_per_count, fc, sigma2, plant, gms, start_share, travel_counts, substeps, exponent
+        path,
+        rad_per_count,
+        fc,
+        sigma2,
+        plant,
+        gms,
+        start_share,
+        travel_counts,
+        substeps,
+        exponent,
+        from_start,
     )
     # What the other path does not determine is fitted: where the load started in its first
     # count, the contact's stiffness and (LuGre) its damping ratio.

@@ -1,0 +1,271 @@
+"""Fs, vs and the elements' attraction from a GMS breakaway ramp, by simulation from the
+recording's start, with the elements' stiffness bounded by what the presliding sine found.
+
+A GMS ramp's edges land on a sharp, cliffed valley in (Fs, vs): at the truth a slice in Fs
+is a V about ±0.25 % wide, a cliff on its high side; a least-squares fit from one start
+stops short of it (from the breakaway fit's usual starts, vs was worse on 6 of 11 truths).
+So vs is searched on a grid, Fs and where the load started fitted at each, and the best
+two points are refined with everything free. The contact is simulated from the recording's
+start (BreakawaySimulator's from_start): its nearly undamped elements ring from there on,
+and only so does the true contact cross the rig's edges.
+
+What the edges trade vs against is the elements' stiffness (tools/study_gms_ramps.py): with
+the truth's held, the grid put vs within 15 % on 13 of 15 drawn truths and the attraction
+within 9 % (median); with it free, on 4. The presliding sine gives it where it moved three
+counts or more (within 2 % on most soft contacts), and a lower bound where it did not; the
+fit keeps the stiffness inside what the sine allows, and where the sine only bounds it,
+the grid is repeated at a few stiffnesses above that bound.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from rtctl.config.models import GmsParams
+from rtctl.core.plant_model import PlantParameters
+from rtctl.offline.identify_breakaway import (
+    GMS_MODEL_SHARE,
+    MODEL_LOG_STIFFNESS,
+    BreakawayFit,
+    BreakawaySimulator,
+    _edge_spread,
+    _edges_allow,
+    _exp10,
+)
+from rtctl.offline.identify_fit import Z95
+
+VS_GRID = tuple(float(v) for v in np.geomspace(0.003, 0.06, 14))  # past 0.004-0.04 both ways
+GRID_EVALUATIONS, REFINE_EVALUATIONS = 40, 200  # per grid point (Fs, start); per refit
+# least_squares' ftol and xtol: the edges are known to a cycle, and a grid point's fit
+# need only rank it (seed 2035's truths: the same vs as at 1e-8, in half the evaluations)
+GRID_TOLERANCE, REFINE_TOLERANCE = 1e-4, 1e-5
+# Where the sine only bounds the stiffness from below (a stiff contact moves a count or two
+# at 4 096 counts), the grid runs at these multiples of that bound: the bound sat at 0.57-0.76
+# of the truth on seed 2050's stiff contacts, and a fit from the bound alone stayed near it
+# with vs up to 74 % low.
+ABOVE_BOUND = (1.0, 1.5, 2.25)
+# The sine's stiffness is the fit's start, not a wall: its interval from one sine excluded
+# a soft contact's truth (−10.6 %, 14 counts peak to peak), which the ramp's edges put within
+# 1 %; the fit may move this factor past the sine's interval either way.
+SINE_SLACK = 1.25
+LOG_ATTRACTION = (-2.3, -1.0)  # 0.005-0.1: past the plausible 0.01-0.05 both ways
+# What one ramp cannot show of the attraction: with the truth's stiffness held, fits that
+# threaded the edges put it 9 % off (median), up to 33 % (seed 2050); no interval is narrower
+# than this factor either way (log10).
+MODEL_LOG_ATTRACTION = 0.15
+STIFFEST = 2.5  # log10 of the stiffest element searched (each element's k; truths 10-100)
+# The other direction's ramp of a contact already fitted is searched this many of VS_GRID's
+# steps either side of that fit's vs (at one step, vs was 30 % off where the whole grid had
+# it within 5 %, on one of seed 2035's 15 truths)
+NEAR_STEPS = 2
+# A fit whose edges miss by more than this many cycles (rms) has not found the valley: it
+# is reported not converged, its intervals the whole range searched.
+THREADED_CYCLES = 2.0
+
+
+@dataclasses.dataclass(frozen=True)
+class StiffnessEvidence:
+    """What the presliding sine says of each element's stiffness: its value where it moved
+    enough counts to determine it (`determined`), and its 95 % interval (the lower end the
+    softest the data allow, the upper infinite where it stayed inside a count)."""
+
+    value: float
+    interval: tuple[float, float]
+    determined: bool
+
+    def bounds(self) -> tuple[float, float]:
+        """log10 of the stiffness the fit searches: the sine's interval with SINE_SLACK, no
+        stiffer than STIFFEST."""
+        lo, hi = self.interval
+        upper = min(math.log10(hi * SINE_SLACK), STIFFEST) if math.isfinite(hi) else STIFFEST
+        lower = min(math.log10(lo / SINE_SLACK), upper - 0.1)
+        return lower, upper
+
+    def starts(self) -> tuple[float, ...]:
+        """log10 of the stiffnesses the grid runs at: the sine's where it determined it,
+        else ABOVE_BOUND times its lower bound."""
+        lower, upper = self.bounds()
+        if self.determined:
+            return (min(max(math.log10(self.value), lower), upper),)
+        return tuple(min(math.log10(self.interval[0] * m), upper) for m in ABOVE_BOUND)
+
+
+# the fitted vector: Fs, vs, log10 stiffness, where the load started, log10 attraction
+NAMES = ("fs", "vs", "stiffness", "start", "attraction")
+
+
+def fit_gms_ramp(
+    path: Path,
+    rad_per_count: float,
+    fc: float,
+    sigma2: float,
+    plant: PlantParameters,
+    gms: GmsParams,
+    stiffness: StiffnessEvidence,
+    exponent: float = 2.0,
+    start_share: float = 0.9,
+    travel_counts: int = 12,
+    substeps: int = 2,
+    near: BreakawayFit | None = None,
+) -> BreakawayFit:
+    """One GMS ramp's Fs, vs, elements' stiffness and attraction (Fc, σ2 and δ held from the
+    static curve; the elements' damping and count as `gms` has them, their fractions equal),
+    fitted to its count edges' times from `start_share`·Fc until the load moved
+    `travel_counts`: vs on VS_GRID at each of `stiffness`'s starts, then the best two
+    refined with every parameter free. The intervals: the refit's Jacobian with the edges'
+    scatter floored at a cycle's quantisation, spanning the other refit where the edges do
+    not reject it, and no narrower than what one ramp cannot show (GMS_MODEL_SHARE, and
+    MODEL_LOG_ATTRACTION); a fit that does not thread the edges has every range searched.
+    `near`, the same contact's other ramp's fit (the other direction's): the grid is first
+    run about its vs (NEAR_STEPS), at its stiffness and attraction, and the whole grid only
+    where that does not thread the edges (identifications took half the time)."""
+    sim = BreakawaySimulator.of_ramp(
+        path,
+        rad_per_count,
+        fc,
+        sigma2,
+        plant,
+        dataclasses.replace(gms, fractions=None),
+        start_share,
+        travel_counts,
+        substeps,
+        exponent,
+        from_start=True,
+    )
+    elements = sim.gms
+    assert elements is not None
+    log_lo, log_hi = stiffness.bounds()
+    lower = np.array([fc, 1e-4, log_lo, -0.5, LOG_ATTRACTION[0]])
+    upper = np.array([max(10.0 * fc, 1.0), 1.0, log_hi, 0.5, LOG_ATTRACTION[1]])
+    scale = np.array([0.05, 0.005, 0.3, 0.2, 0.3])
+    evaluations = 0
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        sim.gms = dataclasses.replace(elements, attraction=10.0 ** float(x[4]))
+        miss: np.ndarray = sim.residual(x[:4])
+        return miss
+
+    def fit(x0: np.ndarray, free: list[int], budget: int, tolerance: float) -> Any:
+        nonlocal evaluations
+
+        def part(y: np.ndarray) -> np.ndarray:
+            x = x0.copy()
+            x[free] = y
+            return residual(x)
+
+        fitted = least_squares(
+            part,
+            np.clip(x0[free], lower[free], upper[free]),
+            bounds=(lower[free], upper[free]),
+            x_scale=scale[free],
+            max_nfev=budget,
+            ftol=tolerance,
+            xtol=tolerance,
+        )
+        evaluations += int(fitted.nfev)
+        fitted.free = free
+        x = x0.copy()
+        x[free] = fitted.x
+        fitted.whole = x
+        return fitted
+
+    trace = sim.trace
+    fs_start = max(float(trace.u[int(trace.edge_times[0])]), 1.02 * fc)
+
+    def search(starts: list[tuple[float, float, float]], refined: int) -> list[Any]:
+        """Fs and the start fitted at each (vs, log10 k, log10 attraction) of `starts`, the
+        best `refined` of them refitted with everything free: the refits, best first."""
+        grid = [
+            fit(
+                np.array([fs_start, vs, log_k, 0.0, log_a]),
+                [0, 3],
+                GRID_EVALUATIONS,
+                GRID_TOLERANCE,
+            )
+            for vs, log_k, log_a in starts
+        ]
+        grid.sort(key=lambda fitted: float(fitted.cost))
+        refits = [
+            fit(start.whole, [0, 1, 2, 3, 4], REFINE_EVALUATIONS, REFINE_TOLERANCE)
+            for start in grid[:refined]
+        ]
+        return sorted(refits, key=lambda fitted: float(fitted.cost))
+
+    refits: list[Any] = []
+    if near is not None and near.converged and math.isfinite(near.attraction):
+        # the same contact's other ramp: its vs and NEAR_STEPS grid steps either way, at its
+        # stiffness and attraction
+        step = VS_GRID[1] / VS_GRID[0]
+        log_k = min(max(math.log10(near.stiffness), log_lo), log_hi)
+        log_a = math.log10(near.attraction)
+        steps = range(-NEAR_STEPS, NEAR_STEPS + 1)
+        refits = search([(near.vs * step**n, log_k, log_a) for n in steps], 2)
+    if not refits or not _threaded(refits[0], trace.period):
+        log_a = math.log10(elements.attraction)
+        starts = [(vs, log_k, log_a) for log_k in stiffness.starts() for vs in VS_GRID]
+        refits = sorted([*refits, *search(starts, 2)], key=lambda fitted: float(fitted.cost))
+    best = refits[0]
+    sd, rms = _edge_spread(best, trace)
+    threaded = _threaded(best, trace.period)
+    allowed = _edges_allow(best, trace.period)
+    values = [best.whole] + [r.whole for r in refits[1:] if allowed(r)]
+    interval = intervals(best.whole, values, sd, (lower, upper), threaded)
+    fs, vs, log_k, _, log_a = (float(v) for v in best.whole)
+    return BreakawayFit(
+        fs,
+        vs,
+        10.0**log_k,
+        int(trace.u.size),
+        interval,
+        rms,
+        threaded,
+        evaluations,
+        exponent=exponent,
+        attraction=10.0**log_a,
+    )
+
+
+def _threaded(fitted: Any, period: float) -> bool:
+    """The fit threads the edges: missed by under THREADED_CYCLES cycles (rms)."""
+    return math.sqrt(2.0 * float(fitted.cost) / fitted.fun.size) < THREADED_CYCLES * period
+
+
+def intervals(
+    best: np.ndarray,
+    values: list[np.ndarray],
+    sd: np.ndarray,
+    searched: tuple[np.ndarray, np.ndarray],
+    threaded: bool = True,
+) -> dict[str, tuple[float, float]]:
+    """Each parameter's 95 % interval from the best fit (NAMES' vector), the fits the edges
+    allow beside it (`values`, the best among them) and the Jacobian's standard deviations:
+    spanning them all ±Z95·sd, and no narrower than what one ramp cannot show
+    (GMS_MODEL_SHARE, MODEL_LOG_STIFFNESS, MODEL_LOG_ATTRACTION), inside the bounds
+    `searched` (a parameter the edges barely see has a Jacobian's spread of many decades:
+    the range searched is all the fit can vouch for). Where the fit did not thread the
+    edges, those bounds, not a tight lie. The stiffness's and attraction's in their own
+    units (fitted as log10)."""
+    floor = {
+        "fs": GMS_MODEL_SHARE["fs"] * best[0],
+        "vs": GMS_MODEL_SHARE["vs"] * best[1],
+        "stiffness": MODEL_LOG_STIFFNESS,
+        "attraction": MODEL_LOG_ATTRACTION,
+    }
+    out = {}
+    for k, name in enumerate(NAMES):
+        if name == "start":
+            continue
+        lo, hi = float(searched[0][k]), float(searched[1][k])
+        if threaded:
+            column = [float(v[k]) for v in values]
+            lo = max(min(min(column) - Z95 * sd[k], best[k] - floor[name]), lo)
+            hi = min(max(max(column) + Z95 * sd[k], best[k] + floor[name]), hi)
+        logged = name in ("stiffness", "attraction")
+        out[name] = (_exp10(lo), _exp10(hi)) if logged else (float(lo), float(hi))
+    return out

@@ -1,0 +1,118 @@
+"""A GMS breakaway ramp fitted from the recording's start (rtctl.offline.identify_gms_ramp):
+what the presliding sine's stiffness lets the fit search, the intervals' floors and bounds,
+and, end to end, vs and the attraction from a soft contact's ramp."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rtctl.app.identify import _sine_stiffness, ramp_and_twin
+from rtctl.app.identify_plan import presliding_experiment
+from rtctl.app.run import execute
+from rtctl.config import load_config
+from rtctl.core.plant_model import plant_parameters
+from rtctl.offline import identify_contact as contact
+from rtctl.offline.identify_breakaway import GMS_MODEL_SHARE
+from rtctl.offline.identify_gms_ramp import (
+    ABOVE_BOUND,
+    MODEL_LOG_ATTRACTION,
+    SINE_SLACK,
+    STIFFEST,
+    StiffnessEvidence,
+    fit_gms_ramp,
+    intervals,
+)
+
+COUNTS = 4096
+Q = 2.0 * math.pi / COUNTS
+# A soft GMS truth of seed 2035 (its 38th): the sine spans counts at 4 096
+GMS_TRUTH = {
+    "kind": "gms",
+    "fs": 0.3578,
+    "fc": 0.2986,
+    "vs": 0.0225,
+    "sigma2": 0.0275,
+    "gms.stiffness": 10.71,
+    "gms.attraction": 0.01295,
+}
+
+
+def test_a_determined_sine_starts_the_grid_at_its_stiffness_inside_its_slackened_interval() -> None:
+    sine = StiffnessEvidence(20.0, (18.0, 22.0), determined=True)
+    lower, upper = sine.bounds()
+    assert lower == pytest.approx(math.log10(18.0 / SINE_SLACK))
+    assert upper == pytest.approx(math.log10(22.0 * SINE_SLACK))
+    assert sine.starts() == (pytest.approx(math.log10(20.0)),)
+
+
+def test_a_sine_inside_a_count_runs_the_grid_above_its_lower_bound_up_to_the_stiffest() -> None:
+    bounded = StiffnessEvidence(math.inf, (30.0, math.inf), determined=False)
+    lower, upper = bounded.bounds()
+    assert (lower, upper) == (pytest.approx(math.log10(30.0 / SINE_SLACK)), STIFFEST)
+    assert bounded.starts() == tuple(pytest.approx(math.log10(30.0 * m)) for m in ABOVE_BOUND)
+    # a bound past the stiffest searched: every start at the stiffest, the box not empty
+    past = StiffnessEvidence(math.inf, (400.0, math.inf), determined=False)
+    lower, upper = past.bounds()
+    assert lower < upper == STIFFEST
+    assert set(past.starts()) == {STIFFEST}
+
+
+def test_intervals_span_allowed_fits_no_narrower_than_the_model_s_all_searched_if_lost() -> None:
+    best = np.array([0.40, 0.010, math.log10(20.0), 0.1, math.log10(0.02)])
+    beside = best + np.array([0.001, 0.004, 0.0, 0.0, 0.5])  # vs and the attraction apart
+    sd = np.zeros(5)
+    lower = np.array([0.3, 1e-4, 1.0, -0.5, -2.3])
+    upper = np.array([3.0, 1.0, 2.5, 0.5, -1.0])
+    out = intervals(best, [best, beside], sd, (lower, upper))
+    # Fs: the floor (±1 % of it) both ways, wider than the two fits' spread of 0.25 %
+    floor = GMS_MODEL_SHARE["fs"] * 0.40
+    assert out["fs"] == (pytest.approx(0.40 - floor), pytest.approx(0.40 + floor))
+    # vs: the floor below, the fit beside above
+    assert out["vs"] == (pytest.approx(0.010 * (1 - GMS_MODEL_SHARE["vs"])), pytest.approx(0.014))
+    assert out["attraction"][0] == pytest.approx(0.02 / 10**MODEL_LOG_ATTRACTION)
+    assert out["attraction"][1] == pytest.approx(0.02 * 10**0.5)  # the fit beside
+    assert "start" not in out
+    # the Jacobian's spread widens past the floors, up to the bounds searched
+    spread = np.array([0.01, 0.0, 0.0, 0.0, 100.0])
+    wide = intervals(best, [best], spread, (lower, upper))
+    assert wide["fs"][0] == pytest.approx(0.40 - 1.959964 * 0.01, rel=1e-5)
+    assert wide["attraction"] == (pytest.approx(10**-2.3), pytest.approx(0.1))
+    # lost: the bounds searched, in the parameters' units
+    lost = intervals(best, [best], sd, (lower, upper), threaded=False)
+    assert lost["fs"] == (0.3, 3.0) and lost["vs"] == (1e-4, 1.0)
+    assert lost["stiffness"] == (pytest.approx(10.0), pytest.approx(10**2.5))
+    assert lost["attraction"] == (pytest.approx(10**-2.3), pytest.approx(0.1))
+
+
+@pytest.mark.heavy
+def test_a_soft_gms_ramp_gives_vs_and_the_attraction_given_the_sine_s_stiffness(
+    tmp_path: Path,
+) -> None:
+    """The presliding sine spans counts on this soft contact and pins its elements'
+    stiffness; from there the slow ramp's edges give vs within 15 % and Fs within 1 %, and
+    move the attraction off the config's 0.025 to an interval holding the truth's 0.013."""
+    sets = [f"sim.friction.{k}={v}" for k, v in GMS_TRUTH.items()]
+    config = load_config(None, [*sets, f"encoder.counts_per_rev={COUNTS}", "observer.kind=gms"])
+    plant = plant_parameters(config.plant)
+    inertia = plant.inertia / plant.input_gain
+    fc = GMS_TRUTH["fc"]
+    sine_path = tmp_path / "sine.mcap"
+    execute(presliding_experiment(config, fc).config, sine_path)
+    ident = config.identify
+    pre = contact.presliding(sine_path, ident.sine_frequency_hz, ident.sine_share * fc, inertia, Q)
+    sine = _sine_stiffness(pre, config)
+    assert sine.determined
+    slow, _ = ramp_and_twin(config, tmp_path)
+    elements = config.observer.model.gms
+    found = fit_gms_ramp(slow, Q, fc, GMS_TRUTH["sigma2"], plant, elements, sine)
+    assert found.converged
+    assert found.fs == pytest.approx(GMS_TRUTH["fs"], rel=0.01)
+    assert found.vs == pytest.approx(GMS_TRUTH["vs"], rel=0.15)
+    lo, hi = found.interval["attraction"]
+    assert lo <= GMS_TRUTH["gms.attraction"] <= hi < elements.attraction
+    lo, hi = found.interval["vs"]
+    assert lo <= GMS_TRUTH["vs"] <= hi
