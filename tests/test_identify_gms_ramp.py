@@ -16,13 +16,15 @@ from rtctl.app.run import execute
 from rtctl.config import load_config
 from rtctl.core.plant_model import plant_parameters
 from rtctl.offline import identify_contact as contact
-from rtctl.offline.identify_breakaway import GMS_MODEL_SHARE
 from rtctl.offline.identify_gms_ramp import (
     ABOVE_BOUND,
+    CLIMB_SLACK,
+    GMS_MODEL_SHARE,
     MODEL_LOG_ATTRACTION,
     SINE_SLACK,
     STIFFEST,
     StiffnessEvidence,
+    climb_stiffness,
     fit_gms_ramp,
     intervals,
 )
@@ -59,6 +61,21 @@ def test_a_sine_inside_a_count_runs_the_grid_above_its_lower_bound_up_to_the_sti
     lower, upper = past.bounds()
     assert lower < upper == STIFFEST
     assert set(past.starts()) == {STIFFEST}
+
+
+def test_the_climb_s_stiffness_leads_the_grid_and_widens_the_box_the_sine_s_starts_kept() -> None:
+    # the sine determined 9.5, tightly (a soft contact's, read low); the climb 10.7
+    sine = StiffnessEvidence(9.5, (9.3, 9.75), determined=True, climb=10.7)
+    lower, upper = sine.bounds()
+    assert upper == pytest.approx(math.log10(10.7 * CLIMB_SLACK * SINE_SLACK))
+    assert lower == pytest.approx(math.log10(9.3 / SINE_SLACK))
+    assert sine.starts() == (pytest.approx(math.log10(10.7)), pytest.approx(math.log10(9.5)))
+    # a sine's start within the climb's slack is not run twice
+    close = StiffnessEvidence(10.5, (10.0, 11.0), determined=True, climb=10.7)
+    assert close.starts() == (pytest.approx(math.log10(10.7)),)
+    bounded = StiffnessEvidence(math.inf, (30.0, math.inf), determined=False, climb=45.0)
+    assert bounded.starts()[0] == pytest.approx(math.log10(45.0))
+    assert len(bounded.starts()) == len(ABOVE_BOUND)  # 30·1.5 = 45 dropped, 30 and 67.5 kept
 
 
 def test_intervals_span_allowed_fits_no_narrower_than_the_model_s_all_searched_if_lost() -> None:
@@ -108,6 +125,9 @@ def test_a_soft_gms_ramp_gives_vs_and_the_attraction_given_the_sine_s_stiffness(
     assert sine.determined
     slow, _ = ramp_and_twin(config, tmp_path)
     elements = config.observer.model.gms
+    # the climb below Fc crosses counts with every element stuck: it reads the stiffness
+    climbed = climb_stiffness(slow, Q, fc, elements.elements)
+    assert climbed == pytest.approx(GMS_TRUTH["gms.stiffness"], rel=0.02)
     found = fit_gms_ramp(slow, Q, fc, GMS_TRUTH["sigma2"], plant, elements, sine)
     assert found.converged
     assert found.fs == pytest.approx(GMS_TRUTH["fs"], rel=0.01)
@@ -116,3 +136,38 @@ def test_a_soft_gms_ramp_gives_vs_and_the_attraction_given_the_sine_s_stiffness(
     assert lo <= GMS_TRUTH["gms.attraction"] <= hi < elements.attraction
     lo, hi = found.interval["vs"]
     assert lo <= GMS_TRUTH["vs"] <= hi
+
+
+@pytest.mark.heavy
+def test_a_stiff_gms_ramp_whose_sine_stays_in_a_count_is_fitted_above_the_sine_s_bound(
+    tmp_path: Path,
+) -> None:
+    """4 096 counts, a stiff contact: the sine moves under three counts and only bounds the
+    stiffness from below, and the ramp's first count is presliding (its edge swings seconds
+    for a tenth of a count of where the load started; a local fit from Fs just above Fc
+    settled with the edges missed by 0.37 s and vs 13x off). Searched on the grid above
+    the sine's bound, from the recording's start, the fit threads the edges, Fs within 2 %,
+    and vs and the stiffness inside their intervals, the stiffness above the sine's bound."""
+    truth = {"fs": 0.5, "fc": 0.26, "vs": 0.012, "sigma2": 0.02}
+    sets = [f"sim.friction.{k}={v}" for k, v in truth.items()]
+    sets += ["sim.friction.kind=gms", "sim.friction.gms.stiffness=50"]
+    sets += ["sim.friction.gms.attraction=0.015", f"encoder.counts_per_rev={COUNTS}"]
+    config = load_config(None, [*sets, "observer.kind=gms"])
+    plant = plant_parameters(config.plant)
+    inertia = plant.inertia / plant.input_gain
+    sine_path = tmp_path / "sine.mcap"
+    execute(presliding_experiment(config, truth["fc"]).config, sine_path)
+    ident = config.identify
+    amplitude = ident.sine_share * truth["fc"]
+    pre = contact.presliding(sine_path, ident.sine_frequency_hz, amplitude, inertia, Q)
+    sine = _sine_stiffness(pre, config)
+    assert not sine.determined
+    slow, _ = ramp_and_twin(config, tmp_path)
+    elements = config.observer.model.gms
+    found = fit_gms_ramp(slow, Q, truth["fc"], truth["sigma2"], plant, elements, sine)
+    assert found.converged and found.rms < config.period_s
+    assert found.fs == pytest.approx(truth["fs"], rel=0.02)
+    for name, value in (("vs", truth["vs"]), ("stiffness", 50.0)):
+        lo, hi = found.interval[name]
+        assert lo <= value <= hi, (name, lo, hi)
+    assert found.stiffness >= sine.interval[0] / SINE_SLACK

@@ -31,6 +31,7 @@ from scipy.optimize import least_squares
 VS_GRID = np.geomspace(0.003, 0.06, 14)  # past the drawn range's ends (0.004-0.04)
 GRID_EVALUATIONS, REFINE_EVALUATIONS = 40, 200
 TRAVEL_COUNTS = 12  # the breakaway fit's stretch (fit_breakaway's travel_counts)
+FREE_STIFFNESS = 1.5  # where a fitted stiffness starts, log10 (each element's k ~30)
 VARIANTS = {  # held at the truth's: the stiffness, the attraction; where free, fitted
     "held": ("the truth's stiffness and attraction held", True, True, False),
     "stiffness": ("the truth's stiffness held, the attraction fitted", True, False, True),
@@ -91,31 +92,14 @@ def _grid_fit(
     return min(refits, key=lambda fitted: float(fitted.cost))
 
 
-def climb_stiffness(path: Path, q: float, fc: float, elements: int) -> float | None:
-    """Each element's stiffness from the ramp's climb below Fc, where every equal element is
-    stuck and the load follows the command at 1/(N·k): the commands at the first and last
-    count edges crossed there, over the counts between. None where the climb crosses fewer
-    than two edges (a stiff contact at a coarse encoder)."""
-    from rtctl.offline.identify_breakaway import BreakawayTrace
-
-    # the whole ramp, from its first command: its first TRAVEL_COUNTS edges
-    trace = BreakawayTrace.load(path, q, fc, 0.0, TRAVEL_COUNTS)
-    commands = trace.u[trace.edge_times.astype(int)]
-    below = commands < fc
-    climbed = int(np.argmin(below)) if not below.all() else below.size  # edges before Fc
-    if climbed < 2:
-        return None
-    counts = float(trace.levels[climbed - 1] - trace.levels[0])
-    return float(commands[climbed - 1] - commands[0]) / (counts * q) / elements
-
-
 def study(truth: dict[str, Any], counts: int) -> dict[str, Any]:
     """One truth's slow ramp, recorded at `counts` with the model estimator, fitted both ways."""
     from rtctl.app.identify import ramp_and_twin
     from rtctl.app.identify_validation import truth_sets
     from rtctl.config import load_config
     from rtctl.core.plant_model import plant_parameters
-    from rtctl.offline.identify_breakaway import GMS_STIFFNESS, BreakawaySimulator
+    from rtctl.offline.identify_breakaway import BreakawaySimulator
+    from rtctl.offline.identify_gms_ramp import climb_stiffness
 
     sets = [*truth_sets(truth), f"encoder.counts_per_rev={counts}"]
     config = load_config(None, [*sets, "encoder.velocity_source=model", "observer.kind=gms"])
@@ -127,7 +111,7 @@ def study(truth: dict[str, Any], counts: int) -> dict[str, Any]:
     out: dict[str, Any] = {"truth": truth, "period_s": config.period_s}
     with tempfile.TemporaryDirectory() as folder:
         slow, _ = ramp_and_twin(config, Path(folder))
-        climbed = climb_stiffness(slow, q, fc, elements.elements)
+        climbed = climb_stiffness(slow, q, fc, elements.elements, TRAVEL_COUNTS)
         out["climb_stiffness"] = None if climbed is None else climbed / truth["gms.stiffness"] - 1
         for variant, (_, stiffness_held, attraction_held, attraction_free) in VARIANTS.items():
             attraction = truth["gms.attraction"] if attraction_held else elements.attraction
@@ -135,7 +119,7 @@ def study(truth: dict[str, Any], counts: int) -> dict[str, Any]:
             sim = BreakawaySimulator.of_ramp(
                 slow, q, fc, sigma2, plant, gms, 0.9, TRAVEL_COUNTS, 2, exponent, from_start=True
             )
-            log_stiffness = math.log10(truth["gms.stiffness"]) if stiffness_held else GMS_STIFFNESS
+            log_stiffness = math.log10(truth["gms.stiffness"]) if stiffness_held else FREE_STIFFNESS
             if variant == "climb" and climbed is not None:
                 log_stiffness, stiffness_held = math.log10(climbed), True
             t0 = time.perf_counter()

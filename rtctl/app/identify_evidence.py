@@ -50,6 +50,8 @@ def breakaway_fits(
     q = 2.0 * math.pi / config.encoder.counts_per_rev
     plant = plant_parameters(config.plant)
     gms = _gms(config, model)
+    if gms is not None and sine is None:
+        raise ValueError("a GMS contact's ramps are fitted with the presliding sine's stiffness")
     fits: dict[str, BreakawayFit] = {}
     for name, command in commands.items():
         if not math.isfinite(command):
@@ -75,7 +77,6 @@ def breakaway_fits(
                 curve.fc,
                 curve.sigma2,
                 plant,
-                gms,
                 exponent=exponent,
                 shapes=ends,
                 peak=None if peaks is None else abs(peaks[name]),

@@ -80,7 +80,7 @@ PREDICT_EVALUATIONS = 60
 # best kept. The edges trade vs against Fs and σ0; from vs 0.01 most fits find the floor.
 STUCK_CYCLES = 5.0
 VS_STARTS = (0.01, 0.003, 0.03)
-LUGRE_STIFFNESS, GMS_STIFFNESS = 3.0, 1.5  # where fits start, log10: σ0 ~1000, k ~30
+LUGRE_STIFFNESS = 3.0  # where fits start, log10: σ0 ~1000
 # What the edges cannot show: the simulated contact is a model of the rig's, integrated
 # another way. Against the simulated rig (its own fixed steps) a fit that threads the edges
 # still lands up to 2 % off in vs at 65 536 counts and 9 % at 4 096, a cycle's quantisation
@@ -91,10 +91,6 @@ LUGRE_STIFFNESS, GMS_STIFFNESS = 3.0, 1.5  # where fits start, log10: σ0 ~1000,
 # counts: 90 % within 0.92 %).
 MODEL_SHARE = {"fs": 0.005, "vs": 0.10}
 MODEL_LOG_STIFFNESS = 0.05
-# A GMS contact's attraction is not identified (the fit keeps the config's, 0.025, where a
-# rig's may be anywhere in 0.01-0.05): GMS fits that thread the edges at 4 096 counts land
-# 11-17 % off in vs and up to 0.6 % in Fs (15 truths of a development draw).
-GMS_MODEL_SHARE = {"fs": 0.01, "vs": 0.20}
 # The Jacobian's finite differences, relative: above the adaptive integrator's own error
 # (rtctl.offline.breakaway_ode), which at the default step of ~1e-8 is all they would see.
 DIFF_STEP = 1e-5
@@ -406,7 +402,6 @@ def fit_breakaway(
     fc: float,
     sigma2: float,
     plant: PlantParameters,
-    gms: GmsParams | None = None,
     start_share: float = 0.9,
     travel_counts: int = 12,
     substeps: int = 2,
@@ -416,11 +411,10 @@ def fit_breakaway(
     companions: tuple[Path, ...] = (),
     scan: bool = False,
 ) -> BreakawayFit:
-    """Fs, vs and the contact's stiffness from one breakaway ramp by simulation: the plant
-    with a LuGre contact (Fc and σ2 held from the staircase, σ1 by the damping choice), or
-    with `gms` a GMS contact of those elements (their damping, attraction and fractions
-    kept, their stiffness fitted), driven by the recorded command, from `start_share`·Fc
-    until the load has moved `travel_counts`. `peak`, the ramp's largest command (where the
+    """Fs, vs and σ0 from one breakaway ramp by simulation: the plant with a LuGre contact
+    (Fc and σ2 held from the staircase, σ1 by the damping choice), driven by the recorded
+    command, from `start_share`·Fc until the load has moved `travel_counts` (a GMS
+    contact's ramp: rtctl.offline.identify_gms_ramp). `peak`, the ramp's largest command (where the
     load slid: identify_contact.ramp_motion), is where a fit stuck from the usual starts
     starts again. `companions`, ramps of the same contact at other rates, are fitted with
     it (JointSimulator); one that moved too few counts is left out. With `scan`, a LuGre
@@ -438,7 +432,7 @@ def fit_breakaway(
                     fc,
                     sigma2,
                     plant,
-                    gms,
+                    None,
                     start_share,
                     travel_counts,
                     substeps,
@@ -451,7 +445,7 @@ def fit_breakaway(
     sim = JointSimulator(ramps)
     trace = sim.trace
     fastest = max(10.0 * fc, 1.0)
-    stiff = LUGRE_STIFFNESS if gms is None else GMS_STIFFNESS
+    stiff = LUGRE_STIFFNESS
     m = len(ramps)
     lower = [fc, 1e-4, stiff - 2.0] + [-0.5] * m
     upper = [fastest, 1.0, stiff + 3.0] + [0.5] * m
@@ -471,16 +465,14 @@ def fit_breakaway(
 
     evaluations = 0
     result = None
-    # the GMS contact is stepped by the plant's fixed scheme: smooth to the default difference
-    diff_step = DIFF_STEP if gms is None else None
-    for fs_start, vs_start in _starts(fc, gms is None, trace, peak, fastest):
+    for fs_start, vs_start in _starts(fc, trace, peak, fastest):
         tried = least_squares(
             sim.residual,
             np.array([fs_start, vs_start, stiff] + [0.0] * m),
             bounds=(lower, upper),
             x_scale=scale,
             max_nfev=MAX_EVALUATIONS,
-            diff_step=diff_step,
+            diff_step=DIFF_STEP,
         )
         evaluations += int(tried.nfev)
         if result is None or tried.cost < result.cost:
@@ -492,7 +484,7 @@ def fit_breakaway(
     sd, rms = _edge_spread(result, trace)
     values = {"fs": [result.x[0]], "vs": [result.x[1]], "stiffness": [result.x[2]]}
     zeta, zeta_interval = DAMPING_RATIO, PROFILE_DAMPING_RATIOS
-    if gms is None and converged:
+    if converged:
         profile = _damping_profile(sim, result, box, box_zeta)
         result, zeta = profile.best, profile.ratio
         evaluations += profile.spent
@@ -500,7 +492,7 @@ def fit_breakaway(
         values = _profile_values(profile, zeta_interval)
         sd, rms = _edge_spread(result, trace)
     shape_interval = None
-    if gms is None and converged and scan:
+    if converged and scan:
         shape = _scanned(sim, result, zeta, box, box_zeta)
         evaluations += shape.spent
         if shape.profile is not None:  # another δ: the bristles' ratio profiled again there
@@ -526,13 +518,11 @@ def fit_breakaway(
                     values[name] += value
                 sim.zeta, sim.exponent = zeta, exponent
         sd, rms = _edge_spread(result, trace)
-    elif gms is None and converged:
+    elif converged:
         # The curve's δ is the staircase's, as loose as its levels leave it: the fit is
         # repeated at `shapes` (identify_fit.shape_ends), and the intervals cover those the
         # edges do not reject (a refit whose edges miss significantly worse: a profile
         # likelihood's bound at 95 %, the edges' scatter at least a cycle's quantisation).
-        # Not for GMS: its ramp is stepped by the plant's fixed scheme, ten times a LuGre
-        # ramp's cost, and the refits took one identification from 79 s to 461 s.
         best = result
         (best_bounds, best_scale), allowed = box_of(best), _edges_allow(best, trace.period)
 
@@ -545,7 +535,7 @@ def fit_breakaway(
                 bounds=best_bounds,
                 x_scale=best_scale,
                 max_nfev=SHAPE_EVALUATIONS,
-                diff_step=diff_step,
+                diff_step=DIFF_STEP,
             )
             evaluations += int(at_shape.nfev)
             return at_shape if allowed(at_shape) else None
@@ -559,7 +549,7 @@ def fit_breakaway(
         sim.exponent = exponent
     fs, vs, log_stiffness = result.x[:3]
     interval = {}
-    shares = MODEL_SHARE if gms is None else GMS_MODEL_SHARE
+    shares = MODEL_SHARE
     for k, name in enumerate(("fs", "vs", "stiffness")):
         floor = MODEL_LOG_STIFFNESS if name == "stiffness" else shares[name] * result.x[k]
         lo = min(min(values[name]) - Z95 * sd[k], result.x[k] - floor)
@@ -567,12 +557,11 @@ def fit_breakaway(
         if not converged:  # not settled: the whole range searched, not a tight lie
             lo, hi = lower[k], upper[k]
         interval[name] = (float(lo), float(hi)) if name != "stiffness" else (_exp10(lo), _exp10(hi))
-    if gms is None and converged:
+    if converged:
         along = _fs_along_vs(sim, result, interval["vs"], box_of(result))
         evaluations += along.spent
         interval["fs"] = hull(interval["fs"], along.fs)
-    if gms is None:  # not settled (no profile): every plausible ratio
-        interval["damping_ratio"] = zeta_interval
+    interval["damping_ratio"] = zeta_interval  # not settled (no profile): every plausible one
     if shape_interval is not None:
         interval[SHAPE] = shape_interval
     return BreakawayFit(
@@ -809,16 +798,16 @@ def _edges_allow(best: Any, period: float) -> Callable[[Any], bool]:
 
 
 def _starts(
-    fc: float, lugre: bool, trace: BreakawayTrace, peak: float | None, fastest: float
+    fc: float, trace: BreakawayTrace, peak: float | None, fastest: float
 ) -> list[tuple[float, float]]:
     """Where the fit starts (Fs, vs), in order, until one threads the edges: Fs just above
-    Fc and each of VS_STARTS (GMS: the first; a GMS ramp costs ten LuGre ones), then Fs at
-    the command of the first and of the second edge (a contact whose presliding spans a
-    count slides at about the second's), then at the ramp's peak command. The first edge
-    may be presliding, whose timing swings seconds for a tenth of a count of where the load
-    started, and a fit from Fs far below the truth's can settle there with vs 5x off and
-    edges missed by half a second (GMS at 4 096 counts)."""
-    starts = [(1.2 * fc, vs) for vs in (VS_STARTS if lugre else VS_STARTS[:1])]
+    Fc and each of VS_STARTS, then Fs at the command of the first and of the second edge (a
+    contact whose presliding spans a count slides at about the second's), then at the
+    ramp's peak command. The first edge may be presliding, whose timing swings seconds for a
+    tenth of a count of where the load started, and a fit from Fs far below the truth's can
+    settle there with vs 5x off and edges missed by half a second (seen on a GMS contact at
+    4 096 counts)."""
+    starts = [(1.2 * fc, vs) for vs in VS_STARTS]
     commands = [float(trace.u[int(k)]) for k in trace.edge_times[:2]]
     if peak is not None and math.isfinite(peak):
         commands.append(peak)

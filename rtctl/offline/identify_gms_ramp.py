@@ -30,10 +30,10 @@ from scipy.optimize import least_squares
 from rtctl.config.models import GmsParams
 from rtctl.core.plant_model import PlantParameters
 from rtctl.offline.identify_breakaway import (
-    GMS_MODEL_SHARE,
     MODEL_LOG_STIFFNESS,
     BreakawayFit,
     BreakawaySimulator,
+    BreakawayTrace,
     _edge_spread,
     _edges_allow,
     _exp10,
@@ -54,11 +54,21 @@ ABOVE_BOUND = (1.0, 1.5, 2.25)
 # a soft contact's truth (−10.6 %, 14 counts peak to peak), which the ramp's edges put within
 # 1 %; the fit may move this factor past the sine's interval either way.
 SINE_SLACK = 1.25
+# What one ramp cannot show, with the stiffness the sine gives: with the truth's stiffness
+# held, fits that threaded the edges landed up to 33 % off in vs (3.8 % median) and 0.8 % in
+# Fs (seed 2050's 15 truths at 4 096 counts, tools/study_gms_ramps.py); no interval is
+# narrower than these shares of its value.
+GMS_MODEL_SHARE = {"fs": 0.01, "vs": 0.20}
 LOG_ATTRACTION = (-2.3, -1.0)  # 0.005-0.1: past the plausible 0.01-0.05 both ways
 # What one ramp cannot show of the attraction: with the truth's stiffness held, fits that
 # threaded the edges put it 9 % off (median), up to 33 % (seed 2050); no interval is narrower
 # than this factor either way (log10).
 MODEL_LOG_ATTRACTION = 0.15
+# The ramp's own climb below Fc gives each element's stiffness where it crosses two count
+# edges (climb_stiffness): within 1.1 % on the 8 of seed 2050's 15 ramps at 4 096 counts it
+# did, where the sine from the same contacts read down to 10.6 % low, its interval excluding
+# the truth's. The fit searches this factor about it.
+CLIMB_SLACK = 1.1
 STIFFEST = 2.5  # log10 of the stiffest element searched (each element's k; truths 10-100)
 # The other direction's ramp of a contact already fitted is searched this many of VS_GRID's
 # steps either side of that fit's vs (at one step, vs was 30 % off where the whole grid had
@@ -78,22 +88,32 @@ class StiffnessEvidence:
     value: float
     interval: tuple[float, float]
     determined: bool
+    climb: float | None = None  # the ramp's climb's (climb_stiffness), where it gives one
 
     def bounds(self) -> tuple[float, float]:
-        """log10 of the stiffness the fit searches: the sine's interval with SINE_SLACK, no
-        stiffer than STIFFEST."""
+        """log10 of the stiffness the fit searches: the sine's interval with SINE_SLACK and
+        the climb's with CLIMB_SLACK, no stiffer than STIFFEST."""
         lo, hi = self.interval
+        if self.climb is not None:
+            lo, hi = min(lo, self.climb / CLIMB_SLACK), max(hi, self.climb * CLIMB_SLACK)
         upper = min(math.log10(hi * SINE_SLACK), STIFFEST) if math.isfinite(hi) else STIFFEST
         lower = min(math.log10(lo / SINE_SLACK), upper - 0.1)
         return lower, upper
 
     def starts(self) -> tuple[float, ...]:
-        """log10 of the stiffnesses the grid runs at: the sine's where it determined it,
-        else ABOVE_BOUND times its lower bound."""
+        """log10 of the stiffnesses the grid runs at: the climb's where it gives one, and
+        the sine's where it determined it, else ABOVE_BOUND times the sine's lower bound."""
         lower, upper = self.bounds()
+        sine: tuple[float, ...]
         if self.determined:
-            return (min(max(math.log10(self.value), lower), upper),)
-        return tuple(min(math.log10(self.interval[0] * m), upper) for m in ABOVE_BOUND)
+            sine = (min(max(math.log10(self.value), lower), upper),)
+        else:
+            sine = tuple(min(math.log10(self.interval[0] * m), upper) for m in ABOVE_BOUND)
+        if self.climb is None:
+            return sine
+        climb = math.log10(self.climb)
+        # a sine's start within the climb's slack of it adds nothing
+        return (climb, *(k for k in sine if abs(k - climb) > math.log10(CLIMB_SLACK)))
 
 
 # the fitted vector: Fs, vs, log10 stiffness, where the load started, log10 attraction
@@ -125,6 +145,9 @@ def fit_gms_ramp(
     `near`, the same contact's other ramp's fit (the other direction's): the grid is first
     run about its vs (NEAR_STEPS), at its stiffness and attraction, and the whole grid only
     where that does not thread the edges (identifications took half the time)."""
+    if stiffness.climb is None:
+        climbed = climb_stiffness(path, rad_per_count, fc, gms.elements, travel_counts)
+        stiffness = dataclasses.replace(stiffness, climb=climbed)
     sim = BreakawaySimulator.of_ramp(
         path,
         rad_per_count,
@@ -269,3 +292,23 @@ def intervals(
         logged = name in ("stiffness", "attraction")
         out[name] = (_exp10(lo), _exp10(hi)) if logged else (float(lo), float(hi))
     return out
+
+
+def climb_stiffness(
+    path: Path, rad_per_count: float, fc: float, elements: int, travel_counts: int = 12
+) -> float | None:
+    """Each element's stiffness from the ramp's climb below Fc, where every equal element is
+    stuck and the load follows the command at 1/(N·k): the commands at the first and last
+    count edges crossed there, over the counts between. None where the climb crosses fewer
+    than two edges (a stiff contact at a coarse encoder)."""
+    try:  # the whole ramp, from its first command: its first travel_counts edges
+        trace = BreakawayTrace.load(path, rad_per_count, fc, 0.0, travel_counts)
+    except ValueError:  # moved too few counts
+        return None
+    commands = trace.u[trace.edge_times.astype(int)]
+    below = commands < fc
+    climbed = int(np.argmin(below)) if not below.all() else below.size  # edges before Fc
+    if climbed < 2:
+        return None
+    counts = float(trace.levels[climbed - 1] - trace.levels[0])
+    return float(commands[climbed - 1] - commands[0]) / (counts * rad_per_count) / elements
