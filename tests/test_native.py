@@ -97,8 +97,8 @@ def _run(mode: str, sets: list[str], script: str = _RUN) -> dict[str, object]:
 
 # The breakaway fit's two simulations of a slow ramp in a fresh interpreter: the continuous
 # LuGre model from its creep (breakaway_ode) and a GMS contact by the plant's fixed steps.
-# The identify tests marked `heavy` run only interpreted in CI; these rows are what shows
-# their numerics are the compiled build's too.
+# The identify tests marked `heavy` run only compiled in CI (its README pass, on the build);
+# these rows are what shows their numerics are the interpreted sources' too.
 _RAMP = """
 import json, math
 import numpy as np

@@ -335,17 +335,26 @@ def _stiffness_from_ramps(
     notes: dict[str, str],
 ) -> None:
     """Where the presliding sine did not determine the stiffness (under three counts), the
-    breakaway trajectories' contact stiffness is written (the sine bounds it from below)."""
-    if pre.determined or not ramps:
+    breakaway trajectories' contact stiffness is written (the sine bounds it from below). A
+    GMS contact's ramps always: their fit searched the stiffness inside what the sine and the
+    ramp's own climb allow (identify_gms_ramp), which reads soft contacts the sine reads
+    low."""
+    gms_ramps = model == "gms" and all(r.converged for r in ramps.values())
+    if not ramps or (pre.determined and not gms_ramps):
         return
     stiffness = float(np.mean([r.stiffness for r in ramps.values()]))
     lo = min(r.interval["stiffness"][0] for r in ramps.values())
     hi = max(r.interval["stiffness"][1] for r in ramps.values())
-    inside = (
-        f"from the breakaway trajectories, simulated, 95 % [{lo:.4g}, {hi:.4g}]: the presliding "
-        f"sine moved {pre.counts_peak_to_peak} count(s) (it bounds the stiffness from below, "
-        f"at {pre.interval[0]:.4g})"
+    sine = (
+        f"the presliding sine's {contact.choose_stiffness(pre)[0]:.4g} "
+        f"(95 % [{pre.interval[0]:.4g}, {pre.interval[1]:.4g}]) bounding the search"
+        if pre.determined
+        else f"the presliding sine moved {pre.counts_peak_to_peak} count(s) (it bounds the "
+        f"stiffness from below, at {pre.interval[0]:.4g})"
     )
+    if model == "gms":
+        sine += "; the sine's is the elements' total"
+    inside = f"from the breakaway trajectories, simulated, 95 % [{lo:.4g}, {hi:.4g}]: {sine}"
     if model == "lugre":
         written["sigma0"] = stiffness
         written["sigma1"] = contact.lugre_damping(stiffness, inertia)

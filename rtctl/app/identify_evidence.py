@@ -141,6 +141,7 @@ def staircase_evidence(
                     fs_range=benefit(curve.fs, curve.interval["fs"]),
                     vs_range=benefit(curve.vs, curve.interval["vs"]),
                     from_start=from_start,
+                    start_at=(ramp.fs, ramp.vs) if from_start else None,
                 )
             )
         cross = float(np.mean(misses))

@@ -856,6 +856,7 @@ def predict_breakaway(
     fs_range: tuple[float, float] | None = None,
     vs_range: tuple[float, float] | None = None,
     from_start: bool = False,
+    start_at: tuple[float, float] | None = None,
 ) -> float:
     """How well a given contact predicts a ramp's edges: the rms of the edge times missed
     (s). Another path's Fs and vs tested against the breakaway experiments: each is what
@@ -863,7 +864,11 @@ def predict_breakaway(
     `vs_range` (identify_decide.benefit's): a breakaway's timing moves 10 ms for 0.01 % of
     Fs at the default ramp, and a staircase's Fs 1 % off, inside its interval, would
     otherwise be rejected by 50×. `from_start`: a GMS contact simulated from the
-    recording's start, as its ramp was fitted (identify_gms_ramp)."""
+    recording's start, as its ramp was fitted (identify_gms_ramp). `start_at`, the ramp's own
+    fit's Fs and vs: where the free ones start, inside their ranges (a GMS ramp's edges lie
+    in a valley about ±0.25 % wide in Fs, which a local search from the other path's values
+    does not find: at 65 536 counts staircases whose ranges held the ramp's fit were
+    rejected, and their better vs with them)."""
     sim = BreakawaySimulator.of_ramp(
         path,
         rad_per_count,
@@ -894,8 +899,9 @@ def predict_breakaway(
     lower = [-0.5, lo_k, PROFILE_DAMPING_RATIOS[0]]
     upper = [0.5, hi_k, PROFILE_DAMPING_RATIOS[1]]
     scale = [0.2, 0.3, 0.1]
+    begin = (fs, vs) if start_at is None else start_at
     for i, (lo, hi) in free:
-        start.append(min(max((fs, vs)[i], lo), hi))
+        start.append(min(max(begin[i], lo), hi))
         lower.append(lo)
         upper.append(hi)
         scale.append(0.25 * (hi - lo))
