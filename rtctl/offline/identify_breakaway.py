@@ -75,12 +75,15 @@ SHAPE_SCALE = 0.2  # δ's step in a fit with it free (least_squares' x_scale)
 # threads the edges from one that does not (an interval widened by a staircase's bias at a
 # coarse encoder otherwise had them search 500 simulations a ramp).
 PREDICT_EVALUATIONS = 60
+PREDICT_ATTRACTIONS, PREDICT_FS_POINTS = 4, 7  # a GMS prediction's start grid (below)
 # A fit whose edges miss by this many cycles (rms) has stopped in a valley of the wrong vs (a
 # threading one misses by a third of a cycle): it is started again from the next vs, and the
 # best kept. The edges trade vs against Fs and σ0; from vs 0.01 most fits find the floor.
 STUCK_CYCLES = 5.0
 VS_STARTS = (0.01, 0.003, 0.03)
 LUGRE_STIFFNESS = 3.0  # where fits start, log10: σ0 ~1000
+# a GMS contact's attraction searched, log10 (0.005-0.1: past the plausible 0.01-0.05 both ways)
+GMS_LOG_ATTRACTION = (-2.3, -1.0)
 # What the edges cannot show: the simulated contact is a model of the rig's, integrated
 # another way. Against the simulated rig (its own fixed steps) a fit that threads the edges
 # still lands up to 2 % off in vs at 65 536 counts and 9 % at 4 096, a cycle's quantisation
@@ -883,13 +886,17 @@ def predict_breakaway(
         from_start,
     )
     # What the other path does not determine is fitted: where the load started in its first
-    # count, the contact's stiffness and (LuGre) its damping ratio.
+    # count, the contact's stiffness and (LuGre) its damping ratio, (GMS from the start) the
+    # elements' attraction, which the ramp's own fit traded against its vs.
     lo_k, hi_k = math.log10(stiffness) - 2.0, math.log10(stiffness) + 2.0  # ±100×
     free = [(i, r) for i, r in ((0, fs_range), (1, vs_range)) if r is not None]
+    elements = gms if from_start else None
 
     def missed(p: np.ndarray) -> np.ndarray:
         if gms is None:
             sim.zeta = float(p[2])
+        if elements is not None:
+            sim.gms = dataclasses.replace(elements, attraction=10.0 ** float(p[-1]))
         contact = np.array([fs, vs, p[1], p[0]])
         for j, (i, _) in enumerate(free):
             contact[i] = p[3 + j]
@@ -905,9 +912,40 @@ def predict_breakaway(
         lower.append(lo)
         upper.append(hi)
         scale.append(0.25 * (hi - lo))
+    x0 = np.array(start)
+    if elements is not None:
+        lower.append(GMS_LOG_ATTRACTION[0])
+        upper.append(GMS_LOG_ATTRACTION[1])
+        scale.append(0.3)
+        # The ramp's own fit may sit where the other path's values are not: its attraction
+        # at a bound, traded against a wrong vs, and a GMS ramp's edges lie in a valley
+        # about ±0.25 % wide in Fs with a cliff on its high side. From the ramp fit's values
+        # (clipped into the ranges) a local search stayed 70x off edges that the other
+        # path's own Fs and vs thread to two cycles at any plausible attraction (a 65 536-count
+        # staircase, seed 2035). So it starts from the best of a grid in Fs across its range
+        # and in the attraction, each with only where the load started fitted (no simulation).
+        x0 = np.array([*start, math.log10(elements.attraction)])
+        fs_free = [j for j, (i, _) in enumerate(free) if i == 0]
+        fs_points = np.linspace(*free[fs_free[0]][1], PREDICT_FS_POINTS) if fs_free else [math.nan]
+        candidates = []
+        for fs_point in fs_points:
+            for log_a in np.linspace(*GMS_LOG_ATTRACTION, PREDICT_ATTRACTIONS):
+                x = x0.copy()
+                x[-1] = log_a
+                if fs_free:
+                    x[3 + fs_free[0]] = fs_point
+
+                def at_start(offset: np.ndarray, x: np.ndarray = x) -> np.ndarray:
+                    x[0] = offset[0]
+                    return missed(x)
+
+                placed = least_squares(at_start, x[:1], bounds=([-0.5], [0.5]))
+                x[0] = placed.x[0]
+                candidates.append((float(placed.cost), x))
+        x0 = min(candidates, key=lambda c: c[0])[1]
     result = least_squares(
         missed,
-        np.array(start),
+        x0,
         bounds=(lower, upper),
         x_scale=scale,
         max_nfev=PREDICT_EVALUATIONS,  # where it has not settled, its best miss so far

@@ -30,6 +30,7 @@ from scipy.optimize import least_squares
 from rtctl.config.models import GmsParams
 from rtctl.core.plant_model import PlantParameters
 from rtctl.offline.identify_breakaway import (
+    GMS_LOG_ATTRACTION,
     MODEL_LOG_STIFFNESS,
     BreakawayFit,
     BreakawaySimulator,
@@ -59,7 +60,6 @@ SINE_SLACK = 1.25
 # Fs (seed 2050's 15 truths at 4 096 counts, tools/study_gms_ramps.py); no interval is
 # narrower than these shares of its value.
 GMS_MODEL_SHARE = {"fs": 0.01, "vs": 0.20}
-LOG_ATTRACTION = (-2.3, -1.0)  # 0.005-0.1: past the plausible 0.01-0.05 both ways
 # What one ramp cannot show of the attraction: with the truth's stiffness held, fits that
 # threaded the edges put it 9 % off (median), up to 33 % (seed 2050); no interval is narrower
 # than this factor either way (log10).
@@ -164,8 +164,8 @@ def fit_gms_ramp(
     elements = sim.gms
     assert elements is not None
     log_lo, log_hi = stiffness.bounds()
-    lower = np.array([fc, 1e-4, log_lo, -0.5, LOG_ATTRACTION[0]])
-    upper = np.array([max(10.0 * fc, 1.0), 1.0, log_hi, 0.5, LOG_ATTRACTION[1]])
+    lower = np.array([fc, 1e-4, log_lo, -0.5, GMS_LOG_ATTRACTION[0]])
+    upper = np.array([max(10.0 * fc, 1.0), 1.0, log_hi, 0.5, GMS_LOG_ATTRACTION[1]])
     scale = np.array([0.05, 0.005, 0.3, 0.2, 0.3])
     evaluations = 0
 
