@@ -28,19 +28,7 @@ from rtctl.offline.identify_gms_ramp import (
     fit_gms_ramp,
     intervals,
 )
-
-COUNTS = 4096
-Q = 2.0 * math.pi / COUNTS
-# A soft GMS truth of seed 2035 (its 38th): the sine spans counts at 4 096
-GMS_TRUTH = {
-    "kind": "gms",
-    "fs": 0.3578,
-    "fc": 0.2986,
-    "vs": 0.0225,
-    "sigma2": 0.0275,
-    "gms.stiffness": 10.71,
-    "gms.attraction": 0.01295,
-}
+from tests.test_identify_ramps import COUNTS, GMS_TRUTH, Q  # a soft contact: the sine spans counts
 
 
 def test_a_determined_sine_starts_the_grid_at_its_stiffness_inside_its_slackened_interval() -> None:

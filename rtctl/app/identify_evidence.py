@@ -117,15 +117,16 @@ def staircase_evidence(
     if ramps:
         q = 2.0 * math.pi / config.encoder.counts_per_rev
         plant: PlantParameters = plant_parameters(config.plant)
+        elements = _gms(config, model)
         misses = []
         for name, ramp in ramps.items():
             curve = curve_of[name]
-            gms = _gms(config, model)
             # a GMS ramp fitted from the recording's start, its attraction with it
-            # (identify_gms_ramp): predicted so too, at that attraction
-            from_start = gms is not None and math.isfinite(ramp.attraction)
-            if gms is not None and from_start:
-                gms = dataclasses.replace(gms, attraction=ramp.attraction)
+            # (identify_gms_ramp): predicted so too, from that attraction
+            gms, from_start = elements, False
+            if elements is not None and math.isfinite(ramp.attraction):
+                gms = dataclasses.replace(elements, attraction=ramp.attraction)
+                from_start = True
             misses.append(
                 predict_breakaway(
                     files[name],

@@ -786,9 +786,9 @@ def _shape_and_ratio_free(
     )
 
 
-def _threads(result: Any, period: float) -> bool:
-    """Whether a fit threads the edges: missed by under STUCK_CYCLES cycles (rms)."""
-    return math.sqrt(2.0 * float(result.cost) / result.fun.size) < STUCK_CYCLES * period
+def _threads(result: Any, period: float, cycles: float = STUCK_CYCLES) -> bool:
+    """Whether a fit threads the edges: missed by under `cycles` cycles (rms)."""
+    return math.sqrt(2.0 * float(result.cost) / result.fun.size) < cycles * period
 
 
 def _edges_allow(best: Any, period: float) -> Callable[[Any], bool]:
@@ -925,15 +925,15 @@ def predict_breakaway(
         # staircase, seed 2035). So it starts from the best of a grid in Fs across its range
         # and in the attraction, each with only where the load started fitted (no simulation).
         x0 = np.array([*start, math.log10(elements.attraction)])
-        fs_free = [j for j, (i, _) in enumerate(free) if i == 0]
-        fs_points = np.linspace(*free[fs_free[0]][1], PREDICT_FS_POINTS) if fs_free else [math.nan]
+        # Fs, where free, is the first of the free values (p[3])
+        fs_points = [math.nan] if fs_range is None else np.linspace(*fs_range, PREDICT_FS_POINTS)
         candidates = []
         for fs_point in fs_points:
             for log_a in np.linspace(*GMS_LOG_ATTRACTION, PREDICT_ATTRACTIONS):
                 x = x0.copy()
                 x[-1] = log_a
-                if fs_free:
-                    x[3 + fs_free[0]] = fs_point
+                if fs_range is not None:
+                    x[3] = fs_point
 
                 def at_start(offset: np.ndarray, x: np.ndarray = x) -> np.ndarray:
                     x[0] = offset[0]

@@ -38,6 +38,7 @@ from rtctl.offline.identify_breakaway import (
     _edge_spread,
     _edges_allow,
     _exp10,
+    _threads,
 )
 from rtctl.offline.identify_fit import Z95
 
@@ -192,7 +193,6 @@ def fit_gms_ramp(
             xtol=tolerance,
         )
         evaluations += int(fitted.nfev)
-        fitted.free = free
         x = x0.copy()
         x[free] = fitted.x
         fitted.whole = x
@@ -229,13 +229,13 @@ def fit_gms_ramp(
         log_a = math.log10(near.attraction)
         steps = range(-NEAR_STEPS, NEAR_STEPS + 1)
         refits = search([(near.vs * step**n, log_k, log_a) for n in steps], 2)
-    if not refits or not _threaded(refits[0], trace.period):
+    if not refits or not _threads(refits[0], trace.period, THREADED_CYCLES):
         log_a = math.log10(elements.attraction)
         starts = [(vs, log_k, log_a) for log_k in stiffness.starts() for vs in VS_GRID]
         refits = sorted([*refits, *search(starts, 2)], key=lambda fitted: float(fitted.cost))
     best = refits[0]
     sd, rms = _edge_spread(best, trace)
-    threaded = _threaded(best, trace.period)
+    threaded = _threads(best, trace.period, THREADED_CYCLES)
     allowed = _edges_allow(best, trace.period)
     values = [best.whole] + [r.whole for r in refits[1:] if allowed(r)]
     interval = intervals(best.whole, values, sd, (lower, upper), threaded)
@@ -252,11 +252,6 @@ def fit_gms_ramp(
         exponent=exponent,
         attraction=10.0**log_a,
     )
-
-
-def _threaded(fitted: Any, period: float) -> bool:
-    """The fit threads the edges: missed by under THREADED_CYCLES cycles (rms)."""
-    return math.sqrt(2.0 * float(fitted.cost) / fitted.fun.size) < THREADED_CYCLES * period
 
 
 def intervals(
