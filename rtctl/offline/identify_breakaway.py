@@ -33,6 +33,7 @@ from rtctl.core.plant_model import PlantParameters
 from rtctl.friction.models import GmsFriction
 from rtctl.offline import breakaway_ode as ode
 from rtctl.offline.breakaway_shape import ShapeScan, scan_shapes
+from rtctl.offline.gms_stuck import stuck_approach
 from rtctl.offline.identify_contact import lugre_damping
 from rtctl.offline.identify_decide import hull
 from rtctl.offline.identify_fit import (
@@ -325,19 +326,24 @@ class BreakawaySimulator:
     def _approach(self, sim: Plant, elements: GmsFriction, gms: GmsParams) -> None:
         """Step `sim` through the trace's approach from rest, elements unloaded. While every
         element stays stuck the approach depends on the elements' stiffness, damping and
-        shares alone (Fs, vs and the attraction act on slipping elements): then where it
-        ends is kept for the next candidate of those."""
+        shares alone (Fs, vs and the attraction act on slipping elements): then it is had
+        in closed form (rtctl.offline.gms_stuck) and kept for the next candidate of those."""
         key = (gms.stiffness, gms.damping, gms.alphas())
         kept = self._approached.get(key)
-        if kept is not None:
-            sim.position, sim.velocity, sim.friction_force, z = kept
-            elements.z = list(z)
-            return
-        before = self.trace.approach
-        sim.positions(before.tolist(), self.trace.period, self.substeps, before.size + 1, math.inf)
-        if not any(elements.slipping):
-            state = (sim.position, sim.velocity, sim.friction_force, tuple(elements.z))
-            self._approached[key] = state
+        if kept is None:
+            trace = self.trace
+            stuck = stuck_approach(
+                self.plant, gms, self.sigma2, self.fc, trace.approach, trace.period, self.substeps
+            )
+            if stuck is None:  # an element may slip on the way: the plant, step by step
+                u = trace.approach
+                sim.positions(u.tolist(), trace.period, self.substeps, u.size + 1, math.inf)
+                return
+            z = (stuck.z,) * len(elements.z)
+            kept = (stuck.position, stuck.velocity, stuck.friction_force, z)
+            self._approached[key] = kept
+        sim.position, sim.velocity, sim.friction_force, z = kept
+        elements.z = list(z)
 
     def residual(self, params: np.ndarray) -> np.ndarray:
         levels, horizon = self.trace.levels, self.horizon
