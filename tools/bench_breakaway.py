@@ -1,12 +1,15 @@
 """What one simulation of a breakaway ramp costs the fit (rtctl.offline.breakaway_ode),
 side by side with scipy's odeint (ODEPACK's LSODA) on the same right-hand side and
-tolerances, and what a whole LuGre ramp fit with its δ scan costs.
+tolerances, and what a whole LuGre ramp fit with its δ scan costs; and what a GMS ramp's
+climb to its fitted stretch costs, in closed form (rtctl.offline.gms_stuck) beside the
+plant's steps it replaces.
 
     python tools/bench_breakaway.py [--repeats 5] [--counts 4096]
 
 The ramp and its faster twin are run on the simulated rig with a LuGre contact of the
-paper's shape; each figure is the median of `--repeats` runs. Run it after
-tools/build_native.py to time the compiled integrator (the line `build` says which ran).
+paper's shape, the GMS ramp with a soft contact of elements (GMS_TRUTH); each figure is
+the median of `--repeats` runs. Run it after tools/build_native.py to time the compiled
+integrator and plant (the line `build` says which ran).
 """
 
 from __future__ import annotations
@@ -25,12 +28,17 @@ from scipy.integrate import odeint
 from rtctl.app.arguments import number
 from rtctl.app.identify import ramp_and_twin
 from rtctl.app.provenance import build
-from rtctl.config import load_config
+from rtctl.config import FrictionParams, load_config
+from rtctl.core.plant import Plant
 from rtctl.core.plant_model import plant_parameters
+from rtctl.friction.models import GmsFriction
 from rtctl.offline import breakaway_ode as ode
+from rtctl.offline.gms_stuck import stuck_approach
 from rtctl.offline.identify_breakaway import BreakawayTrace, fit_breakaway
 
 TRUTH = {"fs": 0.33, "fc": 0.28, "vs": 0.01, "sigma0": 1000.0, "sigma1": 20.0, "sigma2": 0.0176}
+GMS_TRUTH = {"fs": 0.3578, "fc": 0.2986, "vs": 0.0225, "sigma2": 0.0275, "gms.stiffness": 10.71}
+SUBSTEPS = 2  # the GMS ramp fit's (identify_gms_ramp.fit_gms_ramp)
 
 
 def _median_seconds(run: Callable[[], object], repeats: int) -> float:
@@ -84,6 +92,36 @@ def main() -> None:
         f" {1e3 * lsoda:.2f} ms"
     )
     print(f"one LuGre ramp fit with its twin and the δ scan: {fit:.2f} s")
+    climb, closed, stepped = _gms_climb(counts, repeats)
+    print(
+        f"a GMS ramp's climb of {climb} cycles to its stretch: closed form {1e3 * closed:.2f} ms;"
+        f" the plant's {SUBSTEPS} sub-steps a cycle {1e3 * stepped:.2f} ms"
+    )
+
+
+def _gms_climb(counts: int, repeats: int) -> tuple[int, float, float]:
+    """The cycles of a GMS ramp's climb to 0.9·Fc and the median seconds it takes in closed
+    form and by the plant's steps."""
+    sets = [f"sim.friction.{k}={v}" for k, v in GMS_TRUTH.items()]
+    config = load_config(None, ["sim.friction.kind=gms", *sets, f"encoder.counts_per_rev={counts}"])
+    plant = plant_parameters(config.plant)
+    gms = config.sim.friction.gms
+    fc, sigma2 = GMS_TRUTH["fc"], GMS_TRUTH["sigma2"]
+    with tempfile.TemporaryDirectory() as tmp:
+        slow, _ = ramp_and_twin(config, Path(tmp))
+        trace = BreakawayTrace.load(slow, 2.0 * math.pi / counts, fc, 0.9, 12)
+    climb = trace.approach
+    commands = climb.tolist()
+    params = FrictionParams(fs=GMS_TRUTH["fs"], fc=fc, vs=GMS_TRUTH["vs"], sigma2=sigma2, gms=gms)
+
+    def stepped() -> None:
+        sim = Plant(plant, GmsFriction(params))
+        sim.positions(commands, trace.period, SUBSTEPS, climb.size + 1, math.inf)
+
+    closed = _median_seconds(
+        lambda: stuck_approach(plant, gms, sigma2, fc, climb, trace.period, SUBSTEPS), repeats * 10
+    )
+    return climb.size, closed, _median_seconds(stepped, repeats * 10)
 
 
 if __name__ == "__main__":
