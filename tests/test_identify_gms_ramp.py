@@ -13,9 +13,10 @@ import pytest
 from rtctl.app.identify import _sine_stiffness, ramp_and_twin
 from rtctl.app.identify_plan import presliding_experiment
 from rtctl.app.run import execute
-from rtctl.config import load_config
+from rtctl.config import RunConfig, load_config
 from rtctl.core.plant_model import plant_parameters
 from rtctl.offline import identify_contact as contact
+from rtctl.offline.identify_breakaway import BreakawayTrace
 from rtctl.offline.identify_gms_ramp import (
     ABOVE_BOUND,
     CLIMB_SLACK,
@@ -93,13 +94,9 @@ def test_intervals_span_allowed_fits_no_narrower_than_the_model_s_all_searched_i
     assert lost["attraction"] == (pytest.approx(10**-2.3), pytest.approx(0.1))
 
 
-@pytest.mark.heavy
-def test_a_soft_gms_ramp_gives_vs_and_the_attraction_given_the_sine_s_stiffness(
-    tmp_path: Path,
-) -> None:
-    """The presliding sine spans counts on this soft contact and pins its elements'
-    stiffness; from there the slow ramp's edges give vs within 15 % and Fs within 1 %, and
-    move the attraction off the config's 0.025 to an interval holding the truth's 0.013."""
+def _soft_contact(tmp_path: Path) -> tuple[RunConfig, StiffnessEvidence, Path, Path]:
+    """The soft GMS truth on the simulated rig: its config, the presliding sine's
+    stiffness, its slow positive ramp and that ramp's faster twin."""
     sets = [f"sim.friction.{k}={v}" for k, v in GMS_TRUTH.items()]
     config = load_config(None, [*sets, f"encoder.counts_per_rev={COUNTS}", "observer.kind=gms"])
     plant = plant_parameters(config.plant)
@@ -109,21 +106,38 @@ def test_a_soft_gms_ramp_gives_vs_and_the_attraction_given_the_sine_s_stiffness(
     execute(presliding_experiment(config, fc).config, sine_path)
     ident = config.identify
     pre = contact.presliding(sine_path, ident.sine_frequency_hz, ident.sine_share * fc, inertia, Q)
-    sine = _sine_stiffness(pre, config)
+    slow, fast = ramp_and_twin(config, tmp_path)
+    return config, _sine_stiffness(pre, config), slow, fast
+
+
+@pytest.mark.heavy
+def test_a_soft_gms_ramp_and_its_twin_give_vs_and_the_attraction_given_the_sine_s_stiffness(
+    tmp_path: Path,
+) -> None:
+    """The presliding sine spans counts on this soft contact and pins its elements'
+    stiffness; from there the slow ramp's edges with its faster twin's give vs within 15 %
+    and Fs within 1 %, move the attraction off the config's 0.025 to an interval holding
+    the truth's 0.013."""
+    config, sine, slow, fast = _soft_contact(tmp_path)
     assert sine.determined
-    slow, _ = ramp_and_twin(config, tmp_path)
+    plant = plant_parameters(config.plant)
     elements = config.observer.model.gms
+    fc = GMS_TRUTH["fc"]
     # the climb below Fc crosses counts with every element stuck: it reads the stiffness
     climbed = climb_stiffness(slow, Q, fc, elements.elements)
     assert climbed == pytest.approx(GMS_TRUTH["gms.stiffness"], rel=0.02)
-    found = fit_gms_ramp(slow, Q, fc, GMS_TRUTH["sigma2"], plant, elements, sine)
-    assert found.converged
+    found = fit_gms_ramp(
+        slow, Q, fc, GMS_TRUTH["sigma2"], plant, elements, sine, companions=(fast,)
+    )
+    assert found.converged and found.rms < config.period_s  # both ramps' edges threaded
+    stretches = [BreakawayTrace.load(p, Q, fc, 0.9, 12).u.size for p in (slow, fast)]
+    assert found.samples == sum(stretches)  # the twin fitted with it
     assert found.fs == pytest.approx(GMS_TRUTH["fs"], rel=0.01)
     assert found.vs == pytest.approx(GMS_TRUTH["vs"], rel=0.15)
-    lo, hi = found.interval["attraction"]
-    assert lo <= GMS_TRUTH["gms.attraction"] <= hi < elements.attraction
     lo, hi = found.interval["vs"]
     assert lo <= GMS_TRUTH["vs"] <= hi
+    lo, hi = found.interval["attraction"]
+    assert lo <= GMS_TRUTH["gms.attraction"] <= hi < elements.attraction
 
 
 @pytest.mark.heavy

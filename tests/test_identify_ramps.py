@@ -52,7 +52,6 @@ def test_each_direction_has_a_faster_twin_at_its_own_rate() -> None:
     assert [e.name for e in plan(config)][:3] == ["staircase", "breakaway+", "breakaway-"]
     alone = [e.name for e in plan(_config("identify.fast_ramp_rate=0"))]
     assert alone == ["staircase", "breakaway+", "breakaway-"]
-    assert [e.name for e in plan(config, twins=False)] == alone  # a GMS identification's
 
 
 @pytest.mark.parametrize("rate", [0.02, 0.01])

@@ -443,10 +443,7 @@ def identify(
 ) -> Identified:
     if model not in MODELS:
         raise ConfigError("--model", " | ".join(MODELS), model)
-    # A GMS ramp is stepped by the plant's fixed scheme (no error-controlled integrator as
-    # LuGre's): fitted jointly with a faster twin, its integration error at the twin's rate
-    # put a soft contact's vs 54 % low where one ramp had it within 15 %.
-    experiments = plan(config, twins=model != "gms")
+    experiments = plan(config)
     total = sum(e.seconds for e in experiments) + config.identify.sine_duration_s
     say(
         f"rtctl identify: {len(experiments) + 1} experiments, at most {total:.0f} s of rig "

@@ -65,10 +65,20 @@ def breakaway_fits(
             exponent = scanned.exponent
             ends = fit.shape_ends(exponent, scanned.interval[fit.SHAPE])
         try:
+            twins = tuple(p for p in [files.get(companion(name))] if p is not None)
             if gms is not None and sine is not None:
                 near = next(iter(fits.values()), None)  # the other direction's
                 fits[name] = fit_gms_ramp(
-                    files[name], q, curve.fc, curve.sigma2, plant, gms, sine, exponent, near=near
+                    files[name],
+                    q,
+                    curve.fc,
+                    curve.sigma2,
+                    plant,
+                    gms,
+                    sine,
+                    exponent,
+                    near=near,
+                    companions=twins,
                 )
                 continue
             fits[name] = fit_breakaway(
@@ -80,7 +90,7 @@ def breakaway_fits(
                 exponent=exponent,
                 shapes=ends,
                 peak=None if peaks is None else abs(peaks[name]),
-                companions=tuple(p for p in [files.get(companion(name))] if p is not None),
+                companions=twins,
                 scan=scan and scanned is None,
             )
         except ValueError:

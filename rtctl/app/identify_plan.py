@@ -80,9 +80,9 @@ def staircase_plan(config: RunConfig) -> tuple[tuple[float, ...], tuple[float, .
     return tuple(levels), tuple(dwell)
 
 
-def plan(config: RunConfig, twins: bool = True) -> list[Experiment]:
+def plan(config: RunConfig) -> list[Experiment]:
     """The experiments, checked against the limits; a ConfigError before anything moves.
-    `twins`: with the ramps' faster twins (identify.fast_ramp_rate), where that is set."""
+    The ramps' faster twins (identify.fast_ramp_rate) where that is set."""
     ident = config.identify
     safety = config.safety
     if ident.v_min >= ident.v_max:
@@ -133,7 +133,7 @@ def plan(config: RunConfig, twins: bool = True) -> list[Experiment]:
         )
     experiments = [Experiment("staircase", stair, stair_s)]
     rates = [("", ident.ramp_rate)]
-    if twins and ident.fast_ramp_rate > 0.0:
+    if ident.fast_ramp_rate > 0.0:
         rates.append((FAST, ident.fast_ramp_rate))
     for suffix, rate in rates:
         for name, direction in (("breakaway+", 1.0), ("breakaway-", -1.0)):

@@ -14,7 +14,10 @@ the truth's held, the grid put vs within 15 % on 13 of 15 drawn truths and the a
 within 9 % (median); with it free, on 4. The presliding sine gives it where it moved three
 counts or more (within 2 % on most soft contacts), and a lower bound where it did not; the
 fit keeps the stiffness inside what the sine allows, and where the sine only bounds it,
-the grid is repeated at a few stiffnesses above that bound.
+the grid is repeated at a few stiffnesses above that bound. The ramp's faster twin, where
+it ran, is fitted with it from the ramp's own refits (docs/identification.md: with it, the
+identified observer within 2x of the exact one on 15 of 15 development truths at 4 096
+counts, against 12).
 """
 
 from __future__ import annotations
@@ -134,6 +137,7 @@ def fit_gms_ramp(
     travel_counts: int = 12,
     substeps: int = 2,
     near: BreakawayFit | None = None,
+    companions: tuple[Path, ...] = (),
 ) -> BreakawayFit:
     """One GMS ramp's Fs, vs, elements' stiffness and attraction (Fc, σ2 and δ held from the
     static curve; the elements' damping and count as `gms` has them, their fractions equal),
@@ -145,43 +149,66 @@ def fit_gms_ramp(
     MODEL_LOG_ATTRACTION); a fit that does not thread the edges has every range searched.
     `near`, the same contact's other ramp's fit (the other direction's): the grid is first
     run about its vs (NEAR_STEPS), at its stiffness and attraction, and the whole grid only
-    where that does not thread the edges (identifications took half the time)."""
+    where that does not thread the edges (identifications took half the time).
+    `companions`, the same direction's faster twins (identify.fast_ramp_rate): fitted with
+    it, one contact and each its own start; how the breakaway moves with the ramp's rate is
+    what sets the attraction apart from vs, which one ramp trades against each other."""
     if stiffness.climb is None:
         climbed = climb_stiffness(path, rad_per_count, fc, gms.elements, travel_counts)
         stiffness = dataclasses.replace(stiffness, climb=climbed)
-    sim = BreakawaySimulator.of_ramp(
-        path,
-        rad_per_count,
-        fc,
-        sigma2,
-        plant,
-        dataclasses.replace(gms, fractions=None),
-        start_share,
-        travel_counts,
-        substeps,
-        exponent,
-        from_start=True,
-    )
+    sims = []
+    for ramp in (path, *companions):
+        try:
+            sims.append(
+                BreakawaySimulator.of_ramp(
+                    ramp,
+                    rad_per_count,
+                    fc,
+                    sigma2,
+                    plant,
+                    dataclasses.replace(gms, fractions=None),
+                    start_share,
+                    travel_counts,
+                    substeps,
+                    exponent,
+                    from_start=True,
+                )
+            )
+        except ValueError:  # a twin that moved too few counts is left out, not the ramp
+            if ramp == path:
+                raise
+    sim = sims[0]
     elements = sim.gms
     assert elements is not None
     log_lo, log_hi = stiffness.bounds()
-    lower = np.array([fc, 1e-4, log_lo, -0.5, GMS_LOG_ATTRACTION[0]])
+    # NAMES' vector, then each companion's start
+    twins = len(sims) - 1
+    lower = np.array([fc, 1e-4, log_lo, -0.5, GMS_LOG_ATTRACTION[0], *[-0.5] * twins])
     upper = np.array([max(10.0 * fc, 1.0), 1.0, log_hi, 0.5, GMS_LOG_ATTRACTION[1]])
-    scale = np.array([0.05, 0.005, 0.3, 0.2, 0.3])
+    upper = np.append(upper, [0.5] * twins)
+    scale = np.array([0.05, 0.005, 0.3, 0.2, 0.3, *[0.2] * twins])
+    starts_at = [3, *range(len(NAMES), len(NAMES) + twins)]  # each ramp's start's index
     evaluations = 0
 
-    def residual(x: np.ndarray) -> np.ndarray:
-        sim.gms = dataclasses.replace(elements, attraction=10.0 ** float(x[4]))
-        miss: np.ndarray = sim.residual(x[:4])
+    def residual(x: np.ndarray, joint: bool) -> np.ndarray:
+        """The edges missed: the first ramp's, and with `joint` its twins' too."""
+        contact = dataclasses.replace(elements, attraction=10.0 ** float(x[4]))
+        misses = []
+        for ramp, start in list(zip(sims, starts_at, strict=True))[: len(sims) if joint else 1]:
+            ramp.gms = contact
+            misses.append(ramp.residual(np.array([x[0], x[1], x[2], x[start]])))
+        miss: np.ndarray = np.concatenate(misses)
         return miss
 
-    def fit(x0: np.ndarray, free: list[int], budget: int, tolerance: float) -> Any:
+    def fit(
+        x0: np.ndarray, free: list[int], budget: int, tolerance: float, joint: bool = False
+    ) -> Any:
         nonlocal evaluations
 
         def part(y: np.ndarray) -> np.ndarray:
             x = x0.copy()
             x[free] = y
-            return residual(x)
+            return residual(x, joint)
 
         fitted = least_squares(
             part,
@@ -206,7 +233,7 @@ def fit_gms_ramp(
         best `refined` of them refitted with everything free: the refits, best first."""
         grid = [
             fit(
-                np.array([fs_start, vs, log_k, 0.0, log_a]),
+                np.array([fs_start, vs, log_k, 0.0, log_a, *[0.0] * twins]),
                 [0, 3],
                 GRID_EVALUATIONS,
                 GRID_TOLERANCE,
@@ -215,7 +242,7 @@ def fit_gms_ramp(
         ]
         grid.sort(key=lambda fitted: float(fitted.cost))
         refits = [
-            fit(start.whole, [0, 1, 2, 3, 4], REFINE_EVALUATIONS, REFINE_TOLERANCE)
+            fit(start.whole, list(range(len(NAMES))), REFINE_EVALUATIONS, REFINE_TOLERANCE)
             for start in grid[:refined]
         ]
         return sorted(refits, key=lambda fitted: float(fitted.cost))
@@ -233,18 +260,29 @@ def fit_gms_ramp(
         log_a = math.log10(elements.attraction)
         starts = [(vs, log_k, log_a) for log_k in stiffness.starts() for vs in VS_GRID]
         refits = sorted([*refits, *search(starts, 2)], key=lambda fitted: float(fitted.cost))
+    if twins:
+        # the twins with the first ramp's two refits: each twin's start placed, then all
+        # free; kept where they thread every ramp's edges
+        joint = []
+        for alone in refits[:2]:
+            placed = fit(alone.whole, starts_at[1:], GRID_EVALUATIONS, GRID_TOLERANCE, True)
+            everything = list(range(lower.size))
+            joint.append(fit(placed.whole, everything, REFINE_EVALUATIONS, REFINE_TOLERANCE, True))
+        joint.sort(key=lambda fitted: float(fitted.cost))
+        if _threads(joint[0], trace.period, THREADED_CYCLES):
+            refits = joint
     best = refits[0]
     sd, rms = _edge_spread(best, trace)
     threaded = _threads(best, trace.period, THREADED_CYCLES)
     allowed = _edges_allow(best, trace.period)
     values = [best.whole] + [r.whole for r in refits[1:] if allowed(r)]
     interval = intervals(best.whole, values, sd, (lower, upper), threaded)
-    fs, vs, log_k, _, log_a = (float(v) for v in best.whole)
+    fs, vs, log_k, _, log_a = (float(v) for v in best.whole[: len(NAMES)])
     return BreakawayFit(
         fs,
         vs,
         10.0**log_k,
-        int(trace.u.size),
+        sum(int(ramp.trace.u.size) for ramp in sims),
         interval,
         rms,
         threaded,
