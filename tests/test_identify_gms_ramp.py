@@ -4,19 +4,21 @@ and, end to end, vs and the attraction from a soft contact's ramp."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
-from rtctl.app.identify import _sine_stiffness, ramp_and_twin
+from rtctl.app.identify import _attraction_from_ramps, _sine_stiffness, ramp_and_twin
 from rtctl.app.identify_plan import presliding_experiment
 from rtctl.app.run import execute
 from rtctl.config import RunConfig, load_config
 from rtctl.core.plant_model import plant_parameters
 from rtctl.offline import identify_contact as contact
-from rtctl.offline.identify_breakaway import BreakawayTrace
+from rtctl.offline.identify_breakaway import BreakawayFit
 from rtctl.offline.identify_gms_ramp import (
     ABOVE_BOUND,
     CLIMB_SLACK,
@@ -130,14 +132,58 @@ def test_a_soft_gms_ramp_and_its_twin_give_vs_and_the_attraction_given_the_sine_
         slow, Q, fc, GMS_TRUTH["sigma2"], plant, elements, sine, companions=(fast,)
     )
     assert found.converged and found.rms < config.period_s  # both ramps' edges threaded
-    stretches = [BreakawayTrace.load(p, Q, fc, 0.9, 12).u.size for p in (slow, fast)]
-    assert found.samples == sum(stretches)  # the twin fitted with it
+    assert (found.companions, found.contradicting) == (1, 0)  # the twin fitted with it
     assert found.fs == pytest.approx(GMS_TRUTH["fs"], rel=0.01)
     assert found.vs == pytest.approx(GMS_TRUTH["vs"], rel=0.15)
     lo, hi = found.interval["vs"]
     assert lo <= GMS_TRUTH["vs"] <= hi
     lo, hi = found.interval["attraction"]
     assert lo <= GMS_TRUTH["gms.attraction"] <= hi < elements.attraction
+
+
+@pytest.mark.heavy
+def test_a_twin_of_another_contact_is_reported_contradicting_and_the_ramp_fitted_alone(
+    tmp_path: Path,
+) -> None:
+    """The soft contact's slow ramp with a "twin" recorded on a contact whose Fs is 15 %
+    higher: no one contact threads both ramps' edges, so the ramp is fitted alone (as
+    without the twin) and the twin counted as contradicting it, for the report to say."""
+    config, sine, slow, _ = _soft_contact(tmp_path)
+    other = tmp_path / "other"
+    stronger = load_config(
+        None,
+        [
+            *[f"sim.friction.{k}={v}" for k, v in GMS_TRUTH.items()],
+            f"sim.friction.fs={1.15 * GMS_TRUTH['fs']}",
+            f"encoder.counts_per_rev={COUNTS}",
+        ],
+    )
+    _, fast = ramp_and_twin(stronger, other)
+    plant = plant_parameters(config.plant)
+    args = (Q, GMS_TRUTH["fc"], GMS_TRUTH["sigma2"], plant, config.observer.model.gms, sine)
+    found = fit_gms_ramp(slow, *args, companions=(fast,))
+    assert (found.companions, found.contradicting) == (0, 1)
+    assert found.converged and found.rms < config.period_s  # the slow ramp's own edges
+    assert found.fs == pytest.approx(GMS_TRUTH["fs"], rel=0.01)
+
+
+def test_the_report_names_the_ramps_whose_twins_contradict_them() -> None:
+    fit = BreakawayFit(0.36, 0.02, 10.0, 100, {"attraction": (0.01, 0.02)}, attraction=0.014)
+    ramps = {
+        "breakaway+": dataclasses.replace(fit, companions=1),
+        "breakaway-": dataclasses.replace(fit, contradicting=1),
+    }
+    written: dict[str, Any] = {"gms": {"stiffness": 10.0}}
+    notes: dict[str, str] = {}
+    assert _attraction_from_ramps("gms", ramps, written, notes) == (0.01, 0.02)
+    assert written["gms"]["attraction"] == pytest.approx(0.014)
+    note = notes["gms.attraction"]
+    assert "(2 ramp(s), 1 with its faster twin)" in note
+    assert "breakaway-: the faster twin's edges" in note and "breakaway+:" not in note
+    assert "contradict each other" in note
+    notes.clear()
+    _attraction_from_ramps("gms", {"breakaway+": ramps["breakaway+"]}, written, notes)
+    assert "contradict" not in notes["gms.attraction"]
 
 
 @pytest.mark.heavy

@@ -423,10 +423,18 @@ def _attraction_from_ramps(
     attraction = float(np.exp(np.mean([math.log(r.attraction) for r in chosen])))
     interval = hull(*(r.interval["attraction"] for r in chosen))
     written["gms"] = {**written["gms"], "attraction": attraction}
+    twinned = sum(1 for r in chosen if r.companions)
     notes["gms.attraction"] = (
         f"[{interval[0]:.4g}, {interval[1]:.4g}]: from the breakaway trajectories, simulated "
-        f"from the recording's start ({len(chosen)} ramp(s))"
+        f"from the recording's start ({len(chosen)} ramp(s), {twinned} with its faster twin)"
     )
+    contradicted = [name for name, r in ramps.items() if r.contradicting]
+    if contradicted:
+        notes["gms.attraction"] += (
+            f"; {', '.join(contradicted)}: the faster twin's edges and the ramp's are not "
+            "threaded by one contact (the experiments contradict each other), the ramp "
+            "fitted alone"
+        )
     return interval
 
 

@@ -126,6 +126,11 @@ class BreakawayFit:
     # GMS: the elements' attraction the edges chose (identify_gms_ramp; its interval in
     # `interval`), nan where it was held
     attraction: float = math.nan
+    # the same direction's faster twins fitted with it (their edges threaded by the same
+    # contact), and those that ran but no contact threads with it: experiments that
+    # contradict each other, reported (GMS; a LuGre fit takes its twins in always)
+    companions: int = 0
+    contradicting: int = 0
 
 
 @dataclass(frozen=True)

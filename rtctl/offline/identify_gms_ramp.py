@@ -260,6 +260,7 @@ def fit_gms_ramp(
         log_a = math.log10(elements.attraction)
         starts = [(vs, log_k, log_a) for log_k in stiffness.starts() for vs in VS_GRID]
         refits = sorted([*refits, *search(starts, 2)], key=lambda fitted: float(fitted.cost))
+    fitted_with = contradicting = 0
     if twins:
         # the twins with the first ramp's two refits: each twin's start placed, then all
         # free; kept where they thread every ramp's edges
@@ -270,7 +271,9 @@ def fit_gms_ramp(
             joint.append(fit(placed.whole, everything, REFINE_EVALUATIONS, REFINE_TOLERANCE, True))
         joint.sort(key=lambda fitted: float(fitted.cost))
         if _threads(joint[0], trace.period, THREADED_CYCLES):
-            refits = joint
+            refits, fitted_with = joint, twins
+        elif _threads(refits[0], trace.period, THREADED_CYCLES):
+            contradicting = twins  # the ramp threaded alone, not with its twins
     best = refits[0]
     sd, rms = _edge_spread(best, trace)
     threaded = _threads(best, trace.period, THREADED_CYCLES)
@@ -282,13 +285,15 @@ def fit_gms_ramp(
         fs,
         vs,
         10.0**log_k,
-        sum(int(ramp.trace.u.size) for ramp in sims),
+        int(trace.u.size),
         interval,
         rms,
         threaded,
         evaluations,
         exponent=exponent,
         attraction=10.0**log_a,
+        companions=fitted_with,
+        contradicting=contradicting,
     )
 
 
