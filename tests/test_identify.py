@@ -9,6 +9,7 @@ import json
 import math
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -99,6 +100,36 @@ def test_the_paper_s_shape_is_kept_where_a_free_one_fits_no_better() -> None:
     assert result.exponent == 2.0 and result.shape.startswith("the paper's 2")
     lo, hi = result.interval["stribeck_exponent"]
     assert lo <= 2.0 <= hi
+
+
+def test_a_shape_s_interval_holds_the_delta_written_and_the_model_s_error(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A free δ of 2.11 inside ±1.5 % that fits the levels not much better than the paper's
+    2 (a loop's misfit read as a shape): δ is written 2, and its interval holds 2 and spans
+    the free δ by LEVELS_SHAPE_FACTOR either way, not the free fit's ±1.5 %. A clean curve of
+    δ 3, taken: its interval no narrower than that factor either."""
+    truth = np.array([0.3, 0.42, 0.015, 0.025])
+    levels = _levels(truth, 2.0, 1e-4, 2)
+    real_fit_shape = fit._fit_shape
+
+    def misread(v: np.ndarray, f: np.ndarray, start: np.ndarray) -> Any:
+        params, half, rms, _ = real_fit_shape(v, f, start)
+        params, half = params.copy(), half.copy()
+        params[4], half[4] = 2.11, 0.03
+        return params, half, 0.5 * rms, 1e-6  # significant, not by far (SHAPE_GAIN)
+
+    monkeypatch.setattr(fit, "_fit_shape", misread)
+    kept = fit.fit_static(levels, 0.0, shape=True)
+    assert kept.exponent == 2.0 and kept.shape.startswith("the paper's 2")
+    assert kept.interval["stribeck_exponent"] == pytest.approx(
+        (2.11 / fit.LEVELS_SHAPE_FACTOR, 2.11 * fit.LEVELS_SHAPE_FACTOR)
+    )
+    monkeypatch.setattr(fit, "_fit_shape", real_fit_shape)
+    taken = fit.fit_static(_levels(truth, 3.0, 1e-4, 1), 0.0, shape=True)
+    lo, hi = taken.interval["stribeck_exponent"]
+    assert lo == pytest.approx(taken.exponent / fit.LEVELS_SHAPE_FACTOR)
+    assert hi == pytest.approx(taken.exponent * fit.LEVELS_SHAPE_FACTOR)
 
 
 def test_a_shape_kept_at_the_paper_s_widens_the_values_to_what_the_levels_allow(

@@ -218,6 +218,11 @@ SHAPE_GAIN = 0.25
 # 2-4× as far as by its own curve, as a paper's contact can be by the loop's misfits, but the
 # paper's contact's free δ lies within 5 % of 2.
 SHAPE_FAR = 0.25
+# What the levels cannot show of δ: the loop's own dynamics near vs bend the slow levels off
+# the static curve (above), and a free δ read a contact of δ 1.39 as 2.11 inside ±1.5 %
+# (seed 2052 at 4 096 counts). No interval of δ is narrower than this factor either way, the
+# ramps' scan's own (breakaway_shape.SHAPE_MODEL_FACTOR).
+LEVELS_SHAPE_FACTOR = 1.25
 # The Stribeck exponents real contacts show run from about 0.5 to a few. A coarse encoder's
 # staircase holds few levels near vs and leaves δ loose (its interval spanning thousands),
 # and a value fitted with δ held is only as sure as δ: it is refitted at δ's interval ends
@@ -489,7 +494,6 @@ def fit_static(
     if shape and fs is None and vs is None and v.size > 5:
         free, free_half, free_rms, p_value = _fit_shape(v, f, p)
         lo, hi = free[4] - free_half[4], free[4] + free_half[4]
-        shape_interval = {SHAPE: (float(lo), float(hi))}
         gain = free_rms / rms if rms > 0.0 else 1.0
         far = not lo <= 2.0 <= hi and abs(free[4] / 2.0 - 1.0) >= SHAPE_FAR
         if p_value < SHAPE_SIGNIFICANCE and (gain <= SHAPE_GAIN or far):
@@ -503,6 +507,11 @@ def fit_static(
                 f"the paper's 2: a free δ fits the levels not much better (rms ×{gain:.3g}, "
                 f"p = {p_value:.2g})"
             )
+        # the interval written holds the δ written, and is no narrower than the curve's
+        # model of the levels allows (LEVELS_SHAPE_FACTOR)
+        lo = min(lo, exponent, free[4] / LEVELS_SHAPE_FACTOR)
+        hi = max(hi, exponent, free[4] * LEVELS_SHAPE_FACTOR)
+        shape_interval = {SHAPE: (float(lo), float(hi))}
     # hold-out: every third level (by speed, each direction) predicted by a fit without it
     order = np.argsort(np.abs(v))
     left_out = np.zeros(v.size, dtype=bool)
