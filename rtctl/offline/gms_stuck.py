@@ -6,11 +6,11 @@ climb to the fitted stretch, where no element slips. There the plant of rtctl.co
 is linear: each stuck element's z grows by v·h a sub-step, the friction is k·N·z plus
 (N·σ1 + σ2)·v, and the plant's semi-implicit step is a fixed affine map of (ω, z, x). Its
 sub-steps compose into one map per cycle, and the cycles' commands drive it through
-scipy.signal.lfilter: the same state as stepping the plant (to rounding) for a
-thousandth of the time, which the fit spends once per stiffness it tries (17 of a slow
-identification's 65 s, before). Where an element could slip on the way (its spring
-within a sub-step's travel of α·Fc, the least its limit can be for Fs ≥ Fc), there is no
-closed form, and the caller steps the plant instead.
+scipy.signal.lfilter: the same state as stepping the plant (to rounding) in about a
+fourteenth of the time (tools/bench_breakaway.py), which the fit spends once per stiffness
+it tries (17 of a slow identification's 65 s, before). Where an element could slip on the
+way (its spring within twice a cycle's travel of α·Fc, the least its limit can be for
+Fs ≥ Fc), there is no closed form, and the caller steps the plant instead.
 """
 
 from __future__ import annotations
@@ -38,6 +38,25 @@ class StuckState:
     z: float
 
 
+@dataclass(frozen=True)
+class SubStep:
+    """One plant sub-step's coefficients with every element stuck."""
+
+    h: float
+    spring: float  # k·N
+    implicit: float  # the plant's implicit damping, c = N·σ1 + σ2
+    denominator: float  # j + h·(c + B)
+
+    @classmethod
+    def of(
+        cls, plant: PlantParameters, gms: GmsParams, sigma2: float, period: float, substeps: int
+    ) -> SubStep:
+        h = period / substeps
+        implicit = gms.elements * gms.damping + sigma2
+        denominator = plant.inertia + h * (implicit + plant.damping)
+        return cls(h, gms.stiffness * gms.elements, implicit, denominator)
+
+
 def cycle_map(
     plant: PlantParameters,
     gms: GmsParams,
@@ -47,11 +66,8 @@ def cycle_map(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(A, b): one cycle of `substeps` plant sub-steps on the state (ω, z, x) with every
     element stuck, s' = A·s + b·u for the cycle's command u."""
-    h = period / substeps
-    j, damping = plant.inertia, plant.damping
-    spring = gms.stiffness * gms.elements  # k·N
-    implicit = gms.elements * gms.damping + sigma2  # the plant's implicit damping, c
-    denominator = j + h * (implicit + damping)
+    sub = SubStep.of(plant, gms, sigma2, period, substeps)
+    h, j, spring, denominator = sub.h, plant.inertia, sub.spring, sub.denominator
     # z' = z + h·ω; ω' = (j·ω + h·(b·u − k·N·z')) / (j + h·(c + B)); x' = x + h·(ω + ω')/2
     # (the friction k·N·z' + c·ω, its c·ω taken implicitly, cancels in the plant's step)
     omega = np.array([j - h * h * spring, -h * spring, 0.0]) / denominator
@@ -109,11 +125,8 @@ def stuck_approach(
         return None
     # the last sub-step's friction, as the plant keeps it: k·N·z at its end and c·ω at its
     # start, that ω solved from the sub-step's own update of ω
-    h = period / substeps
-    spring = gms.stiffness * gms.elements
-    implicit = gms.elements * gms.damping + sigma2
+    sub = SubStep.of(plant, gms, sigma2, period, substeps)
     w, z_end = float(omega[-1]), float(z[-1])
     torque = plant.input_gain * float(commands[-1])
-    denominator = plant.inertia + h * (implicit + plant.damping)
-    before = (w * denominator - h * (torque - spring * z_end)) / plant.inertia
-    return StuckState(float(x[-1]), w, spring * z_end + implicit * before, z_end)
+    before = (w * sub.denominator - sub.h * (torque - sub.spring * z_end)) / plant.inertia
+    return StuckState(float(x[-1]), w, sub.spring * z_end + sub.implicit * before, z_end)

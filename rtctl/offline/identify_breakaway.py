@@ -251,6 +251,47 @@ class BreakawaySimulator:
             from_start=from_start,
         )
 
+    @classmethod
+    def of_ramps(
+        cls,
+        paths: tuple[Path, ...],
+        rad_per_count: float,
+        fc: float,
+        sigma2: float,
+        plant: PlantParameters,
+        gms: GmsParams | None,
+        start_share: float,
+        travel_counts: int,
+        substeps: int,
+        exponent: float,
+        from_start: bool = False,
+    ) -> list[BreakawaySimulator]:
+        """The simulators of a ramp (the first of `paths`) and its companions at other
+        rates: a companion that moved too few counts is left out, the ramp's own failure
+        raised (BreakawayTrace.load's ValueError)."""
+        sims = []
+        for ramp in paths:
+            try:
+                sims.append(
+                    cls.of_ramp(
+                        ramp,
+                        rad_per_count,
+                        fc,
+                        sigma2,
+                        plant,
+                        gms,
+                        start_share,
+                        travel_counts,
+                        substeps,
+                        exponent,
+                        from_start,
+                    )
+                )
+            except ValueError:
+                if ramp == paths[0]:
+                    raise
+        return sims
+
     def travelled(self, params: np.ndarray) -> np.ndarray:
         """The simulated position in counts, cycle by cycle, until every boundary is crossed:
         params (Fs, vs, log10 stiffness, where in its first count the load started), and for
@@ -436,26 +477,18 @@ def fit_breakaway(
     refits at `shapes`: the fit is the best δ's, and its intervals span the δ standing.
 
     (The method: this module's docstring.)"""
-    ramps = []
-    for ramp_path in (path, *companions):
-        try:
-            ramps.append(
-                BreakawaySimulator.of_ramp(
-                    ramp_path,
-                    rad_per_count,
-                    fc,
-                    sigma2,
-                    plant,
-                    None,
-                    start_share,
-                    travel_counts,
-                    substeps,
-                    exponent,
-                )
-            )
-        except ValueError:
-            if ramp_path == path:
-                raise
+    ramps = BreakawaySimulator.of_ramps(
+        (path, *companions),
+        rad_per_count,
+        fc,
+        sigma2,
+        plant,
+        None,
+        start_share,
+        travel_counts,
+        substeps,
+        exponent,
+    )
     sim = JointSimulator(ramps)
     trace = sim.trace
     fastest = max(10.0 * fc, 1.0)

@@ -156,27 +156,20 @@ def fit_gms_ramp(
     if stiffness.climb is None:
         climbed = climb_stiffness(path, rad_per_count, fc, gms.elements, travel_counts)
         stiffness = dataclasses.replace(stiffness, climb=climbed)
-    sims = []
-    for ramp in (path, *companions):
-        try:
-            sims.append(
-                BreakawaySimulator.of_ramp(
-                    ramp,
-                    rad_per_count,
-                    fc,
-                    sigma2,
-                    plant,
-                    dataclasses.replace(gms, fractions=None),
-                    start_share,
-                    travel_counts,
-                    substeps,
-                    exponent,
-                    from_start=True,
-                )
-            )
-        except ValueError:  # a twin that moved too few counts is left out, not the ramp
-            if ramp == path:
-                raise
+    # a twin that moved too few counts is left out, not the ramp
+    sims = BreakawaySimulator.of_ramps(
+        (path, *companions),
+        rad_per_count,
+        fc,
+        sigma2,
+        plant,
+        dataclasses.replace(gms, fractions=None),
+        start_share,
+        travel_counts,
+        substeps,
+        exponent,
+        from_start=True,
+    )
     sim = sims[0]
     elements = sim.gms
     assert elements is not None
@@ -194,7 +187,7 @@ def fit_gms_ramp(
         """The edges missed: the first ramp's, and with `joint` its twins' too."""
         contact = dataclasses.replace(elements, attraction=10.0 ** float(x[4]))
         misses = []
-        for ramp, start in list(zip(sims, starts_at, strict=True))[: len(sims) if joint else 1]:
+        for ramp, start in zip(sims if joint else sims[:1], starts_at, strict=False):
             ramp.gms = contact
             misses.append(ramp.residual(np.array([x[0], x[1], x[2], x[start]])))
         miss: np.ndarray = np.concatenate(misses)
@@ -264,10 +257,9 @@ def fit_gms_ramp(
     if twins:
         # the twins with the first ramp's two refits: each twin's start placed, then all
         # free; kept where they thread every ramp's edges
-        joint = []
+        joint, everything = [], list(range(lower.size))
         for alone in refits[:2]:
             placed = fit(alone.whole, starts_at[1:], GRID_EVALUATIONS, GRID_TOLERANCE, True)
-            everything = list(range(lower.size))
             joint.append(fit(placed.whole, everything, REFINE_EVALUATIONS, REFINE_TOLERANCE, True))
         joint.sort(key=lambda fitted: float(fitted.cost))
         if _threads(joint[0], trace.period, THREADED_CYCLES):
