@@ -12,9 +12,13 @@ from rtctl.app.identify_validation import (
     Case,
     Sensing,
     draw_truths,
+    exact_model,
     format_summary,
+    model_value,
     summary,
+    swapped_names,
     validate,
+    with_truth,
 )
 
 
@@ -107,6 +111,37 @@ def test_tracking_beyond_target_counts_in_the_issue_s_terms_only_where_a_value_i
     assert row["tracking_within"] == pytest.approx(1 / 3)
     assert row["tracking_within_or_named"] == pytest.approx(2 / 3)
     assert "uncertain value named in 67 %" in format_summary([row])
+
+
+def test_one_written_value_at_a_time_is_swapped_for_the_truth_s_and_nothing_else() -> None:
+    truth = {"kind": "gms", "fs": 0.4, "fc": 0.3, "vs": 0.01, "gms.stiffness": 40.0}
+    written = {"fs": 0.41, "fc": 0.3, "vs": 0.012, "stribeck_exponent": 1.6, "fc_negative": 0.28}
+    written["gms"] = {"stiffness": 35.0, "attraction": 0.02}
+    names = swapped_names(truth, written)
+    # the truth's own, then δ (the truth has the paper's 2) and the side the truth lacks
+    assert names == ["fs", "fc", "vs", "gms.stiffness", "stribeck_exponent", "fc_negative"]
+    for name in names:
+        model = with_truth(written, truth, name)
+        expected = truth.get(name, 2.0 if name == "stribeck_exponent" else None)
+        assert model_value(model, name) == expected
+        others = [n for n in names if n != name]
+        assert all(model_value(model, n) == model_value(written, n) for n in others)
+    assert model_value(with_truth(written, truth, "gms.stiffness"), "gms.attraction") == 0.02
+    assert written["gms"]["stiffness"] == 35.0  # the written model itself is not touched
+    # a truth at the paper's δ written at it, the same both ways: nothing beyond its own
+    assert swapped_names({"kind": "lugre", "fs": 0.4}, {"fs": 0.4, "stribeck_exponent": 2.0}) == [
+        "fs"
+    ]
+
+
+def test_the_exact_model_nests_a_gms_contact_s_elements() -> None:
+    truth = {"kind": "gms", "fs": 0.4, "gms.stiffness": 40.0, "gms.attraction": 0.02}
+    assert exact_model(truth) == {
+        "kind": "gms",
+        "fs": 0.4,
+        "gms": {"stiffness": 40.0, "attraction": 0.02},
+    }
+    assert exact_model({"kind": "lugre", "fs": 0.4}) == {"kind": "lugre", "fs": 0.4}
 
 
 @pytest.mark.heavy

@@ -17,6 +17,7 @@ writes from the bristles’ damping ratio the breakaway edges chose, is scored w
 
 from __future__ import annotations
 
+import copy
 import math
 import statistics
 import tempfile
@@ -42,6 +43,7 @@ SCORED = (*STATIC, *NEGATIVE, SHAPE, *CONTACT)
 # determined.
 TOLERANCE = {**PRECISION, SHAPE: 0.15}
 COARSE_COUNTS = 1024
+PAPERS_SHAPE = 2.0  # a truth drawn without δ has the paper's
 TRACKING_TARGET = {"lugre": 1.5, "gms": 2.0}  # identified / exact observer's mse, at most
 
 
@@ -158,6 +160,77 @@ def _observer_sets(values: dict[str, Any], kind: str) -> list[str]:
     return out
 
 
+def exact_model(truth: dict[str, Any]) -> dict[str, Any]:
+    """A drawn truth as an observer model's values (a GMS contact's elements nested)."""
+    exact = {k: v for k, v in truth.items() if not k.startswith("gms.")}
+    if truth["kind"] == "gms":
+        exact["gms"] = {"stiffness": truth["gms.stiffness"], "attraction": truth["gms.attraction"]}
+    return exact
+
+
+def closed_loop_mse(
+    rig: list[str], kind: str, model: dict[str, Any], seeds: int, duration_s: float, tmp: Path
+) -> float:
+    """The paper scenario's mean true-velocity mse over `seeds` reference seeds, on the rig
+    (`--set` overrides) with the observer built from `model`."""
+    mse = []
+    for seed in range(1, seeds + 1):
+        run = [*rig, f"reference.seed={seed}", f"duration_s={duration_s}"]
+        run.append("log.can_frames=false")
+        config = load_config(None, [*run, *_observer_sets(model, kind)])
+        mse.append(execute(config, tmp / "cl.mcap", record=False).stats.true_mse)
+    return statistics.fmean(mse)
+
+
+def tracking_ratio(
+    rig: list[str],
+    kind: str,
+    exact: dict[str, Any],
+    identified: dict[str, Any],
+    seeds: int,
+    duration_s: float,
+    tmp: Path,
+) -> float:
+    """The identified observer's closed-loop mse over the exact one's, on the same seeds."""
+    ours = closed_loop_mse(rig, kind, identified, seeds, duration_s, tmp)
+    return ours / closed_loop_mse(rig, kind, exact, seeds, duration_s, tmp)
+
+
+def model_value(model: dict[str, Any], name: str) -> Any:
+    """A model's value by its dotted name (gms.stiffness: model["gms"]["stiffness"]), or None."""
+    head, _, tail = name.partition(".")
+    return model.get(head, {}).get(tail) if tail else model.get(name)
+
+
+def _set_value(model: dict[str, Any], name: str, value: Any) -> None:
+    head, _, tail = name.partition(".")
+    if tail:
+        model[head] = {**model.get(head, {}), tail: value}
+    else:
+        model[name] = value
+
+
+def swapped_names(truth: dict[str, Any], written: dict[str, Any]) -> list[str]:
+    """The written values a truth has (δ too where it was drawn at the paper's 2 and written
+    otherwise; a negative side written where the truth has none)."""
+    names = [k for k in truth if k != "kind"]
+    if SHAPE not in truth and model_value(written, SHAPE) not in (None, PAPERS_SHAPE):
+        names.append(SHAPE)
+    names += [
+        n for n in ("fc_negative", "fs_negative") if n not in truth and model_value(written, n)
+    ]
+    return names
+
+
+def with_truth(written: dict[str, Any], truth: dict[str, Any], name: str) -> dict[str, Any]:
+    """`written` with the one value `name` the truth's: its value, the paper's δ where the
+    truth has no δ of its own, or no negative side where the truth has none (the config's)."""
+    model = copy.deepcopy(written)
+    value = truth.get(name, PAPERS_SHAPE if name == SHAPE else None)
+    _set_value(model, name, value)
+    return model
+
+
 def validate(
     truth: dict[str, Any], sensing: Sensing, seeds: int = 2, duration_s: float = 40.0
 ) -> Case:
@@ -176,21 +249,9 @@ def validate(
         _score(case, result)
         case.determined = result.decision is None or result.decision.determined
         case.wall_s = result.wall_seconds
-        exact = {k: v for k, v in truth.items() if not k.startswith("gms.")}
-        if kind == "gms":
-            exact["gms"] = {
-                "stiffness": truth["gms.stiffness"],
-                "attraction": truth["gms.attraction"],
-            }
-        mse: dict[str, list[float]] = {"exact": [], "identified": []}
-        for seed in range(1, seeds + 1):
-            run = [*rig, f"reference.seed={seed}", f"duration_s={duration_s}"]
-            run.append("log.can_frames=false")
-            for name, model in (("exact", exact), ("identified", result.written)):
-                config = load_config(None, [*run, *_observer_sets(model, kind)])
-                stats = execute(config, Path(tmp) / "cl.mcap", record=False).stats
-                mse[name].append(stats.true_mse)
-        case.tracking_ratio = statistics.fmean(mse["identified"]) / statistics.fmean(mse["exact"])
+        case.tracking_ratio = tracking_ratio(
+            rig, kind, exact_model(truth), result.written, seeds, duration_s, Path(tmp)
+        )
     return case
 
 
