@@ -15,6 +15,7 @@ from rtctl.app.identify_validation import (
     exact_model,
     format_summary,
     model_value,
+    mse_ratio,
     summary,
     swapped_names,
     validate,
@@ -132,6 +133,12 @@ def test_one_written_value_at_a_time_is_swapped_for_the_truth_s_and_nothing_else
     assert swapped_names({"kind": "lugre", "fs": 0.4}, {"fs": 0.4, "stribeck_exponent": 2.0}) == [
         "fs"
     ]
+
+
+def test_the_tracking_ratio_is_a_ratio_of_the_seeds_means_not_a_mean_of_their_ratios() -> None:
+    # seed 1: 2× worse, seed 2: 4× better; the bad seed's mse dominates, as it does the run
+    assert mse_ratio([2.0, 0.5], [1.0, 2.0]) == pytest.approx(2.5 / 3.0)
+    assert mse_ratio([3.0], [1.5]) == pytest.approx(2.0)
 
 
 def test_the_exact_model_nests_a_gms_contact_s_elements() -> None:

@@ -1,7 +1,10 @@
 """Which identified value an observer's tracking turns on: each drawn truth identified, then
 the paper scenario run with the observer as identified and with one written value at a time
 replaced by the truth's. A value whose swap alone brings the ratio to the exact observer's
-is the one tracking needed more precisely than identify got it.
+is the one tracking needed more precisely than identify got it. Each truth's ratio is shown
+per reference seed too, and over the first two seeds (the validation's) beside the one over
+every seed: the closed loop near zero speed is sensitive, and two seeds' verdict is not
+always every seed's.
 
 Truths are drawn as tools/validate_identify.py draws them (same `--seed`, `--lugre`,
 `--gms`); `--index` picks some of them (the draw's order, 0-based), and the swaps run only
@@ -9,7 +12,7 @@ where the observer as identified tracks worse than its target (1.5×, GMS 2×) u
 `--all`.
 
     python tools/diagnose_tracking.py --seed 2035 --lugre 30 --gms 0 --sensing 4096:model
-        [--index 3 17] [--seeds 2] [--duration 20] [--jobs 2] [--json FILE]
+        [--index 3 17] [--seeds 12] [--duration 20] [--jobs 2] [--json FILE]
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from rtctl.app.identify_validation import (
     draw_truths,
     exact_model,
     model_value,
+    mse_ratio,
     swapped_names,
     truth_sets,
     with_truth,
@@ -59,7 +63,11 @@ def diagnose(
         result = identify(load_config(None, rig), kind, tmp, say=lambda s: None)
         written = result.written
         exact = closed_loop_mse(rig, kind, exact_model(truth), seeds, duration_s, tmp)
-        row["ratio"] = closed_loop_mse(rig, kind, written, seeds, duration_s, tmp) / exact
+        ours = closed_loop_mse(rig, kind, written, seeds, duration_s, tmp)
+        row["ratio"] = mse_ratio(ours, exact)
+        row["per_seed"] = [a / b for a, b in zip(ours, exact, strict=True)]
+        # the validation's own two seeds' ratio, beside the one over every seed here
+        row["first_two"] = mse_ratio(ours[:2], exact[:2])
         row["uncertain"] = list(result.uncertain)
         if row["ratio"] <= TRACKING_TARGET[kind] and not swap_all:
             return row
@@ -67,13 +75,15 @@ def diagnose(
             got, true = model_value(written, name), truth.get(name)
             error = float(got) / float(true) - 1.0 if got is not None and true is not None else None
             model = with_truth(written, truth, name)
-            ratio = closed_loop_mse(rig, kind, model, seeds, duration_s, tmp) / exact
+            ratio = mse_ratio(closed_loop_mse(rig, kind, model, seeds, duration_s, tmp), exact)
             row["swaps"][name] = {"error": error, "ratio": ratio}
     return row
 
 
 def format_row(row: dict[str, Any]) -> str:
     head = f"truth {row['index']:>2} ({row['kind']}, {row['sensing']}): {row['ratio']:.2f}×"
+    per_seed = " ".join(f"{r:.2f}" for r in row["per_seed"])
+    head += f" (the first two seeds {row['first_two']:.2f}×; each seed {per_seed})"
     if not row["swaps"]:
         return head
     parts = []
@@ -86,17 +96,24 @@ def format_row(row: dict[str, Any]) -> str:
 
 
 def summarise(rows: list[dict[str, Any]]) -> str:
-    """How many poor trackers one swap restores, and by which value."""
-    poor = [r for r in rows if r["ratio"] > TRACKING_TARGET[r["kind"]]]
+    """How many truths track within their target over every seed and over the first two
+    (the validation's), how often the two verdicts agree; how many poor trackers one swap
+    restores, and by which value."""
+    within = [r["ratio"] <= TRACKING_TARGET[r["kind"]] for r in rows]
+    within_two = [r["first_two"] <= TRACKING_TARGET[r["kind"]] for r in rows]
+    agree = sum(a == b for a, b in zip(within, within_two, strict=True))
     restored: dict[str, int] = {}
-    for r in poor:
+    for r, fine in zip(rows, within, strict=True):
         best = min(r["swaps"].items(), key=lambda item: item[1]["ratio"], default=None)
-        if best is not None and best[1]["ratio"] <= TRACKING_TARGET[r["kind"]]:
+        if not fine and best is not None and best[1]["ratio"] <= TRACKING_TARGET[r["kind"]]:
             restored[best[0]] = restored.get(best[0], 0) + 1
     median = statistics.median(r["ratio"] for r in rows) if rows else float("nan")
+    seeds = len(rows[0]["per_seed"]) if rows else 0
     lines = [
-        f"{len(rows)} truths, median ratio {median:.2f}×; {len(poor)} beyond their target; "
-        f"one value's truth alone brings {sum(restored.values())} of them within it"
+        f"{len(rows)} truths, median ratio {median:.2f}× over {seeds} seeds; within target "
+        f"{sum(within)} over every seed, {sum(within_two)} over the first two (the verdicts "
+        f"agree on {agree}); one value's truth alone brings {sum(restored.values())} of the "
+        f"{len(rows) - sum(within)} beyond it within it"
     ]
     lines += [f"  {name}: {n}" for name, n in sorted(restored.items(), key=lambda kv: -kv[1])]
     return "\n".join(lines)
@@ -111,7 +128,7 @@ def main() -> None:
     parser.add_argument("--gms", type=int, default=15)
     parser.add_argument("--sensing", type=_sensing, default=Sensing(4096, "model"))
     parser.add_argument("--index", type=int, nargs="*", help="the draw's truths to take")
-    parser.add_argument("--seeds", type=int, default=2, help="closed-loop seeds a run")
+    parser.add_argument("--seeds", type=int, default=12, help="closed-loop seeds a run")
     parser.add_argument("--duration", type=float, default=20.0, help="closed-loop seconds")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--all", action="store_true", help="swap on every truth")

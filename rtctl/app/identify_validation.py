@@ -170,16 +170,22 @@ def exact_model(truth: dict[str, Any]) -> dict[str, Any]:
 
 def closed_loop_mse(
     rig: list[str], kind: str, model: dict[str, Any], seeds: int, duration_s: float, tmp: Path
-) -> float:
-    """The paper scenario's mean true-velocity mse over `seeds` reference seeds, on the rig
-    (`--set` overrides) with the observer built from `model`."""
+) -> list[float]:
+    """The paper scenario's true-velocity mse on each of reference seeds 1…`seeds`, on the
+    rig (`--set` overrides) with the observer built from `model`."""
     mse = []
     for seed in range(1, seeds + 1):
         run = [*rig, f"reference.seed={seed}", f"duration_s={duration_s}"]
         run.append("log.can_frames=false")
         config = load_config(None, [*run, *_observer_sets(model, kind)])
         mse.append(execute(config, tmp / "cl.mcap", record=False).stats.true_mse)
-    return statistics.fmean(mse)
+    return mse
+
+
+def mse_ratio(ours: list[float], exact: list[float]) -> float:
+    """The tracking ratio: the mean mse over the seeds, as identified over exact (a ratio
+    of means: a seed on which both track badly weighs as much as it costs)."""
+    return statistics.fmean(ours) / statistics.fmean(exact)
 
 
 def tracking_ratio(
@@ -193,7 +199,7 @@ def tracking_ratio(
 ) -> float:
     """The identified observer's closed-loop mse over the exact one's, on the same seeds."""
     ours = closed_loop_mse(rig, kind, identified, seeds, duration_s, tmp)
-    return ours / closed_loop_mse(rig, kind, exact, seeds, duration_s, tmp)
+    return mse_ratio(ours, closed_loop_mse(rig, kind, exact, seeds, duration_s, tmp))
 
 
 def model_value(model: dict[str, Any], name: str) -> Any:
