@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from rtctl.app import identify_evidence
-from rtctl.app.identify import Observations, _shaped_by_ramps, ramp_and_twin
+from rtctl.app.identify import Observations, _shaped_by_ramps, identify, ramp_and_twin
 from rtctl.config import load_config
 from rtctl.core.plant_model import plant_parameters
 from rtctl.offline import identify_fit as fit
@@ -254,3 +254,37 @@ def test_the_static_curve_takes_the_ramps_delta_where_theirs_is_the_narrower() -
     assert "contradict" in contradicted.shape
     # no ramp scanned: nothing moves
     assert _shaped_by_ramps(obs, loose, {"breakaway-": ramps["breakaway-"]}, 0.0) is loose
+
+
+# δ 0.55 (an exponent the validation draws): the Stribeck curve's long tail reaches the
+# staircase's resolved levels, which a δ-2 curve with a wide vs fits, so the staircase is
+# the path preferred and the ramps were fitted at its δ. Its Fs and vs predict the ramps
+# badly, so the ramps' path is written; fitted at the staircase's δ 2 it had vs 59 % low and
+# Fs 3.6 % low outside its interval.
+LONG_TAIL = {
+    "fs": 0.5,
+    "fc": 0.33,
+    "vs": 0.02,
+    "sigma0": 3000.0,
+    "sigma1": 40.0,
+    "sigma2": 0.01,
+    SHAPE: 0.55,
+}
+
+
+@pytest.mark.heavy
+def test_the_ramps_path_written_over_a_preferred_staircase_has_its_delta_scanned(
+    tmp_path: Path,
+) -> None:
+    sets = [f"sim.friction.{k}={v}" for k, v in LONG_TAIL.items()]
+    sets += [f"encoder.counts_per_rev={COUNTS}", "encoder.velocity_source=model"]
+    found = identify(load_config(None, sets), "lugre", tmp_path, say=lambda line: None)
+    assert found.decision is not None and found.decision.path == "breakaway"
+    assert "the staircase pins Fs and vs down" in found.notes["fs"]  # the path preferred
+    assert found.notes[SHAPE].startswith("from the breakaway edges")
+    lo, hi = found.static.interval[SHAPE]
+    assert lo <= LONG_TAIL[SHAPE] <= hi < 2.0
+    assert found.static.vs == pytest.approx(LONG_TAIL["vs"], rel=0.25)
+    assert found.static.fs == pytest.approx(LONG_TAIL["fs"], rel=0.015)
+    lo, hi = found.static.interval["vs"]
+    assert lo <= LONG_TAIL["vs"] <= hi

@@ -49,7 +49,13 @@ from rtctl.errors import ConfigError, RtctlError
 from rtctl.offline import identify_contact as contact
 from rtctl.offline import identify_fit as fit
 from rtctl.offline.identify_breakaway import BreakawayFit
-from rtctl.offline.identify_decide import Decision, choose_static_path, decide, hull
+from rtctl.offline.identify_decide import (
+    Decision,
+    PathEvidence,
+    choose_static_path,
+    decide,
+    hull,
+)
 from rtctl.offline.identify_decide import resolved as resolved_level
 from rtctl.offline.identify_fit import SHAPE
 from rtctl.offline.identify_gms_ramp import StiffnessEvidence
@@ -266,6 +272,37 @@ def _shaped_by_ramps(
         how += "; the staircase's and the ramps' δ contradict each other: the interval spans both"
         interval = (min(lo, ramps_lo), max(hi, ramps_hi))
     return dataclasses.replace(held, shape=how, interval={**held.interval, SHAPE: interval})
+
+
+def _ramps_shaped(
+    config: RunConfig,
+    model: str,
+    obs: Observations,
+    curves: dict[str, fit.StaticFit],
+    shapes: tuple[float, ...],
+    static: fit.StaticFit,
+    whole: dict[str, fit.StaticFit],
+    damping_per_gain: float,
+    sine: StiffnessEvidence | None,
+) -> tuple[dict[str, BreakawayFit], fit.StaticFit, dict[str, fit.StaticFit]]:
+    """The ramps fitted as the path whose Fs and vs they give (a LuGre contact's δ scanned on
+    their edges), and the static curve and its directions at the δ they chose where that
+    is the better known (_shaped_by_ramps)."""
+    ramps = breakaway_fits(
+        config,
+        model,
+        obs.files,
+        obs.breakaway,
+        curves,
+        shapes,
+        obs.slid_at,
+        scan=model == "lugre",
+        sine=sine,
+    )
+    shaped = _shaped_by_ramps(obs, static, ramps, damping_per_gain)
+    if shaped is static:
+        return ramps, static, whole
+    return ramps, shaped, directions.per_direction(obs.levels, damping_per_gain, shaped.exponent)
 
 
 def _ramps_fc(
@@ -498,21 +535,9 @@ def identify(
             static, whole, boot, levels, damping_per_gain
         )
     else:
-        ramps = breakaway_fits(
-            config,
-            model,
-            obs.files,
-            obs.breakaway,
-            curves,
-            shapes,
-            obs.slid_at,
-            scan=model == "lugre",
-            sine=sine,
+        ramps, static, whole = _ramps_shaped(
+            config, model, obs, curves, shapes, static, whole, damping_per_gain, sine
         )
-        shaped = _shaped_by_ramps(obs, static, ramps, damping_per_gain)
-        if shaped is not static:
-            static = shaped
-            whole = directions.per_direction(obs.levels, damping_per_gain, static.exponent)
     curve_of = directions.ramp_curves(static, whole, fc_of, split)  # widened intervals
     moved, slid = obs.breakaway, obs.slid_at
     paths = {
@@ -520,8 +545,13 @@ def identify(
             config, model, obs.files, static, ramps, curve_of, moved, slid
         )
     }
-    if ramps:
-        paths["breakaway"] = breakaway_evidence(
+
+    def ramps_evidence(
+        static: fit.StaticFit,
+        ramps: dict[str, BreakawayFit],
+        curve_of: dict[str, fit.StaticFit],
+    ) -> PathEvidence:
+        return breakaway_evidence(
             config,
             static,
             sliding,
@@ -531,7 +561,22 @@ def identify(
             moved,
             slid,
         )
+
+    if ramps:
+        paths["breakaway"] = ramps_evidence(static, ramps, curve_of)
     decision = decide(preferred, paths)
+    if model == "lugre" and preferred.path == "staircase" and decision.path == "breakaway":
+        # The ramps were fitted at the staircase's δ, the path preferred; the evidence
+        # rejected that path, and its δ with it. The ramps' path written is fitted again
+        # with δ scanned on their edges, as where it is preferred: on a contact of δ 0.55
+        # whose staircase tail took a δ-2 curve with vs wide, the ramps fitted at 2 wrote
+        # vs 59 % low and Fs 3.6 % low outside its interval.
+        ramps, static, whole = _ramps_shaped(
+            config, model, obs, curves, shapes, static, whole, damping_per_gain, sine
+        )
+        curve_of = directions.ramp_curves(static, whole, fc_of, split)
+        paths["breakaway"] = ramps_evidence(static, ramps, curve_of)
+        decision = decide(preferred, paths)
     if decision.path == "staircase" and split:
         static = directions.combined(static, whole)
     static = _decided_static(obs, static, decision, damping_per_gain, q)
