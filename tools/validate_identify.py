@@ -68,7 +68,8 @@ def render_table(data: dict[str, Any]) -> str:
         "the share within tolerance (Fc, Fs, σ2 3 %, vs 15 %; at 1 024 counts twice, or "
         "the value said not determined, in brackets the share within twice alone), the 95 % "
         "intervals' coverage over every (truth, parameter), and the "
-        "identified observer's tracking within 1.5× (GMS 2×) of the exact one's (in brackets: "
+        "identified observer's tracking within 1.5× (GMS 2×) of the exact one's over "
+        f"{data['seeds']} closed-loop seeds of {data['duration_s']:g} s (in brackets: "
         "within, or the report names a value uncertain); flagged: "
         "truths with Fc, Fs, vs or σ2 said not determined; failed: identify refused, saying why; "
         f"{data['wall_s'] / 60:.0f} minutes on {data['jobs']} workers:",
@@ -108,7 +109,10 @@ def main() -> None:
     parser.add_argument(
         "--sensing", type=_sensing, nargs="+", default=["65536:pll", "4096:model", "1024:model"]
     )
-    parser.add_argument("--seeds", type=int, default=2, help="closed-loop seeds a case")
+    # Four: near zero speed one seed's ratio may be 16× and the next's 0.9× on the same
+    # model (tools/diagnose_tracking.py); over two seeds a truth's verdict against its target
+    # differed from twelve seeds' on 8 % of development truths, over four on 4 %.
+    parser.add_argument("--seeds", type=int, default=4, help="closed-loop seeds a case")
     parser.add_argument("--duration", type=float, default=40.0, help="closed-loop seconds")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--json", type=Path, help="write the figure for the docs")
