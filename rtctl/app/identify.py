@@ -565,12 +565,19 @@ def identify(
     if ramps:
         paths["breakaway"] = ramps_evidence(static, ramps, curve_of)
     decision = decide(preferred, paths)
-    if model == "lugre" and preferred.path == "staircase" and decision.path == "breakaway":
+    if (
+        model == "lugre"
+        and preferred.path == "staircase"
+        and decision.path == "breakaway"
+        and paths["staircase"].verdict() is not None
+    ):
         # The ramps were fitted at the staircase's δ, the path preferred; the evidence
-        # rejected that path, and its δ with it. The ramps' path written is fitted again
-        # with δ scanned on their edges, as where it is preferred: on a contact of δ 0.55
-        # whose staircase tail took a δ-2 curve with vs wide, the ramps fitted at 2 wrote
-        # vs 59 % low and Fs 3.6 % low outside its interval.
+        # rejected that path, and its δ with it (where the staircase stands and the ramps
+        # are written for their sharper Fs, its δ stands too: scanned again, seed 2052's
+        # twelve such rigs came out the same, up to 5 s slower). The ramps' path written is
+        # fitted again with δ scanned on their edges, as where it is preferred: on a contact
+        # of δ 0.55 whose staircase tail took a δ-2 curve with vs wide, the ramps fitted at
+        # 2 wrote vs 59 % low and Fs 3.6 % low outside its interval.
         ramps, static, whole = _ramps_shaped(
             config, model, obs, curves, shapes, static, whole, damping_per_gain, sine
         )

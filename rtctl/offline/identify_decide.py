@@ -216,6 +216,15 @@ def decide(preferred: PathChoice, paths: dict[str, PathEvidence]) -> Decision:
             standing[name] = p
     if preferred.path in standing:
         chosen, determined = standing[preferred.path], True
+        sharper = _sharpest_fs(chosen, standing)
+        if sharper is not chosen:
+            findings.append(
+                f"{sharper.name} taken: both stand, and its Fs interval (±"
+                f"{100 * half_width(sharper.fs, sharper.interval['fs']):.2g} %) is the "
+                f"narrower (the {chosen.name}'s ±"
+                f"{100 * half_width(chosen.fs, chosen.interval['fs']):.2g} %)"
+            )
+            chosen = sharper
     elif standing:
         chosen, determined = next(iter(standing.values())), True
         findings.append(f"{chosen.name} taken: the path preferred ({preferred.path}) was rejected")
@@ -277,6 +286,20 @@ def decide(preferred: PathChoice, paths: dict[str, PathEvidence]) -> Decision:
         interval["fs"] = hull(interval["fs"], (min(bounds), max(bounds)))
     vs_path = "" if vs_from is chosen else vs_from.name
     return Decision(chosen.name, fs, vs_from.vs, interval, determined, tuple(findings), vs_path)
+
+
+def _sharpest_fs(chosen: PathEvidence, standing: dict[str, PathEvidence]) -> PathEvidence:
+    """The path written where the staircase is preferred and stands: the breakaway path
+    where it stands too with a narrower Fs interval (relative to its value), else `chosen`.
+    The staircase is preferred for pinning Fs down, which its levels' count alone does not
+    show: its interval carries its own bias (identify_bootstrap), and on a soft asymmetric
+    contact (σ0 339, seed 2052 at 4 096 counts) the staircase stood with Fs 4 % low inside
+    ±3 %, where the ramps' Fs is within a cycle's timing of the truth."""
+    ramps = standing.get("breakaway")
+    if chosen.name != "staircase" or ramps is None:
+        return chosen
+    ours, theirs = (half_width(p.fs, p.interval["fs"]) for p in (chosen, ramps))
+    return ramps if theirs < ours else chosen
 
 
 def _sharpest_vs(chosen: PathEvidence, standing: dict[str, PathEvidence]) -> PathEvidence:
