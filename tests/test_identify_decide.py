@@ -37,21 +37,20 @@ BREAKAWAY = PathChoice("breakaway", 0, "the staircase held 0 resolved level(s) b
 
 
 def test_two_paths_that_stand_widen_the_interval_to_both() -> None:
-    ramps = evidence("breakaway", 0.34, cross=1.2, scale=1.0)
     paths = {
         "staircase": evidence("staircase", 0.33, cross=1.5, scale=1.0),
-        "breakaway": dataclasses.replace(ramps, interval={**ramps.interval, "fs": (0.333, 0.347)}),
+        "breakaway": evidence("breakaway", 0.34, cross=1.2, scale=1.0),
     }
     d = decide(STAIRCASE, paths)
     assert (d.path, d.fs, d.determined) == ("staircase", 0.33, True)
-    assert d.interval["fs"] == pytest.approx((0.33 * 0.99, 0.347))
+    assert d.interval["fs"] == pytest.approx((0.33 * 0.99, 0.34 * 1.01))
     assert all("stands" in line for line in d.findings)
 
 
 def test_a_standing_staircase_gives_way_to_standing_ramps_whose_fs_is_the_sharper() -> None:
-    # the staircase's Fs widened by its own bias to ±3 %, the ramps' ±0.5 %: both stand
+    # the staircase's Fs widened by its own bias to ±4.1 %, the ramps' ±0.5 %: both stand
     stair = dataclasses.replace(
-        evidence("staircase", 0.482, cross=1.5, scale=1.0), interval={"fs": (0.4675, 0.4965)}
+        evidence("staircase", 0.482, cross=1.5, scale=1.0), interval={"fs": (0.4622, 0.5018)}
     )
     stair = dataclasses.replace(stair, interval={**stair.interval, "vs": (0.009, 0.011)})
     ramps = dataclasses.replace(
@@ -61,9 +60,12 @@ def test_a_standing_staircase_gives_way_to_standing_ramps_whose_fs_is_the_sharpe
     d = decide(STAIRCASE, {"staircase": stair, "breakaway": ramps})
     assert (d.path, d.fs, d.determined) == ("breakaway", 0.5, True)
     assert any("breakaway taken" in line and "±0.5 %" in line for line in d.findings)
-    assert d.interval["fs"] == (0.4675, 0.5025)  # still both paths' (both stand)
+    assert d.interval["fs"] == (0.4622, 0.5025)  # still both paths' (both stand)
     # the staircase's vs the sharper: written with the ramps' Fs, as for any breakaway path
     assert (d.vs, d.vs_path) == (0.01, "staircase")
+    # the staircase's Fs within ±3 % pins it down, however sharp the ramps'
+    pinned = dataclasses.replace(stair, interval={**stair.interval, "fs": (0.4676, 0.4964)})
+    assert decide(STAIRCASE, {"staircase": pinned, "breakaway": ramps}).path == "staircase"
     # the ramps' Fs no sharper, or the ramps rejected: the staircase preferred stays
     loose = dataclasses.replace(ramps, interval={**ramps.interval, "fs": (0.45, 0.55)})
     assert decide(STAIRCASE, {"staircase": stair, "breakaway": loose}).path == "staircase"
@@ -96,7 +98,7 @@ def test_vs_is_taken_from_a_standing_staircase_that_pins_it_down_better_than_the
     wrong = dataclasses.replace(stair, cross=REJECT_RATIO * 1.01)
     kept = decide(BREAKAWAY, {"staircase": wrong, "breakaway": ramps})
     assert (kept.vs, kept.vs_path) == (0.032, "")
-    # a staircase written (its Fs the sharper) keeps its own vs whatever the ramps'
+    # a staircase written (its Fs pinned within ±3 %) keeps its own vs whatever the ramps'
     pinned = dataclasses.replace(stair, interval={**stair.interval, "fs": (0.3299, 0.3301)})
     assert decide(STAIRCASE, {"staircase": pinned, "breakaway": sharp}).vs == 0.016
 

@@ -219,10 +219,10 @@ def decide(preferred: PathChoice, paths: dict[str, PathEvidence]) -> Decision:
         sharper = _sharpest_fs(chosen, standing)
         if sharper is not chosen:
             findings.append(
-                f"{sharper.name} taken: both stand, and its Fs interval (±"
-                f"{100 * half_width(sharper.fs, sharper.interval['fs']):.2g} %) is the "
-                f"narrower (the {chosen.name}'s ±"
-                f"{100 * half_width(chosen.fs, chosen.interval['fs']):.2g} %)"
+                f"{sharper.name} taken: both stand, and the {chosen.name}'s Fs interval (±"
+                f"{100 * half_width(chosen.fs, chosen.interval['fs']):.2g} %) is wider than "
+                f"±{100 * FS_HALF_WIDTH:g} %, its own (±"
+                f"{100 * half_width(sharper.fs, sharper.interval['fs']):.2g} %) the narrower"
             )
             chosen = sharper
     elif standing:
@@ -290,16 +290,18 @@ def decide(preferred: PathChoice, paths: dict[str, PathEvidence]) -> Decision:
 
 def _sharpest_fs(chosen: PathEvidence, standing: dict[str, PathEvidence]) -> PathEvidence:
     """The path written where the staircase is preferred and stands: the breakaway path
-    where it stands too with a narrower Fs interval (relative to its value), else `chosen`.
-    The staircase is preferred for pinning Fs down, which its levels' count alone does not
-    show: its interval carries its own bias (identify_bootstrap), and on a soft asymmetric
-    contact (σ0 339, seed 2052 at 4 096 counts) the staircase stood with Fs 4 % low inside
-    ±3 %, where the ramps' Fs is within a cycle's timing of the truth."""
+    where the staircase's Fs interval, widened by its bias (identify_bootstrap), no longer
+    pins Fs down (half-width beyond FS_HALF_WIDTH, the share it was preferred for) and the
+    ramps' stands narrower (relative to its value); else `chosen`. On a soft asymmetric
+    contact (σ0 339, seed 2052 at 4 096 counts) the staircase stood with Fs 4 % low, where
+    the ramps' Fs is within a cycle's timing of the truth. Where the staircase's interval
+    is within that share it is kept even beside sharper ramps: at 65 536 counts the ramps'
+    Fs held moved σ2, refitted on the levels, from −4.0 to −15.4 % on a contact of δ 0.52."""
     ramps = standing.get("breakaway")
     if chosen.name != "staircase" or ramps is None:
         return chosen
     ours, theirs = (half_width(p.fs, p.interval["fs"]) for p in (chosen, ramps))
-    return ramps if theirs < ours else chosen
+    return ramps if ours > FS_HALF_WIDTH and theirs < ours else chosen
 
 
 def _sharpest_vs(chosen: PathEvidence, standing: dict[str, PathEvidence]) -> PathEvidence:
