@@ -254,6 +254,14 @@ def test_the_static_curve_takes_the_ramps_delta_where_theirs_is_the_narrower() -
     assert "contradict" in contradicted.shape
     # no ramp scanned: nothing moves
     assert _shaped_by_ramps(obs, loose, {"breakaway-": ramps["breakaway-"]}, 0.0) is loose
+    # the staircase's path rejected: its δ goes with it, however sure, and the ramps' is
+    # written with their own interval; where the ramps chose that δ already, nothing moves
+    wide = {"breakaway+": _scanned_ramp(1.0, (0.5, 2.0)), "breakaway-": BreakawayFit(0, 0, 0, 0)}
+    assert _shaped_by_ramps(obs, sure, wide, 0.0) is sure
+    overruled = _shaped_by_ramps(obs, sure, wide, 0.0, levels_rejected=True)
+    assert overruled.exponent == 1.0 and overruled.interval[SHAPE] == (0.5, 2.0)
+    assert "rejected with its path" in overruled.shape
+    assert _shaped_by_ramps(obs, shaped, wide, 0.0, levels_rejected=True) is shaped
 
 
 # δ 0.55 (an exponent the validation draws): the Stribeck curve's long tail reaches the

@@ -243,6 +243,7 @@ def _shaped_by_ramps(
     static: fit.StaticFit,
     ramps: dict[str, BreakawayFit],
     damping_per_gain: float,
+    levels_rejected: bool = False,
 ) -> fit.StaticFit:
     """The static curve at the δ a ramp's scan chose (breakaway_fits' `scan`), where its
     interval is narrower than the staircase's (every plausible δ where the levels were too
@@ -251,18 +252,22 @@ def _shaped_by_ramps(
     resolve its slow levels, where δ shows; a staircase's free δ of 5.3, its interval
     [4.5, 6.1], had a truth of 1.1 (seed 2042 at 4 096 counts) that the ramps' edges chose.
     Where they contradict, the interval written spans both. Else the staircase's curve as
-    it is."""
+    it is. `levels_rejected`: the staircase's path was rejected by the ramps, and its δ with
+    it (the shape of its Stribeck curve is where its Fs and vs went wrong), so the ramps'
+    δ is taken whatever the intervals' widths."""
     scanned = ramps_shape(ramps)
-    if scanned is None:
+    if scanned is None or (levels_rejected and scanned.exponent == static.exponent):
         return static
     ramps_lo, ramps_hi = scanned.interval[SHAPE]
     lo, hi = static.interval.get(SHAPE, fit.PLAUSIBLE_SHAPES)
-    narrower = lo <= 0.0 or math.log(ramps_hi / ramps_lo) < math.log(hi / lo)
+    narrower = lo <= 0.0 or math.log(ramps_hi / ramps_lo) < math.log(hi / lo) or levels_rejected
     contradict = not (lo <= scanned.exponent <= hi or ramps_lo <= static.exponent <= ramps_hi)
     if not (narrower or contradict):
         return static
     held = fit.fit_static(obs.levels, damping_per_gain, exponent=scanned.exponent)
-    if SHAPE in static.interval:
+    if levels_rejected:
+        levels = f"the staircase's δ {static.exponent:.3g} rejected with its path"
+    elif SHAPE in static.interval:
         levels = f"the staircase's free δ {static.exponent:.3g}, 95 % [{lo:.3g}, {hi:.3g}]"
     else:
         levels = "too few levels slid to fit δ free"
@@ -584,6 +589,18 @@ def identify(
         curve_of = directions.ramp_curves(static, whole, fc_of, split)
         paths["breakaway"] = ramps_evidence(static, ramps, curve_of)
         decision = decide(preferred, paths)
+    if model == "lugre" and decision.path == "breakaway" and paths["staircase"].verdict():
+        # The staircase rejected, a δ it chose is not kept for its narrower interval: on a
+        # paper's contact (δ 2, σ0 379) at 4 096 counts a rejected staircase with Fs 19 %
+        # low fitted δ 3.97 [3.18, 4.96], which the ramps' edges did not rule out; written,
+        # the observer tracked 16× the exact one's mse, with δ 2 1.3× (seed 2054).
+        shaped = _shaped_by_ramps(obs, static, ramps, damping_per_gain, levels_rejected=True)
+        if shaped is not static:
+            static = shaped
+            whole = directions.per_direction(obs.levels, damping_per_gain, static.exponent)
+            curve_of = directions.ramp_curves(static, whole, fc_of, split)
+            paths["breakaway"] = ramps_evidence(static, ramps, curve_of)
+            decision = decide(preferred, paths)
     if decision.path == "staircase" and split:
         static = directions.combined(static, whole)
     static = _decided_static(obs, static, decision, damping_per_gain, q)
