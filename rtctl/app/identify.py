@@ -578,11 +578,11 @@ def identify(
     ):
         # The ramps were fitted at the staircase's δ, the path preferred; the evidence
         # rejected that path, and its δ with it (where the staircase stands and the ramps
-        # are written for their sharper Fs, its δ stands too: scanned again, seed 2052's
-        # twelve such rigs came out the same, up to 5 s slower). The ramps' path written is
-        # fitted again with δ scanned on their edges, as where it is preferred: on a contact
-        # of δ 0.55 whose staircase tail took a δ-2 curve with vs wide, the ramps fitted at
-        # 2 wrote vs 59 % low and Fs 3.6 % low outside its interval.
+        # are written for their sharper Fs, its δ stands too: scanned again, the twelve rigs
+        # of seed 2052 the rule's first form wrote so came out the same, up to 5 s slower).
+        # The ramps' path written is fitted again with δ scanned on their edges, as where it
+        # is preferred: on a contact of δ 0.55 whose staircase tail took a δ-2 curve with vs
+        # wide, the ramps fitted at 2 wrote vs 59 % low and Fs 3.6 % low outside its interval.
         ramps, static, whole = _ramps_shaped(
             config, model, obs, curves, shapes, static, whole, damping_per_gain, sine
         )
