@@ -66,6 +66,17 @@ def test_a_standing_staircase_gives_way_to_standing_ramps_whose_fs_is_the_sharpe
     # the staircase's Fs within ±3 % pins it down, however sharp the ramps'
     pinned = dataclasses.replace(stair, interval={**stair.interval, "fs": (0.4676, 0.4964)})
     assert decide(STAIRCASE, {"staircase": pinned, "breakaway": ramps}).path == "staircase"
+    # ... as does each direction's within ±3 % where the staircase splits them, its pooled
+    # interval spanning both directions' Fs
+    split = dataclasses.replace(stair, fs_share=0.012)
+    assert split.pins_fs_to() == 0.012 and stair.pins_fs_to() == pytest.approx(0.0411, abs=1e-4)
+    assert decide(STAIRCASE, {"staircase": split, "breakaway": ramps}).path == "staircase"
+    assert (
+        decide(
+            STAIRCASE, {"staircase": dataclasses.replace(stair, fs_share=0.05), "breakaway": ramps}
+        ).path
+        == "breakaway"
+    )
     # the ramps' Fs no sharper, or the ramps rejected: the staircase preferred stays
     loose = dataclasses.replace(ramps, interval={**ramps.interval, "fs": (0.45, 0.55)})
     assert decide(STAIRCASE, {"staircase": stair, "breakaway": loose}).path == "staircase"

@@ -160,6 +160,8 @@ def staircase_evidence(
         scale = max(float(np.mean([r.rms for r in ramps.values()])), period / math.sqrt(12.0))
     interval = {k: static.interval[k] for k in ("fs", "vs")}
     moved, slid = _mean_abs(commands), _mean_abs(peaks)
+    # each ramp's curve is its direction's where the staircase splits them, else the pooled
+    pinned = [fit.half_width(c.fs, c.interval["fs"]) for c in curve_of.values()]
     return PathEvidence(
         "staircase",
         static.fs,
@@ -172,6 +174,7 @@ def staircase_evidence(
         moved,
         slid,
         _overshoot(config),
+        max(pinned) if pinned else math.nan,
     )
 
 

@@ -124,6 +124,15 @@ class PathEvidence:
     first_motion: float = math.nan  # |command| at which the ramps first moved, their mean
     slid_at: float = math.nan  # |command| at which their loads slid (the ramps' peak), mean
     overshoot: float = 0.0  # how far past Fs a ramp can have got by then (`overshoot`)
+    # how closely the path pins Fs, relative: the widest direction's half-width where the
+    # staircase splits them (its pooled interval then spans both directions' Fs); nan: the
+    # half-width of `interval`'s
+    fs_share: float = math.nan
+
+    def pins_fs_to(self) -> float:
+        if math.isfinite(self.fs_share):
+            return self.fs_share
+        return half_width(self.fs, self.interval["fs"])
 
     def motion_floor(self) -> float:
         """The least Fs the ramps' first motion allows (nan where none moved)."""
@@ -220,9 +229,8 @@ def decide(preferred: PathChoice, paths: dict[str, PathEvidence]) -> Decision:
         if sharper is not chosen:
             findings.append(
                 f"{sharper.name} taken: both stand, and the {chosen.name}'s Fs interval (±"
-                f"{100 * half_width(chosen.fs, chosen.interval['fs']):.2g} %) is wider than "
-                f"±{100 * FS_HALF_WIDTH:g} %, its own (±"
-                f"{100 * half_width(sharper.fs, sharper.interval['fs']):.2g} %) the narrower"
+                f"{100 * chosen.pins_fs_to():.2g} %) is wider than ±{100 * FS_HALF_WIDTH:g} %, "
+                f"its own (±{100 * sharper.pins_fs_to():.2g} %) the narrower"
             )
             chosen = sharper
     elif standing:
@@ -296,11 +304,14 @@ def _sharpest_fs(chosen: PathEvidence, standing: dict[str, PathEvidence]) -> Pat
     contact (σ0 339, seed 2052 at 4 096 counts) the staircase stood with Fs 4 % low, where
     the ramps' Fs is within a cycle's timing of the truth. Where the staircase's interval
     is within that share it is kept even beside sharper ramps: at 65 536 counts the ramps'
-    Fs held moved σ2, refitted on the levels, from −4.0 to −15.4 % on a contact of δ 0.52."""
+    Fs held moved σ2, refitted on the levels, from −4.0 to −15.4 % on a contact of δ 0.52.
+    A staircase that splits the directions is judged by each direction's interval: its
+    pooled one spans both directions' Fs (±6.9 % on a contact whose Fs differ by 9 %, each
+    direction's pinned)."""
     ramps = standing.get("breakaway")
     if chosen.name != "staircase" or ramps is None:
         return chosen
-    ours, theirs = (half_width(p.fs, p.interval["fs"]) for p in (chosen, ramps))
+    ours, theirs = chosen.pins_fs_to(), ramps.pins_fs_to()
     return ramps if ours > FS_HALF_WIDTH and theirs < ours else chosen
 
 
