@@ -16,11 +16,26 @@ from rtctl.app.identify_validation import (
     format_summary,
     model_value,
     mse_ratio,
+    rig_sets,
     summary,
     swapped_names,
     validate,
     with_truth,
 )
+
+
+def test_a_sensing_reads_as_the_tools_take_it_and_sets_the_rig() -> None:
+    assert Sensing.parse("65536:pll") == Sensing(65536, "pll")
+    assert Sensing.parse("1024") == Sensing(1024, "model")
+    with pytest.raises(ValueError):
+        Sensing.parse("fine:pll")
+    truth = draw_truths(seed=3, lugre=1, gms=0)[0]
+    rig = rig_sets(truth, Sensing(4096, "model"))
+    assert rig[-3:] == [
+        "encoder.counts_per_rev=4096",
+        "encoder.velocity_source=model",
+        "observer.kind=lugre",
+    ]
 
 
 def test_the_draw_holds_the_stated_ranges_and_is_the_seed_s() -> None:

@@ -18,6 +18,7 @@ where the observer as identified tracks worse than its target (1.5×, GMS 2×) u
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing as mp
 import statistics
 import tempfile
@@ -34,16 +35,11 @@ from rtctl.app.identify_validation import (
     exact_model,
     model_value,
     mse_ratio,
+    rig_sets,
     swapped_names,
-    truth_sets,
     with_truth,
 )
 from rtctl.config import load_config
-
-
-def _sensing(text: str) -> Sensing:
-    counts, _, estimator = text.partition(":")
-    return Sensing(int(counts), estimator or "model")
 
 
 def diagnose(
@@ -55,8 +51,7 @@ def diagnose(
     swap_all: bool,
 ) -> dict[str, Any]:
     kind = truth["kind"]
-    rig = [*truth_sets(truth), f"encoder.counts_per_rev={sensing.counts}"]
-    rig += [f"encoder.velocity_source={sensing.estimator}", f"observer.kind={kind}"]
+    rig = rig_sets(truth, sensing)
     row: dict[str, Any] = {"index": index, "kind": kind, "sensing": sensing.name, "swaps": {}}
     with tempfile.TemporaryDirectory() as folder:
         tmp = Path(folder)
@@ -89,9 +84,8 @@ def format_row(row: dict[str, Any]) -> str:
     parts = []
     for name, swap in sorted(row["swaps"].items(), key=lambda item: item[1]["ratio"]):
         error = "" if swap["error"] is None else f" {100 * swap['error']:+.1f} %"
-        parts.append(f"{name}{error} → {swap['ratio']:.2f}×")
-        for_uncertain = name in row["uncertain"]
-        parts[-1] += " (named uncertain)" if for_uncertain else ""
+        named = " (named uncertain)" if name in row["uncertain"] else ""
+        parts.append(f"{name}{error} → {swap['ratio']:.2f}×{named}")
     return head + "; the truth's alone: " + ", ".join(parts)
 
 
@@ -120,13 +114,11 @@ def summarise(rows: list[dict[str, Any]]) -> str:
 
 
 def main() -> None:
-    import json
-
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, required=True, help="the draw's seed")
     parser.add_argument("--lugre", type=int, default=30)
     parser.add_argument("--gms", type=int, default=15)
-    parser.add_argument("--sensing", type=_sensing, default=Sensing(4096, "model"))
+    parser.add_argument("--sensing", type=Sensing.parse, default=Sensing(4096, "model"))
     parser.add_argument("--index", type=int, nargs="*", help="the draw's truths to take")
     parser.add_argument("--seeds", type=int, default=12, help="closed-loop seeds a run")
     parser.add_argument("--duration", type=float, default=20.0, help="closed-loop seconds")

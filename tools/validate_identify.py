@@ -31,11 +31,6 @@ from rtctl.app.identify_validation import (
 )
 
 
-def _sensing(text: str) -> Sensing:
-    counts, _, estimator = text.partition(":")
-    return Sensing(int(counts), estimator or "model")
-
-
 def render(data: dict[str, Any]) -> str:
     """The docs' figure: the summary as text, the draw named."""
     return (
@@ -107,7 +102,10 @@ def main() -> None:
     parser.add_argument("--lugre", type=int, default=30)
     parser.add_argument("--gms", type=int, default=15)
     parser.add_argument(
-        "--sensing", type=_sensing, nargs="+", default=["65536:pll", "4096:model", "1024:model"]
+        "--sensing",
+        type=Sensing.parse,
+        nargs="+",
+        default=["65536:pll", "4096:model", "1024:model"],
     )
     # Four: near zero speed one seed's ratio may be 16× and the next's 0.9× on the same
     # model (tools/diagnose_tracking.py); over two seeds a truth's verdict against its target
@@ -120,7 +118,7 @@ def main() -> None:
         "--cases", type=Path, help="append each case as a JSON line as it ends (kept on a crash)"
     )
     args = parser.parse_args()
-    sensings = [s if isinstance(s, Sensing) else _sensing(s) for s in args.sensing]
+    sensings = [s if isinstance(s, Sensing) else Sensing.parse(s) for s in args.sensing]
     truths = draw_truths(args.seed, args.lugre, args.gms)
     t0 = time.perf_counter()
     cases: list[Case] = []

@@ -553,28 +553,23 @@ def identify(
 
     def ramps_evidence(
         static: fit.StaticFit,
+        whole: dict[str, fit.StaticFit],
         ramps: dict[str, BreakawayFit],
-        curve_of: dict[str, fit.StaticFit],
     ) -> PathEvidence:
+        curve_of = directions.ramp_curves(static, whole, fc_of, split) if split else None
         return breakaway_evidence(
-            config,
-            static,
-            sliding,
-            damping_per_gain,
-            ramps,
-            curve_of if split else None,
-            moved,
-            slid,
+            config, static, sliding, damping_per_gain, ramps, curve_of, moved, slid
         )
 
     if ramps:
-        paths["breakaway"] = ramps_evidence(static, ramps, curve_of)
+        paths["breakaway"] = ramps_evidence(static, whole, ramps)
     decision = decide(preferred, paths)
+    staircase_rejected = paths["staircase"].verdict() is not None
     if (
         model == "lugre"
         and preferred.path == "staircase"
         and decision.path == "breakaway"
-        and paths["staircase"].verdict() is not None
+        and staircase_rejected
     ):
         # The ramps were fitted at the staircase's δ, the path preferred; the evidence
         # rejected that path, and its δ with it (where the staircase stands and the ramps
@@ -586,10 +581,9 @@ def identify(
         ramps, static, whole = _ramps_shaped(
             config, model, obs, curves, shapes, static, whole, damping_per_gain, sine
         )
-        curve_of = directions.ramp_curves(static, whole, fc_of, split)
-        paths["breakaway"] = ramps_evidence(static, ramps, curve_of)
+        paths["breakaway"] = ramps_evidence(static, whole, ramps)
         decision = decide(preferred, paths)
-    if model == "lugre" and decision.path == "breakaway" and paths["staircase"].verdict():
+    if model == "lugre" and decision.path == "breakaway" and staircase_rejected:
         # The staircase rejected, a δ it chose is not kept for its narrower interval: on a
         # paper's contact (δ 2, σ0 379) at 4 096 counts a rejected staircase with Fs 19 %
         # low fitted δ 3.97 [3.18, 4.96], which the ramps' edges did not rule out; written,
@@ -598,8 +592,7 @@ def identify(
         if shaped is not static:
             static = shaped
             whole = directions.per_direction(obs.levels, damping_per_gain, static.exponent)
-            curve_of = directions.ramp_curves(static, whole, fc_of, split)
-            paths["breakaway"] = ramps_evidence(static, ramps, curve_of)
+            paths["breakaway"] = ramps_evidence(static, whole, ramps)
             decision = decide(preferred, paths)
     if decision.path == "staircase" and split:
         static = directions.combined(static, whole)

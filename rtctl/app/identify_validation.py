@@ -56,6 +56,12 @@ class Sensing:
     def name(self) -> str:
         return f"{self.counts} {self.estimator}"
 
+    @classmethod
+    def parse(cls, text: str) -> Sensing:
+        """`COUNTS[:ESTIMATOR]` as the tools take it (the estimator `model` where left out)."""
+        counts, _, estimator = text.partition(":")
+        return cls(int(counts), estimator or "model")
+
 
 def _log_uniform(rng: np.random.Generator, lo: float, hi: float) -> float:
     return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
@@ -160,6 +166,13 @@ def _observer_sets(values: dict[str, Any], kind: str) -> list[str]:
     return out
 
 
+def rig_sets(truth: dict[str, Any], sensing: Sensing) -> list[str]:
+    """The simulated rig with the truth's friction, sensed as `sensing`, its observer of the
+    truth's kind (`--set` overrides)."""
+    rig = [*truth_sets(truth), f"encoder.counts_per_rev={sensing.counts}"]
+    return [*rig, f"encoder.velocity_source={sensing.estimator}", f"observer.kind={truth['kind']}"]
+
+
 def exact_model(truth: dict[str, Any]) -> dict[str, Any]:
     """A drawn truth as an observer model's values (a GMS contact's elements nested)."""
     exact = {k: v for k, v in truth.items() if not k.startswith("gms.")}
@@ -243,8 +256,7 @@ def validate(
     """Identify the truth at the sensing; then the paper scenario with the observer exact and
     as identified, on the same seeds and sensing."""
     kind = truth["kind"]
-    rig = [*truth_sets(truth), f"encoder.counts_per_rev={sensing.counts}"]
-    rig += [f"encoder.velocity_source={sensing.estimator}", f"observer.kind={kind}"]
+    rig = rig_sets(truth, sensing)
     case = Case(truth, sensing.name, sensing.counts)
     with tempfile.TemporaryDirectory() as tmp:
         try:

@@ -130,6 +130,7 @@ class PathEvidence:
     fs_share: float = math.nan
 
     def pins_fs_to(self) -> float:
+        """The relative half-width the path pins Fs to (`fs_share`, else `interval`'s)."""
         if math.isfinite(self.fs_share):
             return self.fs_share
         return half_width(self.fs, self.interval["fs"])
