@@ -199,7 +199,7 @@ identify:                  # rtctl identify: the experiments (limits: the safety
   ki: 400.0
   ramp_rate: 0.02          # breakaway: command ramp from rest, per second
   fast_ramp_rate: 0.08     # ... and a faster one each way, fitted with it (0: none)
-  ramp_stop_velocity: 0.05 # ... stopped (command zero) beyond this velocity
+  ramp_stop_velocity: 0.2  # ... stopped (command zero) beyond this velocity
   breakaway_counts: 1      # ... broken away once moved this many counts
   breakaway_travel: 0.001  # ... and this far (rad): past presliding, into sliding
   sine_share: 0.5          # presliding: a command sine of this share of Fc ...

@@ -217,7 +217,11 @@ class IdentifyConfig:
     # Each ramp alone leaves a stiff contact's vs loose (it trades against Fs, σ0 and where
     # the load started in its first count); two rates trade them differently.
     fast_ramp_rate: float = setting(0.08, ge=0.0, unit="command/s")
-    ramp_stop_velocity: float = setting(0.05, gt=0.0, unit="rad/s")
+    # ... stopped this fast: far enough past vs (0.004-0.04) that the edges the fit uses are
+    # the load sliding under the ramp, down the Stribeck curve. At 0.05 a 4 096-count ramp
+    # moved 12-16 counts in all and its faster twin 7-11, half of them coasting after the
+    # stop; at 0.2 both slide their fitted 12 counts under the command (seed 2055).
+    ramp_stop_velocity: float = setting(0.2, gt=0.0, unit="rad/s")
     breakaway_counts: int = setting(1, ge=1)  # moved this far from rest: broken away ...
     breakaway_travel: float = setting(0.001, gt=0.0, unit="rad")  # ... and at least this
     sine_share: float = setting(0.5, gt=0.0, lt=1.0)  # presliding: amplitude / Fc

@@ -560,7 +560,10 @@ def fit_breakaway(
             if not _edges_allow(free, trace.period)(result):  # they reject the scan's
                 result, zeta, exponent = free, float(free.x[3 + m]), float(free.x[4 + m])
                 shape_interval = hull(shape_interval, (exponent, exponent))
-                zeta_interval = hull(zeta_interval, (zeta, zeta))
+                # the ratio written is the free fit's, and no narrower than the model's
+                # factor about it: the hull of the scan's interval with that point alone
+                # ended 0.8 % above a free ratio of 0.417 on bristles of 0.426
+                zeta_interval = hull(zeta_interval, _ratio_floor(zeta))
                 for name, value in _values_of([free]).items():
                     values[name] += value
                 sim.zeta, sim.exponent = zeta, exponent
@@ -696,9 +699,16 @@ def _ratio_interval(profile: DampingProfile, trace: BreakawayTrace) -> tuple[flo
             continue
         below, above = [z for z in sampled if z < zeta], [z for z in sampled if z > zeta]
         ends += [max(below, default=zeta), min(above, default=zeta)]
-    ends += [profile.ratio / RATIO_MODEL_FACTOR, profile.ratio * RATIO_MODEL_FACTOR]
+    ends += _ratio_floor(profile.ratio)
     low, high = PROFILE_DAMPING_RATIOS
     return (max(min(ends), low), min(max(ends), high))
+
+
+def _ratio_floor(zeta: float) -> tuple[float, float]:
+    """The least interval a damping ratio the edges chose can have (RATIO_MODEL_FACTOR either
+    way), inside the ratios searched."""
+    low, high = PROFILE_DAMPING_RATIOS
+    return (max(zeta / RATIO_MODEL_FACTOR, low), min(zeta * RATIO_MODEL_FACTOR, high))
 
 
 def _damping_profile(sim: JointSimulator, held: Any, box: Box, box_zeta: Box) -> DampingProfile:
