@@ -22,12 +22,14 @@ from rtctl.offline.identify_breakaway import BreakawayFit
 from rtctl.offline.identify_gms_ramp import (
     ABOVE_BOUND,
     CLIMB_SLACK,
+    FLOORS_COUNTS,
     GMS_MODEL_SHARE,
     MODEL_LOG_ATTRACTION,
     SINE_SLACK,
     STIFFEST,
     StiffnessEvidence,
     climb_stiffness,
+    coarseness,
     fit_gms_ramp,
     intervals,
 )
@@ -94,6 +96,26 @@ def test_intervals_span_allowed_fits_no_narrower_than_the_model_s_all_searched_i
     assert lost["fs"] == (0.3, 3.0) and lost["vs"] == (1e-4, 1.0)
     assert lost["stiffness"] == (pytest.approx(10.0), pytest.approx(10**2.5))
     assert lost["attraction"] == (pytest.approx(10**-2.3), pytest.approx(0.1))
+
+
+def test_a_coarser_encoder_s_floors_scale_with_its_count() -> None:
+    """What one ramp cannot show grows with the count: at 1 024 counts four times the
+    4 096-count floors on Fs, vs and the attraction (the stiffness's is the sine's and the
+    climb's); no finer encoder's are narrower than those."""
+    assert coarseness(2.0 * math.pi / 1024) == pytest.approx(4.0)
+    assert coarseness(2.0 * math.pi / FLOORS_COUNTS) == pytest.approx(1.0)
+    assert coarseness(2.0 * math.pi / 65536) == 1.0
+    best = np.array([0.40, 0.010, math.log10(20.0), 0.1, math.log10(0.02)])
+    sd = np.zeros(5)
+    lower = np.array([0.3, 1e-4, 1.0, -0.5, -2.3])
+    upper = np.array([3.0, 1.0, 2.5, 0.5, -1.0])
+    fine = intervals(best, [best], sd, (lower, upper))
+    coarse = intervals(best, [best], sd, (lower, upper), coarse=4.0)
+    for name, value in (("fs", 0.40), ("vs", 0.010)):
+        assert value - coarse[name][0] == pytest.approx(4.0 * (value - fine[name][0]))
+        assert coarse[name][1] - value == pytest.approx(4.0 * (fine[name][1] - value))
+    assert coarse["attraction"][0] == pytest.approx(0.02 / 10 ** (4.0 * MODEL_LOG_ATTRACTION))
+    assert coarse["stiffness"] == fine["stiffness"]
 
 
 def _soft_contact(tmp_path: Path) -> tuple[RunConfig, StiffnessEvidence, Path, Path]:

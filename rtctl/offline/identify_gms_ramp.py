@@ -68,6 +68,12 @@ GMS_MODEL_SHARE = {"fs": 0.01, "vs": 0.20}
 # threaded the edges put it 9 % off (median), up to 33 % (seed 2050); no interval is narrower
 # than this factor either way (log10).
 MODEL_LOG_ATTRACTION = 0.15
+# Those floors were measured at 4 096 counts; a coarser encoder's ramp shows less, in
+# proportion to its count: at 1 024 counts, with the ramps sliding to the 0.2 rad/s stop,
+# threaded fits put vs 0.46-1.50 times the truth and the attraction 0.31-3.8 times
+# (development seed 2035's 15 GMS truths), where the 4 096-count floors left 4 and 5 of the
+# 15 intervals short of the truth. The floors are scaled by the count's size (coarseness).
+FLOORS_COUNTS = 4096
 # The ramp's own climb below Fc gives each element's stiffness where it crosses two count
 # edges (climb_stiffness): within 1.1 % on the 8 of seed 2050's 15 ramps at 4 096 counts it
 # did, where the sine from the same contacts read down to 10.6 % low, its interval excluding
@@ -271,7 +277,8 @@ def fit_gms_ramp(
     threaded = _threads(best, trace.period, THREADED_CYCLES)
     allowed = _edges_allow(best, trace.period)
     values = [best.whole] + [r.whole for r in refits[1:] if allowed(r)]
-    interval = intervals(best.whole, values, sd, (lower, upper), threaded)
+    coarse = coarseness(rad_per_count)
+    interval = intervals(best.whole, values, sd, (lower, upper), threaded, coarse)
     fs, vs, log_k, _, log_a = (float(v) for v in best.whole[: len(NAMES)])
     return BreakawayFit(
         fs,
@@ -295,6 +302,7 @@ def intervals(
     sd: np.ndarray,
     searched: tuple[np.ndarray, np.ndarray],
     threaded: bool = True,
+    coarse: float = 1.0,
 ) -> dict[str, tuple[float, float]]:
     """Each parameter's 95 % interval from the best fit (NAMES' vector), the fits the edges
     allow beside it (`values`, the best among them) and the Jacobian's standard deviations:
@@ -303,12 +311,13 @@ def intervals(
     `searched` (a parameter the edges barely see has a Jacobian's spread of many decades:
     the range searched is all the fit can vouch for). Where the fit did not thread the
     edges, those bounds, not a tight lie. The stiffness's and attraction's in their own
-    units (fitted as log10)."""
+    units (fitted as log10). `coarse` (coarseness): the Fs, vs and attraction floors' scale
+    on a coarser encoder than FLOORS_COUNTS."""
     floor = {
-        "fs": GMS_MODEL_SHARE["fs"] * best[0],
-        "vs": GMS_MODEL_SHARE["vs"] * best[1],
+        "fs": coarse * GMS_MODEL_SHARE["fs"] * best[0],
+        "vs": coarse * GMS_MODEL_SHARE["vs"] * best[1],
         "stiffness": MODEL_LOG_STIFFNESS,
-        "attraction": MODEL_LOG_ATTRACTION,
+        "attraction": coarse * MODEL_LOG_ATTRACTION,
     }
     out = {}
     for k, name in enumerate(NAMES):
@@ -322,6 +331,12 @@ def intervals(
         logged = name in ("stiffness", "attraction")
         out[name] = (_exp10(lo), _exp10(hi)) if logged else (float(lo), float(hi))
     return out
+
+
+def coarseness(rad_per_count: float) -> float:
+    """How many of the FLOORS_COUNTS encoder's counts one count spans, at least 1: the
+    scale of what one ramp cannot show (`intervals`)."""
+    return max(1.0, rad_per_count * FLOORS_COUNTS / (2.0 * math.pi))
 
 
 def climb_stiffness(
