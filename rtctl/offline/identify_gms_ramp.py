@@ -72,7 +72,8 @@ MODEL_LOG_ATTRACTION = 0.15
 # proportion to its count: at 1 024 counts, with the ramps sliding to the 0.2 rad/s stop,
 # threaded fits put vs 0.46-1.50 times the truth and the attraction 0.31-3.8 times
 # (development seed 2035's 15 GMS truths), where the 4 096-count floors left 4 and 5 of the
-# 15 intervals short of the truth. The floors are scaled by the count's size (coarseness).
+# 15 intervals short of the truth. Scaled by the count's size (coarseness), the intervals
+# covered 86 of those truths' 90 (truth, parameter) pairs, against 77.
 FLOORS_COUNTS = 4096
 # The ramp's own climb below Fc gives each element's stiffness where it crosses two count
 # edges (climb_stiffness): within 1.1 % on the 8 of seed 2050's 15 ramps at 4 096 counts it
