@@ -213,7 +213,7 @@ def render(data: dict[str, Any]) -> str:
 
 
 def main() -> None:
-    from rtctl.app.provenance import write_figure
+    from rtctl.app.provenance import stamp, write_figure
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--truth-seed", type=int, required=True)
@@ -225,6 +225,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/validate-autotune"))
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
+    started = stamp()  # what ran is the checkout as it was now, not at the end
     data = {
         "truth_seed": args.truth_seed,
         "trials": args.trials,
@@ -232,7 +233,9 @@ def main() -> None:
     }
     print(render(data))
     if args.json:
-        print(f"wrote {write_figure(args.json, 'tools/validate_autotune.py', data)}")
+        print(
+            f"wrote {write_figure(args.json, 'tools/validate_autotune.py', data, started=started)}"
+        )
 
 
 if __name__ == "__main__":

@@ -95,7 +95,7 @@ def render_table(data: dict[str, Any]) -> str:
 
 
 def main() -> None:
-    from rtctl.app.provenance import write_figure
+    from rtctl.app.provenance import stamp, write_figure
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, required=True, help="the draw's seed")
@@ -118,6 +118,7 @@ def main() -> None:
         "--cases", type=Path, help="append each case as a JSON line as it ends (kept on a crash)"
     )
     args = parser.parse_args()
+    started = stamp()  # what ran is the checkout as it was now, not at the end
     sensings = [s if isinstance(s, Sensing) else Sensing.parse(s) for s in args.sensing]
     truths = draw_truths(args.seed, args.lugre, args.gms)
     t0 = time.perf_counter()
@@ -160,7 +161,9 @@ def main() -> None:
     print()
     print(render(data))
     if args.json:
-        print(f"wrote {write_figure(args.json, 'tools/validate_identify.py', data)}")
+        print(
+            f"wrote {write_figure(args.json, 'tools/validate_identify.py', data, started=started)}"
+        )
 
 
 if __name__ == "__main__":

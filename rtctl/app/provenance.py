@@ -141,14 +141,23 @@ def describe(provenance: dict[str, Any]) -> str:
 
 
 def write_figure(
-    path: str | Path, renderer: str, data: dict[str, Any], argv: list[str] | None = None
+    path: str | Path,
+    renderer: str,
+    data: dict[str, Any],
+    argv: list[str] | None = None,
+    started: dict[str, Any] | None = None,
 ) -> Path:
     """`data` with its provenance, for tools/render_docs.py: `renderer` names the module whose
-    `render(data)` writes it as markdown (a tool as tools/NAME.py, or a module of rtctl)."""
+    `render(data)` writes it as markdown (a tool as tools/NAME.py, or a module of rtctl).
+    `started`: the stamp taken when the measurement began (a run of many minutes): a commit
+    made or a file edited while it ran is not what it measured, and a stamp taken as the
+    figure is written would name it (a 24-minute validation was stamped with a docs commit
+    made under it, and "-dirty" for an edit it never ran)."""
     import json
 
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    figure = {"renderer": renderer, "provenance": stamp(argv), "data": data}
+    provenance = started if started is not None else stamp(argv)
+    figure = {"renderer": renderer, "provenance": provenance, "data": data}
     target.write_text(json.dumps(figure, indent=1, default=float) + "\n")
     return target
