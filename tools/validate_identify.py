@@ -105,7 +105,7 @@ def main() -> None:
         "--sensing",
         type=Sensing.parse,
         nargs="+",
-        default=["65536:pll", "4096:model", "1024:model"],
+        default=[Sensing(65536, "pll"), Sensing(4096, "model"), Sensing(1024, "model")],
     )
     # Four: near zero speed one seed's ratio may be 16× and the next's 0.9× on the same
     # model (tools/diagnose_tracking.py); over two seeds a truth's verdict against its target
@@ -119,7 +119,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     started = stamp()  # what ran is the checkout as it was now, not at the end
-    sensings = [s if isinstance(s, Sensing) else Sensing.parse(s) for s in args.sensing]
+    sensings: list[Sensing] = args.sensing
     truths = draw_truths(args.seed, args.lugre, args.gms)
     t0 = time.perf_counter()
     cases: list[Case] = []
