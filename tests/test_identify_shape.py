@@ -185,6 +185,44 @@ def test_delta_and_the_damping_ratio_are_freed_together_between_the_grids_points
     assert lo <= ratio <= hi
 
 
+# δ 3.46, bristles damped at 0.32 (seed 2056's 69th case): the damping profile at the held
+# δ 2 chose a ratio of 0.98, where the scan rejected δ 2.83 and 4 and kept 2, vs 63 % high.
+STEEPER = {
+    "fs": 0.53330,
+    "fc": 0.41866,
+    "vs": 0.0060234,
+    "sigma0": 1300.956,
+    "sigma1": 18.28398,
+    "sigma2": 0.025606,
+    SHAPE: 3.45636,
+}
+
+
+@pytest.mark.heavy
+def test_a_scan_that_kept_the_held_delta_at_another_ratio_is_freed_where_the_edges_reject_it(
+    tmp_path: Path,
+) -> None:
+    sets = [f"sim.friction.{k}={v}" for k, v in STEEPER.items()]
+    config = load_config(None, [*sets, f"encoder.counts_per_rev={COUNTS}"])
+    slow, fast = ramp_and_twin(config, tmp_path)
+    plant = plant_parameters(config.plant)
+    q = 2.0 * math.pi / COUNTS
+    found = fit_breakaway(
+        slow, q, STEEPER["fc"], STEEPER["sigma2"], plant, companions=(fast,), scan=True
+    )
+    ratio = STEEPER["sigma1"] / (2.0 * math.sqrt(STEEPER["sigma0"] * plant.inertia))
+    assert found.exponent == pytest.approx(STEEPER[SHAPE], rel=0.15)
+    assert found.vs == pytest.approx(STEEPER["vs"], rel=0.15)
+    assert found.damping_ratio == pytest.approx(ratio, rel=0.25)
+    for name in ("fs", "vs", SHAPE):
+        lo, hi = found.interval[name]
+        assert lo <= STEEPER[name] <= hi, (name, lo, hi)
+    # the interval about the δ freed is no narrower than the scan's floor
+    lo, hi = found.interval[SHAPE]
+    assert lo <= found.exponent / SHAPE_MODEL_FACTOR
+    assert hi >= min(found.exponent * SHAPE_MODEL_FACTOR, PLAUSIBLE_SHAPES[1])
+
+
 def test_a_staircase_delta_past_the_plausible_range_does_not_hold_the_ramps_scan(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

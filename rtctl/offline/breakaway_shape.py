@@ -128,8 +128,16 @@ def shape_interval(
     lowest, highest = standing[0][0], standing[-1][0]
     below = [d for d in tried if d < lowest]
     above = [d for d in tried if d > highest]
-    low = min(max(below) if below else PLAUSIBLE_SHAPES[0], exponent / SHAPE_MODEL_FACTOR)
-    high = max(min(above) if above else PLAUSIBLE_SHAPES[1], exponent * SHAPE_MODEL_FACTOR)
+    floor_low, floor_high = shape_floor(exponent)
+    low = min(max(below) if below else PLAUSIBLE_SHAPES[0], floor_low)
+    high = max(min(above) if above else PLAUSIBLE_SHAPES[1], floor_high)
+    return (max(low, PLAUSIBLE_SHAPES[0]), min(high, PLAUSIBLE_SHAPES[1]))
+
+
+def shape_floor(exponent: float) -> tuple[float, float]:
+    """The narrowest interval δ has about `exponent`: SHAPE_MODEL_FACTOR either way, clipped
+    to PLAUSIBLE_SHAPES."""
+    low, high = exponent / SHAPE_MODEL_FACTOR, exponent * SHAPE_MODEL_FACTOR
     return (max(low, PLAUSIBLE_SHAPES[0]), min(high, PLAUSIBLE_SHAPES[1]))
 
 

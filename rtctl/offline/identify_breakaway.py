@@ -32,7 +32,7 @@ from rtctl.core.plant import Plant
 from rtctl.core.plant_model import PlantParameters
 from rtctl.friction.models import GmsFriction
 from rtctl.offline import breakaway_ode as ode
-from rtctl.offline.breakaway_shape import ShapeScan, scan_shapes
+from rtctl.offline.breakaway_shape import ShapeScan, scan_shapes, shape_floor
 from rtctl.offline.gms_stuck import stuck_approach
 from rtctl.offline.identify_contact import lugre_damping
 from rtctl.offline.identify_decide import hull
@@ -548,25 +548,32 @@ def fit_breakaway(
             values = _profile_values(shape.profile, zeta_interval)
         for name, scanned in _values_of([fit for _, fit in shape.scan.standing]).items():
             values[name] += scanned
-        moved = shape.scan.exponent != exponent
         exponent, shape_interval = shape.scan.exponent, shape.scan.interval
-        # Where the edges moved δ off the one held, δ and the ratio are freed together from
-        # the scan's: between the grids' points the two trade along a narrow valley. Not
-        # where they kept it: freed there, on contacts of the paper's 2 the fit left it for
-        # another δ inside the model's error, vs up to 10 % off (seed 2035 at 4 096 counts).
-        if moved:
-            free = _shape_and_ratio_free(sim, result, zeta, exponent, box_zeta)
-            evaluations += int(free.nfev)
-            if not _edges_allow(free, trace.period)(result):  # they reject the scan's
-                result, zeta, exponent = free, float(free.x[3 + m]), float(free.x[4 + m])
-                shape_interval = hull(shape_interval, (exponent, exponent))
-                # the ratio written is the free fit's, and no narrower than the model's
-                # factor about it: the hull of the scan's interval with that point alone
-                # ended 0.8 % above a free ratio of 0.417 on bristles of 0.426
-                zeta_interval = hull(zeta_interval, _ratio_floor(zeta))
-                for name, value in _values_of([free]).items():
-                    values[name] += value
-                sim.zeta, sim.exponent = zeta, exponent
+        # δ and the ratio are freed together from the scan's: the edges trade the two along
+        # a valley narrower than the grids the scan and the profile sample it on, and the
+        # scan holds the ratio chosen at the δ it started from. On a truth of δ 3.46 and
+        # ratio 0.32 the scan, at the ratio 0.98 chosen at δ 2, rejected 2.83 and 4 and kept
+        # 2 with vs 63 % high; freed, the fit put δ at 3.50 and vs 1 % low (seed 2056 at
+        # 4 096 counts). On a truth of δ 1.34 and ratio 0.43 the scan chose δ 1.41, where the
+        # best ratio is 0.18, vs 10 % low (seed 2035). The free fit is taken only where the
+        # edges reject the scan's: on contacts of the paper's 2 a free fit otherwise leaves
+        # it for another δ inside the model's error. Nor where the free fit stops at the
+        # ratio's bound: its edges' best lies past the plausible bristles, the model's error
+        # traded into δ (at 1 024 counts two free fits at a ratio of 1 put vs 16-25 % off
+        # where the scan's was within 7 %, seed 2056).
+        free = _shape_and_ratio_free(sim, result, zeta, exponent, box_zeta)
+        evaluations += int(free.nfev)
+        if not _edges_allow(free, trace.period)(result) and _inside_ratios(free.x[3 + m]):
+            result, zeta, exponent = free, float(free.x[3 + m]), float(free.x[4 + m])
+            # no narrower than the scan's own floor about the δ written (SHAPE_MODEL_FACTOR)
+            shape_interval = hull(shape_interval, shape_floor(exponent))
+            # the ratio written is the free fit's, and no narrower than the model's
+            # factor about it: the hull of the scan's interval with that point alone
+            # ended 0.8 % above a free ratio of 0.417 on bristles of 0.426
+            zeta_interval = hull(zeta_interval, _ratio_floor(zeta))
+            for name, value in _values_of([free]).items():
+                values[name] += value
+            sim.zeta, sim.exponent = zeta, exponent
         sd, rms = _edge_spread(result, trace)
     elif converged:
         # The curve's δ is the staircase's, as loose as its levels leave it: the fit is
@@ -838,6 +845,12 @@ def _shape_and_ratio_free(
         max_nfev=MAX_EVALUATIONS,
         diff_step=DIFF_STEP,
     )
+
+
+def _inside_ratios(zeta: float) -> bool:
+    """Whether a fitted damping ratio is off PROFILE_DAMPING_RATIOS' bounds (by 1 %)."""
+    low, high = PROFILE_DAMPING_RATIOS
+    return 1.01 * low < zeta < high / 1.01
 
 
 def _threads(result: Any, period: float, cycles: float = STUCK_CYCLES) -> bool:
