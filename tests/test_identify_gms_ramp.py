@@ -18,7 +18,9 @@ from rtctl.app.run import execute
 from rtctl.config import RunConfig, load_config
 from rtctl.core.plant_model import plant_parameters
 from rtctl.offline import identify_contact as contact
+from rtctl.offline.breakaway_shape import SHAPE_MODEL_FACTOR
 from rtctl.offline.identify_breakaway import BreakawayFit
+from rtctl.offline.identify_fit import PLAUSIBLE_SHAPES, SHAPE
 from rtctl.offline.identify_gms_ramp import (
     ABOVE_BOUND,
     CLIMB_SLACK,
@@ -241,3 +243,57 @@ def test_a_stiff_gms_ramp_whose_sine_stays_in_a_count_is_fitted_above_the_sine_s
         lo, hi = found.interval[name]
         assert lo <= value <= hi, (name, lo, hi)
     assert found.stiffness >= sine.interval[0] / SINE_SLACK
+
+
+# δ 3.33 (seed 2056's 134th case): the staircase's slow levels stuck at 4 096 counts and
+# left δ at the paper's 2, where the ramp's fit put vs 35 % high.
+STEEPER = {
+    "fs": 0.44089,
+    "fc": 0.40436,
+    "vs": 0.011928,
+    "sigma2": 0.0085855,
+    "gms.stiffness": 48.442,
+    "gms.attraction": 0.017856,
+    "stribeck_exponent": 3.33308,
+}
+
+
+@pytest.mark.heavy
+def test_a_gms_ramp_s_edges_free_the_curve_s_shape_where_they_reject_the_held_one(
+    tmp_path: Path,
+) -> None:
+    """Fitted at δ 2, the ramp's edges are missed significantly worse than with δ free too:
+    the fit takes the freed δ, near the truth's, its interval (no narrower than the scan's
+    floor) holding it, and vs follows within 15 %."""
+    sets = [f"sim.friction.{k}={v}" for k, v in STEEPER.items()]
+    sets += ["sim.friction.kind=gms", f"encoder.counts_per_rev={COUNTS}"]
+    config = load_config(None, [*sets, "observer.kind=gms"])
+    plant = plant_parameters(config.plant)
+    inertia = plant.inertia / plant.input_gain
+    fc = STEEPER["fc"]
+    sine_path = tmp_path / "sine.mcap"
+    execute(presliding_experiment(config, fc).config, sine_path)
+    ident = config.identify
+    pre = contact.presliding(sine_path, ident.sine_frequency_hz, ident.sine_share * fc, inertia, Q)
+    slow, fast = ramp_and_twin(config, tmp_path)
+    elements = config.observer.model.gms
+    found = fit_gms_ramp(
+        slow,
+        Q,
+        fc,
+        STEEPER["sigma2"],
+        plant,
+        elements,
+        _sine_stiffness(pre, config),
+        exponent=2.0,
+        companions=(fast,),
+    )
+    assert found.converged
+    assert found.exponent == pytest.approx(STEEPER["stribeck_exponent"], rel=0.15)
+    assert found.vs == pytest.approx(STEEPER["vs"], rel=0.15)
+    for name in ("vs", SHAPE):
+        lo, hi = found.interval[name]
+        assert lo <= STEEPER[name] <= hi, (name, lo, hi)
+    lo, hi = found.interval[SHAPE]
+    assert lo <= found.exponent / SHAPE_MODEL_FACTOR
+    assert hi >= min(found.exponent * SHAPE_MODEL_FACTOR, PLAUSIBLE_SHAPES[1])

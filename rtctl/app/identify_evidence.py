@@ -46,7 +46,8 @@ def breakaway_fits(
     chose, repeated at its interval's ends: one scan costs a ramp's fit again, and the
     curve's shape is the contact's, not a direction's. A GMS contact's ramp is fitted from
     the recording's start with its elements' stiffness inside what the presliding sine
-    allows (`sine`) and their attraction free (rtctl.offline.identify_gms_ramp)."""
+    allows (`sine`) and their attraction free (rtctl.offline.identify_gms_ramp); where
+    its edges reject the δ held and free it, the others are fitted at that δ."""
     q = 2.0 * math.pi / config.encoder.counts_per_rev
     plant = plant_parameters(config.plant)
     gms = _gms(config, model)
@@ -99,7 +100,8 @@ def breakaway_fits(
 
 
 def ramps_shape(ramps: dict[str, BreakawayFit]) -> BreakawayFit | None:
-    """The ramp whose fit scanned δ (breakaway_fits' `scan`), where one did."""
+    """The ramp whose fit chose δ, where one did: a LuGre ramp's scan (breakaway_fits'
+    `scan`), or a GMS ramp whose edges rejected the δ held (identify_gms_ramp)."""
     return next((r for r in ramps.values() if fit.SHAPE in r.interval), None)
 
 

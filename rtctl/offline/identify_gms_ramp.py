@@ -17,7 +17,9 @@ fit keeps the stiffness inside what the sine allows, and where the sine only bou
 the grid is repeated at a few stiffnesses above that bound. The ramp's faster twin, where
 it ran, is fitted with it from the ramp's own refits (docs/identification.md: with it, the
 identified observer within 2x of the exact one on 15 of 15 development truths at 4 096
-counts, against 12).
+counts, against 12). The Stribeck exponent is held at the static curve's, and freed with
+the rest where the edges reject it: a coarse encoder's staircase leaves it at the paper's 2,
+and the edges after breakaway show the curve's shape.
 """
 
 from __future__ import annotations
@@ -32,9 +34,11 @@ from scipy.optimize import least_squares
 
 from rtctl.config.models import GmsParams
 from rtctl.core.plant_model import PlantParameters
+from rtctl.offline.breakaway_shape import shape_floor
 from rtctl.offline.identify_breakaway import (
     GMS_LOG_ATTRACTION,
     MODEL_LOG_STIFFNESS,
+    SHAPE_SCALE,
     BreakawayFit,
     BreakawaySimulator,
     BreakawayTrace,
@@ -43,7 +47,8 @@ from rtctl.offline.identify_breakaway import (
     _exp10,
     _threads,
 )
-from rtctl.offline.identify_fit import Z95
+from rtctl.offline.identify_decide import hull
+from rtctl.offline.identify_fit import PLAUSIBLE_SHAPES, SHAPE, Z95
 
 VS_GRID = tuple(float(v) for v in np.geomspace(0.003, 0.06, 14))  # past 0.004-0.04 both ways
 GRID_EVALUATIONS, REFINE_EVALUATIONS = 40, 200  # per grid point (Fs, start); per refit
@@ -190,12 +195,16 @@ def fit_gms_ramp(
     starts_at = [3, *range(len(NAMES), len(NAMES) + twins)]  # each ramp's start's index
     evaluations = 0
 
+    shape_at, held_shape = len(NAMES) + twins, exponent  # δ's index, where it is fitted too
+
     def residual(x: np.ndarray, joint: bool) -> np.ndarray:
-        """The edges missed: the first ramp's, and with `joint` its twins' too."""
+        """The edges missed: the first ramp's, and with `joint` its twins' too; at δ
+        x[shape_at] where the vector has it, else the δ held."""
         contact = dataclasses.replace(elements, attraction=10.0 ** float(x[4]))
+        shape = float(x[shape_at]) if x.size > shape_at else held_shape
         misses = []
         for ramp, start in zip(sims if joint else sims[:1], starts_at, strict=False):
-            ramp.gms = contact
+            ramp.gms, ramp.exponent = contact, shape
             misses.append(ramp.residual(np.array([x[0], x[1], x[2], x[start]])))
         miss: np.ndarray = np.concatenate(misses)
         return miss
@@ -274,12 +283,36 @@ def fit_gms_ramp(
         elif _threads(refits[0], trace.period, THREADED_CYCLES):
             contradicting = twins  # the ramp threaded alone, not with its twins
     best = refits[0]
-    sd, rms = _edge_spread(best, trace)
     threaded = _threads(best, trace.period, THREADED_CYCLES)
+    shape_interval = None
+    if threaded:
+        # δ freed with the rest from the best fit: the load accelerates through vs after
+        # breakaway, and how fast is the curve's shape, which a coarse encoder's staircase
+        # (its slow levels stuck) leaves at the paper's 2. Held there, three of seed 2056's
+        # 15 GMS truths at 4 096 counts (δ 0.65, 1.73, 3.33) had vs written 21-35 % off and
+        # the observer 2.6-3.2x the exact one's error; freed, vs within 4 % and the observer
+        # within 1.6x. Taken only where the edges reject the δ held (a profile likelihood's
+        # bound at 95 %), as the LuGre ramps' scan keeps its δ.
+        lower = np.append(lower, PLAUSIBLE_SHAPES[0])
+        upper = np.append(upper, PLAUSIBLE_SHAPES[1])
+        scale = np.append(scale, SHAPE_SCALE)
+        x0 = np.append(best.whole, min(max(exponent, PLAUSIBLE_SHAPES[0]), PLAUSIBLE_SHAPES[1]))
+        freed = fit(
+            x0, list(range(lower.size)), REFINE_EVALUATIONS, REFINE_TOLERANCE, fitted_with > 0
+        )
+        if not _edges_allow(freed, trace.period)(best):
+            best, refits = freed, [freed]
+            exponent = float(freed.whole[shape_at])
+            spread = Z95 * _edge_spread(freed, trace)[0][shape_at]
+            low, high = hull((exponent - spread, exponent + spread), shape_floor(exponent))
+            shape_interval = (max(low, PLAUSIBLE_SHAPES[0]), min(high, PLAUSIBLE_SHAPES[1]))
+    sd, rms = _edge_spread(best, trace)
     allowed = _edges_allow(best, trace.period)
     values = [best.whole] + [r.whole for r in refits[1:] if allowed(r)]
     coarse = coarseness(rad_per_count)
     interval = intervals(best.whole, values, sd, (lower, upper), threaded, coarse)
+    if shape_interval is not None:
+        interval[SHAPE] = shape_interval
     fs, vs, log_k, _, log_a = (float(v) for v in best.whole[: len(NAMES)])
     return BreakawayFit(
         fs,
