@@ -19,19 +19,17 @@ from rtctl.config import RunConfig, load_config
 from rtctl.core.plant_model import plant_parameters
 from rtctl.offline import identify_contact as contact
 from rtctl.offline.breakaway_shape import SHAPE_MODEL_FACTOR
-from rtctl.offline.identify_breakaway import BreakawayFit
+from rtctl.offline.identify_breakaway import FLOORS_COUNTS, BreakawayFit, coarseness
 from rtctl.offline.identify_fit import PLAUSIBLE_SHAPES, SHAPE
 from rtctl.offline.identify_gms_ramp import (
     ABOVE_BOUND,
     CLIMB_SLACK,
-    FLOORS_COUNTS,
     GMS_MODEL_SHARE,
     MODEL_LOG_ATTRACTION,
     SINE_SLACK,
     STIFFEST,
     StiffnessEvidence,
     climb_stiffness,
-    coarseness,
     fit_gms_ramp,
     intervals,
 )

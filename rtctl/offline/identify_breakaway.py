@@ -95,6 +95,11 @@ GMS_LOG_ATTRACTION = (-2.3, -1.0)
 # counts: 90 % within 0.92 %).
 MODEL_SHARE = {"fs": 0.005, "vs": 0.10}
 MODEL_LOG_STIFFNESS = 0.05
+# Those floors (and a GMS ramp's, rtctl.offline.identify_gms_ramp) were measured at 4 096
+# counts; a coarser encoder's ramp shows less, in proportion to its count (coarseness): at
+# 1 024 counts LuGre breakaway fits put Fs 4.6-5.8 % high inside the unscaled ±0.5-0.7 %
+# on two of seed 2057's 30 truths, and 1.9 % high inside ±0.5 % on a third.
+FLOORS_COUNTS = 4096
 # The Jacobian's finite differences, relative: above the adaptive integrator's own error
 # (rtctl.offline.breakaway_ode), which at the default step of ~1e-8 is all they would see.
 DIFF_STEP = 1e-5
@@ -606,9 +611,10 @@ def fit_breakaway(
         sim.exponent = exponent
     fs, vs, log_stiffness = result.x[:3]
     interval = {}
-    shares = MODEL_SHARE
+    coarse = coarseness(rad_per_count)
     for k, name in enumerate(("fs", "vs", "stiffness")):
-        floor = MODEL_LOG_STIFFNESS if name == "stiffness" else shares[name] * result.x[k]
+        share = coarse * MODEL_SHARE.get(name, 0.0)
+        floor = MODEL_LOG_STIFFNESS if name == "stiffness" else share * result.x[k]
         lo = min(min(values[name]) - Z95 * sd[k], result.x[k] - floor)
         hi = max(max(values[name]) + Z95 * sd[k], result.x[k] + floor)
         if not converged:  # not settled: the whole range searched, not a tight lie
@@ -845,6 +851,12 @@ def _shape_and_ratio_free(
         max_nfev=MAX_EVALUATIONS,
         diff_step=DIFF_STEP,
     )
+
+
+def coarseness(rad_per_count: float) -> float:
+    """How many of the FLOORS_COUNTS encoder's counts one count spans, at least 1: the
+    scale of what one ramp cannot show (MODEL_SHARE, and a GMS ramp's floors)."""
+    return max(1.0, rad_per_count * FLOORS_COUNTS / (2.0 * math.pi))
 
 
 def _inside_ratios(zeta: float) -> bool:

@@ -46,6 +46,7 @@ from rtctl.offline.identify_breakaway import (
     _edges_allow,
     _exp10,
     _threads,
+    coarseness,
 )
 from rtctl.offline.identify_decide import hull
 from rtctl.offline.identify_fit import PLAUSIBLE_SHAPES, SHAPE, Z95
@@ -78,8 +79,8 @@ MODEL_LOG_ATTRACTION = 0.15
 # threaded fits put vs 0.46-1.50 times the truth and the attraction 0.31-3.8 times
 # (development seed 2035's 15 GMS truths), where the 4 096-count floors left 4 and 5 of the
 # 15 intervals short of the truth. Scaled by the count's size (coarseness), the intervals
-# covered 86 of those truths' 90 (truth, parameter) pairs, against 77.
-FLOORS_COUNTS = 4096
+# covered 86 of those truths' 90 (truth, parameter) pairs, against 77. (FLOORS_COUNTS,
+# coarseness: rtctl.offline.identify_breakaway, whose LuGre floors scale so too.)
 # The ramp's own climb below Fc gives each element's stiffness where it crosses two count
 # edges (climb_stiffness): within 1.1 % on the 8 of seed 2050's 15 ramps at 4 096 counts it
 # did, where the sine from the same contacts read down to 10.6 % low, its interval excluding
@@ -365,12 +366,6 @@ def intervals(
         logged = name in ("stiffness", "attraction")
         out[name] = (_exp10(lo), _exp10(hi)) if logged else (float(lo), float(hi))
     return out
-
-
-def coarseness(rad_per_count: float) -> float:
-    """How many of the FLOORS_COUNTS encoder's counts one count spans, at least 1: the
-    scale of what one ramp cannot show (`intervals`)."""
-    return max(1.0, rad_per_count * FLOORS_COUNTS / (2.0 * math.pi))
 
 
 def climb_stiffness(
