@@ -16,7 +16,13 @@ from rtctl.app.identify_plan import FAST, companion, plan
 from rtctl.config import RunConfig, load_config
 from rtctl.core.plant_model import plant_parameters
 from rtctl.errors import ConfigError
-from rtctl.offline.identify_breakaway import BreakawaySimulator, JointSimulator, fit_breakaway
+from rtctl.offline.identify_breakaway import (
+    MODEL_SHARE,
+    BreakawaySimulator,
+    JointSimulator,
+    coarseness,
+    fit_breakaway,
+)
 
 COUNTS = 4096
 Q = 2.0 * math.pi / COUNTS
@@ -253,3 +259,37 @@ def test_a_gms_ramp_from_the_recording_s_start_crosses_the_rig_s_edges(tmp_path:
             )
         period = config.period_s
         assert missed[True] <= 1.5 * period < 20.0 * period < missed[False], missed
+
+
+# seed 2057's 84th case: at 1 024 counts its ramps' fit put Fs 1.9 % high inside the ±0.5 %
+# measured at 4 096 counts (vs is not determined there: identify flags it)
+COARSE_TRUTH = {
+    "fs": 0.55961,
+    "fc": 0.39889,
+    "vs": 0.0045873,
+    "sigma0": 1851.448,
+    "sigma1": 29.29157,
+    "sigma2": 0.0059233,
+}
+
+
+@pytest.mark.heavy
+def test_a_coarse_encoder_s_ramp_intervals_are_floored_by_its_count_not_the_4096_one(
+    tmp_path: Path,
+) -> None:
+    counts = 1024
+    sets = [f"sim.friction.{k}={v}" for k, v in COARSE_TRUTH.items()]
+    config = load_config(None, [*sets, f"encoder.counts_per_rev={counts}"])
+    slow, fast = ramp_and_twin(config, tmp_path)
+    q = 2.0 * math.pi / counts
+    plant = plant_parameters(config.plant)
+    fc, sigma2 = COARSE_TRUTH["fc"], COARSE_TRUTH["sigma2"]
+    found = fit_breakaway(slow, q, fc, sigma2, plant, companions=(fast,), scan=True)
+    assert found.converged
+    for name in ("fs", "vs"):
+        lo, hi = found.interval[name]
+        share = coarseness(q) * MODEL_SHARE[name]
+        value = getattr(found, name)
+        assert lo <= value * (1.0 - share) + 1e-12 and hi >= value * (1.0 + share) - 1e-12
+    lo, hi = found.interval["fs"]
+    assert lo <= COARSE_TRUTH["fs"] <= hi, (lo, hi)
