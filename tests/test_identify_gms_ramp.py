@@ -119,13 +119,20 @@ def test_a_coarser_encoder_s_floors_scale_with_its_count() -> None:
 
 
 def _soft_contact(tmp_path: Path) -> tuple[RunConfig, StiffnessEvidence, Path, Path]:
-    """The soft GMS truth on the simulated rig: its config, the presliding sine's
+    """The soft GMS truth on the simulated rig (_contact)."""
+    return _contact(tmp_path, GMS_TRUTH)
+
+
+def _contact(
+    tmp_path: Path, truth: dict[str, Any]
+) -> tuple[RunConfig, StiffnessEvidence, Path, Path]:
+    """A GMS truth on the simulated rig at COUNTS: its config, the presliding sine's
     stiffness, its slow positive ramp and that ramp's faster twin."""
-    sets = [f"sim.friction.{k}={v}" for k, v in GMS_TRUTH.items()]
+    sets = [f"sim.friction.{k}={v}" for k, v in truth.items()]
     config = load_config(None, [*sets, f"encoder.counts_per_rev={COUNTS}", "observer.kind=gms"])
     plant = plant_parameters(config.plant)
     inertia = plant.inertia / plant.input_gain
-    fc = GMS_TRUTH["fc"]
+    fc = truth["fc"]
     sine_path = tmp_path / "sine.mcap"
     execute(presliding_experiment(config, fc).config, sine_path)
     ident = config.identify
@@ -245,7 +252,8 @@ def test_a_stiff_gms_ramp_whose_sine_stays_in_a_count_is_fitted_above_the_sine_s
 
 # δ 3.33 (seed 2056's 134th case): the staircase's slow levels stuck at 4 096 counts and
 # left δ at the paper's 2, where the ramp's fit put vs 35 % high.
-STEEPER = {
+STEEPER: dict[str, Any] = {
+    "kind": "gms",
     "fs": 0.44089,
     "fc": 0.40436,
     "vs": 0.011928,
@@ -263,17 +271,9 @@ def test_a_gms_ramp_s_edges_free_the_curve_s_shape_where_they_reject_the_held_on
     """Fitted at δ 2, the ramp's edges are missed significantly worse than with δ free too:
     the fit takes the freed δ, near the truth's, its interval (no narrower than the scan's
     floor) holding it, and vs follows within 15 %."""
-    sets = [f"sim.friction.{k}={v}" for k, v in STEEPER.items()]
-    sets += ["sim.friction.kind=gms", f"encoder.counts_per_rev={COUNTS}"]
-    config = load_config(None, [*sets, "observer.kind=gms"])
+    config, sine, slow, fast = _contact(tmp_path, STEEPER)
     plant = plant_parameters(config.plant)
-    inertia = plant.inertia / plant.input_gain
     fc = STEEPER["fc"]
-    sine_path = tmp_path / "sine.mcap"
-    execute(presliding_experiment(config, fc).config, sine_path)
-    ident = config.identify
-    pre = contact.presliding(sine_path, ident.sine_frequency_hz, ident.sine_share * fc, inertia, Q)
-    slow, fast = ramp_and_twin(config, tmp_path)
     elements = config.observer.model.gms
     found = fit_gms_ramp(
         slow,
@@ -282,7 +282,7 @@ def test_a_gms_ramp_s_edges_free_the_curve_s_shape_where_they_reject_the_held_on
         STEEPER["sigma2"],
         plant,
         elements,
-        _sine_stiffness(pre, config),
+        sine,
         exponent=2.0,
         companions=(fast,),
     )

@@ -148,6 +148,20 @@ def test_the_ramps_edges_choose_the_curve_s_shape_and_vs_follows(ramps: tuple[Pa
     assert found.interval[SHAPE][1] < 2.0  # the paper's δ, where the staircase held it, out
 
 
+def _scanned_fit(truth: dict[str, float], folder: Path) -> tuple[BreakawayFit, float]:
+    """The truth's positive ramp and its twin at COUNTS, fitted with δ scanned (Fc and σ2
+    held at the truth's), and the truth's bristle damping ratio."""
+    sets = [f"sim.friction.{k}={v}" for k, v in truth.items()]
+    config = load_config(None, [*sets, f"encoder.counts_per_rev={COUNTS}"])
+    slow, fast = ramp_and_twin(config, folder)
+    plant = plant_parameters(config.plant)
+    q = 2.0 * math.pi / COUNTS
+    found = fit_breakaway(
+        slow, q, truth["fc"], truth["sigma2"], plant, companions=(fast,), scan=True
+    )
+    return found, truth["sigma1"] / (2.0 * math.sqrt(truth["sigma0"] * plant.inertia))
+
+
 # δ 1.34, bristles damped at 0.43 (seed 2035's 30th truth): the scan chose the grid's 1.41,
 # where the best ratio is 0.24 with vs 10 % low, its interval just short of the truth's.
 BETWEEN = {
@@ -165,15 +179,7 @@ BETWEEN = {
 def test_delta_and_the_damping_ratio_are_freed_together_between_the_grids_points(
     tmp_path: Path,
 ) -> None:
-    sets = [f"sim.friction.{k}={v}" for k, v in BETWEEN.items()]
-    config = load_config(None, [*sets, f"encoder.counts_per_rev={COUNTS}"])
-    slow, fast = ramp_and_twin(config, tmp_path)
-    plant = plant_parameters(config.plant)
-    q = 2.0 * math.pi / COUNTS
-    found = fit_breakaway(
-        slow, q, BETWEEN["fc"], BETWEEN["sigma2"], plant, companions=(fast,), scan=True
-    )
-    ratio = BETWEEN["sigma1"] / (2.0 * math.sqrt(BETWEEN["sigma0"] * plant.inertia))
+    found, ratio = _scanned_fit(BETWEEN, tmp_path)
     assert found.exponent == pytest.approx(BETWEEN[SHAPE], rel=0.05)
     assert found.vs == pytest.approx(BETWEEN["vs"], rel=0.05)
     assert found.damping_ratio == pytest.approx(ratio, rel=0.25)
@@ -202,15 +208,7 @@ STEEPER = {
 def test_a_scan_that_kept_the_held_delta_at_another_ratio_is_freed_where_the_edges_reject_it(
     tmp_path: Path,
 ) -> None:
-    sets = [f"sim.friction.{k}={v}" for k, v in STEEPER.items()]
-    config = load_config(None, [*sets, f"encoder.counts_per_rev={COUNTS}"])
-    slow, fast = ramp_and_twin(config, tmp_path)
-    plant = plant_parameters(config.plant)
-    q = 2.0 * math.pi / COUNTS
-    found = fit_breakaway(
-        slow, q, STEEPER["fc"], STEEPER["sigma2"], plant, companions=(fast,), scan=True
-    )
-    ratio = STEEPER["sigma1"] / (2.0 * math.sqrt(STEEPER["sigma0"] * plant.inertia))
+    found, ratio = _scanned_fit(STEEPER, tmp_path)
     assert found.exponent == pytest.approx(STEEPER[SHAPE], rel=0.15)
     assert found.vs == pytest.approx(STEEPER["vs"], rel=0.15)
     assert found.damping_ratio == pytest.approx(ratio, rel=0.25)
