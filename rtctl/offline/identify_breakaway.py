@@ -83,6 +83,13 @@ PREDICT_ATTRACTIONS, PREDICT_FS_POINTS = 4, 7  # a GMS prediction's start grid (
 STUCK_CYCLES = 5.0
 VS_STARTS = (0.01, 0.003, 0.03)
 LUGRE_STIFFNESS = 3.0  # where fits start, log10: σ0 ~1000
+# The stiffness searched, log10 about LUGRE_STIFFNESS: 10-1e5, 20-30× past the plausible
+# 300-5 000 either way. Past 1e5 the explicit integrator's steps shrink with 1/√σ0 and a
+# simulation costs 10-100× one at a plausible σ0, while the ramps' edges cannot tell a
+# contact that stiff from one at 1e5: its presliding travel Fs/σ0 is under a count even at
+# 65 536. Searched to 1e6, a 1 024-count truth of σ0 4 700 wandered there for 3 375 of its
+# 5 480 simulations and took 155 s; to 1e5, 27 s, with Fs 0.5 % and vs 5 % from the old.
+LOG_STIFFNESS_SPAN = (-2.0, 2.0)
 # a GMS contact's attraction searched, log10 (0.005-0.1: past the plausible 0.01-0.05 both ways)
 GMS_LOG_ATTRACTION = (-2.3, -1.0)
 # What the edges cannot show: the simulated contact is a model of the rig's, integrated
@@ -499,8 +506,8 @@ def fit_breakaway(
     fastest = max(10.0 * fc, 1.0)
     stiff = LUGRE_STIFFNESS
     m = len(ramps)
-    lower = [fc, 1e-4, stiff - 2.0] + [-0.5] * m
-    upper = [fastest, 1.0, stiff + 3.0] + [0.5] * m
+    lower = [fc, 1e-4, stiff + LOG_STIFFNESS_SPAN[0]] + [-0.5] * m
+    upper = [fastest, 1.0, stiff + LOG_STIFFNESS_SPAN[1]] + [0.5] * m
     scale = [0.05, 0.005, 0.3] + [0.2] * m
     # ... and with the bristles' damping ratio free too (LuGre's profile)
     lower_zeta, upper_zeta = (
