@@ -601,6 +601,50 @@ def test_sides_are_written_apart_only_beyond_their_intervals_and_two_percent() -
     assert directions.differing({"positive": apart["positive"]}) == ()
 
 
+def test_ramps_hold_their_own_side_s_fc_where_its_interval_and_the_other_s_are_disjoint() -> None:
+    """An asymmetric contact (seed 2058's: Fc 0.147 one way, 0.165 the other) widens the
+    pooled fit's Fc interval past the sides' difference; each side's own Fc, with the pooled
+    Fs, vs and δ held, is sure to a fraction of it, and each ramp is held at its own."""
+    from rtctl.app.identify import _ramps_fc
+
+    rng = np.random.default_rng(3)
+    truth = {
+        1.0: np.array([0.147, 0.233, 0.0146, 0.0069]),
+        -1.0: np.array([0.165, 0.267, 0.0146, 0.0069]),
+    }
+    levels = [
+        fit.Level(
+            s * v,
+            s * v,
+            s * float(fit.static_curve(truth[s], np.array([v]))[0])
+            + 0.0005 * rng.standard_normal(),
+            100,
+            5.0,
+        )
+        for v in np.geomspace(0.005, 1.0, 8)
+        for s in (1.0, -1.0)
+    ]
+    pooled = fit.fit_static(levels, 0.0, shape=True)
+    lo, hi = pooled.interval["fc"]
+    assert hi - lo > 0.165 - 0.147  # the pooled interval alone would not tell the sides apart
+    held = _ramps_fc(levels, 0.0, 2.0 * math.pi / 4096, pooled)
+    assert held["breakaway+"] == pytest.approx(0.147, rel=0.01)
+    assert held["breakaway-"] == pytest.approx(0.165, rel=0.01)
+    symmetric = [
+        dataclasses.replace(lv, command=abs(lv.command) * math.copysign(1.0, lv.target))
+        for lv in levels
+        if lv.target > 0
+    ]
+    mirrored = symmetric + [
+        dataclasses.replace(lv, target=-lv.target, velocity=-lv.velocity, command=-lv.command)
+        for lv in symmetric
+    ]
+    assert (
+        _ramps_fc(mirrored, 0.0, 2.0 * math.pi / 4096, fit.fit_static(mirrored, 0.0, shape=True))
+        == {}
+    )
+
+
 def test_a_direction_s_loose_fs_takes_its_ramp_s_where_pinned_else_the_pooled_flagged() -> None:
     from rtctl.offline.identify_breakaway import BreakawayFit
 

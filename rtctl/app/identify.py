@@ -313,14 +313,18 @@ def _ramps_shaped(
 def _ramps_fc(
     levels: list[fit.Level], damping_per_gain: float, q: float, static: fit.StaticFit
 ) -> dict[str, float]:
-    """Each ramp's Fc to hold: its direction's where the directions' Fc differ by more than
-    the pooled fit's 95 % interval's width (a ramp fitted with the other side's Fc would put
-    the difference into its Fs); none where they agree."""
-    side_fc = directions.coulomb_sides(levels, damping_per_gain, q, static)
-    lo, hi = static.interval["fc"]
-    if len(side_fc) < 2 or abs(side_fc["positive"] - side_fc["negative"]) <= hi - lo:
+    """Each ramp's Fc to hold: its direction's where the directions' Fc intervals are
+    disjoint (a ramp fitted with the pooled Fc would put the difference into its Fs, vs and
+    δ); none where they agree. The pooled fit's own interval is no test: it is widened by
+    the very difference, and on a contact of Fc+ 0.147 and Fc− 0.165 (each ±0.3 %) its
+    width of 0.024 held both ramps at 0.155, and the positive ramp's scan took δ 4 for a
+    curve of 2 (the observer then tracked 9.6× the exact one; seed 2058)."""
+    side = directions.coulomb_sides(levels, damping_per_gain, q, static)
+    if len(side) < 2 or not directions.disjoint(
+        side["positive"].interval["fc"], side["negative"].interval["fc"]
+    ):
         return {}
-    return {ramp: side_fc[name] for name, (ramp, _) in directions.DIRECTIONS.items()}
+    return {ramp: side[name].fc for name, (ramp, _) in directions.DIRECTIONS.items()}
 
 
 def _write_directions(

@@ -52,17 +52,15 @@ def mirrored(levels: list[fit.Level], sign: float) -> list[fit.Level]:
 
 def coulomb_sides(
     levels: list[fit.Level], damping_per_gain: float, q: float, pooled: fit.StaticFit
-) -> dict[str, float]:
-    """Each direction's Fc from its resolved levels with the pooled fit's Fs, vs and δ held
-    (the values the breakaway ramps hold while their Fs is fitted); a direction too thin to
-    fit is left out."""
+) -> dict[str, fit.StaticFit]:
+    """Each direction's fit of Fc (and σ2) to its resolved levels with the pooled fit's Fs,
+    vs and δ held (the values the breakaway ramps hold while their Fs is fitted); a
+    direction too thin to fit is left out."""
     out = {}
     for name, (_, sign) in DIRECTIONS.items():
         own = [lv for lv in mirrored(levels, sign) if resolved(lv, q)]
         with contextlib.suppress(ValueError):
-            out[name] = fit.fit_static(
-                own, damping_per_gain, pooled.fs, pooled.vs, pooled.exponent
-            ).fc
+            out[name] = fit.fit_static(own, damping_per_gain, pooled.fs, pooled.vs, pooled.exponent)
     return out
 
 
