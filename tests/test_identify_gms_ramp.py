@@ -295,3 +295,51 @@ def test_a_gms_ramp_s_edges_free_the_curve_s_shape_where_they_reject_the_held_on
     lo, hi = found.interval[SHAPE]
     assert lo <= found.exponent / SHAPE_MODEL_FACTOR
     assert hi >= min(found.exponent * SHAPE_MODEL_FACTOR, PLAUSIBLE_SHAPES[1])
+
+
+# seed 2058's 107th case: a small vs on a steep curve, at 4 096 counts
+STEEPEST: dict[str, Any] = {
+    "kind": "gms",
+    "fs": 0.34123,
+    "fc": 0.17963,
+    "vs": 0.0054254,
+    "sigma2": 0.015852,
+    "gms.stiffness": 23.689,
+    "gms.attraction": 0.013926,
+    "stribeck_exponent": 3.44339,
+}
+
+
+@pytest.mark.heavy
+def test_a_gms_ramp_that_no_contact_at_the_held_delta_threads_has_delta_scanned(
+    tmp_path: Path,
+) -> None:
+    """At δ 2 no contact threads the ramp's edges (missed by 4 cycles; vs was written 2.4×
+    the truth, not determined): δ is scanned along the grid with the faster twin, and at
+    the δ that threads both Fs is within 1 % and vs within 15 %, each interval, δ's (the
+    scan's, no narrower than its floor) and the attraction's too, holding the truth's."""
+    config, sine, slow, fast = _contact(tmp_path, STEEPEST)
+    plant = plant_parameters(config.plant)
+    elements = config.observer.model.gms
+    found = fit_gms_ramp(
+        slow,
+        Q,
+        STEEPEST["fc"],
+        STEEPEST["sigma2"],
+        plant,
+        elements,
+        sine,
+        exponent=2.0,
+        companions=(fast,),
+    )
+    assert found.converged and found.rms < 2.0 * config.period_s
+    assert found.exponent > 2.0 * SHAPE_MODEL_FACTOR  # off the δ held, past its floor
+    assert found.fs == pytest.approx(STEEPEST["fs"], rel=0.01)
+    assert found.vs == pytest.approx(STEEPEST["vs"], rel=0.15)
+    assert (found.companions, found.contradicting) == (1, 0)  # the twin threaded with it
+    for name in ("fs", "vs", SHAPE, "attraction"):
+        lo, hi = found.interval[name]
+        truth = STEEPEST["gms." + name if name == "attraction" else name]
+        assert lo <= truth <= hi, (name, lo, hi)
+    lo, hi = found.interval[SHAPE]
+    assert lo <= found.exponent / SHAPE_MODEL_FACTOR

@@ -34,7 +34,7 @@ from scipy.optimize import least_squares
 
 from rtctl.config.models import GmsParams
 from rtctl.core.plant_model import PlantParameters
-from rtctl.offline.breakaway_shape import shape_floor
+from rtctl.offline.breakaway_shape import ShapeScan, scan_shapes, shape_floor
 from rtctl.offline.identify_breakaway import (
     GMS_LOG_ATTRACTION,
     MODEL_LOG_STIFFNESS,
@@ -197,6 +197,10 @@ def fit_gms_ramp(
     evaluations = 0
 
     shape_at, held_shape = len(NAMES) + twins, exponent  # δ's index, where it is fitted too
+    # δ's bounds last: a fit at the δ held has a vector one shorter and never frees it
+    lower = np.append(lower, PLAUSIBLE_SHAPES[0])
+    upper = np.append(upper, PLAUSIBLE_SHAPES[1])
+    scale = np.append(scale, SHAPE_SCALE)
 
     def residual(x: np.ndarray, joint: bool) -> np.ndarray:
         """The edges missed: the first ramp's, and with `joint` its twins' too; at δ
@@ -270,43 +274,92 @@ def fit_gms_ramp(
         log_a = math.log10(elements.attraction)
         starts = [(vs, log_k, log_a) for log_k in stiffness.starts() for vs in VS_GRID]
         refits = sorted([*refits, *search(starts, 2)], key=lambda fitted: float(fitted.cost))
+
+    def shape_freed(start: Any, joint: bool) -> Any:
+        """`start` refitted with δ free as well, from the δ held (and with `joint` the twins,
+        each its own start)."""
+        held = min(max(held_shape, PLAUSIBLE_SHAPES[0]), PLAUSIBLE_SHAPES[1])
+        x0 = np.append(start.whole[:shape_at], held)
+        return fit(x0, list(range(lower.size)), REFINE_EVALUATIONS, REFINE_TOLERANCE, joint)
+
+    def shape_scanned(start: Any, joint: bool) -> ShapeScan:
+        """δ scanned along SHAPE_GRID from `start`, a fit at the δ held (and with `joint` the
+        twins, each its own start): at each δ the rest refitted from its neighbour's fit."""
+        base = start.whole[:shape_at]
+        free = list(range(shape_at if joint else len(NAMES)))
+
+        def refit(shape: float, x: np.ndarray, budget: int) -> Any:
+            x0 = np.append(base, shape)
+            x0[: x.size] = x
+            return fit(x0, free, budget, REFINE_TOLERANCE, joint)
+
+        return scan_shapes(refit, held_shape, start, lambda b: _edges_allow(b, trace.period))
+
+    def threads(fitted: Any) -> bool:
+        return _threads(fitted, trace.period, THREADED_CYCLES)
+
+    # δ is freed where the edges reject the one held: the load accelerates through vs after
+    # breakaway, and how fast is the curve's shape, which a coarse encoder's staircase (its
+    # slow levels stuck) leaves at the paper's 2.
     fitted_with = contradicting = 0
     if twins:
         # the twins with the first ramp's two refits: each twin's start placed, then all
         # free; kept where they thread every ramp's edges
-        joint, everything = [], list(range(lower.size))
+        joint, everything = [], list(range(shape_at))
         for alone in refits[:2]:
             placed = fit(alone.whole, starts_at[1:], GRID_EVALUATIONS, GRID_TOLERANCE, True)
             joint.append(fit(placed.whole, everything, REFINE_EVALUATIONS, REFINE_TOLERANCE, True))
         joint.sort(key=lambda fitted: float(fitted.cost))
-        if _threads(joint[0], trace.period, THREADED_CYCLES):
+        if threads(joint[0]):
             refits, fitted_with = joint, twins
-        elif _threads(refits[0], trace.period, THREADED_CYCLES):
-            contradicting = twins  # the ramp threaded alone, not with its twins
+        elif threads(refits[0]):
+            # the ramp threaded alone, not with its twins. (Scanning δ jointly there, on a
+            # truth of δ 0.69 read 0.68 by the staircase, threaded all three at δ 0.98 with
+            # Fs 2.5 % low inside ±1 %: the contradiction is reported, not fitted away.)
+            contradicting = twins
     best = refits[0]
-    threaded = _threads(best, trace.period, THREADED_CYCLES)
-    shape_interval = None
-    if threaded:
-        # δ freed with the rest from the best fit: the load accelerates through vs after
-        # breakaway, and how fast is the curve's shape, which a coarse encoder's staircase
-        # (its slow levels stuck) leaves at the paper's 2. Held there, three of seed 2056's
-        # 15 GMS truths at 4 096 counts (δ 0.65, 1.73, 3.33) had vs written 21-35 % off and
-        # the observer 2.6-3.2x the exact one's error; freed, vs within 4 % and the observer
+    freed: Any = None
+    scan: ShapeScan | None = None
+    if not threads(best):
+        # Nor does a fit that threads no edges at the δ held say that no contact does: on a
+        # truth of δ 3.44 held at 2 (seed 2058, 4 096 counts) the fit missed by 4 cycles and
+        # wrote vs 2.4× the truth, Fs and vs not determined; freed from there, δ crept to
+        # 2.4 in a whole refit's budget, still missing by 2.5 cycles. δ is scanned, with the
+        # twins where they ran (alone, that truth's ramp threaded at δ 4 with vs 20 % high
+        # and its twin not; jointly, vs within 4 %), else or failing that alone. The δ
+        # scanned stands where it threads the edges and its interval leaves out the δ
+        # held: on a 65 536-count contact whose fit at 2 had not found the valley, a scan
+        # threaded at 0.5 with every δ from 0.5 to 4 standing, Fs and vs not determined,
+        # and written, its δ took the staircase's Fs 37 % high.
+        for start, jointly in ([(joint[0], True)] if twins else []) + [(best, False)]:
+            scan = shape_scanned(start, jointly)
+            low, high = scan.interval
+            if threads(scan.best) and not low <= held_shape <= high:
+                freed, fitted_with = scan.best, twins if jointly else 0
+                contradicting = 0 if jointly else twins
+                break
+            scan = None
+    else:
+        # From a fit that threads at the δ held: held at 2, three of seed 2056's 15 GMS
+        # truths at 4 096 counts (δ 0.65, 1.73, 3.33) had vs written 21-35 % off and the
+        # observer 2.6-3.2x the exact one's error; freed, vs within 4 % and the observer
         # within 1.6x. Taken only where the edges reject the δ held (a profile likelihood's
         # bound at 95 %), as the LuGre ramps' scan keeps its δ.
-        lower = np.append(lower, PLAUSIBLE_SHAPES[0])
-        upper = np.append(upper, PLAUSIBLE_SHAPES[1])
-        scale = np.append(scale, SHAPE_SCALE)
-        x0 = np.append(best.whole, min(max(exponent, PLAUSIBLE_SHAPES[0]), PLAUSIBLE_SHAPES[1]))
-        freed = fit(
-            x0, list(range(lower.size)), REFINE_EVALUATIONS, REFINE_TOLERANCE, fitted_with > 0
-        )
-        if not _edges_allow(freed, trace.period)(best):
-            best, refits = freed, [freed]
-            exponent = float(freed.whole[shape_at])
+        tried = shape_freed(best, fitted_with > 0)
+        if not _edges_allow(tried, trace.period)(best):
+            freed = tried
+    shape_interval = None
+    if freed is not None:
+        best, refits = freed, [freed]
+        exponent = float(freed.whole[shape_at])
+        if scan is not None:  # the δ the scan's edges allow, and the fits there
+            shape_interval = hull(scan.interval, shape_floor(exponent))
+            refits += [f for _, f in scan.standing if f is not freed]
+        else:
             spread = Z95 * _edge_spread(freed, trace)[0][shape_at]
             low, high = hull((exponent - spread, exponent + spread), shape_floor(exponent))
             shape_interval = (max(low, PLAUSIBLE_SHAPES[0]), min(high, PLAUSIBLE_SHAPES[1]))
+    threaded = threads(best)
     sd, rms = _edge_spread(best, trace)
     allowed = _edges_allow(best, trace.period)
     values = [best.whole] + [r.whole for r in refits[1:] if allowed(r)]
