@@ -663,6 +663,30 @@ def test_a_direction_s_loose_fs_takes_its_ramp_s_where_pinned_else_the_pooled_fl
     assert pooled.how["fs"].startswith("NOT DETERMINED") and pooled.fc == 0.29
 
 
+def test_no_side_takes_its_fs_from_a_ramp_whose_path_the_other_experiments_rejected() -> None:
+    """Seed 2059's GMS contact at 65 536 counts: the staircase path taken, the ramps'
+    rejected; the negative side's levels leave its Fs loose, and its ramp's Fs (0.305,
+    pinned to ±1 %, the truth 0.390) is not written: the pooled curve's, not determined."""
+    from rtctl.offline.identify_breakaway import BreakawayFit
+    from rtctl.offline.identify_decide import Decision
+
+    def curve(fc: float, fs: tuple[float, float]) -> fit.StaticFit:
+        interval = {"fc": (fc - 0.001, fc + 0.001), "fs": fs}
+        return fit.StaticFit(fc, sum(fs) / 2.0, 0.0044, 0.0097, interval, 0.0, 0.0, 10)
+
+    whole = {"positive": curve(0.2054, (0.3885, 0.3905)), "negative": curve(0.2287, (-1e4, 1e4))}
+    ramp = BreakawayFit(0.3053, 0.37, 20.0, 100, {"fs": (0.3023, 0.3084)})
+    staircase = Decision("staircase", 0.3895, 0.0045, {"fs": (0.3885, 0.3905)}, True, ())
+    args = ([], 0.0, 2.0 * math.pi / 65536, staircase, {"breakaway-": ramp}, 2.0, whole, 0.3895)
+    trusted = directions.sides(*args)["negative"]
+    assert trusted.fs == 0.3053 and "breakaway- ramp" in trusted.how["fs"]
+    rejected = directions.sides(*args, ramps_rejected=True)["negative"]
+    assert rejected.fs == 0.3895 and rejected.how["fs"].startswith("NOT DETERMINED")
+    lo, hi = rejected.interval["fs"]
+    assert lo <= 0.390 <= hi  # the truth inside what is written
+    assert directions.sides(*args, ramps_rejected=True)["positive"].fs == pytest.approx(0.3895)
+
+
 def test_a_direction_whose_ramp_did_not_move_is_not_determined_on_the_breakaway_path() -> None:
     """The negative ramp moved too few counts to fit; its levels' own Fs (at Fc, ±0.7 %: no
     level resolved near vs) is not written as if pinned. Its Fs is the decision's, said to

@@ -601,8 +601,17 @@ def identify(
     if decision.path == "staircase" and split:
         static = directions.combined(static, whole)
     static = _decided_static(obs, static, decision, damping_per_gain, q)
+    rejected = "breakaway" in paths and paths["breakaway"].verdict() is not None
     found = directions.sides(
-        obs.levels, damping_per_gain, q, decision, ramps, static.exponent, whole, static.fs
+        obs.levels,
+        damping_per_gain,
+        q,
+        decision,
+        ramps,
+        static.exponent,
+        whole,
+        static.fs,
+        ramps_rejected=rejected,
     )
     if not decision.determined:
         found = directions.undetermined(found, decision.interval["fs"])

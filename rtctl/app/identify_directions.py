@@ -78,10 +78,17 @@ def sides(
     exponent: float,
     whole: dict[str, fit.StaticFit],
     pooled_fs: float,
+    ramps_rejected: bool = False,
 ) -> dict[str, Side]:
     """Each direction's Fc and Fs, by the path the decision took (δ held at the pooled
     fit's): on the staircase path its whole curve (`whole`, per_direction's), its Fs where
-    that direction's levels pin it down (`_pinned_or_not`)."""
+    that direction's levels pin it down (`_pinned_or_not`). Where the other experiments
+    rejected the ramps' path (`ramps_rejected`), no side takes its Fs from a ramp: a GMS
+    contact's negative side, loose on its levels, was written with its ramp's Fs 0.305
+    inside ±1 %, its truth 0.390, the ramps' path rejected at 266× the levels' own error
+    (seed 2059, 65 536 counts)."""
+    if decision.path == "staircase" and ramps_rejected:
+        ramps = {}
     out = {}
     for name, (ramp_name, sign) in DIRECTIONS.items():
         own = mirrored(levels, sign)
