@@ -250,6 +250,24 @@ def test_a_stiff_gms_ramp_whose_sine_stays_in_a_count_is_fitted_above_the_sine_s
     assert found.stiffness >= sine.interval[0] / SINE_SLACK
 
 
+def _fitted_at_two(tmp_path: Path, truth: dict[str, Any]) -> tuple[RunConfig, BreakawayFit]:
+    """A GMS truth's slow positive ramp fitted with its faster twin at δ 2, the paper's
+    (its Fc and σ2 the truth's), as a coarse encoder's staircase leaves it."""
+    config, sine, slow, fast = _contact(tmp_path, truth)
+    found = fit_gms_ramp(
+        slow,
+        Q,
+        truth["fc"],
+        truth["sigma2"],
+        plant_parameters(config.plant),
+        config.observer.model.gms,
+        sine,
+        exponent=2.0,
+        companions=(fast,),
+    )
+    return config, found
+
+
 # δ 3.33 (seed 2056's 134th case): the staircase's slow levels stuck at 4 096 counts and
 # left δ at the paper's 2, where the ramp's fit put vs 35 % high.
 STEEPER: dict[str, Any] = {
@@ -271,21 +289,7 @@ def test_a_gms_ramp_s_edges_free_the_curve_s_shape_where_they_reject_the_held_on
     """Fitted at δ 2, the ramp's edges are missed significantly worse than with δ free too:
     the fit takes the freed δ, near the truth's, its interval (no narrower than the scan's
     floor) holding it, and vs follows within 15 %."""
-    config, sine, slow, fast = _contact(tmp_path, STEEPER)
-    plant = plant_parameters(config.plant)
-    fc = STEEPER["fc"]
-    elements = config.observer.model.gms
-    found = fit_gms_ramp(
-        slow,
-        Q,
-        fc,
-        STEEPER["sigma2"],
-        plant,
-        elements,
-        sine,
-        exponent=2.0,
-        companions=(fast,),
-    )
+    _, found = _fitted_at_two(tmp_path, STEEPER)
     assert found.converged
     assert found.exponent == pytest.approx(STEEPER["stribeck_exponent"], rel=0.15)
     assert found.vs == pytest.approx(STEEPER["vs"], rel=0.15)
@@ -318,20 +322,7 @@ def test_a_gms_ramp_that_no_contact_at_the_held_delta_threads_has_delta_scanned(
     the truth, not determined): δ is scanned along the grid with the faster twin, and at
     the δ that threads both Fs is within 1 % and vs within 15 %, each interval, δ's (the
     scan's, no narrower than its floor) and the attraction's too, holding the truth's."""
-    config, sine, slow, fast = _contact(tmp_path, STEEPEST)
-    plant = plant_parameters(config.plant)
-    elements = config.observer.model.gms
-    found = fit_gms_ramp(
-        slow,
-        Q,
-        STEEPEST["fc"],
-        STEEPEST["sigma2"],
-        plant,
-        elements,
-        sine,
-        exponent=2.0,
-        companions=(fast,),
-    )
+    config, found = _fitted_at_two(tmp_path, STEEPEST)
     assert found.converged and found.rms < 2.0 * config.period_s
     assert found.exponent > 2.0 * SHAPE_MODEL_FACTOR  # off the δ held, past its floor
     assert found.fs == pytest.approx(STEEPEST["fs"], rel=0.01)

@@ -601,7 +601,7 @@ def identify(
     if decision.path == "staircase" and split:
         static = directions.combined(static, whole)
     static = _decided_static(obs, static, decision, damping_per_gain, q)
-    rejected = "breakaway" in paths and paths["breakaway"].verdict() is not None
+    breakaway_rejected = "breakaway" in paths and paths["breakaway"].verdict() is not None
     found = directions.sides(
         obs.levels,
         damping_per_gain,
@@ -611,7 +611,7 @@ def identify(
         static.exponent,
         whole,
         static.fs,
-        ramps_rejected=rejected,
+        ramps_rejected=breakaway_rejected,
     )
     if not decision.determined:
         found = directions.undetermined(found, decision.interval["fs"])

@@ -620,8 +620,9 @@ def fit_breakaway(
     interval = {}
     coarse = coarseness(rad_per_count)
     for k, name in enumerate(("fs", "vs", "stiffness")):
-        share = coarse * MODEL_SHARE.get(name, 0.0)
-        floor = MODEL_LOG_STIFFNESS if name == "stiffness" else share * result.x[k]
+        floor = (
+            MODEL_LOG_STIFFNESS if name == "stiffness" else coarse * MODEL_SHARE[name] * result.x[k]
+        )
         lo = min(min(values[name]) - Z95 * sd[k], result.x[k] - floor)
         hi = max(max(values[name]) + Z95 * sd[k], result.x[k] + floor)
         if not converged:  # not settled: the whole range searched, not a tight lie

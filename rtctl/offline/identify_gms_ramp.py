@@ -261,6 +261,10 @@ def fit_gms_ramp(
         ]
         return sorted(refits, key=lambda fitted: float(fitted.cost))
 
+    def threads(fitted: Any) -> bool:
+        """Whether a fit threads the edges (THREADED_CYCLES)."""
+        return _threads(fitted, trace.period, THREADED_CYCLES)
+
     refits: list[Any] = []
     if near is not None and near.converged and math.isfinite(near.attraction):
         # the same contact's other ramp: its vs and NEAR_STEPS grid steps either way, at its
@@ -270,7 +274,7 @@ def fit_gms_ramp(
         log_a = math.log10(near.attraction)
         steps = range(-NEAR_STEPS, NEAR_STEPS + 1)
         refits = search([(near.vs * step**n, log_k, log_a) for n in steps], 2)
-    if not refits or not _threads(refits[0], trace.period, THREADED_CYCLES):
+    if not refits or not threads(refits[0]):
         log_a = math.log10(elements.attraction)
         starts = [(vs, log_k, log_a) for log_k in stiffness.starts() for vs in VS_GRID]
         refits = sorted([*refits, *search(starts, 2)], key=lambda fitted: float(fitted.cost))
@@ -294,9 +298,6 @@ def fit_gms_ramp(
             return fit(x0, free, budget, REFINE_TOLERANCE, joint)
 
         return scan_shapes(refit, held_shape, start, lambda b: _edges_allow(b, trace.period))
-
-    def threads(fitted: Any) -> bool:
-        return _threads(fitted, trace.period, THREADED_CYCLES)
 
     # δ is freed where the edges reject the one held: the load accelerates through vs after
     # breakaway, and how fast is the curve's shape, which a coarse encoder's staircase (its
@@ -332,13 +333,12 @@ def fit_gms_ramp(
         # threaded at 0.5 with every δ from 0.5 to 4 standing, Fs and vs not determined,
         # and written, its δ took the staircase's Fs 37 % high.
         for start, jointly in ([(joint[0], True)] if twins else []) + [(best, False)]:
-            scan = shape_scanned(start, jointly)
-            low, high = scan.interval
-            if threads(scan.best) and not low <= held_shape <= high:
-                freed, fitted_with = scan.best, twins if jointly else 0
-                contradicting = 0 if jointly else twins
+            scanned = shape_scanned(start, jointly)
+            low, high = scanned.interval
+            if threads(scanned.best) and not low <= held_shape <= high:
+                scan, freed = scanned, scanned.best
+                fitted_with, contradicting = (twins, 0) if jointly else (0, twins)
                 break
-            scan = None
     else:
         # From a fit that threads at the δ held: held at 2, three of seed 2056's 15 GMS
         # truths at 4 096 counts (δ 0.65, 1.73, 3.33) had vs written 21-35 % off and the
