@@ -6,8 +6,10 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 
+from rtctl.offline import identify_fit as fit
 from rtctl.offline.identify_decide import (
     REJECT_RATIO,
     PathChoice,
@@ -16,6 +18,7 @@ from rtctl.offline.identify_decide import (
     decide,
     hull,
     overshoot,
+    with_staircase_vs,
 )
 
 
@@ -268,3 +271,45 @@ def test_a_value_is_tested_inside_its_interval_but_no_further_than_half_of_it() 
     assert benefit(0.01, (-600.0, 640.0)) == pytest.approx((0.005, 0.015))  # pinned nothing
     assert benefit(0.01, (math.nan, math.nan)) is None
     assert benefit(0.01, (0.02, 0.03)) is None  # nothing to move in: tested as it is
+
+
+def _exact_levels(curve: np.ndarray, exponent: float) -> list[fit.Level]:
+    """Staircase levels on the curve exactly, both ways, the plant's B/b = 0.1 added."""
+    speeds = [s * v for v in np.geomspace(0.002, 1.0, 10) for s in (1.0, -1.0)]
+    return [
+        fit.Level(
+            v, v, float(fit.static_curve(curve, np.array([v]), exponent)[0]) + 0.1 * v, 100, 5.0
+        )
+        for v in speeds
+    ]
+
+
+def test_the_ramps_fs_is_written_with_the_vs_the_staircase_s_levels_give_at_that_fs() -> None:
+    # a contact of δ 0.5 whose staircase fit put Fs 5 % high and vs, along its trade-off
+    # with Fs, 14 % low: the ramps' Fs is the truth's, the staircase's vs the sharper
+    truth = np.array([0.29, 0.52, 0.0055, 0.0116])
+    levels = _exact_levels(truth, 0.5)
+    stair = dataclasses.replace(
+        evidence("staircase", 0.547, cross=1.0, scale=1.0),
+        vs=0.0047,
+        interval={"fs": (0.50, 0.59), "vs": (0.0045, 0.0049)},
+    )
+    ramps = dataclasses.replace(
+        evidence("breakaway", 0.52, cross=None, scale=None),
+        vs=0.0053,
+        interval={"fs": (0.518, 0.522), "vs": (0.004, 0.007)},
+    )
+    d = decide(BREAKAWAY, {"staircase": stair, "breakaway": ramps})
+    assert (d.fs, d.vs, d.vs_path) == (0.52, 0.0047, "staircase")
+    refitted = with_staircase_vs(d, levels, 0.1, 0.5)
+    assert refitted.vs == pytest.approx(0.0055, rel=1e-6)  # the levels' own, at Fs 0.52
+    assert (refitted.fs, refitted.interval, refitted.vs_path) == (d.fs, d.interval, "staircase")
+    assert "refitted with the ramps' Fs 0.52 held" in refitted.findings[-1]
+    # a vs the ramps' own: nothing to refit
+    sharp = dataclasses.replace(ramps, interval={**ramps.interval, "vs": (0.0052, 0.0054)})
+    own = decide(BREAKAWAY, {"staircase": stair, "breakaway": sharp})
+    assert with_staircase_vs(own, levels, 0.1, 0.5) is own
+    # the levels at that Fs give a vs outside every standing path's interval: not theirs
+    # (a contact of vs 0.02 is no curve of either path); the staircase's own is kept
+    far = _exact_levels(np.array([0.29, 0.52, 0.02, 0.0116]), 0.5)
+    assert with_staircase_vs(d, far, 0.1, 0.5) is d

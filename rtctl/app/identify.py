@@ -55,6 +55,7 @@ from rtctl.offline.identify_decide import (
     choose_static_path,
     decide,
     hull,
+    with_staircase_vs,
 )
 from rtctl.offline.identify_decide import resolved as resolved_level
 from rtctl.offline.identify_fit import SHAPE
@@ -598,6 +599,8 @@ def identify(
             whole = directions.per_direction(obs.levels, damping_per_gain, static.exponent)
             paths["breakaway"] = ramps_evidence(static, whole, ramps)
             decision = decide(preferred, paths)
+    stair_vs = decision.vs
+    decision = with_staircase_vs(decision, obs.levels, damping_per_gain, static.exponent)
     if decision.path == "staircase" and split:
         static = directions.combined(static, whole)
     static = _decided_static(obs, static, decision, damping_per_gain, q)
@@ -626,7 +629,8 @@ def identify(
         how = f"{NOT_DETERMINED} (the experiments contradict each other); written: {how}"
     notes["fs"] = notes["vs"] = how
     if decision.vs_path:
-        notes["vs"] = "fitted to the staircase (both paths stand, its vs interval the narrower)"
+        held = "'s levels with the ramps' Fs held" if decision.vs != stair_vs else ""
+        notes["vs"] = f"fitted to the staircase{held} (both paths stand, its vs interval narrower)"
     if decision.path == "staircase":
         for name, bias in stair_bias.items():
             if name in notes:

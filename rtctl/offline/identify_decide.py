@@ -32,10 +32,11 @@ determined, the intervals span both, and Fs's what the ramps allow.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
-from rtctl.offline.identify_fit import Level, StaticFit, half_width
+from rtctl.offline.identify_fit import Level, StaticFit, fit_static, half_width
 
 MIN_COUNT_RATE = 25.0  # counts/s: a slower level is not held smoothly on counts alone
 FS_HALF_WIDTH = 0.03  # the staircase's Fs is taken when its 95 % half-width is within this share
@@ -330,3 +331,31 @@ def _sharpest_vs(chosen: PathEvidence, standing: dict[str, PathEvidence]) -> Pat
         return chosen
     ours, theirs = (half_width(p.vs, p.interval["vs"]) for p in (stair, chosen))
     return stair if ours < theirs else chosen
+
+
+def with_staircase_vs(
+    decision: Decision, levels: list[Level], damping_per_gain: float, exponent: float
+) -> Decision:
+    """Where the ramps' Fs is written with the staircase's vs (`_sharpest_vs`), vs refitted
+    on the staircase's levels with Fs held at the ramps': the staircase's own vs belongs to
+    its own Fs, and Fs and vs trade off along the levels (a lower peak is reached by a
+    slower decay), so the pair written from two fits was neither's curve. On a contact of
+    δ 0.52 at 4 096 counts (seed 2059) the ramps' Fs 0.4 % high beside the staircase's vs
+    13 % low tracked 2.1× the exact observer's mse; vs refitted, 3 % low, 0.80×. A refitted
+    vs outside every standing path's interval is not the levels' (at Fs held they ran off
+    along the shallow tail): the staircase's own is kept."""
+    if decision.vs_path != "staircase":
+        return decision
+    given = fit_static(levels, damping_per_gain, decision.fs, None, exponent).vs
+    lo, hi = decision.interval["vs"]
+    if not lo <= given <= hi:
+        return decision
+    return dataclasses.replace(
+        decision,
+        vs=given,
+        findings=(
+            *decision.findings,
+            f"vs {given:.4g}: the staircase's levels refitted with the ramps' Fs "
+            f"{decision.fs:.4g} held (its own fit's vs {decision.vs:.4g} is at its own Fs)",
+        ),
+    )
