@@ -645,6 +645,44 @@ def test_ramps_hold_their_own_side_s_fc_where_its_interval_and_the_other_s_are_d
     )
 
 
+def test_ramps_split_by_direction_pin_fs_as_their_less_sure_ramp_does() -> None:
+    """Seed 2059's contact of Fs 0.426 one way and 0.451 the other: the staircase, split,
+    pins each side's Fs to ±3.1 % (2.8 % low both ways), each ramp its own to ±0.5 %, their
+    pooled interval ±3.3 % (it spans both sides). Judged as the staircase is, by each
+    direction's interval, the ramps are the sharper and are written; pooled, they were not."""
+    from rtctl.app.identify_evidence import breakaway_evidence
+    from rtctl.offline.identify_breakaway import BreakawayFit
+    from rtctl.offline.identify_decide import PathChoice, PathEvidence, decide
+
+    def ramp(fs: float) -> BreakawayFit:
+        return BreakawayFit(
+            fs, 0.034, 1000.0, 100, {"fs": (0.995 * fs, 1.005 * fs), "vs": (0.03, 0.038)}
+        )
+
+    ramps = {"breakaway+": ramp(0.4262), "breakaway-": ramp(0.4507)}
+    curve = fit.fit_static(_levels(np.array([0.264, 0.4385, 0.034, 0.0337]), 2.0, 0.0, 1), 0.0)
+    config = load_config(None, [])
+    split = breakaway_evidence(config, curve, [], 0.0, ramps, dict.fromkeys(ramps, curve), {}, {})
+    pooled = breakaway_evidence(config, curve, [], 0.0, ramps, None, {}, {})
+    assert split.fs == pooled.fs == pytest.approx(0.43845)
+    assert split.interval["fs"] == pooled.interval["fs"] == (0.995 * 0.4262, 1.005 * 0.4507)
+    assert split.pins_fs_to() == pytest.approx(0.005)
+    assert pooled.pins_fs_to() == pytest.approx(0.0329, abs=1e-4)
+    stair = PathEvidence(
+        "staircase",
+        0.4263,
+        0.0349,
+        0.264,
+        {"fs": (0.38, 1.14), "vs": (0.005, 0.046)},
+        cross=0.6,
+        scale=1.0,
+        fs_share=0.0307,
+    )
+    preferred = PathChoice("staircase", 3, "the staircase pins Fs and vs down")
+    assert decide(preferred, {"staircase": stair, "breakaway": split}).path == "breakaway"
+    assert decide(preferred, {"staircase": stair, "breakaway": pooled}).path == "staircase"
+
+
 def test_a_direction_s_loose_fs_takes_its_ramp_s_where_pinned_else_the_pooled_flagged() -> None:
     from rtctl.offline.identify_breakaway import BreakawayFit
 

@@ -218,6 +218,10 @@ def breakaway_evidence(
         scale = float(np.mean([s for _, s in found]))
     converged = all(r.converged for r in ramps.values())
     moved, slid = _mean_abs(commands), _mean_abs(peaks)
+    # where the staircase splits the directions, each ramp is its direction's, and the
+    # pooled interval spans both directions' Fs: the ramps pin Fs as well as their less
+    # sure one does, as the staircase is judged (staircase_evidence)
+    own = [fit.half_width(r.fs, r.interval["fs"]) for r in ramps.values()]
     return PathEvidence(
         "breakaway",
         fs,
@@ -230,6 +234,7 @@ def breakaway_evidence(
         moved,
         slid,
         _overshoot(config),
+        math.nan if curve_of is None else max(own),
     )
 
 
