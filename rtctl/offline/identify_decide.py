@@ -342,8 +342,8 @@ def with_staircase_vs(
     slower decay), so the pair written from two fits was neither's curve. On a contact of
     δ 0.52 at 4 096 counts (seed 2059) the ramps' Fs 0.4 % high beside the staircase's vs
     13 % low tracked 2.1× the exact observer's mse; vs refitted, 3 % low, 0.80×. A refitted
-    vs outside every standing path's interval is not the levels' (at Fs held they ran off
-    along the shallow tail): the staircase's own is kept."""
+    vs outside every standing path's interval is one the experiments do not allow (the
+    levels and the ramps' Fs then disagree): the staircase's own is kept."""
     if decision.vs_path != "staircase":
         return decision
     given = fit_static(levels, damping_per_gain, decision.fs, None, exponent).vs
