@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -163,7 +164,6 @@ def staircase_evidence(
     interval = {k: static.interval[k] for k in ("fs", "vs")}
     moved, slid = _mean_abs(commands), _mean_abs(peaks)
     # each ramp's curve is its direction's where the staircase splits them, else the pooled
-    pinned = [fit.half_width(c.fs, c.interval["fs"]) for c in curve_of.values()]
     return PathEvidence(
         "staircase",
         static.fs,
@@ -176,7 +176,7 @@ def staircase_evidence(
         moved,
         slid,
         _overshoot(config),
-        max(pinned) if pinned else math.nan,
+        _loosest_fs(curve_of.values()),
     )
 
 
@@ -218,10 +218,6 @@ def breakaway_evidence(
         scale = float(np.mean([s for _, s in found]))
     converged = all(r.converged for r in ramps.values())
     moved, slid = _mean_abs(commands), _mean_abs(peaks)
-    # where the staircase splits the directions, each ramp is its direction's, and the
-    # pooled interval spans both directions' Fs: the ramps pin Fs as well as their less
-    # sure one does, as the staircase is judged (staircase_evidence)
-    own = [fit.half_width(r.fs, r.interval["fs"]) for r in ramps.values()]
     return PathEvidence(
         "breakaway",
         fs,
@@ -234,8 +230,17 @@ def breakaway_evidence(
         moved,
         slid,
         _overshoot(config),
-        math.nan if curve_of is None else max(own),
+        # where the staircase splits the directions, each ramp is its direction's, and the
+        # pooled interval spans both directions' Fs: the ramps pin Fs as well as their less
+        # sure one does, as the staircase is judged (staircase_evidence)
+        math.nan if curve_of is None else _loosest_fs(ramps.values()),
     )
+
+
+def _loosest_fs(fits: Iterable[fit.StaticFit | BreakawayFit]) -> float:
+    """How closely a path split by direction pins Fs: its least sure direction's relative
+    half-width (PathEvidence.fs_share; nan where there is none)."""
+    return max((fit.half_width(f.fs, f.interval["fs"]) for f in fits), default=math.nan)
 
 
 def _overshoot(config: RunConfig) -> float:
