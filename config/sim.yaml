@@ -205,6 +205,9 @@ identify:                  # rtctl identify: the experiments (limits: the safety
   sine_share: 0.5          # presliding: a command sine of this share of Fc ...
   sine_frequency_hz: 1.0
   sine_duration_s: 8.0
+  slide_frequency_hz: 1.0  # GMS: a velocity sine about vs, sliding one way (attraction) ...
+  slide_periods: 5         # ... this many periods after one to settle ...
+  slide_counts: 40         # ... run where a period moves this many counts or more
   max_total_s: 600.0       # a plan longer than this is refused before anything moves
 
 # Changes at given times, applied at the first cycle at or after t, as `rtctl tune` would

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from rtctl.app import identify_attraction as attraction_fit
 from rtctl.app import identify_bootstrap as bootstrap
 from rtctl.app import identify_directions as directions
 from rtctl.app.identify_evidence import (
@@ -33,7 +34,15 @@ from rtctl.app.identify_evidence import (
     ramps_shape,
     staircase_evidence,
 )
-from rtctl.app.identify_plan import FAST, Experiment, companion, plan, presliding_experiment
+from rtctl.app.identify_plan import (
+    FAST,
+    Experiment,
+    companion,
+    later_seconds,
+    plan,
+    presliding_experiment,
+    slide_experiment,
+)
 from rtctl.app.identify_precision import (
     NOT_DETERMINED,
     NOT_IDENTIFIED,
@@ -60,6 +69,7 @@ from rtctl.offline.identify_decide import (
 from rtctl.offline.identify_decide import resolved as resolved_level
 from rtctl.offline.identify_fit import SHAPE
 from rtctl.offline.identify_gms_ramp import StiffnessEvidence
+from rtctl.offline.identify_slide import VS_RANGE
 
 MODELS = ("stribeck", "lugre", "gms")
 NO_INTERVAL = (math.nan, math.nan)
@@ -485,6 +495,49 @@ def _attraction_from_ramps(
     return interval
 
 
+def _slide(
+    config: RunConfig,
+    model: str,
+    static: fit.StaticFit,
+    written: dict[str, Any],
+    notes: dict[str, str],
+    obs: Observations,
+    folder: Path,
+    say: Callable[[str], None],
+) -> tuple[fit.StaticFit, tuple[float, float] | None, float]:
+    """A GMS contact's attraction from the sliding sine, where the encoder resolves it
+    (identify_plan.slide_experiment), written over the ramps' (which trade it against vs);
+    vs too where the sine's interval is narrower than the written one's. The static curve,
+    the attraction's interval (None where the sine did not run) and the sine's rig time."""
+    experiment = slide_experiment(config, static.vs) if model == "gms" else None
+    if experiment is None:
+        return static, None, 0.0
+    path, ran = _run(experiment, folder, say)
+    obs.done.append({"name": "sliding", "file": str(path)})
+    vs_interval = static.interval.get("vs", (math.nan, math.nan))
+    if not all(math.isfinite(x) and x > 0.0 for x in vs_interval):
+        vs_interval = VS_RANGE
+    slide = attraction_fit.fit_sliding(experiment, path, written, vs_interval)
+    lo, hi = slide.interval["attraction"]
+    written["gms"] = {**written["gms"], "attraction": slide.attraction}
+    notes["gms.attraction"] = (
+        f"[{lo:.4g}, {hi:.4g}]: from the sliding sine's command, the rig as identified "
+        f"simulated under it ({slide.simulations} attractions and vs)"
+    )
+    if "attraction" in slide.on_edge:
+        notes["gms.attraction"] += "; at the edge of the range searched"
+    if attraction_fit.sharper(slide, static.interval.get("vs")):
+        lo, hi = slide.interval["vs"]
+        interval = {**static.interval, "vs": slide.interval["vs"]}
+        static = dataclasses.replace(static, vs=slide.vs, interval=interval)
+        written["vs"] = slide.vs
+        notes["vs"] = (
+            f"from the sliding sine's command, [{lo:.4g}, {hi:.4g}] (narrower than the "
+            f"interval of the value {notes['vs']})"
+        )
+    return static, slide.interval["attraction"], ran.simulated_s
+
+
 def written_value(written: dict[str, Any], name: str) -> float:
     """A written value by its dotted name (gms.attraction: written["gms"]["attraction"])."""
     value: Any = written
@@ -499,7 +552,7 @@ def identify(
     if model not in MODELS:
         raise ConfigError("--model", " | ".join(MODELS), model)
     experiments = plan(config)
-    total = sum(e.seconds for e in experiments) + config.identify.sine_duration_s
+    total = sum(e.seconds for e in experiments) + later_seconds(config)
     say(
         f"rtctl identify: {len(experiments) + 1} experiments, at most {total:.0f} s of rig "
         f"time ({config.clock}); MCAPs in {folder}"
@@ -639,8 +692,12 @@ def identify(
     damping = _damping_from_ramps(model, ramps, inertia, written, notes)
     attraction = _attraction_from_ramps(model, ramps, written, notes)
     static = _write_directions(static, found, differ, written, notes)
+    static, slide_interval, slide_s = _slide(
+        config, model, static, written, notes, obs, folder, say
+    )
     static = with_shape_interval(static)
     contact_interval = {} if damping is None else {"sigma1": damping}
+    attraction = slide_interval or attraction
     if attraction is not None:
         contact_interval["gms.attraction"] = attraction
     named, undetermined = _precision(static, found, differ, notes, written, contact_interval)
@@ -655,7 +712,7 @@ def identify(
         obs.done,
         obs.levels,
         damping_per_gain,
-        obs.rig_seconds + ran.simulated_s,
+        obs.rig_seconds + ran.simulated_s + slide_s,
         time.perf_counter() - wall0,
         decision,
         found,

@@ -10,7 +10,9 @@ safety.position_window, a plan longer than identify.max_total_s):
 2. breakaway: a command ramp from rest each way (rtctl.core.excitations:CommandRamp), and
    a faster one each way (identify.fast_ramp_rate) fitted jointly with it;
 3. presliding: a command sine below Fc (rtctl.core.excitations:CommandSine), planned once Fc
-   is known.
+   is known;
+4. GMS: a sliding sine, the PI holding a velocity sine about vs that never reverses
+   (rtctl.offline.identify_slide), planned once vs is known, where the encoder resolves it.
 
 Each is an ordinary run's config: the observer off, no CAN frames or live view.
 """
@@ -24,6 +26,7 @@ from typing import Any
 from rtctl.config import RunConfig
 from rtctl.config.loading import build_config
 from rtctl.config.schema import set_dotted, to_plain
+from rtctl.config.settings import IdentifyConfig
 from rtctl.errors import ConfigError
 from rtctl.offline.identify_fit import FAST_LEVELS
 
@@ -138,7 +141,17 @@ def plan(config: RunConfig) -> list[Experiment]:
     for suffix, rate in rates:
         for name, direction in (("breakaway+", 1.0), ("breakaway-", -1.0)):
             experiments.append(_ramp(config, name + suffix, direction, rate))
-    total = sum(e.seconds for e in experiments) + ident.sine_duration_s
+    if safety.position_window is not None:
+        lo, hi = safety.position_window
+        reach = slide_reach(config)
+        if reach >= min(-lo, hi):
+            raise ConfigError(
+                "identify.slide_periods",
+                f"a sliding sine whose travel (up to {reach:.3g} rad) stays inside "
+                "safety.position_window",
+                ident.slide_periods,
+            )
+    total = sum(e.seconds for e in experiments) + later_seconds(config)
     if total > ident.max_total_s:
         raise ConfigError(
             "identify.max_total_s",
@@ -194,3 +207,50 @@ def presliding_experiment(config: RunConfig, fc: float) -> Experiment:
         ),
         ident.sine_duration_s,
     )
+
+
+# The sliding sine's centre: the written vs, inside the plausible 0.004-0.04 (where the
+# written vs is wide, the sine still runs down the Stribeck curve of any plausible contact)
+SLIDE_SPEEDS = (0.004, 0.04)
+SLIDE_SWING = 0.5  # its amplitude, a share of the centre: v from 0.5 to 1.5 times it
+
+
+def slide_seconds(ident: IdentifyConfig) -> float:
+    """The sliding sine's duration: one period to settle, then slide_periods."""
+    return (1 + ident.slide_periods) / ident.slide_frequency_hz
+
+
+def slide_reach(config: RunConfig) -> float:
+    """The farthest a sliding sine may travel from its start (at the fastest centre)."""
+    return SLIDE_SPEEDS[1] * (1.0 + SLIDE_SWING) * slide_seconds(config.identify)
+
+
+def later_seconds(config: RunConfig) -> float:
+    """The rig time of the experiments planned once the first are fitted (presliding, and
+    the sliding sine where it runs), at most."""
+    return config.identify.sine_duration_s + slide_seconds(config.identify)
+
+
+def slide_experiment(config: RunConfig, vs: float) -> Experiment | None:
+    """The sliding sine about `vs` (inside SLIDE_SPEEDS); None where a period at its centre
+    moves fewer than identify.slide_counts counts (the folded command would be the
+    encoder's)."""
+    ident = config.identify
+    centre = min(max(vs, SLIDE_SPEEDS[0]), SLIDE_SPEEDS[1])
+    q = 2.0 * math.pi / config.encoder.counts_per_rev
+    if centre / ident.slide_frequency_hz < ident.slide_counts * q:
+        return None
+    seconds = slide_seconds(ident)
+    sets = {
+        **EXPERIMENT,
+        "duration_s": seconds,
+        "reference.kind": "sine",
+        "reference.value": centre,
+        "reference.amplitude": SLIDE_SWING * centre,
+        "reference.frequency_hz": ident.slide_frequency_hz,
+        "controller.kind": "pi",
+        "controller.kp": ident.kp,
+        "controller.ki": ident.ki,
+        "controller.params": {},
+    }
+    return Experiment("sliding", derive(config, sets), seconds)

@@ -227,6 +227,12 @@ class IdentifyConfig:
     sine_share: float = setting(0.5, gt=0.0, lt=1.0)  # presliding: amplitude / Fc
     sine_frequency_hz: float = setting(1.0, gt=0.0, unit="Hz")
     sine_duration_s: float = setting(8.0, gt=0.0, unit="s")
+    # GMS: a velocity sine about vs, sliding one way (rtctl.offline.identify_slide), for the
+    # elements' attraction; run where each period moves slide_counts counts or more (at
+    # 4 096 counts a period at vs moves a count or two)
+    slide_frequency_hz: float = setting(1.0, gt=0.0, unit="Hz")
+    slide_periods: int = setting(5, ge=2)  # ... after one to settle
+    slide_counts: int = setting(40, ge=1)
     max_total_s: float = setting(600.0, gt=0.0, unit="s")  # refuse a longer plan
 
 

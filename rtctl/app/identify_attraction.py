@@ -1,0 +1,66 @@
+"""A GMS contact's attraction from the sliding sine (rtctl.offline.identify_slide): the
+experiment run on the rig, then on the rig as identified (identify_bootstrap.identified_rig)
+at each candidate attraction and vs, and the value written where it is sharper than what
+the ramps gave."""
+
+from __future__ import annotations
+
+import copy
+import math
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rtctl.app.identify_bootstrap import identified_rig
+from rtctl.app.identify_plan import Experiment
+from rtctl.app.run import execute
+from rtctl.offline.identify_slide import SlideFit, fit_slide, folded_command
+
+
+def simulator(
+    experiment: Experiment, written: dict[str, Any], folder: Path
+) -> Callable[[float, float], np.ndarray]:
+    """The folded command of `experiment` on the rig as identified (`written`), with vs and
+    the elements' attraction as given."""
+    frequency = experiment.config.reference.frequency_hz
+    lead = 1.0 / frequency
+
+    def simulate(vs: float, attraction: float) -> np.ndarray:
+        model = copy.deepcopy(written)
+        model["vs"] = vs
+        model["gms"] = {**model["gms"], "attraction": attraction}
+        path = folder / "sliding-simulated.mcap"
+        result = execute(identified_rig(experiment.config, "gms", model), path, record=True)
+        if result.stats.safe_stop or result.interrupted:
+            return np.full(1, math.nan)
+        return folded_command(path, frequency, lead)
+
+    return simulate
+
+
+def fit_sliding(
+    experiment: Experiment,
+    recording: Path,
+    written: dict[str, Any],
+    vs_interval: tuple[float, float],
+) -> SlideFit:
+    """The attraction and vs the rig's sliding sine (`recording`) chose, by simulating the
+    rig as identified under the same experiment."""
+    frequency = experiment.config.reference.frequency_hz
+    measured = folded_command(recording, frequency, 1.0 / frequency)
+    with tempfile.TemporaryDirectory() as tmp:
+        return fit_slide(measured, simulator(experiment, written, Path(tmp)), vs_interval)
+
+
+def sharper(fit: SlideFit, interval: tuple[float, float] | None) -> bool:
+    """Whether the slide's vs interval is narrower (by ratio) than `interval`, and its vs
+    was not at the edge of what it searched."""
+    if "vs" in fit.on_edge:
+        return False
+    if interval is None or not all(math.isfinite(x) and x > 0.0 for x in interval):
+        return True
+    lo, hi = fit.interval["vs"]
+    return hi / lo < interval[1] / interval[0]
