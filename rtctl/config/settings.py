@@ -229,7 +229,7 @@ class IdentifyConfig:
     sine_duration_s: float = setting(8.0, gt=0.0, unit="s")
     # GMS: a velocity sine about vs, sliding one way (rtctl.offline.identify_slide), for the
     # elements' attraction; run where each period moves slide_counts counts or more (at
-    # 4 096 counts a period at vs moves a count or two)
+    # 4 096 counts a period at the fastest centre, 0.04 rad/s, moves 26: it does not run)
     slide_frequency_hz: float = setting(1.0, gt=0.0, unit="Hz")
     slide_periods: int = setting(5, ge=2)  # ... after one to settle
     slide_counts: int = setting(40, ge=1)
