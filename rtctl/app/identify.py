@@ -553,9 +553,11 @@ def identify(
         raise ConfigError("--model", " | ".join(MODELS), model)
     experiments = plan(config)
     total = sum(e.seconds for e in experiments) + later_seconds(config)
+    # the sliding sine is planned once vs is known, and runs only where the encoder resolves it
+    and_sliding = " (and a sliding sine where the encoder resolves it)" if model == "gms" else ""
     say(
-        f"rtctl identify: {len(experiments) + 1} experiments, at most {total:.0f} s of rig "
-        f"time ({config.clock}); MCAPs in {folder}"
+        f"rtctl identify: {len(experiments) + 1} experiments{and_sliding}, at most {total:.0f} s "
+        f"of rig time ({config.clock}); MCAPs in {folder}"
     )
     folder.mkdir(parents=True, exist_ok=True)
     wall0 = time.perf_counter()
