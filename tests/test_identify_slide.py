@@ -69,7 +69,7 @@ def test_a_command_of_known_form_gives_back_its_vs_and_attraction_inside_their_i
         calls.append((vs, attraction))
         return lagging(vs, attraction)
 
-    found = fit_slide(measured, simulate, (0.008, 0.04))
+    found = fit_slide(measured, simulate, (0.008, 0.04), start=0.06)
     assert found.vs == pytest.approx(truth_vs, rel=0.02)
     assert found.attraction == pytest.approx(truth_c, rel=0.05)
     for name, truth in (("vs", truth_vs), ("attraction", truth_c)):
@@ -80,8 +80,13 @@ def test_a_command_of_known_form_gives_back_its_vs_and_attraction_inside_their_i
     assert found.simulations == len(calls) == len(set(calls))  # each candidate once
     assert all(0.008 * (1 - 1e-9) <= vs <= 0.04 * (1 + 1e-9) for vs, _ in calls)
     assert all(ATTRACTION_RANGE[0] * (1 - 1e-9) <= c <= ATTRACTION_RANGE[1] for _, c in calls)
-    coarse = vs_grid((0.008, 0.04)).size * ATTRACTION_POINTS
-    assert found.simulations > coarse  # refined beyond the grid
+    speeds = vs_grid((0.008, 0.04))
+    grid = np.geomspace(*ATTRACTION_RANGE, ATTRACTION_POINTS)
+    nearest = grid[np.argmin(np.abs(np.log(grid / 0.06)))]
+    # a line along vs at the grid's attraction nearest the start, first ...
+    assert [c for _, c in calls[: speeds.size]] == pytest.approx([nearest] * speeds.size)
+    # ... then beyond the lines, but fewer than the whole grid
+    assert speeds.size + ATTRACTION_POINTS < found.simulations < speeds.size * ATTRACTION_POINTS
 
 
 def test_a_truth_beyond_the_range_searched_is_named_at_its_edge_with_a_wide_interval() -> None:

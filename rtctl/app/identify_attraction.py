@@ -52,7 +52,8 @@ def fit_sliding(
     frequency = experiment.config.reference.frequency_hz
     measured = folded_command(recording, frequency, 1.0 / frequency)
     with tempfile.TemporaryDirectory() as tmp:
-        return fit_slide(measured, simulator(experiment, written, Path(tmp)), vs_interval)
+        simulate = simulator(experiment, written, Path(tmp))
+        return fit_slide(measured, simulate, vs_interval, written["gms"]["attraction"])
 
 
 def sharper(fit: SlideFit, interval: tuple[float, float] | None) -> bool:

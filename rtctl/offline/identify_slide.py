@@ -42,7 +42,7 @@ VS_POINTS = (3, 9)  # ... in at least and at most this many points
 # then a simplex from there: a grid point alone left vs up to 10 % off where the staircase
 # had it within 1 % (seed 2060's GMS truths at 65 536 counts)
 REFINE_POINTS = 3
-POLISH_EVALUATIONS = 30
+POLISH_EVALUATIONS = 16
 POLISH_TOLERANCE = 0.005  # log10: about 1 %
 BINS = 40  # the folded command's phase bins
 # What the folded command cannot tell apart beyond noise: the simulated rig is the rig as
@@ -103,12 +103,16 @@ def vs_grid(interval: tuple[float, float]) -> np.ndarray:
 
 
 def fit_slide(
-    measured: np.ndarray, simulate: Simulate, vs_interval: tuple[float, float]
+    measured: np.ndarray,
+    simulate: Simulate,
+    vs_interval: tuple[float, float],
+    start: float = math.sqrt(ATTRACTION_RANGE[0] * ATTRACTION_RANGE[1]),
 ) -> SlideFit:
-    """The (vs, attraction) whose simulated folded command is nearest the rig's: a log grid
-    over both (vs across `vs_interval`), refined about its best at half its steps; each
-    value's interval the extent of the candidates that fit as well (fits_as_well, on the
-    bins less the two values), widened as SlideFit says."""
+    """The (vs, attraction) whose simulated folded command is nearest the rig's: log grids
+    searched a line at a time (vs across `vs_interval`, from the attraction `start`), refined
+    about the best at half their steps and polished by a simplex; each value's interval the
+    extent of the candidates that fit as well (fits_as_well, on the bins less the two
+    values), widened as SlideFit says."""
     attractions = np.geomspace(*ATTRACTION_RANGE, ATTRACTION_POINTS)
     speeds = vs_grid(vs_interval)
     tried: dict[tuple[float, float], float] = {}
@@ -119,10 +123,14 @@ def fit_slide(
             tried[key] = misfit(simulate(vs, attraction), measured)
         return tried[key]
 
-    for vs in speeds:
-        for attraction in attractions:
-            at(float(vs), float(attraction))
-    best_vs, best_c = min(tried, key=tried.__getitem__)
+    # along vs at the attraction given, along the attraction at the best vs, along vs again
+    # at the best attraction: the valley runs nearly along the axes (the attraction sets the
+    # loop's lag, vs its depth), and the whole grid cost twice the simulations for the same
+    # values (seeds 2059 and 2060's GMS truths at 65 536 counts)
+    given = float(attractions[np.argmin(np.abs(np.log(attractions / start)))])
+    best_vs = min((float(vs) for vs in speeds), key=lambda vs: at(vs, given))
+    best_c = min((float(c) for c in attractions), key=lambda c: at(best_vs, c))
+    best_vs = min((float(vs) for vs in speeds), key=lambda vs: at(vs, best_c))
     c_step = math.sqrt(attractions[1] / attractions[0])
     v_step = math.sqrt(speeds[1] / speeds[0]) if speeds.size > 1 else 1.0
     offsets = range(-(REFINE_POINTS // 2), REFINE_POINTS // 2 + 1)
