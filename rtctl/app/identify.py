@@ -535,6 +535,8 @@ def _slide(
             f"from the sliding sine's command, [{lo:.4g}, {hi:.4g}] (narrower than the "
             f"interval of the value {notes['vs']})"
         )
+        if lo <= VS_RANGE[0]:
+            notes["vs"] += "; below the sine's slowest speed, which resolves no smaller vs"
     return static, slide.interval["attraction"], ran.simulated_s
 
 

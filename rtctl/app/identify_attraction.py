@@ -6,6 +6,7 @@ the ramps gave."""
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import tempfile
 from collections.abc import Callable
@@ -17,7 +18,7 @@ import numpy as np
 from rtctl.app.identify_bootstrap import identified_rig
 from rtctl.app.identify_plan import Experiment
 from rtctl.app.run import execute
-from rtctl.offline.identify_slide import SlideFit, fit_slide, folded_command
+from rtctl.offline.identify_slide import VS_RANGE, SlideFit, fit_slide, folded_command
 
 
 def simulator(
@@ -53,7 +54,27 @@ def fit_sliding(
     measured = folded_command(recording, frequency, 1.0 / frequency)
     with tempfile.TemporaryDirectory() as tmp:
         simulate = simulator(experiment, written, Path(tmp))
-        return fit_slide(measured, simulate, vs_interval, written["gms"]["attraction"])
+        found = fit_slide(measured, simulate, vs_interval, written["gms"]["attraction"])
+    reference = experiment.config.reference
+    return unresolved_below(found, reference.value - reference.amplitude)
+
+
+# A vs whose Stribeck curve has fallen this far below the sine's slowest speed is not seen:
+# exp(-2^2) leaves 2 % of Fs - Fc there. Seed 2062's two contacts of vs 0.004-0.005 whose
+# written vs (0.05-0.12, from the ramps) put the sine at its fastest centre, sweeping
+# 0.02-0.06 rad/s, fitted vs 1.6-2 times the truth inside intervals that left it out.
+RESOLVED_SPAN = 2.0
+
+
+def unresolved_below(fit: SlideFit, slowest: float) -> SlideFit:
+    """The fit with its vs interval reaching down to the range searched (VS_RANGE) where
+    its vs lies below what the sine's slowest speed resolves (RESOLVED_SPAN): the command
+    cannot tell that vs from any smaller."""
+    if fit.vs * RESOLVED_SPAN >= slowest:
+        return fit
+    lo, hi = fit.interval["vs"]
+    interval = {**fit.interval, "vs": (min(VS_RANGE[0], lo), hi)}
+    return dataclasses.replace(fit, interval=interval)
 
 
 def sharper(fit: SlideFit, interval: tuple[float, float] | None) -> bool:
