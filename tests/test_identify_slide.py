@@ -11,7 +11,13 @@ import numpy as np
 import pytest
 
 from rtctl.app.identify import identify
-from rtctl.app.identify_attraction import RESOLVED_SPAN, fit_sliding, sharper, unresolved_below
+from rtctl.app.identify_attraction import (
+    RESOLVED_SPAN,
+    fit_sliding,
+    resolved,
+    sharper,
+    unresolved_below,
+)
 from rtctl.app.identify_plan import (
     SLIDE_SPEEDS,
     SLIDE_SWING,
@@ -184,6 +190,7 @@ def test_identify_writes_a_fine_encoder_s_gms_attraction_from_the_sliding_sine(
     assert lo < 0.012 < hi
     assert result.written["gms"]["attraction"] == pytest.approx(0.012, rel=0.25)
     assert result.static.vs == pytest.approx(0.02, rel=0.15)
+    assert "resolves no smaller vs" not in result.notes["vs"]  # swept 0.01-0.03: resolved
 
 
 def test_a_vs_below_what_the_sine_s_slowest_speed_resolves_has_its_interval_reach_down() -> None:
@@ -191,5 +198,6 @@ def test_a_vs_below_what_the_sine_s_slowest_speed_resolves_has_its_interval_reac
     swept_above = unresolved_below(fit, 0.02)  # 0.02-0.06: over twice the fitted vs
     assert swept_above.interval["vs"] == (VS_RANGE[0], 0.014)
     assert swept_above.vs == fit.vs and swept_above.interval["attraction"] == (0.01, 0.04)
-    resolved = unresolved_below(fit, 0.0092 * RESOLVED_SPAN)
-    assert resolved == fit
+    assert not resolved(fit, 0.02)
+    assert resolved(fit, 0.0092 * RESOLVED_SPAN)
+    assert unresolved_below(fit, 0.0092 * RESOLVED_SPAN) == fit

@@ -535,7 +535,7 @@ def _slide(
             f"from the sliding sine's command, [{lo:.4g}, {hi:.4g}] (narrower than the "
             f"interval of the value {notes['vs']})"
         )
-        if lo <= VS_RANGE[0]:
+        if not attraction_fit.resolved(slide, attraction_fit.slowest(experiment)):
             notes["vs"] += "; below the sine's slowest speed, which resolves no smaller vs"
     return static, slide.interval["attraction"], ran.simulated_s
 

@@ -55,8 +55,7 @@ def fit_sliding(
     with tempfile.TemporaryDirectory() as tmp:
         simulate = simulator(experiment, written, Path(tmp))
         found = fit_slide(measured, simulate, vs_interval, written["gms"]["attraction"])
-    reference = experiment.config.reference
-    return unresolved_below(found, reference.value - reference.amplitude)
+    return unresolved_below(found, slowest(experiment))
 
 
 # A vs whose Stribeck curve has fallen this far below the sine's slowest speed is not seen:
@@ -66,11 +65,22 @@ def fit_sliding(
 RESOLVED_SPAN = 2.0
 
 
+def slowest(experiment: Experiment) -> float:
+    """The sliding sine's slowest speed: its centre less its amplitude."""
+    reference = experiment.config.reference
+    return reference.value - reference.amplitude
+
+
+def resolved(fit: SlideFit, slowest: float) -> bool:
+    """Whether the sine's slowest speed lies within RESOLVED_SPAN of the vs it fitted."""
+    return fit.vs * RESOLVED_SPAN >= slowest
+
+
 def unresolved_below(fit: SlideFit, slowest: float) -> SlideFit:
     """The fit with its vs interval reaching down to the range searched (VS_RANGE) where
-    its vs lies below what the sine's slowest speed resolves (RESOLVED_SPAN): the command
+    its vs lies below what the sine's slowest speed resolves (`resolved`): the command
     cannot tell that vs from any smaller."""
-    if fit.vs * RESOLVED_SPAN >= slowest:
+    if resolved(fit, slowest):
         return fit
     lo, hi = fit.interval["vs"]
     interval = {**fit.interval, "vs": (min(VS_RANGE[0], lo), hi)}
