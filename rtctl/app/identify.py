@@ -514,8 +514,8 @@ def _slide(
         return static, None, 0.0
     path, ran = _run(experiment, folder, say)
     obs.done.append({"name": "sliding", "file": str(path)})
-    vs_interval = static.interval.get("vs", (math.nan, math.nan))
-    if not all(math.isfinite(x) and x > 0.0 for x in vs_interval):
+    vs_interval = static.interval.get("vs")
+    if vs_interval is None or not attraction_fit.bounded(vs_interval):
         vs_interval = VS_RANGE
     slide = attraction_fit.fit_sliding(experiment, path, written, vs_interval)
     lo, hi = slide.interval["attraction"]

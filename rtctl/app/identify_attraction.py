@@ -34,7 +34,7 @@ def simulator(
         model["vs"] = vs
         model["gms"] = {**model["gms"], "attraction": attraction}
         path = folder / "sliding-simulated.mcap"
-        result = execute(identified_rig(experiment.config, "gms", model), path, record=True)
+        result = execute(identified_rig(experiment.config, "gms", model), path)
         if result.stats.safe_stop or result.interrupted:
             return np.full(1, math.nan)
         return folded_command(path, frequency, lead)
@@ -87,12 +87,18 @@ def unresolved_below(fit: SlideFit, slowest: float) -> SlideFit:
     return dataclasses.replace(fit, interval=interval)
 
 
+def bounded(interval: tuple[float, float] | None) -> bool:
+    """Whether a vs interval has two finite, positive ends (a ratio to compare, a grid to
+    span)."""
+    return interval is not None and all(math.isfinite(x) and x > 0.0 for x in interval)
+
+
 def sharper(fit: SlideFit, interval: tuple[float, float] | None) -> bool:
     """Whether the slide's vs interval is narrower (by ratio) than `interval`, and its vs
     was not at the edge of what it searched."""
     if "vs" in fit.on_edge:
         return False
-    if interval is None or not all(math.isfinite(x) and x > 0.0 for x in interval):
+    if interval is None or not bounded(interval):
         return True
     lo, hi = fit.interval["vs"]
     return hi / lo < interval[1] / interval[0]

@@ -113,6 +113,14 @@ def plan(config: RunConfig) -> list[Experiment]:
                 f"safety.position_window",
                 ident.v_max,
             )
+        reach = slide_reach(config)
+        if reach >= min(-lo, hi):
+            raise ConfigError(
+                "identify.slide_periods",
+                f"a sliding sine whose travel (up to {reach:.3g} rad) stays inside "
+                "safety.position_window",
+                ident.slide_periods,
+            )
     stair_s = sum(dwell)
     stair = derive(
         config,
@@ -141,16 +149,6 @@ def plan(config: RunConfig) -> list[Experiment]:
     for suffix, rate in rates:
         for name, direction in (("breakaway+", 1.0), ("breakaway-", -1.0)):
             experiments.append(_ramp(config, name + suffix, direction, rate))
-    if safety.position_window is not None:
-        lo, hi = safety.position_window
-        reach = slide_reach(config)
-        if reach >= min(-lo, hi):
-            raise ConfigError(
-                "identify.slide_periods",
-                f"a sliding sine whose travel (up to {reach:.3g} rad) stays inside "
-                "safety.position_window",
-                ident.slide_periods,
-            )
     total = sum(e.seconds for e in experiments) + later_seconds(config)
     if total > ident.max_total_s:
         raise ConfigError(

@@ -28,14 +28,15 @@ import numpy as np
 from scipy.optimize import minimize, minimize_scalar
 
 from rtctl.offline.identify_fit import fits_as_well, read_columns
+from rtctl.offline.identify_gms_ramp import VS_GRID
 
 # The attraction searched (rad/s): the breakaway fits' range, past the plausible 0.01-0.05
 # both ways (identify_breakaway.GMS_LOG_ATTRACTION)
 ATTRACTION_RANGE = (0.005, 0.1)
 ATTRACTION_POINTS = 9  # a factor 1.45 apart
-# vs searched: its written interval, inside this (identify_gms_ramp's grid, past the
-# plausible 0.004-0.04 both ways) ...
-VS_RANGE = (0.003, 0.06)
+# vs searched: its written interval, inside the GMS ramps' grid (past the plausible
+# 0.004-0.04 both ways) ...
+VS_RANGE = (VS_GRID[0], VS_GRID[-1])
 VS_STEP = 1.45  # ... at most this factor apart, ...
 VS_POINTS = (3, 9)  # ... in at least and at most this many points
 # The refinement: a grid this many points a side about the best, at half the coarse steps,
