@@ -5,6 +5,7 @@ end to end, a GMS contact's attraction from the simulated rig."""
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -145,6 +146,22 @@ def test_a_sliding_sine_that_would_leave_the_position_window_stops_the_plan() ->
     with pytest.raises(ConfigError, match=r"identify\.slide_periods: expected a sliding sine"):
         plan(load_config(None, sets))
     plan(load_config(None, [*sets, "identify.slide_periods=2"]))  # 0.18 rad: inside
+
+
+@pytest.mark.parametrize(
+    ("override", "expected"),
+    [
+        ("identify.slide_frequency_hz=0", "identify.slide_frequency_hz: expected"),
+        ("identify.slide_periods=1", "identify.slide_periods: expected an integer >= 2"),
+        ("identify.slide_periods=2.5", "identify.slide_periods: expected an integer"),
+        ("identify.slide_counts=0", "identify.slide_counts: expected an integer >= 1"),
+    ],
+)
+def test_a_bad_sliding_sine_setting_stops_before_anything_moves(
+    override: str, expected: str
+) -> None:
+    with pytest.raises(ConfigError, match=re.escape(expected)):
+        load_config(None, [override])
 
 
 GMS_RIG = [
