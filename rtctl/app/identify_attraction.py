@@ -8,8 +8,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-import tempfile
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -18,14 +16,21 @@ import numpy as np
 from rtctl.app.identify_bootstrap import identified_rig
 from rtctl.app.identify_plan import Experiment
 from rtctl.app.run import execute
-from rtctl.offline.identify_slide import VS_RANGE, SlideFit, fit_slide, folded_command
+from rtctl.offline.identify_slide import (
+    VS_RANGE,
+    Simulate,
+    SlideFit,
+    fit_slide,
+    fold,
+    folded_command,
+)
+from rtctl.telemetry.cycle_columns import CycleColumns
 
 
-def simulator(
-    experiment: Experiment, written: dict[str, Any], folder: Path
-) -> Callable[[float, float], np.ndarray]:
+def simulator(experiment: Experiment, written: dict[str, Any]) -> Simulate:
     """The folded command of `experiment` on the rig as identified (`written`), with vs and
-    the elements' attraction as given."""
+    the elements' attraction as given; run in memory (rtctl.telemetry.cycle_columns), as
+    many times as the fit asks."""
     frequency = experiment.config.reference.frequency_hz
     lead = 1.0 / frequency
 
@@ -33,11 +38,13 @@ def simulator(
         model = copy.deepcopy(written)
         model["vs"] = vs
         model["gms"] = {**model["gms"], "attraction": attraction}
-        path = folder / "sliding-simulated.mcap"
-        result = execute(identified_rig(experiment.config, "gms", model), path)
+        rig = identified_rig(experiment.config, "gms", model)
+        columns = CycleColumns(("t", "u"), rig.cycles)
+        result = execute(rig, None, record=False, cycles=columns)
         if result.stats.safe_stop or result.interrupted:
             return np.full(1, math.nan)
-        return folded_command(path, frequency, lead)
+        c = columns.columns()
+        return fold(c["t"], c["u"], frequency, lead)
 
     return simulate
 
@@ -52,9 +59,8 @@ def fit_sliding(
     rig as identified under the same experiment."""
     frequency = experiment.config.reference.frequency_hz
     measured = folded_command(recording, frequency, 1.0 / frequency)
-    with tempfile.TemporaryDirectory() as tmp:
-        simulate = simulator(experiment, written, Path(tmp))
-        found = fit_slide(measured, simulate, vs_interval, written["gms"]["attraction"])
+    simulate = simulator(experiment, written)
+    found = fit_slide(measured, simulate, vs_interval, written["gms"]["attraction"])
     return unresolved_below(found, slowest(experiment))
 
 

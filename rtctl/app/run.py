@@ -22,7 +22,7 @@ from rtctl.config.rerun_mode import RerunMode
 from rtctl.core.clocks import LoopClock
 from rtctl.core.controllers import ControllerStage
 from rtctl.core.estimators import loop_bandwidth, make_estimator
-from rtctl.core.hal import Backend, BackendSinks, LinkCounters
+from rtctl.core.hal import Backend, BackendSinks, LinkCounters, RowSink
 from rtctl.core.loop import ControlLoop, LoopSinks, StopFlag
 from rtctl.core.observers import Compensation, injection_budget
 from rtctl.core.plant_model import plant_parameters
@@ -154,9 +154,11 @@ def _make_loop(
     recorder: Recorder | None,
     stop_flag: StopFlag,
     feed: ChangeFeed | None,
+    cycles: RowSink | None = None,
 ) -> ControlLoop:
     """The loop over the configured hardware: the velocity estimate, the compensation held to
-    what that estimate supports, and the sinks of the recorder."""
+    what that estimate supports, and the sinks of the recorder (or `cycles` alone, where
+    nothing is recorded)."""
     dt = config.period_s
     rad_per_count = 2.0 * math.pi / config.encoder.counts_per_rev
     plant = plant_parameters(config.plant)
@@ -173,7 +175,7 @@ def _make_loop(
     sinks = (
         LoopSinks(recorder.cycle, recorder.event, recorder.param, recorder.failure)
         if recorder
-        else LoopSinks()
+        else LoopSinks(cycles=cycles)
     )
     stage, reference = parts
     return ControlLoop(
@@ -240,8 +242,12 @@ def execute(
     record: bool = True,
     control: Path | None = None,
     on_control: Callable[[Path], None] | None = None,
+    cycles: RowSink | None = None,
 ) -> RunResult:
     """Run `config` to completion or to a stop; write the MCAP to `out` if recording.
+
+    `cycles`: where nothing is recorded, handed each cycle's row (topics.CYCLE_RECORD) in
+    memory, for a caller that simulates many short runs and reads a column or two of each.
 
     `control`: listen for live changes on this Unix socket (`on_control` is told once it
     listens). However the run ends (completed, a safe stop, a signal, an exception), the
@@ -279,7 +285,14 @@ def execute(
             backend.hardware.configure()
             backend.hardware.activate()
             loop = _make_loop(
-                config, backend, clock, (stage, reference), recorder, signals.flag, opened.feed
+                config,
+                backend,
+                clock,
+                (stage, reference),
+                recorder,
+                signals.flag,
+                opened.feed,
+                None if record else cycles,
             )
             result.stats = opened.stats = loop.stats
             _event(

@@ -73,7 +73,14 @@ def folded_command(path: Path, frequency_hz: float, lead_s: float, bins: int = B
     """The recording's mean command in each of `bins` phase bins of the sine, past its first
     `lead_s` (the loop settling onto the sine); nan in a bin no sample fell in."""
     c, _ = read_columns(path)
-    t, u = c["t"], c["u"]
+    return fold(c["t"], c["u"], frequency_hz, lead_s, bins)
+
+
+def fold(
+    t: np.ndarray, u: np.ndarray, frequency_hz: float, lead_s: float, bins: int = BINS
+) -> np.ndarray:
+    """The mean of `u` in each of `bins` phase bins of the sine, over the times `t` past
+    `lead_s`; nan in a bin no sample fell in."""
     keep = t >= lead_s
     phase = np.minimum((np.mod(t[keep] * frequency_hz, 1.0) * bins).astype(np.int64), bins - 1)
     sums = np.bincount(phase, weights=u[keep], minlength=bins)
