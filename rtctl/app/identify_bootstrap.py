@@ -17,10 +17,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from rtctl.app import identify_directions as directions
@@ -30,6 +28,7 @@ from rtctl.config import RunConfig
 from rtctl.config.schema import to_plain
 from rtctl.offline import identify_fit as fit
 from rtctl.offline.identify_fit import SHAPE
+from rtctl.telemetry.cycle_columns import CycleColumns
 
 # The share beyond the bias the truth may lie: the simulated rig is the identified one, not
 # the rig (its bias is measured one step away from the truth's).
@@ -78,15 +77,14 @@ def simulated_levels(config: RunConfig, model: str, written: dict[str, Any]) -> 
     rig = identified_rig(config, model, written)
     stair = plan(rig)[0]
     q = 2.0 * math.pi / rig.encoder.counts_per_rev
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "staircase.mcap"
-        result = execute(stair.config, path)
-        if result.stats.safe_stop or result.interrupted:
-            return []
-        reference = stair.config.reference
-        return fit.staircase_levels(
-            path, reference.levels, reference.dwell_s, rig.identify.settle_s, q
-        )
+    kept = CycleColumns(("t", "u", "position"), stair.config.cycles)
+    result = execute(stair.config, None, record=False, cycles=kept)
+    if result.stats.safe_stop or result.interrupted:
+        return []
+    reference = stair.config.reference
+    return fit.levels_of(
+        kept.columns(), reference.levels, reference.dwell_s, rig.identify.settle_s, q
+    )
 
 
 def bias_of(

@@ -65,6 +65,18 @@ def staircase_levels(
     rad_per_count: float,
 ) -> list[Level]:
     c, _ = read_columns(path)
+    return levels_of(c, levels, dwell_s, settle_s, rad_per_count)
+
+
+def levels_of(
+    c: dict[str, np.ndarray],
+    levels: tuple[float, ...],
+    dwell_s: tuple[float, ...],
+    settle_s: float,
+    rad_per_count: float,
+) -> list[Level]:
+    """The staircase's levels from its run's columns (t, u, position), each from its window
+    past `settle_s`; a level whose window holds under two samples is left out."""
     t, u, position = c["t"], c["u"], c["position"]
     counts = np.round(position / rad_per_count).astype(np.int64)
     out = []
