@@ -22,7 +22,6 @@ from rtctl.app.identify_attraction import (
 from rtctl.app.identify_plan import (
     SLIDE_SPEEDS,
     SLIDE_SWING,
-    later_seconds,
     plan,
     slide_experiment,
     slide_seconds,
@@ -126,6 +125,8 @@ def test_the_slide_s_vs_is_taken_only_where_its_interval_is_narrower_and_not_at_
 
 
 def test_the_sliding_sine_runs_only_where_a_period_moves_enough_counts() -> None:
+    coarse = load_config(None, ["encoder.counts_per_rev=4096"])
+    assert slide_experiment(coarse, 0.04) is None  # 26 counts a period at the fastest centre
     fine = load_config(None, ["encoder.counts_per_rev=65536"])
     for vs, centre in ((0.001, SLIDE_SPEEDS[0]), (0.013, 0.013), (0.2, SLIDE_SPEEDS[1])):
         experiment = slide_experiment(fine, vs)
@@ -135,30 +136,9 @@ def test_the_sliding_sine_runs_only_where_a_period_moves_enough_counts() -> None
         assert reference.value == pytest.approx(centre)
         assert reference.amplitude == pytest.approx(SLIDE_SWING * centre)
         assert reference.value - reference.amplitude > 0.0  # it never reverses
-        assert reference.frequency_hz == fine.identify.slide_frequency_hz  # 61+ counts
-        assert experiment.config.duration_s == pytest.approx(slide_seconds(fine.identify, 1.0))
+        assert experiment.config.duration_s == pytest.approx(slide_seconds(fine.identify))
         assert experiment.config.controller.kind == "pi"
         assert experiment.config.observer.kind == "none"
-
-
-def test_a_coarse_encoder_s_sliding_sine_is_slowed_until_a_period_moves_enough_counts() -> None:
-    coarse = load_config(None, ["encoder.counts_per_rev=4096"])
-    q = 2.0 * math.pi / 4096
-    for vs in (0.02, 0.04):  # 1 Hz: 13 and 26 counts a period
-        experiment = slide_experiment(coarse, vs)
-        assert experiment is not None
-        frequency = experiment.config.reference.frequency_hz
-        assert vs / frequency == pytest.approx(coarse.identify.slide_counts * q)  # 40 counts
-        assert experiment.config.duration_s == pytest.approx(6.0 / frequency)  # 1 + 5 periods
-    assert slide_experiment(coarse, 0.01) is None  # 40 counts would take 0.16 Hz: below 0.2
-    slower = ["encoder.counts_per_rev=4096", "identify.slide_min_frequency_hz=0.1"]
-    assert slide_experiment(load_config(None, slower), 0.01) is not None
-    assert slide_experiment(load_config(None, ["encoder.counts_per_rev=1024"]), 0.04) is None
-
-
-def test_the_plan_counts_the_slowest_sliding_sine_its_encoder_allows() -> None:
-    assert later_seconds(load_config(None, ["encoder.counts_per_rev=65536"])) == 8.0 + 6.0
-    assert later_seconds(load_config(None, ["encoder.counts_per_rev=4096"])) == 8.0 + 30.0
 
 
 def test_a_sliding_sine_that_would_leave_the_position_window_stops_the_plan() -> None:
@@ -172,11 +152,6 @@ def test_a_sliding_sine_that_would_leave_the_position_window_stops_the_plan() ->
     ("override", "expected"),
     [
         ("identify.slide_frequency_hz=0", "identify.slide_frequency_hz: expected"),
-        ("identify.slide_min_frequency_hz=0", "identify.slide_min_frequency_hz: expected"),
-        (
-            "identify.slide_min_frequency_hz=1.5",
-            "identify.slide_min_frequency_hz: expected at most identify.slide_frequency_hz = 1 Hz",
-        ),
         ("identify.slide_periods=1", "identify.slide_periods: expected an integer >= 2"),
         ("identify.slide_periods=2.5", "identify.slide_periods: expected an integer"),
         ("identify.slide_counts=0", "identify.slide_counts: expected an integer >= 1"),

@@ -213,59 +213,39 @@ SLIDE_SPEEDS = (0.004, 0.04)
 SLIDE_SWING = 0.5  # its amplitude, a share of the centre: v from 0.5 to 1.5 times it
 
 
-def slide_frequency(config: RunConfig, centre: float) -> float | None:
-    """The sliding sine's frequency about `centre`: identify.slide_frequency_hz, lowered
-    where a period would move fewer than identify.slide_counts counts (a coarse encoder, a
-    slow contact) to the frequency at which it moves that many; None below
-    identify.slide_min_frequency_hz (a sine too slow to run)."""
-    ident = config.identify
-    q = 2.0 * math.pi / config.encoder.counts_per_rev
-    frequency = min(ident.slide_frequency_hz, centre / (ident.slide_counts * q))
-    return frequency if frequency >= ident.slide_min_frequency_hz else None
-
-
-def slide_seconds(ident: IdentifyConfig, frequency: float) -> float:
+def slide_seconds(ident: IdentifyConfig) -> float:
     """The sliding sine's duration: one period to settle, then slide_periods."""
-    return (1 + ident.slide_periods) / frequency
+    return (1 + ident.slide_periods) / ident.slide_frequency_hz
 
 
 def slide_reach(config: RunConfig) -> float:
-    """The farthest a sliding sine may travel from its start: a period at its centre moves
-    centre / frequency, at most the fastest centre's at slide_frequency_hz or slide_counts
-    counts where the frequency is lowered (slide_frequency)."""
-    ident = config.identify
-    q = 2.0 * math.pi / config.encoder.counts_per_rev
-    period = max(SLIDE_SPEEDS[1] / ident.slide_frequency_hz, ident.slide_counts * q)
-    return (1.0 + SLIDE_SWING) * (1 + ident.slide_periods) * period
+    """The farthest a sliding sine may travel from its start (at the fastest centre)."""
+    return SLIDE_SPEEDS[1] * (1.0 + SLIDE_SWING) * slide_seconds(config.identify)
 
 
 def later_seconds(config: RunConfig) -> float:
     """The rig time of the experiments planned once the first are fitted (presliding, and
-    the sliding sine where it runs, at its slowest frequency for this encoder), at most."""
-    ident = config.identify
-    q = 2.0 * math.pi / config.encoder.counts_per_rev
-    lowered = min(ident.slide_frequency_hz, SLIDE_SPEEDS[0] / (ident.slide_counts * q))
-    slowest = max(lowered, ident.slide_min_frequency_hz)
-    return ident.sine_duration_s + slide_seconds(ident, slowest)
+    the sliding sine where it runs), at most."""
+    return config.identify.sine_duration_s + slide_seconds(config.identify)
 
 
 def slide_experiment(config: RunConfig, vs: float) -> Experiment | None:
-    """The sliding sine about `vs` (inside SLIDE_SPEEDS), at slide_frequency; None where
-    that is too slow (a period at its centre would move fewer than identify.slide_counts
-    counts, and the folded command would be the encoder's)."""
+    """The sliding sine about `vs` (inside SLIDE_SPEEDS); None where a period at its centre
+    moves fewer than identify.slide_counts counts (the folded command would be the
+    encoder's)."""
     ident = config.identify
     centre = min(max(vs, SLIDE_SPEEDS[0]), SLIDE_SPEEDS[1])
-    frequency = slide_frequency(config, centre)
-    if frequency is None:
+    q = 2.0 * math.pi / config.encoder.counts_per_rev
+    if centre / ident.slide_frequency_hz < ident.slide_counts * q:
         return None
-    seconds = slide_seconds(ident, frequency)
+    seconds = slide_seconds(ident)
     sets = {
         **EXPERIMENT,
         "duration_s": seconds,
         "reference.kind": "sine",
         "reference.value": centre,
         "reference.amplitude": SLIDE_SWING * centre,
-        "reference.frequency_hz": frequency,
+        "reference.frequency_hz": ident.slide_frequency_hz,
         "controller.kind": "pi",
         "controller.kp": ident.kp,
         "controller.ki": ident.ki,

@@ -228,22 +228,12 @@ class IdentifyConfig:
     sine_frequency_hz: float = setting(1.0, gt=0.0, unit="Hz")
     sine_duration_s: float = setting(8.0, gt=0.0, unit="s")
     # GMS: a velocity sine about vs, sliding one way (rtctl.offline.identify_slide), for the
-    # elements' attraction; each period moves slide_counts counts or more: where it would
-    # move fewer at slide_frequency_hz (at 4 096 counts a period at 0.04 rad/s moves 26),
-    # the frequency is lowered to where it does, down to slide_min_frequency_hz
+    # elements' attraction; run where each period moves slide_counts counts or more (at
+    # 4 096 counts a period at the fastest centre, 0.04 rad/s, moves 26: it does not run)
     slide_frequency_hz: float = setting(1.0, gt=0.0, unit="Hz")
-    slide_min_frequency_hz: float = setting(0.2, gt=0.0, unit="Hz")
     slide_periods: int = setting(5, ge=2)  # ... after one to settle
     slide_counts: int = setting(40, ge=1)
     max_total_s: float = setting(600.0, gt=0.0, unit="s")  # refuse a longer plan
-
-    def validate(self, path: str) -> None:
-        if self.slide_min_frequency_hz > self.slide_frequency_hz:
-            raise ConfigError(
-                f"{path}.slide_min_frequency_hz",
-                f"at most {path}.slide_frequency_hz = {self.slide_frequency_hz:g} Hz",
-                self.slide_min_frequency_hz,
-            )
 
 
 @dataclass(frozen=True)
