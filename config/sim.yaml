@@ -209,6 +209,7 @@ identify:                  # rtctl identify: the experiments (limits: the safety
   slide_periods: 5         # ... this many periods after one to settle ...
   slide_counts: 40         # ... run where a period moves this many counts or more
   max_total_s: 600.0       # a plan longer than this is refused before anything moves
+  observer_seeds: 2        # the observer check: each value at its interval's ends (0: none)
 
 # Changes at given times, applied at the first cycle at or after t, as `rtctl tune` would
 # apply them live (keys tunable online only; each set whole), e.g.

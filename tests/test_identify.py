@@ -556,6 +556,15 @@ def test_a_coarse_encoder_takes_fs_from_the_breakaway_trajectories(tmp_path: Pat
     for name in ("fs", "vs", "fc", "sigma2"):  # the 95 % intervals say how sure: truth inside
         lo, hi = s.interval[name]
         assert lo <= truth[name] <= hi, (name, lo, hi)
+    # the observer check tried every value with an interval at its ends, inside them
+    check = result.observer_check
+    assert check is not None and {"fc", "fs", "vs", "sigma2"} <= set(check.ratio)
+    for name in set(check.at) & set(s.interval):
+        lo, hi = s.interval[name]
+        assert lo <= check.at[name] <= hi, name
+    for name in check.beyond("lugre"):  # and each beyond the target is named, and why
+        assert "the observer tracks" in result.uncertain[name]
+    assert "observer check" in fragment(load_config(None, sets), result)
 
 
 @pytest.mark.heavy

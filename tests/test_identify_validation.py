@@ -7,14 +7,13 @@ import math
 
 import pytest
 
+from rtctl.app.identify_sensitivity import TRACKING_TARGET, model_value
 from rtctl.app.identify_validation import (
-    TRACKING_TARGET,
     Case,
     Sensing,
     draw_truths,
     exact_model,
     format_summary,
-    model_value,
     mse_ratio,
     rig_sets,
     summary,

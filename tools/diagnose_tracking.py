@@ -27,13 +27,12 @@ from pathlib import Path
 from typing import Any
 
 from rtctl.app.identify import identify
+from rtctl.app.identify_sensitivity import TRACKING_TARGET, model_value
 from rtctl.app.identify_validation import (
-    TRACKING_TARGET,
     Sensing,
     closed_loop_mse,
     draw_truths,
     exact_model,
-    model_value,
     mse_ratio,
     rig_sets,
     swapped_names,

@@ -142,6 +142,8 @@ def main() -> None:
             flags = f"{case.path}{'' if case.determined else ', NOT DETERMINED'}"
             flags += f", {'/'.join(case.asymmetric)} by direction" if case.asymmetric else ""
             flags += f", uncertain {'/'.join(case.uncertain)}" if case.uncertain else ""
+            if case.observer_named:
+                flags += f" (for the observer: {'/'.join(case.observer_named)})"
             said = case.error or (
                 ", ".join(errors)
                 + f"; {flags}; tracking {case.tracking_ratio:.2f}×, {case.wall_s:.0f} s"

@@ -49,6 +49,7 @@ from rtctl.app.identify_precision import (
     not_determined,
     uncertain,
 )
+from rtctl.app.identify_sensitivity import TRACKING_TARGET, Sensitivity, sensitivity
 from rtctl.app.run import RunResult, execute
 from rtctl.config import RunConfig
 from rtctl.config.loading import config_digest
@@ -105,6 +106,9 @@ class Identified:
     contact_interval: dict[str, tuple[float, float]] = field(default_factory=dict)
     # of the uncertain, those the experiments did not determine at all (identify_precision)
     undetermined: tuple[str, ...] = ()
+    # how the observer's tracking turns on each value at its interval's ends
+    # (identify_sensitivity); None where no observer is written or the check is off
+    observer_check: Sensitivity | None = None
 
 
 def _run(exp: Experiment, folder: Path, say: Callable[[str], None]) -> tuple[Path, RunResult]:
@@ -704,7 +708,10 @@ def identify(
     attraction = slide_interval or attraction
     if attraction is not None:
         contact_interval["gms.attraction"] = attraction
-    named, undetermined = _precision(static, found, differ, notes, written, contact_interval)
+    values, intervals = intervals_written(static, found, differ, written, contact_interval)
+    named = uncertain(values, intervals, notes)
+    undetermined = not_determined(values, intervals, notes)
+    checked = _observer_check(config, model, written, intervals, named, say)
     return Identified(
         model,
         static,
@@ -724,7 +731,37 @@ def identify(
         named,
         contact_interval,
         undetermined,
+        checked,
     )
+
+
+def _observer_check(
+    config: RunConfig,
+    model: str,
+    written: dict[str, Any],
+    intervals: dict[str, tuple[float, float]],
+    named: dict[str, str],
+    say: Callable[[str], None],
+) -> Sensitivity | None:
+    """The observer check (identify_sensitivity), where an observer is written and
+    identify.observer_seeds asks for it: each value whose interval lets the observer track
+    beyond its target is named in `named`, with the ratio and the end."""
+    seeds = config.identify.observer_seeds
+    if model not in TRACKING_TARGET or seeds == 0:
+        return None
+    t0 = time.perf_counter()
+    checked = sensitivity(config, model, written, intervals, seeds)
+    for name, ratio in checked.beyond(model).items():
+        why = (
+            f"the observer tracks {ratio:.1f}x worse with it at {checked.at[name]:.4g}, an "
+            "end of its 95 % interval (the rig as identified, simulated)"
+        )
+        named[name] = f"{named[name]}; {why}" if name in named else why
+    say(
+        f"  observer check: {len(checked.ratio)} values at their intervals' ends, "
+        f"{time.perf_counter() - t0:.1f} s"
+    )
+    return checked
 
 
 def with_shape_interval(static: fit.StaticFit) -> fit.StaticFit:
@@ -736,16 +773,16 @@ def with_shape_interval(static: fit.StaticFit) -> fit.StaticFit:
     return dataclasses.replace(static, interval={**static.interval, SHAPE: fit.PLAUSIBLE_SHAPES})
 
 
-def _precision(
+def intervals_written(
     static: fit.StaticFit,
     found: dict[str, directions.Side],
     differ: tuple[str, ...],
-    notes: dict[str, str],
     written: dict[str, Any],
     contact_interval: dict[str, tuple[float, float]],
-) -> tuple[dict[str, str], tuple[str, ...]]:
-    """The values known no better than identify is held to, and why; those of them not
-    determined at all (identify_precision)."""
+) -> tuple[dict[str, float], dict[str, tuple[float, float]]]:
+    """Each written value with a 95 % interval, by its dotted name, and the intervals: the
+    static curve's (δ where it was fitted), the contact's, and the negative side's where
+    the directions were written apart."""
     values = {name: float(getattr(static, name)) for name in fit.NAMES}
     intervals = {name: static.interval[name] for name in fit.NAMES}
     for name, interval in contact_interval.items():
@@ -757,7 +794,7 @@ def _precision(
         for name in directions.COMPARED:
             values[f"{name}_negative"] = float(getattr(negative, name))
             intervals[f"{name}_negative"] = negative.interval[name]
-    return uncertain(values, intervals, notes), not_determined(values, intervals, notes)
+    return values, intervals
 
 
 def _written(
@@ -826,6 +863,12 @@ def fragment(config: RunConfig, result: Identified) -> str:
         if name not in fit.NAMES:
             lines.append(f"#   {name}: {note}")
     lines.append(f"# hold-out rms of the static curve: {s.holdout_rms:.3g} (command units)")
+    if result.observer_check is not None and result.observer_check.ratio:
+        ratios = sorted(result.observer_check.ratio.items(), key=lambda kv: -kv[1])
+        lines.append(
+            "# observer check, its mse with one value at an end of its 95 % interval over "
+            "the written model's: " + ", ".join(f"{n} {r:.2f}x" for n, r in ratios)
+        )
     if result.uncertain:
         lines.append("# UNCERTAIN (the observer may track worse than with the exact model):")
         lines.extend(f"#   {name}: {why}" for name, why in result.uncertain.items())

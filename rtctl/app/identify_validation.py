@@ -29,6 +29,12 @@ import numpy as np
 
 from rtctl.app.identify import Identified, identify, written_value
 from rtctl.app.identify_precision import PRECISION
+from rtctl.app.identify_sensitivity import (
+    TRACKING_TARGET,
+    model_value,
+    observer_sets,
+    set_value,
+)
 from rtctl.app.run import execute
 from rtctl.config import load_config
 from rtctl.offline.identify_fit import SHAPE
@@ -44,7 +50,6 @@ SCORED = (*STATIC, *NEGATIVE, SHAPE, *CONTACT)
 TOLERANCE = {**PRECISION, SHAPE: 0.15}
 COARSE_COUNTS = 1024
 PAPERS_SHAPE = 2.0  # a truth drawn without δ has the paper's
-TRACKING_TARGET = {"lugre": 1.5, "gms": 2.0}  # identified / exact observer's mse, at most
 
 
 @dataclass(frozen=True)
@@ -111,6 +116,9 @@ class Case:
     path: str = ""  # the path identify wrote Fs and vs from
     uncertain: tuple[str, ...] = ()  # the values identify named uncertain
     undetermined: tuple[str, ...] = ()  # of them, those it said were not determined
+    # of them, those whose interval's ends let the observer track beyond its target on the
+    # rig as identified (the observer check, identify_sensitivity)
+    observer_named: tuple[str, ...] = ()
     tracking_ratio: float = math.nan  # identified observer's true mse / the exact one's
     wall_s: float = math.nan
     error: str = ""  # identification refused or failed: why
@@ -154,18 +162,6 @@ def truth_sets(truth: dict[str, Any]) -> list[str]:
     return [f"sim.friction.{k}={v}" for k, v in truth.items()]
 
 
-def _observer_sets(values: dict[str, Any], kind: str) -> list[str]:
-    out = [f"observer.kind={kind}"]
-    for k, v in values.items():
-        if k == "kind" or v is None:
-            continue
-        if isinstance(v, dict):
-            out += [f"observer.model.{k}.{kk}={vv}" for kk, vv in v.items() if vv is not None]
-        else:
-            out.append(f"observer.model.{k}={v}")
-    return out
-
-
 def rig_sets(truth: dict[str, Any], sensing: Sensing) -> list[str]:
     """The simulated rig with the truth's friction, sensed as `sensing`, its observer of the
     truth's kind (`--set` overrides)."""
@@ -190,7 +186,8 @@ def closed_loop_mse(
     for seed in range(1, seeds + 1):
         run = [*rig, f"reference.seed={seed}", f"duration_s={duration_s}"]
         run.append("log.can_frames=false")
-        config = load_config(None, [*run, *_observer_sets(model, kind)])
+        observer = [f"{k}={v}" for k, v in observer_sets(model, kind).items()]
+        config = load_config(None, [*run, *observer])
         mse.append(execute(config, tmp / "cl.mcap", record=False).stats.true_mse)
     return mse
 
@@ -215,20 +212,6 @@ def tracking_ratio(
     return mse_ratio(ours, closed_loop_mse(rig, kind, exact, seeds, duration_s, tmp))
 
 
-def model_value(model: dict[str, Any], name: str) -> Any:
-    """A model's value by its dotted name (gms.stiffness: model["gms"]["stiffness"]), or None."""
-    head, _, tail = name.partition(".")
-    return model.get(head, {}).get(tail) if tail else model.get(name)
-
-
-def _set_value(model: dict[str, Any], name: str, value: Any) -> None:
-    head, _, tail = name.partition(".")
-    if tail:
-        model[head] = {**model.get(head, {}), tail: value}
-    else:
-        model[name] = value
-
-
 def swapped_names(truth: dict[str, Any], written: dict[str, Any]) -> list[str]:
     """The written values a truth has (δ too where it was drawn at the paper's 2 and written
     otherwise; a negative side written where the truth has none)."""
@@ -246,7 +229,7 @@ def with_truth(written: dict[str, Any], truth: dict[str, Any], name: str) -> dic
     truth has no δ of its own, or no negative side where the truth has none (the config's)."""
     model = copy.deepcopy(written)
     value = truth.get(name, PAPERS_SHAPE if name == SHAPE else None)
-    _set_value(model, name, value)
+    set_value(model, name, value)
     return model
 
 
@@ -283,6 +266,8 @@ def _score(case: Case, result: Identified) -> None:
     case.asymmetric = result.asymmetric
     case.path = result.decision.path if result.decision is not None else ""
     case.uncertain = tuple(result.uncertain)
+    check = result.observer_check
+    case.observer_named = tuple(check.beyond(result.model)) if check is not None else ()
     case.undetermined = result.undetermined
     for name, interval in result.contact_interval.items():
         case.estimate[name] = written_value(result.written, name)
@@ -353,6 +338,15 @@ def summary(cases: list[Case]) -> list[dict[str, Any]]:
                 if math.isfinite(c.tracking_ratio)
             ]
         )
+        # how well the observer check tells: the misses it names a value on, and the
+        # truths within their target it names one on all the same
+        tracked = [c for c in done if math.isfinite(c.tracking_ratio)]
+        misses = [c for c in tracked if c.tracking_ratio > TRACKING_TARGET[kind]]
+        row["tracking_misses"] = len(misses)
+        row["misses_checked_named"] = _share([bool(c.observer_named) for c in misses])
+        row["within_checked_named"] = _share(
+            [bool(c.observer_named) for c in tracked if c not in misses]
+        )
         row["wall_s_median"] = _quantile(sorted(c.wall_s for c in done), 0.5)
         rows.append(row)
     return rows
@@ -360,6 +354,10 @@ def summary(cases: list[Case]) -> list[dict[str, Any]]:
 
 def _quantile(values: list[float], q: float) -> float:
     return float(np.quantile(values, q)) if values else math.nan
+
+
+def _percent(share: float) -> str:
+    return "–" if math.isnan(share) else f"{100 * share:.0f} %"
 
 
 def _share(flags: list[bool]) -> float:
@@ -394,5 +392,10 @@ def format_summary(rows: list[dict[str, Any]]) -> str:
             f"p90 {r['tracking_p90']:.2f}×, within {TRACKING_TARGET[r['model']]:g}× in "
             f"{100 * r['tracking_within']:.0f} %; within or an uncertain value named in "
             f"{100 * r['tracking_within_or_named']:.0f} %"
+        )
+        lines.append(
+            f"  observer check: names a value on {_percent(r['misses_checked_named'])} of the "
+            f"{r['tracking_misses']} beyond {TRACKING_TARGET[r['model']]:g}×, and on "
+            f"{_percent(r['within_checked_named'])} of those within"
         )
     return "\n".join(lines)

@@ -234,6 +234,9 @@ class IdentifyConfig:
     slide_periods: int = setting(5, ge=2)  # ... after one to settle
     slide_counts: int = setting(40, ge=1)
     max_total_s: float = setting(600.0, gt=0.0, unit="s")  # refuse a longer plan
+    # The observer check (rtctl.app.identify_sensitivity): the run, on the rig as identified,
+    # with each value at its 95 % interval's ends, on this many reference seeds (0: none)
+    observer_seeds: int = setting(2, ge=0)
 
 
 @dataclass(frozen=True)
