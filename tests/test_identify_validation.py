@@ -128,6 +128,21 @@ def test_tracking_beyond_target_counts_in_the_issue_s_terms_only_where_a_value_i
     assert "uncertain value named in 67 %" in format_summary([row])
 
 
+def test_the_summary_says_how_well_the_observer_check_tells_misses_from_the_rest() -> None:
+    cases = [_case(4096) for _ in range(5)]
+    for case, ratio, named in zip(
+        cases, (3.0, 3.0, 1.0, 1.0, 1.0), (("vs",), (), ("fs",), (), ()), strict=True
+    ):
+        case.tracking_ratio, case.observer_named = ratio, named
+    _, row = summary(cases)
+    assert row["tracking_misses"] == 2
+    assert row["misses_checked_named"] == pytest.approx(1 / 2)
+    assert row["within_checked_named"] == pytest.approx(1 / 3)
+    assert "observer check: names a value on 50 % of the 2 beyond 1.5×, and on 33 %" in (
+        format_summary([row])
+    )
+
+
 def test_one_written_value_at_a_time_is_swapped_for_the_truth_s_and_nothing_else() -> None:
     truth = {"kind": "gms", "fs": 0.4, "fc": 0.3, "vs": 0.01, "gms.stiffness": 40.0}
     written = {"fs": 0.41, "fc": 0.3, "vs": 0.012, "stribeck_exponent": 1.6, "fc_negative": 0.28}

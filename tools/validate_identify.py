@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import multiprocessing as mp
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -53,6 +54,17 @@ def _within(row: dict[str, Any], name: str) -> str:
     return shown if alone == p["within"] else f"{shown} ({100 * alone:.0f} %)"
 
 
+def _checked(row: dict[str, Any]) -> str:
+    """The observer check's column: misses it named a value on, of the misses, and the
+    share of the truths within on which it named one too (absent from older figures)."""
+    if "tracking_misses" not in row:
+        return "–"
+    misses = row["tracking_misses"]
+    named = round(row["misses_checked_named"] * misses) if misses else 0
+    rest = row["within_checked_named"]
+    return f"{named} of {misses}; {'–' if math.isnan(rest) else f'{100 * rest:.0f} %'}"
+
+
 def render_table(data: dict[str, Any]) -> str:
     """The README's view: per sensing and model, every kind of contact together."""
     rows = [r for r in data["summary"] if r["variant"] == "all"]
@@ -65,13 +77,15 @@ def render_table(data: dict[str, Any]) -> str:
         "intervals' coverage over every (truth, parameter), and the "
         "identified observer's tracking within 1.5× (GMS 2×) of the exact one's over "
         f"{data['seeds']} closed-loop seeds of {data['duration_s']:g} s (in brackets: "
-        "within, or the report names a value uncertain); flagged: "
+        "within, or the report names a value uncertain); the observer check: the truths "
+        "beyond it on which it named a value, and the share of those within on which it did; "
+        "flagged: "
         "truths with Fc, Fs, vs or σ2 said not determined; failed: identify refused, saying why; "
         f"{data['wall_s'] / 60:.0f} minutes on {data['jobs']} workers:",
         "",
         "| sensing | model | truths | Fc | Fs | vs | σ2 | coverage | narrow misses "
-        "| tracking | flagged | failed |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| tracking | observer check | flagged | failed |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         group = [
@@ -88,7 +102,8 @@ def render_table(data: dict[str, Any]) -> str:
         lines.append(
             f"| {r['sensing']} | {r['model']} | {r['truths']} | {within} | {100 * coverage:.0f} % "
             f"| {misses} | {100 * r['tracking_within']:.0f} % "
-            f"({100 * r['tracking_within_or_named']:.0f} %) | {r['not_determined']} "
+            f"({100 * r['tracking_within_or_named']:.0f} %) | {_checked(r)} "
+            f"| {r['not_determined']} "
             f"| {r['failed']} |"
         )
     return "\n".join(lines)

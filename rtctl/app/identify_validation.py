@@ -393,6 +393,8 @@ def format_summary(rows: list[dict[str, Any]]) -> str:
             f"{100 * r['tracking_within']:.0f} %; within or an uncertain value named in "
             f"{100 * r['tracking_within_or_named']:.0f} %"
         )
+        if "tracking_misses" not in r:  # a figure from before the check
+            continue
         lines.append(
             f"  observer check: names a value on {_percent(r['misses_checked_named'])} of the "
             f"{r['tracking_misses']} beyond {TRACKING_TARGET[r['model']]:g}×, and on "
