@@ -31,7 +31,15 @@ def test_an_end_is_tried_only_where_the_model_stays_one() -> None:
     assert kept_valid(MODEL, "gms.attraction", 0.0) is None
     assert kept_valid(MODEL, "sigma2", -0.003) == 0.0
     assert kept_valid(MODEL, "vs", math.inf) is None
-    assert kept_valid(MODEL, "fs_negative", 0.1) == 0.1  # no negative side to hold it
+    assert kept_valid(MODEL, "fs_negative", 0.1) == 0.28  # no lower than Fc on its side
+    assert kept_valid(MODEL, "stribeck_exponent", -1.07) == 0.5  # the plausible shapes'
+    assert kept_valid(MODEL, "stribeck_exponent", 6.9) == 4.0
+    sides = {**MODEL, "fc_negative": 0.2, "fs_negative": 0.25}
+    assert kept_valid(sides, "fc_negative", 0.3) == 0.25
+    assert kept_valid(sides, "fs_negative", 0.1) == 0.2
+    assert kept_valid(sides, "fc", 0.31) == 0.31  # the negative side has its own values
+    alone = {**MODEL, "fs_negative": 0.3}  # fc is the negative side's Coulomb friction too
+    assert kept_valid(alone, "fc", 0.32) == 0.3
 
 
 def test_a_value_set_by_its_dotted_name_is_read_back_and_the_model_given_is_not_touched() -> None:

@@ -30,15 +30,15 @@ from rtctl.app.identify_bootstrap import identified_rig
 from rtctl.app.identify_plan import derive
 from rtctl.app.run import execute
 from rtctl.config import RunConfig
+from rtctl.offline.identify_fit import PLAUSIBLE_SHAPES, SHAPE
 
 TRACKING_TARGET = {"lugre": 1.5, "gms": 2.0}  # an observer's mse over the exact one's, at most
 DURATION_S = 20.0  # the validation's closed-loop runs' (tools/validate_identify.py)
-# The ends a value is tried at are kept where the model is still one (Fc ≤ Fs on each side,
-# positive speeds and stiffnesses): an end beyond is tried at the limit.
-POSITIVE = ("vs", "sigma0", "sigma1", "gms.attraction", "gms.stiffness")
-NON_NEGATIVE = ("sigma2",)
-UNDER = {"fc": "fs", "fc_negative": "fs_negative"}  # at most its partner
-OVER = {"fs": "fc", "fs_negative": "fc_negative"}  # at least its partner
+# The ends a value is tried at are kept where the model is still one (observer.model's
+# schema): an end beyond is tried at the limit, or not at all where nothing is left.
+POSITIVE = ("fs", "fs_negative", "vs", "sigma0", "gms.stiffness", "gms.attraction")
+NON_NEGATIVE = ("fc", "fc_negative", "sigma1", "sigma2", "gms.damping")
+SHAPES = {SHAPE: PLAUSIBLE_SHAPES}  # what identify tries δ at (identify_fit.shape_ends)
 
 
 @dataclass(frozen=True)
@@ -84,18 +84,27 @@ def observer_sets(model: Mapping[str, Any], kind: str) -> dict[str, Any]:
 
 
 def kept_valid(model: Mapping[str, Any], name: str, end: float) -> float | None:
-    """`end` inside what keeps the model one (POSITIVE, NON_NEGATIVE, UNDER, OVER), or None
-    where nothing is left to try (a positive value's end at or below zero)."""
-    if not math.isfinite(end):
-        return None
-    if name in POSITIVE and end <= 0.0:
+    """`end` inside what keeps the model one, or None where nothing is left to try (a
+    positive value's end at or below zero): POSITIVE, NON_NEGATIVE and SHAPES; Coulomb
+    friction at most the static on each side, a side without values of its own being the
+    positive one's (FrictionParams.validate)."""
+    if not math.isfinite(end) or (name in POSITIVE and end <= 0.0):
         return None
     if name in NON_NEGATIVE:
         end = max(end, 0.0)
-    partner = UNDER.get(name) or OVER.get(name)
-    other = model_value(model, partner) if partner else None
-    if other is not None:
-        end = min(end, float(other)) if name in UNDER else max(end, float(other))
+    if name in SHAPES:
+        lo, hi = SHAPES[name]
+        end = min(max(end, lo), hi)
+    fc, fs = float(model["fc"]), float(model["fs"])
+    fc_negative, fs_negative = model.get("fc_negative"), model.get("fs_negative")
+    if name == "fc":
+        end = min(end, fs, fs_negative if fc_negative is None and fs_negative else math.inf)
+    elif name == "fs":
+        end = max(end, fc, fc_negative if fs_negative is None and fc_negative else 0.0)
+    elif name == "fc_negative":
+        end = min(end, fs_negative or fs)
+    elif name == "fs_negative":
+        end = max(end, fc_negative or fc)
     return end
 
 
