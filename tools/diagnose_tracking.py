@@ -63,6 +63,8 @@ def diagnose(
         # the validation's own two seeds' ratio, beside the one over every seed here
         row["first_two"] = mse_ratio(ours[:2], exact[:2])
         row["uncertain"] = list(result.uncertain)
+        check = result.observer_check
+        row["observer_named"] = sorted(check.beyond(kind)) if check is not None else []
         if row["ratio"] <= TRACKING_TARGET[kind] and not swap_all:
             return row
         for name in swapped_names(truth, written):
@@ -84,6 +86,8 @@ def format_row(row: dict[str, Any]) -> str:
     for name, swap in sorted(row["swaps"].items(), key=lambda item: item[1]["ratio"]):
         error = "" if swap["error"] is None else f" {100 * swap['error']:+.1f} %"
         named = " (named uncertain)" if name in row["uncertain"] else ""
+        if name in row.get("observer_named", ()):
+            named = " (named by the observer check)"
         parts.append(f"{name}{error} → {swap['ratio']:.2f}×{named}")
     return head + "; the truth's alone: " + ", ".join(parts)
 
@@ -96,17 +100,20 @@ def summarise(rows: list[dict[str, Any]]) -> str:
     within_two = [r["first_two"] <= TRACKING_TARGET[r["kind"]] for r in rows]
     agree = sum(a == b for a, b in zip(within, within_two, strict=True))
     restored: dict[str, int] = {}
+    checked = 0  # of those restored, those whose restoring value the observer check named
     for r, fine in zip(rows, within, strict=True):
         best = min(r["swaps"].items(), key=lambda item: item[1]["ratio"], default=None)
         if not fine and best is not None and best[1]["ratio"] <= TRACKING_TARGET[r["kind"]]:
             restored[best[0]] = restored.get(best[0], 0) + 1
+            checked += best[0] in r.get("observer_named", ())
     median = statistics.median(r["ratio"] for r in rows) if rows else float("nan")
     seeds = len(rows[0]["per_seed"]) if rows else 0
     lines = [
         f"{len(rows)} truths, median ratio {median:.2f}× over {seeds} seeds; within target "
         f"{sum(within)} over every seed, {sum(within_two)} over the first two (the verdicts "
         f"agree on {agree}); one value's truth alone brings {sum(restored.values())} of the "
-        f"{len(rows) - sum(within)} beyond it within it"
+        f"{len(rows) - sum(within)} beyond it within it, the observer check having named "
+        f"that value on {checked} of them"
     ]
     lines += [f"  {name}: {n}" for name, n in sorted(restored.items(), key=lambda kv: -kv[1])]
     return "\n".join(lines)
