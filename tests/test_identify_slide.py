@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rtctl.app.identify import identify
+from rtctl.app import identify as identify_module
+from rtctl.app.identify import Observations, identify
 from rtctl.app.identify_attraction import (
     RESOLVED_SPAN,
     fit_sliding,
@@ -22,6 +23,7 @@ from rtctl.app.identify_attraction import (
 from rtctl.app.identify_plan import (
     SLIDE_SPEEDS,
     SLIDE_SWING,
+    SLIDES,
     plan,
     slide_experiment,
     slide_seconds,
@@ -30,6 +32,7 @@ from rtctl.app.run import execute
 from rtctl.config import load_config
 from rtctl.config.schema import to_plain
 from rtctl.errors import ConfigError
+from rtctl.offline.identify_fit import StaticFit
 from rtctl.offline.identify_slide import (
     ATTRACTION_POINTS,
     ATTRACTION_RANGE,
@@ -218,3 +221,30 @@ def test_a_vs_below_what_the_sine_s_slowest_speed_resolves_has_its_interval_reac
     assert not resolved(fit, 0.02)
     assert resolved(fit, 0.0092 * RESOLVED_SPAN)
     assert unresolved_below(fit, 0.0092 * RESOLVED_SPAN) == fit
+
+
+@pytest.mark.heavy
+def test_a_sine_run_far_above_the_vs_it_fits_is_run_again_about_that_vs(tmp_path: Path) -> None:
+    """The ramps' vs written seven times the truth's, its interval leaving the truth out
+    (seed 2062 had one 26 times): the first sine sweeps 0.02-0.06 rad/s, where the Stribeck
+    curve of a contact of vs 0.006 has fallen away, and those after, each about the vs the
+    last fitted, put vs back near the truth."""
+    sets = [*GMS_RIG, "sim.friction.vs=0.006"]
+    config = load_config(None, sets)
+    written = to_plain(config.sim.friction)
+    written["vs"] = 0.04
+    written["gms"] = {**written["gms"], "attraction": 0.025}
+    static = StaticFit(0.24, 0.3, 0.04, 0.02, {"vs": (0.03, 0.05)}, 0.0, 0.0, 10)
+    notes = {"vs": "from the breakaway trajectories"}
+    observed = Observations([], {}, {}, {}, [], 0.0)
+    found, _, seconds = identify_module._slide(
+        config, "gms", static, written, notes, observed, tmp_path, lambda line: None
+    )
+    ran = [e["name"] for e in observed.done]
+    assert ran[:2] == ["sliding", "sliding-2"] and len(ran) <= SLIDES
+    assert seconds == pytest.approx(len(ran) * slide_seconds(config.identify), abs=0.01)
+    assert found.vs == pytest.approx(0.006, rel=0.25)
+    assert written["vs"] == found.vs
+    assert f"the {ran[-1]} sine's" in notes["vs"]
+    lo, hi = found.interval["vs"]
+    assert lo <= 0.006 <= hi

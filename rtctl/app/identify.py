@@ -36,6 +36,7 @@ from rtctl.app.identify_evidence import (
 )
 from rtctl.app.identify_plan import (
     FAST,
+    SLIDES,
     Experiment,
     companion,
     later_seconds,
@@ -517,11 +518,29 @@ def _slide(
     if experiment is None:
         return static, None, 0.0
     path, ran = _run(experiment, folder, say)
-    obs.done.append({"name": "sliding", "file": str(path)})
+    obs.done.append({"name": experiment.name, "file": str(path)})
     vs_interval = static.interval.get("vs")
     if vs_interval is None or not attraction_fit.bounded(vs_interval):
         vs_interval = VS_RANGE
     slide = attraction_fit.fit_sliding(experiment, path, written, vs_interval)
+    seconds = ran.simulated_s
+    # A sine centred far above the vs it fitted, or whose best vs sat at the edge of what
+    # it searched (the ramps' vs and its interval several times the truth's), ran where the
+    # Stribeck curve has fallen away: run it again about that vs, searched from the range's
+    # low end to the last interval's high end, from its attraction; at most SLIDES in all.
+    for count in range(2, SLIDES + 1):
+        slowest = attraction_fit.slowest(experiment)
+        unresolved = not attraction_fit.resolved(slide, slowest) or "vs" in slide.on_edge
+        again = slide_experiment(config, slide.vs)
+        if not unresolved or again is None or attraction_fit.slowest(again) >= slowest:
+            break
+        experiment = dataclasses.replace(again, name=f"{again.name}-{count}")
+        path, ran = _run(experiment, folder, say)
+        obs.done.append({"name": experiment.name, "file": str(path)})
+        start = {**written, "gms": {**written["gms"], "attraction": slide.attraction}}
+        below = (VS_RANGE[0], slide.interval["vs"][1])
+        slide = attraction_fit.fit_sliding(experiment, path, start, below)
+        seconds += ran.simulated_s
     lo, hi = slide.interval["attraction"]
     written["gms"] = {**written["gms"], "attraction": slide.attraction}
     notes["gms.attraction"] = (
@@ -530,18 +549,30 @@ def _slide(
     )
     if "attraction" in slide.on_edge:
         notes["gms.attraction"] += "; at the edge of the range searched"
-    if attraction_fit.sharper(slide, static.interval.get("vs")):
+    written_interval = static.interval.get("vs")
+    # the sine's vs where it is the sharper, or where the two contradict each other and the
+    # sine swept the Stribeck curve about its own (resolved, not at its search's edge)
+    contradicts = (
+        attraction_fit.apart(slide, written_interval)
+        and attraction_fit.resolved(slide, attraction_fit.slowest(experiment))
+        and "vs" not in slide.on_edge
+    )
+    if attraction_fit.sharper(slide, written_interval) or contradicts:
         lo, hi = slide.interval["vs"]
         interval = {**static.interval, "vs": slide.interval["vs"]}
         static = dataclasses.replace(static, vs=slide.vs, interval=interval)
         written["vs"] = slide.vs
-        notes["vs"] = (
-            f"from the sliding sine's command, [{lo:.4g}, {hi:.4g}] (narrower than the "
-            f"interval of the value {notes['vs']})"
-        )
+        if contradicts and written_interval is not None:
+            was_lo, was_hi = written_interval
+            why = f"its interval apart from [{was_lo:.4g}, {was_hi:.4g}], that of the value"
+        else:
+            why = "narrower than the interval of the value"
+        notes["vs"] = f"from the sliding sine's command, [{lo:.4g}, {hi:.4g}] ({why} {notes['vs']})"
         if not attraction_fit.resolved(slide, attraction_fit.slowest(experiment)):
             notes["vs"] += "; below the sine's slowest speed, which resolves no smaller vs"
-    return static, slide.interval["attraction"], ran.simulated_s
+        if experiment.name != "sliding":
+            notes["vs"] += f"; the {experiment.name} sine's, each about the last one's vs"
+    return static, slide.interval["attraction"], seconds
 
 
 def written_value(written: dict[str, Any], name: str) -> float:

@@ -99,6 +99,15 @@ def bounded(interval: tuple[float, float] | None) -> bool:
     return interval is not None and all(math.isfinite(x) and x > 0.0 for x in interval)
 
 
+def apart(fit: SlideFit, interval: tuple[float, float] | None) -> bool:
+    """Whether the slide's vs interval and `interval` (bounded) do not overlap: the sine and
+    the experiment the written vs came from contradict each other."""
+    if interval is None or not bounded(interval):
+        return False
+    lo, hi = fit.interval["vs"]
+    return hi < interval[0] or lo > interval[1]
+
+
 def sharper(fit: SlideFit, interval: tuple[float, float] | None) -> bool:
     """Whether the slide's vs interval is narrower (by ratio) than `interval`, and its vs
     was not at the edge of what it searched."""

@@ -223,10 +223,15 @@ def slide_reach(config: RunConfig) -> float:
     return SLIDE_SPEEDS[1] * (1.0 + SLIDE_SWING) * slide_seconds(config.identify)
 
 
+# A sliding sine that ran far above the vs it fitted is run again about that vs, up to
+# this many sines in all (identify._slide)
+SLIDES = 3
+
+
 def later_seconds(config: RunConfig) -> float:
     """The rig time of the experiments planned once the first are fitted (presliding, and
-    the sliding sine where it runs), at most."""
-    return config.identify.sine_duration_s + slide_seconds(config.identify)
+    the sliding sines where they run), at most."""
+    return config.identify.sine_duration_s + SLIDES * slide_seconds(config.identify)
 
 
 def slide_experiment(config: RunConfig, vs: float) -> Experiment | None:
