@@ -71,7 +71,7 @@ from rtctl.offline.identify_decide import (
 from rtctl.offline.identify_decide import resolved as resolved_level
 from rtctl.offline.identify_fit import SHAPE
 from rtctl.offline.identify_gms_ramp import StiffnessEvidence
-from rtctl.offline.identify_slide import VS_RANGE
+from rtctl.offline.identify_slide import VS_RANGE, SlideFit
 
 MODELS = ("stribeck", "lugre", "gms")
 NO_INTERVAL = (math.nan, math.nan)
@@ -523,24 +523,8 @@ def _slide(
     if vs_interval is None or not attraction_fit.bounded(vs_interval):
         vs_interval = VS_RANGE
     slide = attraction_fit.fit_sliding(experiment, path, written, vs_interval)
-    seconds = ran.simulated_s
-    # A sine centred far above the vs it fitted, or whose best vs sat at the edge of what
-    # it searched (the ramps' vs and its interval several times the truth's), ran where the
-    # Stribeck curve has fallen away: run it again about that vs, searched from the range's
-    # low end to the last interval's high end, from its attraction; at most SLIDES in all.
-    for count in range(2, SLIDES + 1):
-        slowest = attraction_fit.slowest(experiment)
-        unresolved = not attraction_fit.resolved(slide, slowest) or "vs" in slide.on_edge
-        again = slide_experiment(config, slide.vs)
-        if not unresolved or again is None or attraction_fit.slowest(again) >= slowest:
-            break
-        experiment = dataclasses.replace(again, name=f"{again.name}-{count}")
-        path, ran = _run(experiment, folder, say)
-        obs.done.append({"name": experiment.name, "file": str(path)})
-        start = {**written, "gms": {**written["gms"], "attraction": slide.attraction}}
-        below = (VS_RANGE[0], slide.interval["vs"][1])
-        slide = attraction_fit.fit_sliding(experiment, path, start, below)
-        seconds += ran.simulated_s
+    experiment, slide, again_s = _slide_again(config, experiment, slide, written, obs, folder, say)
+    seconds = ran.simulated_s + again_s
     lo, hi = slide.interval["attraction"]
     written["gms"] = {**written["gms"], "attraction": slide.attraction}
     notes["gms.attraction"] = (
@@ -573,6 +557,37 @@ def _slide(
         if experiment.name != "sliding":
             notes["vs"] += f"; the {experiment.name} sine's, each about the last one's vs"
     return static, slide.interval["attraction"], seconds
+
+
+def _slide_again(
+    config: RunConfig,
+    experiment: Experiment,
+    slide: SlideFit,
+    written: dict[str, Any],
+    obs: Observations,
+    folder: Path,
+    say: Callable[[str], None],
+) -> tuple[Experiment, SlideFit, float]:
+    """A sine centred far above the vs it fitted, or whose best vs sat at the edge of what
+    it searched (the ramps' vs and its interval several times the truth's), ran where the
+    Stribeck curve had fallen away: it is run again about that vs, searched from the range's
+    low end to the last interval's high end, from its attraction, up to SLIDES sines in all.
+    The last sine and its fit, and the rig time of those run here."""
+    seconds = 0.0
+    for count in range(2, SLIDES + 1):
+        slowest = attraction_fit.slowest(experiment)
+        unresolved = not attraction_fit.resolved(slide, slowest) or "vs" in slide.on_edge
+        again = slide_experiment(config, slide.vs)
+        if not unresolved or again is None or attraction_fit.slowest(again) >= slowest:
+            break
+        experiment = dataclasses.replace(again, name=f"{again.name}-{count}")
+        path, ran = _run(experiment, folder, say)
+        obs.done.append({"name": experiment.name, "file": str(path)})
+        start = {**written, "gms": {**written["gms"], "attraction": slide.attraction}}
+        below = (VS_RANGE[0], slide.interval["vs"][1])
+        slide = attraction_fit.fit_sliding(experiment, path, start, below)
+        seconds += ran.simulated_s
+    return experiment, slide, seconds
 
 
 def written_value(written: dict[str, Any], name: str) -> float:
