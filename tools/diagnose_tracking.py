@@ -63,8 +63,7 @@ def diagnose(
         # the validation's own two seeds' ratio, beside the one over every seed here
         row["first_two"] = mse_ratio(ours[:2], exact[:2])
         row["uncertain"] = list(result.uncertain)
-        check = result.observer_check
-        row["observer_named"] = sorted(check.beyond(kind)) if check is not None else []
+        row["observer_named"] = sorted(result.observer_named())
         if row["ratio"] <= TRACKING_TARGET[kind] and not swap_all:
             return row
         for name in swapped_names(truth, written):

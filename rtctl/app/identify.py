@@ -111,6 +111,12 @@ class Identified:
     # (identify_sensitivity); None where no observer is written or the check is off
     observer_check: Sensitivity | None = None
 
+    def observer_named(self) -> tuple[str, ...]:
+        """The values the observer check named: their intervals' ends let the observer track
+        beyond its target (none where the check did not run)."""
+        check = self.observer_check
+        return tuple(check.beyond(self.model)) if check is not None else ()
+
 
 def _run(exp: Experiment, folder: Path, say: Callable[[str], None]) -> tuple[Path, RunResult]:
     out = folder / f"{exp.name}.mcap"
@@ -519,9 +525,8 @@ def _slide(
         return static, None, 0.0
     path, ran = _run(experiment, folder, say)
     obs.done.append({"name": experiment.name, "file": str(path)})
-    vs_interval = static.interval.get("vs")
-    if vs_interval is None or not attraction_fit.bounded(vs_interval):
-        vs_interval = VS_RANGE
+    written_interval = static.interval.get("vs")
+    vs_interval = written_interval if attraction_fit.bounded(written_interval) else VS_RANGE
     slide = attraction_fit.fit_sliding(experiment, path, written, vs_interval)
     experiment, slide, again_s = _slide_again(config, experiment, slide, written, obs, folder, say)
     seconds = ran.simulated_s + again_s
@@ -533,13 +538,11 @@ def _slide(
     )
     if "attraction" in slide.on_edge:
         notes["gms.attraction"] += "; at the edge of the range searched"
-    written_interval = static.interval.get("vs")
+    swept = attraction_fit.resolved(slide, attraction_fit.slowest(experiment))
     # the sine's vs where it is the sharper, or where the two contradict each other and the
     # sine swept the Stribeck curve about its own (resolved, not at its search's edge)
     contradicts = (
-        attraction_fit.apart(slide, written_interval)
-        and attraction_fit.resolved(slide, attraction_fit.slowest(experiment))
-        and "vs" not in slide.on_edge
+        attraction_fit.apart(slide, written_interval) and swept and "vs" not in slide.on_edge
     )
     if attraction_fit.sharper(slide, written_interval) or contradicts:
         lo, hi = slide.interval["vs"]
@@ -552,7 +555,7 @@ def _slide(
         else:
             why = "narrower than the interval of the value"
         notes["vs"] = f"from the sliding sine's command, [{lo:.4g}, {hi:.4g}] ({why} {notes['vs']})"
-        if not attraction_fit.resolved(slide, attraction_fit.slowest(experiment)):
+        if not swept:
             notes["vs"] += "; below the sine's slowest speed, which resolves no smaller vs"
         if experiment.name != "sliding":
             notes["vs"] += f"; the {experiment.name} sine's, each about the last one's vs"

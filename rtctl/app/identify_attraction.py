@@ -9,7 +9,7 @@ import copy
 import dataclasses
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 
@@ -93,7 +93,7 @@ def unresolved_below(fit: SlideFit, slowest: float) -> SlideFit:
     return dataclasses.replace(fit, interval=interval)
 
 
-def bounded(interval: tuple[float, float] | None) -> bool:
+def bounded(interval: tuple[float, float] | None) -> TypeGuard[tuple[float, float]]:
     """Whether a vs interval has two finite, positive ends (a ratio to compare, a grid to
     span)."""
     return interval is not None and all(math.isfinite(x) and x > 0.0 for x in interval)
@@ -102,7 +102,7 @@ def bounded(interval: tuple[float, float] | None) -> bool:
 def apart(fit: SlideFit, interval: tuple[float, float] | None) -> bool:
     """Whether the slide's vs interval and `interval` (bounded) do not overlap: the sine and
     the experiment the written vs came from contradict each other."""
-    if interval is None or not bounded(interval):
+    if not bounded(interval):
         return False
     lo, hi = fit.interval["vs"]
     return hi < interval[0] or lo > interval[1]
@@ -113,7 +113,7 @@ def sharper(fit: SlideFit, interval: tuple[float, float] | None) -> bool:
     was not at the edge of what it searched."""
     if "vs" in fit.on_edge:
         return False
-    if interval is None or not bounded(interval):
+    if not bounded(interval):
         return True
     lo, hi = fit.interval["vs"]
     return hi / lo < interval[1] / interval[0]

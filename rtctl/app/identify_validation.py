@@ -266,8 +266,7 @@ def _score(case: Case, result: Identified) -> None:
     case.asymmetric = result.asymmetric
     case.path = result.decision.path if result.decision is not None else ""
     case.uncertain = tuple(result.uncertain)
-    check = result.observer_check
-    case.observer_named = tuple(check.beyond(result.model)) if check is not None else ()
+    case.observer_named = result.observer_named()
     case.undetermined = result.undetermined
     for name, interval in result.contact_interval.items():
         case.estimate[name] = written_value(result.written, name)

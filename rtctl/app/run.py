@@ -292,7 +292,7 @@ def execute(
                 recorder,
                 signals.flag,
                 opened.feed,
-                None if record else cycles,
+                cycles,  # the loop's sinks where there is no recorder
             )
             result.stats = opened.stats = loop.stats
             _event(
