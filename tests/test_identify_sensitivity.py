@@ -5,6 +5,7 @@ while one known exactly is not tried."""
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 
@@ -19,6 +20,7 @@ from rtctl.app.identify_sensitivity import (
 )
 from rtctl.config import load_config
 from rtctl.config.schema import to_plain
+from rtctl.errors import ConfigError
 
 MODEL = {"fc": 0.28, "fs": 0.33, "vs": 0.01, "sigma2": 0.0176, "gms": {"attraction": 0.02}}
 
@@ -77,3 +79,18 @@ def test_the_observer_check_is_off_at_zero_seeds_and_for_a_static_model() -> Non
     assert identify._observer_check(off, "lugre", {}, {}, named, print) is None
     assert identify._observer_check(on, "stribeck", {}, {}, named, print) is None
     assert named == {}
+
+
+@pytest.mark.parametrize(
+    ("value", "expected"),
+    [
+        ("-1", "identify.observer_seeds: expected an integer >= 0"),
+        ("1.5", "identify.observer_seeds: expected an integer"),
+        ("two", "identify.observer_seeds: expected an integer"),
+    ],
+)
+def test_a_bad_observer_check_setting_stops_before_anything_moves(
+    value: str, expected: str
+) -> None:
+    with pytest.raises(ConfigError, match=re.escape(expected)):
+        load_config(None, [f"identify.observer_seeds={value}"])
