@@ -71,6 +71,12 @@ SCENARIOS = {
         "encoder.counts_per_rev=4096",
         "encoder.velocity_source=model",
     ],
+    # a Stribeck curve of another shape than the paper's: its power is the C library's
+    "a contact of δ 0.7, observer and rig": [
+        "duration_s=3",
+        "sim.friction.stribeck_exponent=0.7",
+        "observer.model.stribeck_exponent=0.7",
+    ],
     "CiA 402, faults on its TPDOs": [
         "duration_s=3",
         "protocol=cia402",
@@ -112,13 +118,15 @@ q = 2.0 * math.pi / 4096
 command = 0.27 + 0.05 * np.arange(4000) * 1e-3  # 0.9·Fc to past Fs in 4 s, at 1 kHz
 levels = np.arange(1, 33) - 0.5  # up to 33 counts, just past 0.05 rad
 trace = BreakawayTrace(command, levels, levels, 1e-3, rate=0.05)
-def slid(gms, stiffness):
-    sim = BreakawaySimulator(trace, q, 0.3, 0.02, plant, gms, 2)
+def slid(gms, stiffness, exponent=2.0):
+    sim = BreakawaySimulator(trace, q, 0.3, 0.02, plant, gms, 2, exponent=exponent)
     counts = sim.travelled(np.array([0.4, 0.01, math.log10(stiffness), 0.0]))
     return [float(x).hex() for x in counts * q]
 print(json.dumps({
     "compiled": native.compiled_modules(),
     "lugre": slid(None, 1500.0),
+    "lugre, δ 0.7": slid(None, 1500.0, 0.7),
+    "gms, δ 3": slid(config.observer.model.gms, config.observer.model.gms.stiffness, 3.0),
     "gms": slid(config.observer.model.gms, config.observer.model.gms.stiffness),
 }))
 """
@@ -143,7 +151,7 @@ def test_compiled_runs_are_bit_identical_to_interpreted_ones(sets: list[str]) ->
 def test_compiled_breakaway_simulations_are_bit_identical_to_interpreted_ones() -> None:
     compiled, interpreted = _run("compiled", [], _RAMP), _run("interpreted", [], _RAMP)
     assert compiled["compiled"] == list(native.HOT_PATH) and interpreted["compiled"] == []
-    for model in ("lugre", "gms"):
+    for model in ("lugre", "gms", "lugre, δ 0.7", "gms, δ 3"):
         samples = compiled[model]
         assert isinstance(samples, list) and float.fromhex(samples[-1]) > 0.05  # it slid
         assert samples == interpreted[model], model

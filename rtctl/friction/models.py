@@ -60,7 +60,9 @@ class FrictionModel:
         else:
             fs, fc = self.fs, self.fc
         r = abs(v) / self.vs
-        shape = r * r if self.exponent == 2.0 else r**self.exponent
+        # math.pow, not **: compiled, ** on floats boxes both through Python's number
+        # protocol, math.pow is the C library's pow that ** calls in the end (same bits)
+        shape = r * r if self.exponent == 2.0 else math.pow(r, self.exponent)
         return self.level * (fc + (fs - fc) * math.exp(-shape))
 
     def breakaway(self, force: float) -> float:

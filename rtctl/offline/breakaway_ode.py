@@ -207,9 +207,12 @@ def travelled(
         sx = ATOL[0] + RTOL * max(abs(x), abs(x7))
         sv = ATOL[1] + RTOL * max(abs(v), abs(v7))
         sz = ATOL[2] + RTOL * max(abs(z), abs(z7))
-        error = math.sqrt(((ex / sx) ** 2 + (ev / sv) ** 2 + (ez / sz) ** 2) / 3.0)
+        # math.pow for ** (rtctl.friction.models.FrictionModel.g: the same bits, unboxed)
+        error = math.sqrt(
+            (math.pow(ex / sx, 2.0) + math.pow(ev / sv, 2.0) + math.pow(ez / sz, 2.0)) / 3.0
+        )
         if error > 1.0:
-            h *= max(SHRINK_MOST, SAFETY * error**-0.2)
+            h *= max(SHRINK_MOST, SAFETY * math.pow(error, -0.2))
             continue
         # accepted: the samples the step passed, from the dense output's quartic in position
         q0 = P1[0] * v
@@ -224,7 +227,7 @@ def travelled(
             if sample > stop_at:  # one sample past stop_at, no more: the rest cannot matter
                 return np.array(out)
         t, x, v, z, a1, d1 = t + h, x7, v7, z7, a7, d7
-        h *= GROW_MOST if error == 0.0 else min(GROW_MOST, SAFETY * error**-0.2)
+        h *= GROW_MOST if error == 0.0 else min(GROW_MOST, SAFETY * math.pow(error, -0.2))
     return np.array(out)
 
 
