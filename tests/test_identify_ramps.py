@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -16,12 +17,16 @@ from rtctl.app.identify_plan import FAST, companion, plan
 from rtctl.config import RunConfig, load_config
 from rtctl.core.plant_model import plant_parameters
 from rtctl.errors import ConfigError
+from rtctl.offline import identify_breakaway
 from rtctl.offline.identify_breakaway import (
+    LOG_STIFFNESS_SPAN,
+    LUGRE_STIFFNESS,
     MODEL_SHARE,
     BreakawaySimulator,
     JointSimulator,
     coarseness,
     fit_breakaway,
+    predict_breakaway,
 )
 
 COUNTS = 4096
@@ -105,6 +110,37 @@ def test_a_start_moves_the_counts_not_the_motion(ramps: tuple[Path, Path]) -> No
     np.testing.assert_allclose(shifted - at_zero, 0.3, atol=1e-12)
     fresh = _simulator(ramps[0]).residual(np.array([*contact, 0.3]))
     np.testing.assert_array_equal(sim.residual(np.array([*contact, 0.3])), fresh)
+
+
+def test_a_prediction_searches_no_stiffer_a_contact_than_the_ramp_s_own_fit(
+    ramps: tuple[Path, Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Another path's values tested on a ramp fitted at a stiff contact search the stiffness
+    ±100× about the fit's, but inside what the fit itself searched: past it a simulation
+    costs ten times more and the edges cannot tell the difference."""
+    span = (LUGRE_STIFFNESS + LOG_STIFFNESS_SPAN[0], LUGRE_STIFFNESS + LOG_STIFFNESS_SPAN[1])
+    searched: list[tuple[float, float]] = []  # log10 σ0's bounds, each search's
+    least_squares = identify_breakaway.least_squares
+
+    def bounded(*args: Any, **kwargs: Any) -> Any:
+        lower, upper = kwargs["bounds"]
+        searched.append((lower[1], upper[1]))  # (where the load started, log10 σ0, ...)
+        return least_squares(*args, **kwargs)
+
+    monkeypatch.setattr(identify_breakaway, "least_squares", bounded)
+    plant = plant_parameters(_config().plant)
+    fs, vs = TRUTH["fs"], TRUTH["vs"]
+    for fitted in (0.5 * 10.0 ** span[1], 2.0 * 10.0 ** span[0], TRUTH["sigma0"]):
+        searched.clear()
+        miss = predict_breakaway(
+            ramps[0], Q, TRUTH["fc"], TRUTH["sigma2"], plant, fs, vs, fitted,
+            fs_range=(0.99 * fs, 1.01 * fs), vs_range=(0.8 * vs, 1.2 * vs),
+        )  # fmt: skip
+        assert math.isfinite(miss) and searched
+        own = math.log10(fitted)
+        for lower, upper in searched:
+            assert lower == pytest.approx(max(own - 2.0, span[0]))
+            assert upper == pytest.approx(min(own + 2.0, span[1]))
 
 
 @pytest.mark.heavy

@@ -976,6 +976,13 @@ def predict_breakaway(
     # count, the contact's stiffness and (LuGre) its damping ratio, (GMS from the start) the
     # elements' attraction, which the ramp's own fit traded against its vs.
     lo_k, hi_k = math.log10(stiffness) - 2.0, math.log10(stiffness) + 2.0  # ±100×
+    if gms is None:
+        # No stiffer than a LuGre ramp's own fit searches (LOG_STIFFNESS_SPAN): from a ramp
+        # fitted at 6 900, a 1 024-count staircase's prediction searched up to 6·10⁵, where
+        # a simulation costs 40 ms against 3 at a plausible σ0 (seed 2064's case 21: 472 of
+        # its 492 simulations there, 20 of the identification's 62 s).
+        lo_k = max(lo_k, LUGRE_STIFFNESS + LOG_STIFFNESS_SPAN[0])
+        hi_k = min(hi_k, LUGRE_STIFFNESS + LOG_STIFFNESS_SPAN[1])
     free = [(i, r) for i, r in ((0, fs_range), (1, vs_range)) if r is not None]
     elements = gms if from_start else None
 
