@@ -19,8 +19,7 @@ from rtctl.core.plant_model import plant_parameters
 from rtctl.errors import ConfigError
 from rtctl.offline import identify_breakaway
 from rtctl.offline.identify_breakaway import (
-    LOG_STIFFNESS_SPAN,
-    LUGRE_STIFFNESS,
+    LUGRE_LOG_STIFFNESS,
     MODEL_SHARE,
     BreakawaySimulator,
     JointSimulator,
@@ -118,7 +117,7 @@ def test_a_prediction_searches_no_stiffer_a_contact_than_the_ramp_s_own_fit(
     """Another path's values tested on a ramp fitted at a stiff contact search the stiffness
     ±100× about the fit's, but inside what the fit itself searched: past it a simulation
     costs ten times more and the edges cannot tell the difference."""
-    span = (LUGRE_STIFFNESS + LOG_STIFFNESS_SPAN[0], LUGRE_STIFFNESS + LOG_STIFFNESS_SPAN[1])
+    span = LUGRE_LOG_STIFFNESS
     searched: list[tuple[float, float]] = []  # log10 σ0's bounds, each search's
     least_squares = identify_breakaway.least_squares
 

@@ -85,7 +85,7 @@ def format_row(row: dict[str, Any]) -> str:
     for name, swap in sorted(row["swaps"].items(), key=lambda item: item[1]["ratio"]):
         error = "" if swap["error"] is None else f" {100 * swap['error']:+.1f} %"
         named = " (named uncertain)" if name in row["uncertain"] else ""
-        if name in row.get("observer_named", ()):
+        if name in row["observer_named"]:
             named = " (named by the observer check)"
         parts.append(f"{name}{error} → {swap['ratio']:.2f}×{named}")
     return head + "; the truth's alone: " + ", ".join(parts)
@@ -104,7 +104,7 @@ def summarise(rows: list[dict[str, Any]]) -> str:
         best = min(r["swaps"].items(), key=lambda item: item[1]["ratio"], default=None)
         if not fine and best is not None and best[1]["ratio"] <= TRACKING_TARGET[r["kind"]]:
             restored[best[0]] = restored.get(best[0], 0) + 1
-            checked += best[0] in r.get("observer_named", ())
+            checked += best[0] in r["observer_named"]
     median = statistics.median(r["ratio"] for r in rows) if rows else float("nan")
     seeds = len(rows[0]["per_seed"]) if rows else 0
     lines = [

@@ -579,10 +579,11 @@ def _slide_again(
     seconds = 0.0
     for count in range(2, SLIDES + 1):
         slowest = attraction_fit.slowest(experiment)
-        unresolved = not attraction_fit.resolved(slide, slowest) or "vs" in slide.on_edge
+        if attraction_fit.resolved(slide, slowest) and "vs" not in slide.on_edge:
+            break  # resolved: no sine again
         again = slide_experiment(config, slide.vs)
-        if not unresolved or again is None or attraction_fit.slowest(again) >= slowest:
-            break
+        if again is None or attraction_fit.slowest(again) >= slowest:
+            break  # none to run about that vs, or none slower
         experiment = dataclasses.replace(again, name=f"{again.name}-{count}")
         path, ran = _run(experiment, folder, say)
         obs.done.append({"name": experiment.name, "file": str(path)})

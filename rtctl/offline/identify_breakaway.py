@@ -90,6 +90,11 @@ LUGRE_STIFFNESS = 3.0  # where fits start, log10: σ0 ~1000
 # 65 536. Searched to 1e6, a 1 024-count truth of σ0 4 700 wandered there for 3 375 of its
 # 5 480 simulations and took 155 s; to 1e5, 27 s, with Fs 0.5 % and vs 5 % from the old.
 LOG_STIFFNESS_SPAN = (-2.0, 2.0)
+# ... the log10 σ0 every LuGre fit and prediction on a ramp stays inside
+LUGRE_LOG_STIFFNESS = (
+    LUGRE_STIFFNESS + LOG_STIFFNESS_SPAN[0],
+    LUGRE_STIFFNESS + LOG_STIFFNESS_SPAN[1],
+)
 # a GMS contact's attraction searched, log10 (0.005-0.1: past the plausible 0.01-0.05 both ways)
 GMS_LOG_ATTRACTION = (-2.3, -1.0)
 # What the edges cannot show: the simulated contact is a model of the rig's, integrated
@@ -504,10 +509,9 @@ def fit_breakaway(
     sim = JointSimulator(ramps)
     trace = sim.trace
     fastest = max(10.0 * fc, 1.0)
-    stiff = LUGRE_STIFFNESS
     m = len(ramps)
-    lower = [fc, 1e-4, stiff + LOG_STIFFNESS_SPAN[0]] + [-0.5] * m
-    upper = [fastest, 1.0, stiff + LOG_STIFFNESS_SPAN[1]] + [0.5] * m
+    lower = [fc, 1e-4, LUGRE_LOG_STIFFNESS[0]] + [-0.5] * m
+    upper = [fastest, 1.0, LUGRE_LOG_STIFFNESS[1]] + [0.5] * m
     scale = [0.05, 0.005, 0.3] + [0.2] * m
     # ... and with the bristles' damping ratio free too (LuGre's profile)
     lower_zeta, upper_zeta = (
@@ -527,7 +531,7 @@ def fit_breakaway(
     for fs_start, vs_start in _starts(fc, trace, peak, fastest):
         tried = least_squares(
             sim.residual,
-            np.array([fs_start, vs_start, stiff] + [0.0] * m),
+            np.array([fs_start, vs_start, LUGRE_STIFFNESS] + [0.0] * m),
             bounds=(lower, upper),
             x_scale=scale,
             max_nfev=MAX_EVALUATIONS,
@@ -977,12 +981,11 @@ def predict_breakaway(
     # elements' attraction, which the ramp's own fit traded against its vs.
     lo_k, hi_k = math.log10(stiffness) - 2.0, math.log10(stiffness) + 2.0  # ±100×
     if gms is None:
-        # No stiffer than a LuGre ramp's own fit searches (LOG_STIFFNESS_SPAN): from a ramp
+        # No stiffer than a LuGre ramp's own fit searches (LUGRE_LOG_STIFFNESS): from a ramp
         # fitted at 6 900, a 1 024-count staircase's prediction searched up to 6·10⁵, where
         # a simulation costs 40 ms against 3 at a plausible σ0 (seed 2064's case 21: 472 of
         # its 492 simulations there, 20 of the identification's 62 s).
-        lo_k = max(lo_k, LUGRE_STIFFNESS + LOG_STIFFNESS_SPAN[0])
-        hi_k = min(hi_k, LUGRE_STIFFNESS + LOG_STIFFNESS_SPAN[1])
+        lo_k, hi_k = max(lo_k, LUGRE_LOG_STIFFNESS[0]), min(hi_k, LUGRE_LOG_STIFFNESS[1])
     free = [(i, r) for i, r in ((0, fs_range), (1, vs_range)) if r is not None]
     elements = gms if from_start else None
 
