@@ -4,6 +4,9 @@ report, not a test's to assert)."""
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -20,6 +23,13 @@ def test_bench_pieces_report_sane_figures() -> None:
     assert logger["dropped"] == 0 and logger["messages_per_cycle"] == pytest.approx(7, abs=0.1)
 
 
+def _bench_breakaway(argument: str, value: str) -> subprocess.CompletedProcess[str]:
+    tool = Path(__file__).resolve().parent.parent / "tools" / "bench_breakaway.py"
+    return subprocess.run(
+        [sys.executable, str(tool), argument, value], capture_output=True, text=True, timeout=120
+    )
+
+
 @pytest.mark.parametrize(
     ("argument", "value"),
     [
@@ -32,14 +42,27 @@ def test_bench_pieces_report_sane_figures() -> None:
     ],
 )
 def test_bench_breakaway_refuses_a_bad_argument_before_running(argument: str, value: str) -> None:
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    tool = Path(__file__).resolve().parent.parent / "tools" / "bench_breakaway.py"
-    done = subprocess.run(
-        [sys.executable, str(tool), argument, value], capture_output=True, text=True, timeout=120
-    )
+    done = _bench_breakaway(argument, value)
     assert done.returncode == 2
     assert f"argument {argument}: expected an integer" in done.stderr
+    assert "build:" not in done.stdout  # nothing ran
+
+
+@pytest.mark.parametrize(
+    ("argument", "value"),
+    [
+        ("--exponent", "0"),
+        ("--exponent", "-2"),
+        ("--exponent", "nan"),
+        ("--exponent", "square"),
+        ("--sigma0", "0"),
+        ("--sigma0", "-1000"),
+        ("--sigma0", "inf"),
+        ("--sigma0", "2e6"),
+    ],
+)
+def test_bench_breakaway_refuses_a_bad_contact_before_running(argument: str, value: str) -> None:
+    done = _bench_breakaway(argument, value)
+    assert done.returncode == 2
+    assert f"argument {argument}: expected a number" in done.stderr
     assert "build:" not in done.stdout  # nothing ran

@@ -4,11 +4,12 @@ tolerances, and what a whole LuGre ramp fit with its δ scan costs; and what a G
 climb to its fitted stretch costs, in closed form (rtctl.offline.gms_stuck) beside the
 plant's steps it replaces.
 
-    python tools/bench_breakaway.py [--repeats 5] [--counts 4096] [--exponent 2]
+    python tools/bench_breakaway.py [--repeats 5] [--counts 4096] [--exponent 2] [--sigma0 1000]
 
 The ramp and its faster twin are run on the simulated rig with a LuGre contact of the
 paper's shape (or of the Stribeck exponent `--exponent`: a δ other than 2 costs a power
-where 2 costs a square), the GMS ramp with a soft contact of elements (GMS_TRUTH); each figure is
+where 2 costs a square; and of bristles as stiff as `--sigma0`, where the explicit steps
+are many), the GMS ramp with a soft contact of elements (GMS_TRUTH); each figure is
 the median of `--repeats` runs. Run it after tools/build_native.py to time the compiled
 integrator and plant (the line `build` says which ran).
 """
@@ -56,9 +57,11 @@ def main() -> None:
     parser.add_argument("--repeats", type=number(int, ge=1), default=5)
     parser.add_argument("--counts", type=number(int, ge=4, le=1 << 24), default=4096)
     parser.add_argument("--exponent", type=number(float, gt=0.0), default=2.0)
+    parser.add_argument("--sigma0", type=number(float, gt=0.0, le=1e6), default=TRUTH["sigma0"])
     args = parser.parse_args()
     repeats, counts, exponent = int(args.repeats), int(args.counts), float(args.exponent)
-    sets = [f"sim.friction.{k}={v}" for k, v in TRUTH.items()]
+    truth = {**TRUTH, "sigma0": float(args.sigma0)}
+    sets = [f"sim.friction.{k}={v}" for k, v in truth.items()]
     sets.append(f"sim.friction.stribeck_exponent={exponent}")
     config = load_config(None, [*sets, f"encoder.counts_per_rev={counts}"])
     q = 2.0 * math.pi / counts
@@ -66,7 +69,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         paths = ramp_and_twin(config, Path(tmp))
         trace = BreakawayTrace.load(paths[0], q, TRUTH["fc"], 0.9, 12)
-        contact = ode.LuGreContact(**TRUTH, exponent=exponent)
+        contact = ode.LuGreContact(**truth, exponent=exponent)
         past_last = (trace.levels[-1] + 1.5) * q
         horizon = trace.u.size + 400
         ours = _median_seconds(
@@ -95,7 +98,10 @@ def main() -> None:
             ),
             repeats,
         )
-    print(f"build: {build()}; a ramp of {trace.u.size} cycles at {counts} counts, δ {exponent:g}")
+    print(
+        f"build: {build()}; a ramp of {trace.u.size} cycles at {counts} counts,"
+        f" δ {exponent:g}, σ0 {truth['sigma0']:g}"
+    )
     print(
         f"one simulation: Dormand–Prince to the first sample past the last edge"
         f" {1e3 * ours:.2f} ms; odeint (LSODA), which cannot stop there, over the ramp"
