@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -13,6 +14,7 @@ from rtctl.core.plant import Plant
 from rtctl.core.plant_model import plant_parameters
 from rtctl.friction.models import (
     DriftingFriction,
+    EqualGmsFriction,
     GmsFriction,
     LuGreFriction,
     StaticFriction,
@@ -161,12 +163,15 @@ def test_gms_presliding_stiffness_is_the_sum_of_element_stiffness() -> None:
     assert spring / x == pytest.approx(P.gms.elements * P.gms.stiffness, rel=1e-6)
 
 
-def _gms_unequal() -> GmsFriction:
-    params = FrictionParams(
+def _gms_unequal_params() -> FrictionParams:
+    return FrictionParams(
         gms=FrictionParams().gms.__class__(elements=4, fractions=(0.1, 0.2, 0.3, 0.4))
     )
+
+
+def _gms_unequal() -> GmsFriction:
     # Unequal elements slip one after another: a piecewise-linear virgin curve.
-    return GmsFriction(params)
+    return GmsFriction(_gms_unequal_params())
 
 
 def _move(model: GmsFriction, dx: float, steps: int = 200) -> float:
@@ -176,6 +181,38 @@ def _move(model: GmsFriction, dx: float, steps: int = 200) -> float:
     for _ in range(steps):
         force = model.step(v, h, 0.0)
     return force - P.sigma2 * v
+
+
+@pytest.mark.parametrize(
+    ("elements", "exponent", "attraction"), [(1, 2.0, 0.025), (4, 2.0, 0.003), (7, 0.7, 0.3)]
+)
+def test_equal_elements_as_one_are_the_elements_to_the_bit(
+    elements: int, exponent: float, attraction: float
+) -> None:
+    """EqualGmsFriction's one element is GmsFriction's N of equal shares: the same plant
+    positions to the bit through sticking, slipping each way and reversals, from a reset
+    at speed and from elements loaded at rest."""
+    gms = P.gms.__class__(elements=elements, stiffness=30.0, attraction=attraction)
+    params = FrictionParams(gms=gms, stribeck_exponent=exponent)
+    plant = plant_parameters(PlantConfig())
+    # swings past breakaway both ways, slowly enough to stick at each turn
+    commands = [0.6 * math.sin(2.0 * math.pi * 0.7 * i * 1e-3) + 0.05 for i in range(4000)]
+    for start in ("reset", "loaded"):
+        runs = []
+        for model in (GmsFriction(params), EqualGmsFriction(params)):
+            if start == "reset":
+                model.reset(0.02)
+            else:
+                model.load(0.2 / (gms.stiffness * elements))
+            runs.append(Plant(plant, model).positions(commands, 1e-3, 2, 4001, math.inf))
+        assert runs[0] == runs[1]
+        x = np.array(runs[0])
+        assert x.max() > 0.1 and (np.maximum.accumulate(x) - x).max() > 0.05  # there and back
+
+
+def test_equal_elements_refuse_unequal_shares() -> None:
+    with pytest.raises(ValueError, match="shares differ"):
+        EqualGmsFriction(_gms_unequal_params())
 
 
 def test_gms_hysteresis_has_nonlocal_memory() -> None:

@@ -12,7 +12,7 @@ from rtctl.config.models import FrictionParams, GmsParams
 from rtctl.core.plant import Plant
 from rtctl.core.plant_model import PlantParameters
 from rtctl.friction.models import GmsFriction
-from rtctl.offline.gms_stuck import stuck_approach
+from rtctl.offline.gms_stuck import stuck_approach, stuck_trajectory
 
 FC, FS, SIGMA2, PERIOD = 0.3, 0.36, 0.012, 1e-3
 
@@ -82,3 +82,30 @@ def test_no_closed_form_where_an_element_could_slip() -> None:
     # no commands: the load at rest, the elements unloaded
     rest = stuck_approach(plant, gms, SIGMA2, FC, np.zeros(0), PERIOD, 2)
     assert rest is not None and (rest.position, rest.velocity, rest.z) == (0.0, 0.0, 0.0)
+
+
+def test_the_trajectory_holds_stuck_up_to_the_cycle_a_limit_could_be_reached() -> None:
+    """On a slow ramp past Fs, `stuck_for` of the elements' least limit counts the cycles
+    the plant's elements stay stuck through, its state there is the plant's, and the plant
+    slips soon after (the bound is not loose)."""
+    plant = PlantParameters(inertia=0.63, input_gain=1.0, damping=0.0)
+    gms = GmsParams(stiffness=30.0, damping=0.0015)
+    commands = np.linspace(0.0, 1.2 * FS, 6000)
+    path = stuck_trajectory(plant, gms, SIGMA2, commands, PERIOD, 2)
+    assert path is not None
+    # Fs ≥ Fc: the least limit at the speeds the stuck load reaches is g there, below Fs
+    probe = GmsFriction(FrictionParams(fs=FS, fc=FC, vs=0.01, sigma2=SIGMA2, gms=gms))
+    least = min(gms.alphas()) * probe.g(2.0 * path.speed) / gms.stiffness
+    n = path.stuck_for(least)
+    assert 0 < n < commands.size
+    sim, elements = _stepped(plant, gms, commands[:n], 2)
+    assert not any(elements.slipping)
+    held = path.state(n)
+    assert held.z == pytest.approx(elements.z[0], rel=1e-9)
+    assert held.position == pytest.approx(sim.position, rel=1e-9)
+    assert held.velocity == pytest.approx(sim.velocity, rel=1e-6, abs=1e-12)
+    slipped_after = 0
+    while not any(elements.slipping):
+        sim.advance(float(commands[n + slipped_after]), PERIOD, 2)
+        slipped_after += 1
+    assert slipped_after < 0.02 * commands.size  # 70 cycles here, of 6 000

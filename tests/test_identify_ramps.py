@@ -296,6 +296,59 @@ def test_a_gms_ramp_from_the_recording_s_start_crosses_the_rig_s_edges(tmp_path:
         assert missed[True] <= 1.5 * period < 20.0 * period < missed[False], missed
 
 
+def _stepped_from_rest(sim: BreakawaySimulator, fs: float, vs: float, k: float) -> np.ndarray:
+    """A GMS candidate by the plant's steps the whole way from the recording's start, its
+    elements unloaded: what BreakawaySimulator's from_start stands for."""
+    import dataclasses
+
+    from rtctl.config import FrictionParams
+    from rtctl.core.plant import Plant
+    from rtctl.friction.models import GmsFriction
+
+    assert sim.gms is not None
+    gms = dataclasses.replace(sim.gms, stiffness=k)
+    params = FrictionParams(fs=fs, fc=sim.fc, vs=vs, sigma2=sim.sigma2, gms=gms)
+    plant, trace = Plant(sim.plant, GmsFriction(params)), sim.trace
+    climb = trace.approach
+    plant.positions(climb.tolist(), trace.period, sim.substeps, climb.size + 1, math.inf)
+    origin = plant.position
+    past_last = (trace.levels[-1] + 1.5) * sim.q + origin
+    moved = plant.positions(trace.u.tolist(), trace.period, sim.substeps, sim.horizon, past_last)
+    return np.array(moved) - origin
+
+
+@pytest.mark.heavy
+def test_a_gms_candidate_s_stuck_climb_in_closed_form_is_the_plant_s_from_rest(
+    tmp_path: Path,
+) -> None:
+    """From the recording's start, a candidate is had in closed form for as long as every
+    element surely stays stuck, and by the plant's steps from there: the same positions
+    (to rounding) and the same length as stepping the plant the whole way, at the truth,
+    off it either way, and where Fs is so low an element slips on the approach (which is
+    then stepped)."""
+    import dataclasses
+
+    sets = [f"sim.friction.{k}={v}" for k, v in GMS_TRUTH.items()]
+    config = load_config(None, [*sets, f"encoder.counts_per_rev={COUNTS}"])
+    plant = plant_parameters(config.plant)
+    gms = dataclasses.replace(config.observer.model.gms, attraction=GMS_TRUTH["gms.attraction"])
+    fs, fc, vs, k = (GMS_TRUTH[name] for name in ("fs", "fc", "vs", "gms.stiffness"))
+    args = (Q, fc, GMS_TRUTH["sigma2"], plant, gms, 0.9, 12, 2, 2.0)
+    candidates = [(fs, vs, k), (1.05 * fs, 0.5 * vs, 1.3 * k), (1.01 * fc, 2.0 * vs, 0.7 * k)]
+    low = (0.5 * fc, vs, k)  # its elements slip below 0.9·Fc, on the way to the stretch
+    for path in ramp_and_twin(config, tmp_path):
+        sim = BreakawaySimulator.of_ramp(path, *args, from_start=True)
+        stuck = sim._stuck(dataclasses.replace(gms, stiffness=k))
+        assert stuck is not None
+        # the truth's elements stay stuck past the stretch's start: the closed form is used
+        assert stuck.stuck_for(min(gms.alphas()) * fs / k) > sim.trace.approach.size + 100
+        for candidate in [*candidates, low]:
+            ours = sim._position(candidate[0], candidate[1], math.log10(candidate[2]), 0.0, 2.0)
+            theirs = _stepped_from_rest(sim, *candidate)
+            assert ours.size == theirs.size
+            np.testing.assert_allclose(ours, theirs, rtol=0.0, atol=1e-12)
+
+
 # seed 2057's 84th case: at 1 024 counts its ramps' fit put Fs 1.9 % high inside the ±0.5 %
 # measured at 4 096 counts (vs is not determined there: identify flags it)
 COARSE_TRUTH = {

@@ -2,7 +2,10 @@
 side by side with scipy's odeint (ODEPACK's LSODA) on the same right-hand side and
 tolerances, and what a whole LuGre ramp fit with its δ scan costs; and what a GMS ramp's
 climb to its fitted stretch costs, in closed form (rtctl.offline.gms_stuck) beside the
-plant's steps it replaces.
+plant's steps it replaces; what one simulation of that ramp's stretch costs (its N equal
+elements as one, EqualGmsFriction, beside GmsFriction's N), and one candidate as the fit
+simulates it (BreakawaySimulator from the recording's start: in closed form while every
+element stays stuck, by the plant's steps from there), and a whole GMS ramp fit.
 
     python tools/bench_breakaway.py [--repeats 5] [--counts 4096] [--exponent 2] [--sigma0 1000]
 
@@ -33,10 +36,11 @@ from rtctl.app.provenance import build
 from rtctl.config import FrictionParams, load_config
 from rtctl.core.plant import Plant
 from rtctl.core.plant_model import plant_parameters
-from rtctl.friction.models import GmsFriction
+from rtctl.friction.models import EqualGmsFriction, GmsFriction
 from rtctl.offline import breakaway_ode as ode
 from rtctl.offline.gms_stuck import stuck_approach
-from rtctl.offline.identify_breakaway import BreakawayTrace, fit_breakaway
+from rtctl.offline.identify_breakaway import BreakawaySimulator, BreakawayTrace, fit_breakaway
+from rtctl.offline.identify_gms_ramp import StiffnessEvidence, fit_gms_ramp
 
 TRUTH = {"fs": 0.33, "fc": 0.28, "vs": 0.01, "sigma0": 1000.0, "sigma1": 20.0, "sigma2": 0.0176}
 GMS_TRUTH = {"fs": 0.3578, "fc": 0.2986, "vs": 0.0225, "sigma2": 0.0275, "gms.stiffness": 10.71}
@@ -113,6 +117,17 @@ def main() -> None:
         f"a GMS ramp's climb of {climb} cycles to its stretch: closed form {1e3 * closed:.2f} ms;"
         f" the plant's {SUBSTEPS} sub-steps a cycle {1e3 * stepped:.2f} ms"
     )
+    stretch, each, equal, candidate, fit = _gms_stretch(counts, repeats)
+    print(
+        f"one simulation of that ramp's stretch of {stretch} cycles: its elements as one"
+        f" (EqualGmsFriction) {1e3 * equal:.2f} ms; each element (GmsFriction) {1e3 * each:.2f}"
+        f" ms"
+    )
+    print(
+        f"one candidate as the fit simulates it, from the recording's start: of a stiffness"
+        f" already tried {1e3 * candidate[0]:.2f} ms, of another {1e3 * candidate[1]:.2f} ms;"
+        f" the ramp's fit (fit_gms_ramp, no twin) {fit:.2f} s"
+    )
 
 
 def _gms_climb(counts: int, repeats: int) -> tuple[int, float, float]:
@@ -138,6 +153,58 @@ def _gms_climb(counts: int, repeats: int) -> tuple[int, float, float]:
         lambda: stuck_approach(plant, gms, sigma2, fc, climb, trace.period, SUBSTEPS), repeats * 10
     )
     return climb.size, closed, _median_seconds(stepped, repeats * 10)
+
+
+def _candidates(
+    sim: BreakawaySimulator, start: np.ndarray, step: np.ndarray
+) -> Callable[[], object]:
+    """Each call simulates the next candidate, `step` on from the last (none is kept)."""
+    tried = [start]
+
+    def next_candidate() -> object:
+        tried[0] = tried[0] + step
+        return sim.travelled(tried[0])
+
+    return next_candidate
+
+
+def _gms_stretch(counts: int, repeats: int) -> tuple[int, float, float, tuple[float, ...], float]:
+    """The cycles of a GMS ramp's fitted stretch, the median seconds of one simulation of it
+    with GmsFriction's elements and with EqualGmsFriction's one, of a candidate as the fit
+    simulates it (of a stiffness tried before, and of another), and of the ramp's fit."""
+    sets = [f"sim.friction.{k}={v}" for k, v in GMS_TRUTH.items()]
+    config = load_config(None, ["sim.friction.kind=gms", *sets, f"encoder.counts_per_rev={counts}"])
+    plant = plant_parameters(config.plant)
+    gms = config.sim.friction.gms
+    fc, sigma2 = GMS_TRUTH["fc"], GMS_TRUTH["sigma2"]
+    q = 2.0 * math.pi / counts
+    params = FrictionParams(fs=GMS_TRUTH["fs"], fc=fc, vs=GMS_TRUTH["vs"], sigma2=sigma2, gms=gms)
+    with tempfile.TemporaryDirectory() as tmp:
+        slow, _ = ramp_and_twin(config, Path(tmp))
+        trace = BreakawayTrace.load(slow, q, fc, 0.9, 12)
+        commands = trace.u.tolist()
+        held = commands[0] / (gms.stiffness * gms.elements)
+
+        def simulated(model: GmsFriction | EqualGmsFriction) -> None:
+            model.load(held)
+            Plant(plant, model).positions(commands, trace.period, SUBSTEPS, len(commands), math.inf)
+
+        each = _median_seconds(lambda: simulated(GmsFriction(params)), repeats * 10)
+        equal = _median_seconds(lambda: simulated(EqualGmsFriction(params)), repeats * 10)
+        sim = BreakawaySimulator.of_ramp(
+            slow, q, fc, sigma2, plant, gms, 0.9, 12, SUBSTEPS, 2.0, from_start=True
+        )
+        truth = np.array([GMS_TRUTH["fs"], GMS_TRUTH["vs"], math.log10(gms.stiffness), 0.0])
+        candidate = tuple(
+            _median_seconds(_candidates(sim, truth, np.array(step)), repeats * 10)
+            for step in ([1e-7, 0.0, 0.0, 0.0], [1e-7, 0.0, 1e-7, 0.0])  # Fs; and the stiffness
+        )
+        k = gms.stiffness
+        sine = StiffnessEvidence(k, (k / 1.2, k * 1.2), determined=True)
+        fit = _median_seconds(
+            lambda: fit_gms_ramp(slow, q, fc, sigma2, plant, gms, sine), max(1, repeats // 2)
+        )
+    return len(commands), each, equal, candidate, fit
 
 
 if __name__ == "__main__":

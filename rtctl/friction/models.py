@@ -189,6 +189,11 @@ class GmsFriction(FrictionModel):
             self.slipping[i] = s != 0.0
             self.direction[i] = s
 
+    def load(self, z: float) -> None:
+        """Every element stuck at z."""
+        for i in range(len(self.z)):
+            self.z[i], self.slipping[i] = z, False
+
     def step(self, v: float, h: float, stop_force: float, injection: float = 0.0) -> float:
         g = self.g(v)
         s = _sign(v)
@@ -210,6 +215,67 @@ class GmsFriction(FrictionModel):
                     slipping[i] = True
                     direction[i] = s
             z[i] = z1
+            spring += z1
+            rate += z1 - z0
+        return k * spring + self.sigma1 * rate / h + self.sigma2 * v
+
+
+class EqualGmsFriction(FrictionModel):
+    """GMS of N equal elements from one state: what GmsFriction computes for elements of
+    equal shares that start alike (they then stay alike, every input being the same), with
+    one element's update where GmsFriction makes N. A GMS ramp's fit simulates such a
+    contact thousands of times (rtctl.offline.identify_gms_ramp, whose elements' shares
+    are equal); the sums below add the one element's spring and rate N times in
+    GmsFriction's order, so the force is the same to the bit."""
+
+    def __init__(self, p: FrictionParams) -> None:
+        super().__init__()
+        self._curve(p)
+        self.sigma2 = p.sigma2
+        g = p.gms
+        alphas = g.alphas()
+        if any(a != alphas[0] for a in alphas):
+            raise ValueError(f"the elements' shares differ: {alphas}")
+        self.n = g.elements
+        self.alpha = alphas[0]
+        self.k = g.stiffness
+        self.sigma1 = g.damping
+        self.c = g.attraction
+        self.implicit_damping = self.n * g.damping + p.sigma2
+        self.z = 0.0  # every element's
+        self.slipping = False
+        self.direction = 0.0
+
+    def reset(self, velocity: float) -> None:
+        s = _sign(velocity)
+        self.z = s * self.alpha * self.g(velocity) / self.k
+        self.slipping = s != 0.0
+        self.direction = s
+
+    def load(self, z: float) -> None:
+        """Every element stuck at z."""
+        self.z, self.slipping = z, False
+
+    def step(self, v: float, h: float, stop_force: float, injection: float = 0.0) -> float:
+        g = self.g(v)
+        s = _sign(v)
+        k, c, alpha = self.k, self.c, self.alpha
+        z0 = self.z
+        limit = alpha * g / k
+        if self.slipping and self.direction * v <= 0.0:
+            self.slipping = False
+        if self.slipping:
+            z1 = relax(z0, s * c + injection, c * k / (alpha * g), h)
+        else:
+            z1 = z0 + (v + injection) * h
+            if z1 * s >= limit:
+                z1 = s * limit
+                self.slipping = True
+                self.direction = s
+        self.z = z1
+        spring = 0.0
+        rate = 0.0
+        for _ in range(self.n):
             spring += z1
             rate += z1 - z0
         return k * spring + self.sigma1 * rate / h + self.sigma2 * v

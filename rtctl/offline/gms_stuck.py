@@ -86,6 +86,80 @@ def cycle_map(
     return a, b
 
 
+@dataclass(frozen=True)
+class StuckTrajectory:
+    """The plant driven from rest, its elements unloaded, with every element held stuck:
+    the state (ω, z, x) after each of `commands` (index n after command n), and how far
+    each cycle can carry the elements' springs (`reach`). Where an element's least limit
+    lies beyond a cycle's reach, the trajectory is the plant's own there (to rounding)."""
+
+    commands: np.ndarray
+    omega: np.ndarray
+    z: np.ndarray
+    x: np.ndarray
+    sub: SubStep
+    plant: PlantParameters
+    # the most |z| any sub-step of cycles 0..n can reach: |z| at either end of a cycle and
+    # twice a cycle's travel at the fastest ω (ω's peaks inside a cycle), running maximum
+    reach: np.ndarray
+    speed: float  # the fastest |ω| anywhere on it
+
+    def stuck_for(self, least_limit: float) -> int:
+        """How many of the commands every element surely holds stuck through, where the
+        least of the elements' slip limits (α_i·g(v)/k, as z) is `least_limit`."""
+        return int(np.searchsorted(self.reach, least_limit, side="left"))
+
+    def state(self, n: int) -> StuckState:
+        """The state after the first `n` commands."""
+        if n == 0:
+            return StuckState(0.0, 0.0, 0.0, 0.0)
+        # the last sub-step's friction, as the plant keeps it: k·N·z at its end and c·ω at
+        # its start, that ω solved from the sub-step's own update of ω
+        sub, plant = self.sub, self.plant
+        w, z_end = float(self.omega[n - 1]), float(self.z[n - 1])
+        torque = plant.input_gain * float(self.commands[n - 1])
+        before = (w * sub.denominator - sub.h * (torque - sub.spring * z_end)) / plant.inertia
+        force = sub.spring * z_end + sub.implicit * before
+        return StuckState(float(self.x[n - 1]), w, force, z_end)
+
+
+def stuck_trajectory(
+    plant: PlantParameters,
+    gms: GmsParams,
+    sigma2: float,
+    commands: np.ndarray,
+    period: float,
+    substeps: int,
+) -> StuckTrajectory | None:
+    """The plant's states under `commands` with every element stuck, by the cycle map's
+    modes; None where the modes are no basis (they nearly coincide)."""
+    a, b = cycle_map(plant, gms, sigma2, period, substeps)
+    # by the cycle map's modes, each a first-order recursion q[n+1] = λ·q[n] + β·u[n]:
+    # well conditioned where the transfer function's polynomial (roots at 1 and near it)
+    # lost seven digits in a test against the plant
+    eigenvalues, vectors = np.linalg.eig(a)
+    if np.linalg.cond(vectors) > MODES_CONDITION:
+        return None  # a critically damped contact
+    betas = np.linalg.solve(vectors, b.astype(complex))
+    states = np.zeros((3, commands.size))
+    for lam, beta, vector in zip(eigenvalues, betas, vectors.T, strict=True):
+        if lam.imag < 0.0:
+            continue  # its conjugate's mode carries it
+        if lam.imag == 0.0:
+            mode = lfilter([beta.real], [1.0, -lam.real], commands)
+            states += np.outer(vector.real, mode)
+        else:  # with its conjugate: twice the real part
+            mode = lfilter([beta], [1.0, -lam], commands)
+            states += 2.0 * (np.outer(vector, mode)).real
+    omega, z, x = states
+    speed = float(np.max(np.abs(omega))) if omega.size else 0.0
+    size = np.abs(z)
+    ends = np.maximum(size, np.concatenate([[0.0], size[:-1]]))  # cycle n: from z[n-1] to z[n]
+    reach = np.maximum.accumulate(ends + 2.0 * period * speed) if z.size else z
+    sub = SubStep.of(plant, gms, sigma2, period, substeps)
+    return StuckTrajectory(commands, omega, z, x, sub, plant, reach, speed)
+
+
 def stuck_approach(
     plant: PlantParameters,
     gms: GmsParams,
@@ -100,33 +174,8 @@ def stuck_approach(
     spring within a cycle's travel of its least limit, α_i·Fc)."""
     if commands.size == 0:
         return StuckState(0.0, 0.0, 0.0, 0.0)
-    a, b = cycle_map(plant, gms, sigma2, period, substeps)
-    # by the cycle map's modes, each a first-order recursion q[n+1] = λ·q[n] + β·u[n]:
-    # well conditioned where the transfer function's polynomial (roots at 1 and near it)
-    # lost seven digits in a test against the plant
-    eigenvalues, vectors = np.linalg.eig(a)
-    if np.linalg.cond(vectors) > MODES_CONDITION:
-        return None  # the modes nearly coincide (a critically damped contact): no basis
-    betas = np.linalg.solve(vectors, b.astype(complex))
-    states = np.zeros((3, commands.size))
-    for lam, beta, vector in zip(eigenvalues, betas, vectors.T, strict=True):
-        if lam.imag < 0.0:
-            continue  # its conjugate's mode carries it
-        if lam.imag == 0.0:
-            mode = lfilter([beta.real], [1.0, -lam.real], commands)
-            states += np.outer(vector.real, mode)
-        else:  # with its conjugate: twice the real part
-            mode = lfilter([beta], [1.0, -lam], commands)
-            states += 2.0 * (np.outer(vector, mode)).real
-    omega, z, x = states
-    # z moves at most about a cycle's travel inside one (twice it, to be safe of ω's peaks)
-    travel = 2.0 * period * float(np.max(np.abs(omega)))
-    if gms.stiffness * (float(np.max(np.abs(z))) + travel) >= min(gms.alphas()) * fc:
+    path = stuck_trajectory(plant, gms, sigma2, commands, period, substeps)
+    least = min(gms.alphas()) * fc / gms.stiffness
+    if path is None or path.stuck_for(least) < commands.size:
         return None
-    # the last sub-step's friction, as the plant keeps it: k·N·z at its end and c·ω at its
-    # start, that ω solved from the sub-step's own update of ω
-    sub = SubStep.of(plant, gms, sigma2, period, substeps)
-    w, z_end = float(omega[-1]), float(z[-1])
-    torque = plant.input_gain * float(commands[-1])
-    before = (w * sub.denominator - sub.h * (torque - sub.spring * z_end)) / plant.inertia
-    return StuckState(float(x[-1]), w, sub.spring * z_end + sub.implicit * before, z_end)
+    return path.state(commands.size)

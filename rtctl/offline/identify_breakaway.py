@@ -30,10 +30,10 @@ from rtctl.config import FrictionParams
 from rtctl.config.models import GmsParams
 from rtctl.core.plant import Plant
 from rtctl.core.plant_model import PlantParameters
-from rtctl.friction.models import GmsFriction
+from rtctl.friction.models import EqualGmsFriction, GmsFriction
 from rtctl.offline import breakaway_ode as ode
 from rtctl.offline.breakaway_shape import ShapeScan, scan_shapes, shape_floor
-from rtctl.offline.gms_stuck import stuck_approach
+from rtctl.offline.gms_stuck import StuckTrajectory, stuck_trajectory
 from rtctl.offline.identify_contact import lugre_damping
 from rtctl.offline.identify_decide import hull
 from rtctl.offline.identify_fit import (
@@ -235,9 +235,9 @@ class BreakawaySimulator:
         self.horizon = trace.u.size + 400  # a too-slow candidate still gets a finite residual
         # _position's, by the contact simulated: a caller may swap `gms` (another attraction)
         self._simulated: dict[Simulated, np.ndarray] = {}
-        # from_start: the plant and elements where the approach left them, by what the
-        # stuck elements see (_approach)
-        self._approached: dict[Approached, tuple[float, float, float, tuple[float, ...]]] = {}
+        # from_start: the trace with every element stuck, by what the stuck elements see
+        # (_stuck)
+        self._stuck_paths: dict[Approached, StuckTrajectory | None] = {}
 
     @classmethod
     def of_ramp(
@@ -371,42 +371,89 @@ class BreakawaySimulator:
         params = FrictionParams(
             fs=fs, fc=self.fc, vs=vs, sigma2=self.sigma2, gms=gms, stribeck_exponent=exponent
         )
-        elements = GmsFriction(params)
+        # equal shares (the ramp fits'): one element stands for all, the same bits faster
+        equal = len(set(gms.alphas())) == 1
+        elements = EqualGmsFriction(params) if equal else GmsFriction(params)
         sim = Plant(self.plant, elements)
         trace = self.trace
         if self.from_start and trace.approach.size:
-            self._approach(sim, elements, gms)
-        else:
-            held = float(trace.u[0])
-            elements.z = [held / (stiffness * len(elements.z))] * len(elements.z)
-        origin = sim.position
-        moved = sim.positions(
-            trace.u.tolist(), trace.period, self.substeps, self.horizon, past_last + origin
-        )
-        relative: np.ndarray = np.array(moved) - origin
-        return relative
+            return self._from_start(sim, elements, gms, past_last)
+        elements.load(float(trace.u[0]) / (stiffness * gms.elements))
+        u = trace.u.tolist()
+        return np.array(sim.positions(u, trace.period, self.substeps, self.horizon, past_last))
 
-    def _approach(self, sim: Plant, elements: GmsFriction, gms: GmsParams) -> None:
-        """Step `sim` through the trace's approach from rest, elements unloaded. While every
-        element stays stuck the approach depends on the elements' stiffness, damping and
-        shares alone (Fs, vs and the attraction act on slipping elements): then it is had
-        in closed form (rtctl.offline.gms_stuck) and kept for the next candidate of those."""
-        key = (gms.stiffness, gms.damping, gms.alphas())
-        kept = self._approached.get(key)
-        if kept is None:
-            trace = self.trace
-            stuck = stuck_approach(
-                self.plant, gms, self.sigma2, self.fc, trace.approach, trace.period, self.substeps
+    def _from_start(
+        self,
+        sim: Plant,
+        elements: GmsFriction | EqualGmsFriction,
+        gms: GmsParams,
+        past_last: float,
+    ) -> np.ndarray:
+        """`sim` driven from the recording's start, at rest with its elements unloaded. While
+        every element stays stuck the motion depends on the elements' stiffness, damping and
+        shares alone (Fs, vs and the attraction act on slipping elements): it is had in closed
+        form (rtctl.offline.gms_stuck), kept for the next candidate of those, up to the first
+        cycle in which an element of this candidate could reach its limit, and the plant's
+        steps go on from there. The climb to Fs was most of each simulation: on a slow ramp
+        to a contact of Fs 1.8·Fc, 12 000 cycles stepped a candidate, the elements stuck
+        through all but the last few hundred."""
+        trace = self.trace
+        start = trace.approach.size
+        path = self._stuck(gms)
+        stuck = -1
+        if path is not None:
+            # the least g(v) at any speed the stuck load reaches (twice, for ω's peaks inside
+            # a cycle): the static curve runs monotone from each side's Fs at rest
+            speed = 2.0 * path.speed
+            least = min(
+                elements.g(speed),
+                elements.g(-speed),
+                elements.breakaway(1.0),
+                elements.breakaway(-1.0),
             )
-            if stuck is None:  # an element may slip on the way: the plant, step by step
-                u = trace.approach
-                sim.positions(u.tolist(), trace.period, self.substeps, u.size + 1, math.inf)
-                return
-            z = (stuck.z,) * len(elements.z)
-            kept = (stuck.position, stuck.velocity, stuck.friction_force, z)
-            self._approached[key] = kept
-        sim.position, sim.velocity, sim.friction_force, z = kept
-        elements.z = list(z)
+            stuck = path.stuck_for(min(gms.alphas()) * least / gms.stiffness)
+        if path is None or stuck < start:
+            # an element may slip on the approach: the plant, step by step, from rest
+            u = trace.approach
+            sim.positions(u.tolist(), trace.period, self.substeps, u.size + 1, math.inf)
+            origin = sim.position
+            moved = sim.positions(
+                trace.u.tolist(), trace.period, self.substeps, self.horizon, past_last + origin
+            )
+            stepped: np.ndarray = np.array(moved) - origin
+            return stepped
+        end = min(stuck, start + trace.u.size)  # the commands held stuck, from the start
+        origin = float(path.x[start - 1])
+        # the position after each command from the stretch's start on (after `start`)
+        creep: np.ndarray = path.x[start - 1 : end] - origin
+        past = np.flatnonzero(creep[1:] > past_last)
+        if past.size or creep.size >= self.horizon:
+            return creep[: min(int(past[0]) + 2 if past.size else creep.size, self.horizon)]
+        held = path.state(end)
+        sim.position, sim.velocity = held.position, held.velocity
+        sim.friction_force = held.friction_force
+        elements.load(held.z)
+        done = end - start
+        rest = trace.u[done:] if done < trace.u.size else trace.u[-1:]
+        moved = sim.positions(
+            rest.tolist(), trace.period, self.substeps, self.horizon - done, past_last + origin
+        )
+        return np.concatenate([creep, np.array(moved[1:]) - origin])
+
+    def _stuck(self, gms: GmsParams) -> StuckTrajectory | None:
+        """The trace from the recording's start with every element of `gms` stuck, kept by
+        what the stuck elements see for the next candidate of those."""
+        key = (gms.stiffness, gms.damping, gms.alphas())
+        if key not in self._stuck_paths:
+            trace = self.trace
+            commands = np.concatenate([trace.approach, trace.u])
+            path = stuck_trajectory(
+                self.plant, gms, self.sigma2, commands, trace.period, self.substeps
+            )
+            if len(self._stuck_paths) >= KEPT_MOTIONS:
+                del self._stuck_paths[next(iter(self._stuck_paths))]  # the oldest
+            self._stuck_paths[key] = path
+        return self._stuck_paths[key]
 
     def residual(self, params: np.ndarray) -> np.ndarray:
         levels, horizon = self.trace.levels, self.horizon
