@@ -19,7 +19,12 @@ from rtctl.config import RunConfig, load_config
 from rtctl.core.plant_model import plant_parameters
 from rtctl.offline import identify_contact as contact
 from rtctl.offline.breakaway_shape import SHAPE_MODEL_FACTOR
-from rtctl.offline.identify_breakaway import FLOORS_COUNTS, BreakawayFit, coarseness
+from rtctl.offline.identify_breakaway import (
+    FLOORS_COUNTS,
+    BreakawayFit,
+    BreakawaySimulator,
+    coarseness,
+)
 from rtctl.offline.identify_fit import PLAUSIBLE_SHAPES, SHAPE
 from rtctl.offline.identify_gms_ramp import (
     ABOVE_BOUND,
@@ -248,6 +253,48 @@ def test_a_stiff_gms_ramp_whose_sine_stays_in_a_count_is_fitted_above_the_sine_s
         lo, hi = found.interval[name]
         assert lo <= value <= hi, (name, lo, hi)
     assert found.stiffness >= sine.interval[0] / SINE_SLACK
+
+
+# seed 2065's case 102 (4 096 counts): a small vs, Fs 1.8·Fc, its elements stiffer than the
+# sine's lower bound; the sine's evidence as identify had it
+CREEPING_TRUTH = {
+    "fs": 0.59137,
+    "fc": 0.32687,
+    "vs": 0.0042958,
+    "sigma2": 0.033955,
+    "gms.stiffness": 38.599,
+    "gms.attraction": 0.022027,
+}
+CREEPING_SINE = StiffnessEvidence(35.81, (25.244, 72.783), determined=False)
+
+
+@pytest.mark.heavy
+def test_a_contact_that_creeps_stuck_to_its_first_edges_is_found_with_the_stiffness_free(
+    tmp_path: Path,
+) -> None:
+    """The ramp crosses its first two edges with every element stuck, at times the
+    stiffness sets (1.8 % off it, 43 cycles off them at any vs): no fit from the grid at
+    the sine's stiffnesses threads the edges (the best missed them by 36 cycles with vs
+    5.6× the truth), so the grid runs again with the stiffness free, each point from a
+    start that crosses the first edge on time: the ramp and its twin thread their edges,
+    vs within 15 % and inside its interval."""
+    truth = CREEPING_TRUTH
+    sets = [f"sim.friction.{k}={v}" for k, v in truth.items()]
+    config = load_config(None, ["sim.friction.kind=gms", *sets, f"encoder.counts_per_rev={COUNTS}"])
+    plant = plant_parameters(config.plant)
+    slow, fast = ramp_and_twin(config, tmp_path)
+    elements = config.observer.model.gms
+    fc, sigma2 = truth["fc"], truth["sigma2"]
+    at_truth = dataclasses.replace(elements, attraction=truth["gms.attraction"])
+    sim = BreakawaySimulator.of_ramp(slow, Q, fc, sigma2, plant, at_truth, 0.9, 12, 2, 2.0, True)
+    contact = np.array([truth["fs"], truth["vs"], math.log10(truth["gms.stiffness"]), 0.0])
+    contact[3] = sim.placed_start(contact)
+    assert abs(sim.residual(contact)[0]) <= config.period_s
+    found = fit_gms_ramp(slow, Q, fc, sigma2, plant, elements, CREEPING_SINE, companions=(fast,))
+    assert found.converged and found.companions == 1
+    assert found.vs == pytest.approx(truth["vs"], rel=0.15)
+    lo, hi = found.interval["vs"]
+    assert lo <= truth["vs"] <= hi
 
 
 def _fitted_at_two(tmp_path: Path, truth: dict[str, Any]) -> tuple[RunConfig, BreakawayFit]:

@@ -455,6 +455,20 @@ class BreakawaySimulator:
             self._stuck_paths[key] = path
         return self._stuck_paths[key]
 
+    def placed_start(self, params: np.ndarray) -> float:
+        """Where in its first count the load must have started (`travelled`'s 4th
+        parameter) for the candidate `params` to cross the first edge when the rig did,
+        half a cycle before the sample that showed it; within the count. A candidate that
+        creeps to its first edges with every element stuck crosses them at times that
+        move thousands of cycles a count: a start off by 0.005 counts missed them by 50
+        cycles, and a fit from the count's middle did not find the valley."""
+        at = np.array(params, dtype=float)
+        at[3] = 0.0
+        travelled = np.maximum.accumulate(self.travelled(at))
+        when = float(self.trace.edge_times[0]) - 0.5
+        reached = float(np.interp(when, np.arange(travelled.size), travelled))
+        return min(max(float(self.trace.levels[0]) - reached, -0.5), 0.5)
+
     def residual(self, params: np.ndarray) -> np.ndarray:
         levels, horizon = self.trace.levels, self.horizon
         travelled = np.maximum.accumulate(self.travelled(params))  # first crossings

@@ -242,17 +242,32 @@ def fit_gms_ramp(
     trace = sim.trace
     fs_start = max(float(trace.u[int(trace.edge_times[0])]), 1.02 * fc)
 
-    def search(starts: list[tuple[float, float, float]], refined: int) -> list[Any]:
-        """Fs and the start fitted at each (vs, log10 k, log10 attraction) of `starts`, the
+    def placed(x: np.ndarray) -> np.ndarray:
+        """`x` with the first ramp's start where its candidate crosses its first edge on
+        time (BreakawaySimulator.placed_start)."""
+        sim.gms = dataclasses.replace(elements, attraction=10.0 ** float(x[4]))
+        sim.exponent = held_shape
+        x[3] = sim.placed_start(np.array([x[0], x[1], x[2], 0.0]))
+        return x
+
+    def search(
+        starts: list[tuple[float, float, float]], refined: int, stiffness_free: bool = False
+    ) -> list[Any]:
+        """Fs and the start fitted at each (vs, log10 k, log10 attraction) of `starts` (and
+        with `stiffness_free` the stiffness, from a start placed on the first edge), the
         best `refined` of them refitted with everything free: the refits, best first."""
+        free = [0, 2, 3] if stiffness_free else [0, 3]
         grid = [
             fit(
-                np.array([fs_start, vs, log_k, 0.0, log_a, *[0.0] * twins]),
-                [0, 3],
+                x0 if not stiffness_free else placed(x0),
+                free,
                 GRID_EVALUATIONS,
                 GRID_TOLERANCE,
             )
-            for vs, log_k, log_a in starts
+            for x0 in (
+                np.array([fs_start, vs, log_k, 0.0, log_a, *[0.0] * twins])
+                for vs, log_k, log_a in starts
+            )
         ]
         grid.sort(key=lambda fitted: float(fitted.cost))
         refits = [
@@ -278,6 +293,17 @@ def fit_gms_ramp(
         log_a = math.log10(elements.attraction)
         starts = [(vs, log_k, log_a) for log_k in stiffness.starts() for vs in VS_GRID]
         refits = sorted([*refits, *search(starts, 2)], key=lambda fitted: float(fitted.cost))
+    if not threads(refits[0]):
+        # A contact that creeps to its first edges with every element stuck crosses them at
+        # times its stiffness sets: on seed 2065's case 102 (vs 0.0043, Fs 1.8·Fc, 4 096
+        # counts) a stiffness 1.8 % off the truth's missed them by 43 cycles at every vs,
+        # and the grid's best went on to a fit 36 cycles off, vs written 5.6× the truth.
+        # The grid again with the stiffness free, each point's start placed on the first
+        # edge, threaded them at the vs next to the truth's.
+        log_a = math.log10(elements.attraction)
+        starts = [(vs, log_k, log_a) for log_k in stiffness.starts() for vs in VS_GRID]
+        loose = search(starts, 2, stiffness_free=True)
+        refits = sorted([*refits, *loose], key=lambda fitted: float(fitted.cost))
 
     def shape_freed(start: Any, joint: bool) -> Any:
         """`start` refitted with δ free as well, from the δ held (and with `joint` the twins,
