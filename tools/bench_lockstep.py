@@ -37,6 +37,7 @@ from typing import Any
 
 from rtctl.app.run import execute
 from rtctl.config import load_config
+from rtctl.core.stats import LoopStats
 
 
 def one(duration: float, record: bool, out: Path, *sets: str) -> tuple[float, float]:
@@ -54,7 +55,7 @@ def profile(duration: float) -> None:
     prof = cProfile.Profile()
     original = loop_module.ControlLoop.run
 
-    def profiled(self: loop_module.ControlLoop, cycles: int) -> loop_module.LoopStats:
+    def profiled(self: loop_module.ControlLoop, cycles: int) -> LoopStats:
         prof.enable()
         try:
             return original(self, cycles)

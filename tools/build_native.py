@@ -26,7 +26,7 @@ from rtctl.native import HOT_PATH, MANIFEST, ROOT, source_hash, source_path
 
 def built_files() -> list[Path]:
     """Every extension a build left in the tree: the modules' and mypyc's shared runtime."""
-    found = []
+    found: list[Path] = []
     for module in HOT_PATH:
         path = source_path(module)
         found += path.parent.glob(f"{path.stem}.*.so")

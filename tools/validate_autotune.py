@@ -63,7 +63,7 @@ def rig_layer(truth: dict[str, Any], folder: Path) -> Path:
 def plan(
     layers: list[Path], points: dict[str, dict[str, Any]], seeds: list[int], duration: float
 ) -> dict[str, list[PlannedRun]]:
-    runs = {}
+    runs: dict[str, list[PlannedRun]] = {}
     for name, values in points.items():
         runs[name] = []
         for seed in seeds:
@@ -178,6 +178,11 @@ def one_plant(kind: str, args: argparse.Namespace, folder: Path) -> dict[str, An
     return report
 
 
+def _cell(x: dict[str, float] | None) -> str:
+    """A mean and its 95 % interval, or a dash where there is none."""
+    return f"{x['mean']:.3g} [{x['low']:.3g}, {x['high']:.3g}]" if x else "—"
+
+
 def render(data: dict[str, Any]) -> str:
     lines = []
     for kind, r in data["plants"].items():
@@ -194,8 +199,7 @@ def render(data: dict[str, Any]) -> str:
         for name, m in r["fresh"].items():
             g = r["ratio_to_grid_best"].get(name)
             p = r["ratio_to_paper"].get(name)
-            cell = lambda x: f"{x['mean']:.3g} [{x['low']:.3g}, {x['high']:.3g}]" if x else "—"  # noqa: E731
-            lines.append(f"| {name} | {cell(m)} | {cell(g)} | {cell(p)} |")
+            lines.append(f"| {name} | {_cell(m)} | {_cell(g)} | {_cell(p)} |")
         lines.append("")
         for key, v in r.items():
             if key.startswith("autotune "):
