@@ -37,6 +37,7 @@ from rtctl.offline.identify_gms_ramp import (
     climb_stiffness,
     fit_gms_ramp,
     intervals,
+    stretch_counts,
 )
 from tests.test_identify_ramps import COUNTS, GMS_TRUTH, Q  # a soft contact: the sine spans counts
 
@@ -292,6 +293,37 @@ def test_a_contact_that_creeps_stuck_to_its_first_edges_is_found_with_the_stiffn
     assert abs(sim.residual(contact)[0]) <= config.period_s
     found = fit_gms_ramp(slow, Q, fc, sigma2, plant, elements, CREEPING_SINE, companions=(fast,))
     assert found.converged and found.companions == 1
+    assert found.vs == pytest.approx(truth["vs"], rel=0.15)
+    lo, hi = found.interval["vs"]
+    assert lo <= truth["vs"] <= hi
+
+
+def test_a_ramp_s_stretch_runs_as_far_in_rad_as_twelve_counts_at_4096() -> None:
+    assert [stretch_counts(2.0 * math.pi / n) for n in (1024, 4096, 65536)] == [12, 12, 192]
+
+
+@pytest.mark.heavy
+def test_a_fine_encoder_s_stretch_runs_past_the_presliding_to_the_breakaway(
+    tmp_path: Path,
+) -> None:
+    """At 65 536 counts the stuck elements carry the load 40 counts before any slips:
+    twelve counts' stretch saw only that, and its fits threaded the edges with Fs 17 %
+    low and vs 5× the truth (seed 2065's case 99). The stretch as long in rad as at 4 096
+    counts reaches the breakaway: Fs within 1 %, vs within 15 % and inside its interval."""
+    counts = 65536
+    truth = CREEPING_TRUTH
+    sets = [f"sim.friction.{k}={v}" for k, v in truth.items()]
+    config = load_config(None, ["sim.friction.kind=gms", *sets, f"encoder.counts_per_rev={counts}"])
+    plant = plant_parameters(config.plant)
+    q = 2.0 * math.pi / counts
+    slow, fast = ramp_and_twin(config, tmp_path)
+    sine = StiffnessEvidence(38.55, (37.37, 39.82), determined=True)  # identify's, there
+    args = (slow, q, truth["fc"], truth["sigma2"], plant, config.observer.model.gms, sine)
+    short = fit_gms_ramp(*args, travel_counts=12, companions=(fast,))
+    assert short.converged and short.fs < 0.9 * truth["fs"]  # threaded, and wrong
+    found = fit_gms_ramp(*args, companions=(fast,))
+    assert found.converged
+    assert found.fs == pytest.approx(truth["fs"], rel=0.01)
     assert found.vs == pytest.approx(truth["vs"], rel=0.15)
     lo, hi = found.interval["vs"]
     assert lo <= truth["vs"] <= hi

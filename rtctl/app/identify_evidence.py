@@ -21,7 +21,7 @@ from rtctl.offline.breakaway_shape import scan_start
 from rtctl.offline.identify_breakaway import BreakawayFit, fit_breakaway, predict_breakaway
 from rtctl.offline.identify_contact import moving_travel
 from rtctl.offline.identify_decide import PathEvidence, benefit, hull, overshoot, resolved
-from rtctl.offline.identify_gms_ramp import StiffnessEvidence, fit_gms_ramp
+from rtctl.offline.identify_gms_ramp import StiffnessEvidence, fit_gms_ramp, stretch_counts
 
 
 def breakaway_fits(
@@ -154,6 +154,7 @@ def staircase_evidence(
                     exponent=curve.exponent,
                     fs_range=benefit(curve.fs, curve.interval["fs"]),
                     vs_range=benefit(curve.vs, curve.interval["vs"]),
+                    travel_counts=stretch_counts(q) if from_start else 12,
                     from_start=from_start,
                     start_at=(ramp.fs, ramp.vs) if from_start else None,
                 )

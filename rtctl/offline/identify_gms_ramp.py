@@ -133,6 +133,19 @@ class StiffnessEvidence:
         return (climb, *(k for k in sine if abs(k - climb) > math.log10(CLIMB_SLACK)))
 
 
+# A ramp's fitted stretch ends where the load has moved this far: twelve counts at 4 096
+# counts, the resolution the fit was developed at. A finer encoder's twelve counts end inside
+# the presliding: the elements, stuck, carry the load Fs/(N·k) before any slips (3.8 mrad, 40
+# counts at 65 536, on seed 2065's case 99), so its fits threaded the edges with Fs 17-21 %
+# low and vs anywhere. Counted in rad, no coarser encoder's stretch is shorter than 12 counts.
+STRETCH_RAD = 12 * 2.0 * math.pi / 4096
+
+
+def stretch_counts(rad_per_count: float) -> int:
+    """The counts a GMS ramp's fitted stretch runs to (STRETCH_RAD), twelve at the least."""
+    return max(12, round(STRETCH_RAD / rad_per_count))
+
+
 # the fitted vector: Fs, vs, log10 stiffness, where the load started, log10 attraction
 NAMES = ("fs", "vs", "stiffness", "start", "attraction")
 
@@ -147,7 +160,7 @@ def fit_gms_ramp(
     stiffness: StiffnessEvidence,
     exponent: float = 2.0,
     start_share: float = 0.9,
-    travel_counts: int = 12,
+    travel_counts: int | None = None,
     substeps: int = 2,
     near: BreakawayFit | None = None,
     companions: tuple[Path, ...] = (),
@@ -155,7 +168,8 @@ def fit_gms_ramp(
     """One GMS ramp's Fs, vs, elements' stiffness and attraction (Fc, σ2 and δ held from the
     static curve; the elements' damping and count as `gms` has them, their fractions equal),
     fitted to its count edges' times from `start_share`·Fc until the load moved
-    `travel_counts`: vs on VS_GRID at each of `stiffness`'s starts, then the best two
+    `travel_counts` (by default stretch_counts'): vs on VS_GRID at each of `stiffness`'s
+    starts, then the best two
     refined with every parameter free. The intervals: the refit's Jacobian with the edges'
     scatter floored at a cycle's quantisation, spanning the other refit where the edges do
     not reject it, and no narrower than what one ramp cannot show (GMS_MODEL_SHARE, and
@@ -166,6 +180,8 @@ def fit_gms_ramp(
     `companions`, the same direction's faster twins (identify.fast_ramp_rate): fitted with
     it, one contact and each its own start; how the breakaway moves with the ramp's rate is
     what sets the attraction apart from vs, which one ramp trades against each other."""
+    if travel_counts is None:
+        travel_counts = stretch_counts(rad_per_count)
     if stiffness.climb is None:
         climbed = climb_stiffness(path, rad_per_count, fc, gms.elements, travel_counts)
         stiffness = dataclasses.replace(stiffness, climb=climbed)
