@@ -29,7 +29,6 @@ from rtctl.offline.identify_fit import PLAUSIBLE_SHAPES, SHAPE
 from rtctl.offline.identify_gms_ramp import (
     ABOVE_BOUND,
     CLIMB_SLACK,
-    FLOOR_CYCLES,
     GMS_MODEL_SHARE,
     MODEL_LOG_ATTRACTION,
     SINE_SLACK,
@@ -297,46 +296,6 @@ def test_a_contact_that_creeps_stuck_to_its_first_edges_is_found_with_the_stiffn
     assert found.vs == pytest.approx(truth["vs"], rel=0.15)
     lo, hi = found.interval["vs"]
     assert lo <= truth["vs"] <= hi
-
-
-# seed 2066's case 103 (4 096 counts, Fs 1.27·Fc on the positive side), the sine's evidence
-# as identify had it
-OFF_FLOOR_TRUTH = {
-    "fs": 0.39481835355644634,
-    "fc": 0.31048726625665407,
-    "vs": 0.008411701293101627,
-    "sigma2": 0.017210591600972904,
-    "gms.stiffness": 34.83344126056354,
-    "gms.attraction": 0.020388917323695504,
-    "fc_negative": 0.25566072183177485,
-    "fs_negative": 0.4197551440837033,
-}
-OFF_FLOOR_SINE = StiffnessEvidence(34.47, (23.055, 93.98), determined=False)
-OFF_FLOOR_CURVE = (0.31047077566957404, 0.017211630003067333)  # as its staircase wrote them
-
-
-@pytest.mark.heavy
-def test_a_joint_fit_off_the_valley_s_floor_has_the_grid_run_with_the_stiffness_free(
-    tmp_path: Path,
-) -> None:
-    """The ramp fitted with its twin from the grid at the sine's stiffnesses threaded their
-    edges only to over a cycle (rms), and with δ freed from there ran to 4 with vs 63 %
-    low; the truth threads them to 0.3 cycles. Off that floor (FLOOR_CYCLES) the grid runs
-    again with the stiffness free: δ stays the paper's, vs within 15 %, Fs within 1 %."""
-    truth = OFF_FLOOR_TRUTH
-    sets = [f"sim.friction.{k}={v}" for k, v in truth.items()]
-    sets += [f"encoder.counts_per_rev={COUNTS}", "encoder.velocity_source=model"]
-    config = load_config(None, ["sim.friction.kind=gms", *sets, "observer.kind=gms"])
-    plant = plant_parameters(config.plant)
-    slow, fast = ramp_and_twin(config, tmp_path)
-    elements = config.observer.model.gms
-    fc, sigma2 = OFF_FLOOR_CURVE
-    found = fit_gms_ramp(slow, Q, fc, sigma2, plant, elements, OFF_FLOOR_SINE, companions=(fast,))
-    assert found.converged and found.companions == 1
-    assert found.rms < FLOOR_CYCLES * config.period_s
-    assert found.exponent == 2.0
-    assert found.fs == pytest.approx(truth["fs"], rel=0.01)
-    assert found.vs == pytest.approx(truth["vs"], rel=0.15)
 
 
 def test_a_ramp_s_stretch_runs_as_far_in_rad_as_twelve_counts_at_4096() -> None:

@@ -94,11 +94,6 @@ NEAR_STEPS = 2
 # A fit whose edges miss by more than this many cycles (rms) has not found the valley: it
 # is reported not converged, its intervals the whole range searched.
 THREADED_CYCLES = 2.0
-# A ramp fitted with its twins that threads their edges but misses them by more than this
-# (rms) has not found the valley's floor: a cycle's quantisation alone leaves 1/√12 ≈ 0.29
-# cycles. On seed 2066's case 103 (vs 0.0084, 4 096 counts) the joint fit ended above it,
-# and freed δ ran to 4 with vs 63 % low at 1.2 cycles, where the truth threads at 0.3.
-FLOOR_CYCLES = 1.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -314,22 +309,16 @@ def fit_gms_ramp(
         log_a = math.log10(elements.attraction)
         starts = [(vs, log_k, log_a) for log_k in stiffness.starts() for vs in VS_GRID]
         refits = sorted([*refits, *search(starts, 2)], key=lambda fitted: float(fitted.cost))
-
-    def loosened() -> list[Any]:
-        """The whole grid again with the stiffness free. A contact that creeps to its first
-        edges with every element stuck crosses them at times its stiffness sets: on seed
-        2065's case 102 (vs 0.0043, Fs 1.8·Fc, 4 096 counts) a stiffness 1.8 % off the
-        truth's missed them by 43 cycles at every vs, and the grid's best went on to a fit
-        36 cycles off, vs written 5.6× the truth; with the stiffness free and each point's
-        start placed on the first edge, the grid threaded them at the vs next to the
-        truth's."""
+    if not threads(refits[0]):
+        # A contact that creeps to its first edges with every element stuck crosses them at
+        # times its stiffness sets: on seed 2065's case 102 (vs 0.0043, Fs 1.8·Fc, 4 096
+        # counts) a stiffness 1.8 % off the truth's missed them by 43 cycles at every vs,
+        # and the grid's best went on to a fit 36 cycles off, vs written 5.6× the truth.
+        # The grid again with the stiffness free, each point's start placed on the first
+        # edge, threaded them at the vs next to the truth's.
         log_a = math.log10(elements.attraction)
         starts = [(vs, log_k, log_a) for log_k in stiffness.starts() for vs in VS_GRID]
-        return search(starts, 2, stiffness_free=True)
-
-    loose: list[Any] = []
-    if not threads(refits[0]):
-        loose = loosened()
+        loose = search(starts, 2, stiffness_free=True)
         refits = sorted([*refits, *loose], key=lambda fitted: float(fitted.cost))
 
     def shape_freed(start: Any, joint: bool) -> Any:
@@ -359,23 +348,11 @@ def fit_gms_ramp(
     if twins:
         # the twins with the first ramp's two refits: each twin's start placed, then all
         # free; kept where they thread every ramp's edges
-        everything = list(range(shape_at))
-
-        def joined(alone: list[Any]) -> list[Any]:
-            found = []
-            for one in alone[:2]:
-                placed = fit(one.whole, starts_at[1:], GRID_EVALUATIONS, GRID_TOLERANCE, True)
-                found.append(
-                    fit(placed.whole, everything, REFINE_EVALUATIONS, REFINE_TOLERANCE, True)
-                )
-            return found
-
-        joint = sorted(joined(refits), key=lambda fitted: float(fitted.cost))
-        if not loose and not _threads(joint[0], trace.period, FLOOR_CYCLES):
-            # off the valley's floor with the twins: the grid with the stiffness free too
-            loose = loosened()
-            refits = sorted([*refits, *loose], key=lambda fitted: float(fitted.cost))
-            joint = sorted([*joint, *joined(loose)], key=lambda fitted: float(fitted.cost))
+        joint, everything = [], list(range(shape_at))
+        for alone in refits[:2]:
+            placed = fit(alone.whole, starts_at[1:], GRID_EVALUATIONS, GRID_TOLERANCE, True)
+            joint.append(fit(placed.whole, everything, REFINE_EVALUATIONS, REFINE_TOLERANCE, True))
+        joint.sort(key=lambda fitted: float(fitted.cost))
         if threads(joint[0]):
             refits, fitted_with = joint, twins
         elif threads(refits[0]):
