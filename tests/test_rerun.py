@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -211,7 +212,9 @@ def test_serve_binds_loopback_only(tmp_path: Path) -> None:
         assert _listening_addresses(port) == {"0100007F"}  # 127.0.0.1, nothing else
     finally:
         if server is not None:
-            server.kill()  # type: ignore[attr-defined]
+            # its whole session: the `rerun` script runs the server binary as a child, which
+            # killing the script alone leaves running
+            os.killpg(server.pid, signal.SIGKILL)  # type: ignore[attr-defined]
             server.wait()  # type: ignore[attr-defined]
 
 
