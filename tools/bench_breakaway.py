@@ -159,11 +159,12 @@ def _candidates(
     sim: BreakawaySimulator, start: np.ndarray, step: np.ndarray
 ) -> Callable[[], object]:
     """Each call simulates the next candidate, `step` on from the last (none is kept)."""
-    tried = [start]
+    tried = start
 
     def next_candidate() -> object:
-        tried[0] = tried[0] + step
-        return sim.travelled(tried[0])
+        nonlocal tried
+        tried = tried + step
+        return sim.travelled(tried)
 
     return next_candidate
 

@@ -379,8 +379,26 @@ class BreakawaySimulator:
         if self.from_start and trace.approach.size:
             return self._from_start(sim, elements, gms, past_last)
         elements.load(float(trace.u[0]) / (stiffness * gms.elements))
-        u = trace.u.tolist()
-        return np.array(sim.positions(u, trace.period, self.substeps, self.horizon, past_last))
+        return self._stepped(sim, trace.u, self.horizon, past_last)
+
+    def _stepped(
+        self,
+        sim: Plant,
+        commands: np.ndarray,
+        cycles: int,
+        past_last: float,
+        origin: float | None = None,
+    ) -> np.ndarray:
+        """`sim`'s positions from where it is, relative to `origin` (by default there),
+        each of up to `cycles` cycles holding the next of `commands`, up to one sample past
+        `past_last` from the origin."""
+        origin = sim.position if origin is None else origin
+        trace = self.trace
+        moved = sim.positions(
+            commands.tolist(), trace.period, self.substeps, cycles, past_last + origin
+        )
+        relative: np.ndarray = np.array(moved) - origin
+        return relative
 
     def _from_start(
         self,
@@ -414,14 +432,8 @@ class BreakawaySimulator:
             stuck = path.stuck_for(min(gms.alphas()) * least / gms.stiffness)
         if path is None or stuck < start:
             # an element may slip on the approach: the plant, step by step, from rest
-            u = trace.approach
-            sim.positions(u.tolist(), trace.period, self.substeps, u.size + 1, math.inf)
-            origin = sim.position
-            moved = sim.positions(
-                trace.u.tolist(), trace.period, self.substeps, self.horizon, past_last + origin
-            )
-            stepped: np.ndarray = np.array(moved) - origin
-            return stepped
+            self._stepped(sim, trace.approach, trace.approach.size + 1, math.inf)
+            return self._stepped(sim, trace.u, self.horizon, past_last)
         end = min(stuck, start + trace.u.size)  # the commands held stuck, from the start
         origin = float(path.x[start - 1])
         # the position after each command from the stretch's start on (after `start`)
@@ -435,10 +447,8 @@ class BreakawaySimulator:
         elements.load(held.z)
         done = end - start
         rest = trace.u[done:] if done < trace.u.size else trace.u[-1:]
-        moved = sim.positions(
-            rest.tolist(), trace.period, self.substeps, self.horizon - done, past_last + origin
-        )
-        return np.concatenate([creep, np.array(moved[1:]) - origin])
+        stepped = self._stepped(sim, rest, self.horizon - done, past_last, origin)
+        return np.concatenate([creep, stepped[1:]])  # its first is creep's last
 
     def _stuck(self, gms: GmsParams) -> StuckTrajectory | None:
         """The trace from the recording's start with every element of `gms` stuck, kept by

@@ -273,18 +273,11 @@ def fit_gms_ramp(
         with `stiffness_free` the stiffness, from a start placed on the first edge), the
         best `refined` of them refitted with everything free: the refits, best first."""
         free = [0, 2, 3] if stiffness_free else [0, 3]
-        grid = [
-            fit(
-                x0 if not stiffness_free else placed(x0),
-                free,
-                GRID_EVALUATIONS,
-                GRID_TOLERANCE,
-            )
-            for x0 in (
-                np.array([fs_start, vs, log_k, 0.0, log_a, *[0.0] * twins])
-                for vs, log_k, log_a in starts
-            )
-        ]
+        grid = []
+        for vs, log_k, log_a in starts:
+            x0 = np.array([fs_start, vs, log_k, 0.0, log_a, *[0.0] * twins])
+            x0 = placed(x0) if stiffness_free else x0
+            grid.append(fit(x0, free, GRID_EVALUATIONS, GRID_TOLERANCE))
         grid.sort(key=lambda fitted: float(fitted.cost))
         refits = [
             fit(start.whole, list(range(len(NAMES))), REFINE_EVALUATIONS, REFINE_TOLERANCE)
@@ -305,10 +298,10 @@ def fit_gms_ramp(
         log_a = math.log10(near.attraction)
         steps = range(-NEAR_STEPS, NEAR_STEPS + 1)
         refits = search([(near.vs * step**n, log_k, log_a) for n in steps], 2)
+    log_a = math.log10(elements.attraction)
+    whole_grid = [(vs, log_k, log_a) for log_k in stiffness.starts() for vs in VS_GRID]
     if not refits or not threads(refits[0]):
-        log_a = math.log10(elements.attraction)
-        starts = [(vs, log_k, log_a) for log_k in stiffness.starts() for vs in VS_GRID]
-        refits = sorted([*refits, *search(starts, 2)], key=lambda fitted: float(fitted.cost))
+        refits = sorted([*refits, *search(whole_grid, 2)], key=lambda fitted: float(fitted.cost))
     if not threads(refits[0]):
         # A contact that creeps to its first edges with every element stuck crosses them at
         # times its stiffness sets: on seed 2065's case 102 (vs 0.0043, Fs 1.8·Fc, 4 096
@@ -316,9 +309,7 @@ def fit_gms_ramp(
         # and the grid's best went on to a fit 36 cycles off, vs written 5.6× the truth.
         # The grid again with the stiffness free, each point's start placed on the first
         # edge, threaded them at the vs next to the truth's.
-        log_a = math.log10(elements.attraction)
-        starts = [(vs, log_k, log_a) for log_k in stiffness.starts() for vs in VS_GRID]
-        loose = search(starts, 2, stiffness_free=True)
+        loose = search(whole_grid, 2, stiffness_free=True)
         refits = sorted([*refits, *loose], key=lambda fitted: float(fitted.cost))
 
     def shape_freed(start: Any, joint: bool) -> Any:
